@@ -1,0 +1,344 @@
+"""Scenario schema: one strict pydantic model per section, units in every field name.
+
+A scenario file is YAML. Every section has realistic defaults taken from the reference
+Y-trellis pear orchard (rows 6.0 m apart, trees 3.0 m apart in the row, ~3 m tall), so a
+scenario names only what it changes::
+
+    name: demo
+    seed: 0
+    orchard:
+      n_rows: 3
+      trees_per_row: 12
+    robot:
+      speed_mps: 1.0
+
+Errors are raised as :class:`ScenarioError` whose message is one line naming the file, the
+field (as a dotted path), the offending value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+PositiveFloat = Annotated[float, Field(gt=0.0)]
+NonNegativeFloat = Annotated[float, Field(ge=0.0)]
+Probability = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class ScenarioError(ValueError):
+    """A scenario file (or an override) that cannot be used; the message is one line."""
+
+
+class _Section(BaseModel):
+    """Base for every section: unknown fields are errors, values are immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class TreeConfig(_Section):
+    """Geometry of a Y-trained pear tree: a trunk that forks into two leaders."""
+
+    height_m: PositiveFloat = Field(3.0, description="Mean tree height (top of the leaders).")
+    height_sd_m: NonNegativeFloat = Field(0.15, description="Tree-to-tree SD of the height.")
+    trunk_height_m: PositiveFloat = Field(0.6, description="Height of the fork (crotch).")
+    trunk_radius_m: PositiveFloat = Field(0.07, description="Trunk radius at the base.")
+    leader_radius_m: PositiveFloat = Field(0.035, description="Radius of each leader.")
+    leader_angle_sd_deg: NonNegativeFloat = Field(
+        2.0, description="Tree-to-tree SD of each leader's angle around the trellis arm angle."
+    )
+
+
+class CanopyConfig(_Section):
+    """Leaf clusters along the leaders. Porosity is what the LiDAR sees through."""
+
+    clusters_per_m: PositiveFloat = Field(
+        3.0, description="Leaf clusters per metre of leader (canopy density)."
+    )
+    cluster_radius_m: PositiveFloat = Field(0.3, description="Mean radius of a leaf cluster.")
+    cluster_radius_sd_m: NonNegativeFloat = Field(0.06, description="SD of the cluster radius.")
+    start_height_m: NonNegativeFloat = Field(1.0, description="Lowest height with leaves.")
+    porosity: Probability = Field(
+        0.35, description="Probability that a ray entering a leaf cluster passes through it."
+    )
+
+
+class TrellisConfig(_Section):
+    """Y-trellis: a post per bay that forks into two arms, with wires along each arm."""
+
+    y_angle_deg: Annotated[float, Field(ge=5.0, le=60.0)] = Field(
+        30.0, description="Angle of each trellis arm (and tree leader) from the vertical."
+    )
+    post_spacing_m: PositiveFloat = Field(9.0, description="Distance between posts in a row.")
+    post_radius_m: PositiveFloat = Field(0.05, description="Radius of a post and its arms.")
+    fork_height_m: PositiveFloat = Field(0.8, description="Height where the post forks.")
+    top_height_m: PositiveFloat = Field(3.0, description="Height of the arm tips.")
+    wire_heights_m: tuple[PositiveFloat, ...] = Field(
+        (1.2, 1.8, 2.4), description="Heights of the wires on each arm."
+    )
+    wire_radius_m: PositiveFloat = Field(0.0025, description="Wire radius.")
+
+    @field_validator("wire_heights_m")
+    @classmethod
+    def _wires_below_top(cls, value: tuple[float, ...], info: Any) -> tuple[float, ...]:
+        top = info.data.get("top_height_m", math.inf)
+        fork = info.data.get("fork_height_m", 0.0)
+        for height in value:
+            if not fork < height <= top:
+                raise ValueError(
+                    f"each wire height must lie between the fork ({fork} m) and the top "
+                    f"({top} m)"
+                )
+        return value
+
+
+class TagConfig(_Section):
+    """AprilTag brackets: vertical brackets along the rows, a tag facing each alley."""
+
+    enabled: bool = True
+    spacing_m: PositiveFloat = Field(5.0, description="Distance between brackets in a row.")
+    size_m: PositiveFloat = Field(0.16, description="Edge of the tag's black square.")
+    height_m: PositiveFloat = Field(1.0, description="Height of the tag centre above ground.")
+    family: Literal["tag36h11"] = "tag36h11"
+
+
+class TerrainConfig(_Section):
+    """Ground: flat, sloped or rough (a heightfield)."""
+
+    roughness_m: NonNegativeFloat = Field(
+        0.0, description="RMS height of the ground roughness (0 gives flat ground)."
+    )
+    roughness_wavelength_m: PositiveFloat = Field(
+        1.5, description="Correlation length of the roughness."
+    )
+    slope_along_rows_deg: Annotated[float, Field(ge=-20.0, le=20.0)] = 0.0
+    slope_across_rows_deg: Annotated[float, Field(ge=-20.0, le=20.0)] = 0.0
+    resolution_m: Annotated[float, Field(gt=0.05, le=2.0)] = Field(
+        0.25, description="Heightfield cell size."
+    )
+    friction: PositiveFloat = Field(0.9, description="Sliding friction of the ground.")
+
+    @property
+    def is_flat(self) -> bool:
+        """True when the ground is a plane (no roughness, no slope)."""
+        return (
+            self.roughness_m == 0.0
+            and self.slope_along_rows_deg == 0.0
+            and self.slope_across_rows_deg == 0.0
+        )
+
+
+class ObstacleConfig(_Section):
+    """A static obstacle standing in an alley (a box or a standing cylinder)."""
+
+    alley: Annotated[int, Field(ge=0)] = Field(description="Alley index (0 = between rows 0, 1).")
+    along_m: float = Field(description="Distance along the alley from the first tree.")
+    offset_m: float = Field(0.0, description="Lateral offset from the alley centre-line (left +).")
+    kind: Literal["box", "cylinder"] = "box"
+    size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
+        (0.5, 0.5, 1.0), description="Length, width, height (cylinder: diameter, -, height)."
+    )
+
+
+class OrchardConfig(_Section):
+    """The orchard block: rows of Y-trained trees on a trellis, headlands, terrain."""
+
+    n_rows: Annotated[int, Field(ge=2, le=200)] = 4
+    trees_per_row: Annotated[int, Field(ge=2, le=1000)] = 20
+    row_spacing_m: PositiveFloat = 6.0
+    tree_spacing_m: PositiveFloat = 3.0
+    row_heading_deg: float = Field(
+        0.0, description="Direction of the rows, counter-clockwise from east (ENU)."
+    )
+    row_curvature_per_m: Annotated[float, Field(ge=-0.02, le=0.02)] = Field(
+        0.0, description="Curvature of the rows (1/radius); 0 gives straight rows."
+    )
+    headland_width_m: Annotated[float, Field(ge=3.0)] = Field(
+        6.0, description="Open ground beyond the row ends for U-turns."
+    )
+    missing_tree_probability: Probability = 0.0
+    position_jitter_m: NonNegativeFloat = Field(
+        0.05, description="SD of each tree's planting error around its nominal position."
+    )
+    survey_path: Path | None = Field(
+        None, description="Build the orchard from this survey CSV instead of generating it."
+    )
+    tree: TreeConfig = TreeConfig()
+    canopy: CanopyConfig = CanopyConfig()
+    trellis: TrellisConfig = TrellisConfig()
+    tags: TagConfig = TagConfig()
+    terrain: TerrainConfig = TerrainConfig()
+    obstacles: tuple[ObstacleConfig, ...] = ()
+
+    @field_validator("row_curvature_per_m")
+    @classmethod
+    def _curvature_keeps_rows_apart(cls, value: float, info: Any) -> float:
+        n_rows = info.data.get("n_rows", 1)
+        spacing = info.data.get("row_spacing_m", 6.0)
+        width_m = (n_rows - 1) * spacing
+        if value != 0.0 and abs(value) * width_m >= 0.5:
+            raise ValueError(
+                f"radius {1 / abs(value):.0f} m is too tight for an orchard {width_m:.0f} m wide "
+                f"(need |curvature| * width < 0.5)"
+            )
+        return value
+
+
+class RobotConfig(_Section):
+    """The Scout 2.0's limits and the cruise speed of the run."""
+
+    speed_mps: Annotated[float, Field(gt=0.0, le=1.5)] = Field(
+        1.0, description="Cruise speed along the alleys (Scout 2.0 top speed: 1.5 m/s)."
+    )
+    turn_speed_mps: Annotated[float, Field(gt=0.0, le=1.5)] = Field(
+        0.6, description="Speed in headland U-turns."
+    )
+    max_angular_rate_radps: PositiveFloat = Field(1.5, description="Yaw-rate limit.")
+    max_accel_mps2: PositiveFloat = Field(1.0, description="Linear acceleration limit.")
+    max_angular_accel_radps2: PositiveFloat = Field(3.0, description="Yaw acceleration limit.")
+    skid_track_factor: Annotated[float, Field(ge=1.0, le=4.0)] = Field(
+        2.3,
+        description=(
+            "Effective track / geometric track used to map yaw rate to wheel speeds: a skid-steer "
+            "robot turns slower than its wheel speeds imply. Measured in this simulation on flat "
+            "ground (see tests/robot/test_drive_physics.py)."
+        ),
+    )
+
+
+class SimConfig(_Section):
+    """Time: the physics step, the control rate, and when a run stops."""
+
+    physics_step_s: Annotated[float, Field(gt=0.0, le=0.01)] = 0.002
+    control_rate_hz: PositiveFloat = 50.0
+    max_duration_s: PositiveFloat = Field(600.0, description="A run stops after this sim time.")
+
+    @field_validator("control_rate_hz")
+    @classmethod
+    def _control_divides_physics(cls, value: float, info: Any) -> float:
+        step = info.data.get("physics_step_s")
+        if step is None:
+            return value
+        ratio = 1.0 / (value * step)
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(
+                f"the control period 1/{value:g} Hz must be a whole number of physics steps of "
+                f"{step:g} s"
+            )
+        return value
+
+    @property
+    def physics_steps_per_control(self) -> int:
+        """Number of physics steps in one control period."""
+        return round(1.0 / (self.control_rate_hz * self.physics_step_s))
+
+
+class RouteConfig(_Section):
+    """The scripted route driven until a navigation stack drives the robot."""
+
+    alleys: tuple[Annotated[int, Field(ge=0)], ...] = Field(
+        (0, 1), min_length=1, description="Alleys to drive in order, U-turning between them."
+    )
+    lookahead_m: PositiveFloat = Field(1.5, description="Look-ahead of the scripted driver.")
+
+
+class Scenario(_Section):
+    """A whole scenario: what orchard, what robot, how long, what route."""
+
+    name: str = "scenario"
+    seed: Annotated[int, Field(ge=0)] = 0
+    orchard: OrchardConfig = OrchardConfig()
+    robot: RobotConfig = RobotConfig()
+    sim: SimConfig = SimConfig()
+    route: RouteConfig = RouteConfig()
+
+    @field_validator("route")
+    @classmethod
+    def _route_alleys_exist(cls, value: RouteConfig, info: Any) -> RouteConfig:
+        orchard = info.data.get("orchard")
+        if orchard is not None and orchard.survey_path is None:
+            n_alleys = orchard.n_rows - 1
+            for alley in value.alleys:
+                if alley >= n_alleys:
+                    raise ValueError(
+                        f"alley {alley} does not exist: {orchard.n_rows} rows have alleys "
+                        f"0..{n_alleys - 1}"
+                    )
+        return value
+
+
+def _format_validation_error(source: str, error: ValidationError) -> str:
+    """One line: the file, the first failing field as a dotted path, its value, the rule."""
+    first = error.errors()[0]
+    location = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    message = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        message = "unknown field"
+    value = first.get("input")
+    shown = repr(value) if not isinstance(value, dict) else "{...}"
+    return f"{source}: {location} = {shown}: {message}"
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as a mapping.
+
+    Args:
+        data: The parsed YAML mapping.
+        source: What to call the input in error messages (usually the file path).
+
+    Returns:
+        The validated, frozen scenario.
+
+    Raises:
+        ScenarioError: With a one-line message naming the source, field, value and rule.
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: the scenario must be a YAML mapping, not {type(data)}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as error:
+        raise ScenarioError(_format_validation_error(source, error)) from None
+
+
+def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
+    """Read and validate a scenario YAML file.
+
+    Args:
+        path: The scenario file.
+        seed: If given, replaces the scenario's seed.
+
+    Returns:
+        The validated scenario. A relative ``orchard.survey_path`` is resolved against the
+        scenario file's folder.
+
+    Raises:
+        ScenarioError: If the file is missing, is not YAML, or does not validate.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ScenarioError(f"{path}: cannot read the scenario: {error.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ScenarioError(f"{path}: not valid YAML{where}") from None
+    data = {} if data is None else data
+    if isinstance(data, dict):
+        if seed is not None:
+            data["seed"] = seed
+        survey = (data.get("orchard") or {}).get("survey_path")
+        if isinstance(survey, str) and not Path(survey).is_absolute():
+            data["orchard"]["survey_path"] = str(path.parent / survey)
+    return scenario_from_dict(data, source=str(path))
+
+
+def scenario_to_yaml(scenario: Scenario) -> str:
+    """The resolved scenario (every default filled in) as YAML, for the results folder."""
+    return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)

@@ -1,0 +1,68 @@
+"""Metrics of a run: pure functions of ground truth and the model, with names and units."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from orchard_sim.sim.truth import GroundTruth
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A named value with its unit and a one-line description."""
+
+    value: float
+    unit: str
+    description: str
+
+
+def run_metrics(
+    truth: GroundTruth,
+    collisions: int,
+    wall_time_s: float,
+    route_length_m: float,
+    route_completed: bool,
+) -> dict[str, Metric]:
+    """The metrics every run reports.
+
+    Args:
+        truth: Ground truth of the run.
+        collisions: Contacts begun between the robot and trunks, leaders, posts or brackets.
+        wall_time_s: Wall-clock time of the simulation loop.
+        route_length_m: Length of the route the robot was to drive.
+        route_completed: Whether it reached the end.
+    """
+    duration = float(truth.time_s[-1] - truth.time_s[0]) if len(truth) else 0.0
+    distance = truth.distance_m()
+    return {
+        "distance_driven_m": Metric(distance, "m", "horizontal distance driven (truth)"),
+        "duration_s": Metric(duration, "s", "simulated time of the run"),
+        "mean_speed_mps": Metric(
+            distance / duration if duration > 0 else 0.0, "m/s", "distance / duration"
+        ),
+        "route_length_m": Metric(route_length_m, "m", "length of the route to drive"),
+        "route_completed": Metric(float(route_completed), "bool", "1 if the route was finished"),
+        "collisions_trees_posts": Metric(
+            float(collisions), "count", "contacts begun with trunks, leaders, posts, brackets"
+        ),
+        "rtf": Metric(
+            duration / wall_time_s if wall_time_s > 0 else float("inf"),
+            "x",
+            "real-time factor: simulated time / wall-clock time",
+        ),
+    }
+
+
+def write_metrics(metrics: dict[str, Metric], path: str | Path) -> None:
+    """Write ``{name: {"value", "unit", "description"}}`` as JSON (atomically)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    payload = {
+        name: {"value": m.value, "unit": m.unit, "description": m.description}
+        for name, m in metrics.items()
+    }
+    tmp.write_text(json.dumps(payload, indent=2) + "\n")
+    os.replace(tmp, path)

@@ -1,0 +1,166 @@
+"""The simulation loop: fixed physics steps, a control period, sensors, ground truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from orchard_sim.robot.drive import SkidSteerDrive, Twist
+from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, WHEEL_NAMES
+from orchard_sim.sim.clock import SimClock
+from orchard_sim.sim.scheduler import Scheduler
+from orchard_sim.sim.truth import GroundTruth, TruthRecorder
+from orchard_sim.world.build import geom_categories
+from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.terrain import Terrain
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """True state of base_link now (world ENU; angular velocity in the body frame)."""
+
+    time_s: float
+    position_m: np.ndarray
+    quat_wxyz: np.ndarray
+    linear_velocity_mps: np.ndarray
+    angular_velocity_radps: np.ndarray
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading of the body x axis."""
+        w, x, y, z = self.quat_wxyz
+        return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+class Simulation:
+    """Steps a compiled orchard model under twist commands and records ground truth.
+
+    Args:
+        model: A model from :func:`orchard_sim.world.build.build_model`.
+        clock: Physics step and control period (the model's timestep must match).
+        drive: Maps twist commands to wheel speeds.
+        terrain: The ground, to stand the robot on at reset.
+        scheduler: Sensor tasks; ticked every physics step. Optional.
+
+    Raises:
+        ValueError: If the model's timestep differs from the clock's physics step.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        clock: SimClock,
+        drive: SkidSteerDrive,
+        terrain: Terrain,
+        scheduler: Scheduler | None = None,
+    ) -> None:
+        if abs(model.opt.timestep - clock.physics_step_s) > 1e-12:
+            raise ValueError(
+                f"model timestep {model.opt.timestep} s differs from the clock's "
+                f"{clock.physics_step_s} s"
+            )
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.clock = clock
+        self.drive = drive
+        self.terrain = terrain
+        self.scheduler = scheduler
+        self._base = model.body(f"{ROBOT_PREFIX}base_link").id
+        root = model.joint(f"{ROBOT_PREFIX}root")
+        self._qpos = root.qposadr[0]
+        self._qvel = root.dofadr[0]
+        self._wheel_dofs = np.array(
+            [model.joint(f"{ROBOT_PREFIX}wheel_{name}").dofadr[0] for name in WHEEL_NAMES]
+        )
+        self._actuators = np.array(
+            [model.actuator(f"{ROBOT_PREFIX}wheel_{name}").id for name in WHEEL_NAMES]
+        )
+        categories = geom_categories(model)
+        self._is_robot = categories == GeomCategory.ROBOT
+        self._is_hard = (categories == GeomCategory.TREE) | (categories == GeomCategory.POST)
+        self._touching: set[int] = set()
+        self.collisions = 0
+        self._recorder = TruthRecorder()
+
+    def reset(self, start_xy_yaw: tuple[float, float, float] | None = None) -> None:
+        """Back to t = 0 with the robot at rest, optionally at a new start pose."""
+        mujoco.mj_resetData(self.model, self.data)
+        if start_xy_yaw is not None:
+            x, y, yaw = start_xy_yaw
+            z = float(self.terrain.height_at(np.array([x, y]))) + RIDE_HEIGHT_M + 0.01
+            self.data.qpos[self._qpos : self._qpos + 7] = [
+                x, y, z, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)
+            ]
+        mujoco.mj_forward(self.model, self.data)
+        self.clock.reset()
+        self.drive.reset()
+        if self.scheduler is not None:
+            self.scheduler.reset()
+        self._touching.clear()
+        self.collisions = 0
+        self._recorder = TruthRecorder()
+        self._record()
+
+    @property
+    def state(self) -> RobotState:
+        """The robot's true state now."""
+        d = self.data
+        return RobotState(
+            time_s=self.clock.time_s,
+            position_m=d.qpos[self._qpos : self._qpos + 3].copy(),
+            quat_wxyz=d.qpos[self._qpos + 3 : self._qpos + 7].copy(),
+            linear_velocity_mps=d.qvel[self._qvel : self._qvel + 3].copy(),
+            angular_velocity_radps=d.qvel[self._qvel + 3 : self._qvel + 6].copy(),
+        )
+
+    def step(self, command: Twist) -> None:
+        """Apply a command for one control period (several physics steps)."""
+        self.data.ctrl[self._actuators] = self.drive.command(command)
+        for _ in range(self.clock.steps_per_control):
+            mujoco.mj_step(self.model, self.data)
+            self.clock.advance()
+            self._count_collisions()
+            if self.scheduler is not None:
+                self.scheduler.tick(self.clock.physics_steps)
+        self._record()
+
+    def _count_collisions(self) -> None:
+        """Count each new contact between the robot and a trunk, leader, post or bracket."""
+        ncon = self.data.ncon
+        if ncon == 0:
+            if self._touching:
+                self._touching.clear()
+            return
+        geoms = self.data.contact.geom[:ncon]
+        robot_first = self._is_robot[geoms[:, 0]]
+        other = np.where(robot_first, geoms[:, 1], geoms[:, 0])
+        involved = robot_first | self._is_robot[geoms[:, 1]]
+        hits = set(other[involved & self._is_hard[other]].tolist())
+        self.collisions += len(hits - self._touching)
+        self._touching = hits
+
+    def _record(self) -> None:
+        d = self.data
+        self._recorder.append(
+            self.clock.time_s,
+            d.qpos[self._qpos : self._qpos + 3],
+            d.qpos[self._qpos + 3 : self._qpos + 7],
+            d.qvel[self._qvel : self._qvel + 3],
+            d.qvel[self._qvel + 3 : self._qvel + 6],
+            d.qacc[self._qvel : self._qvel + 3],
+            d.qvel[self._wheel_dofs],
+        )
+
+    def truth(self) -> GroundTruth:
+        """Ground truth recorded since reset, one sample per control period."""
+        return self._recorder.freeze()
+
+    def warnings(self) -> list[str]:
+        """MuJoCo warnings raised so far (names of the warning kinds with a count)."""
+        out = []
+        for i, warning in enumerate(self.data.warning):
+            if warning.number > 0:
+                out.append(f"{mujoco.mjtWarning(i).name} x{warning.number}")
+        return out

@@ -1,0 +1,194 @@
+"""Turn an orchard layout and the Scout into a MuJoCo model with ``mujoco.MjSpec``.
+
+All static geometry is added to the world body (MuJoCo's midphase then prunes it with one
+bounding-volume hierarchy) and island sleeping is enabled; both matter for speed in a
+400-tree orchard. Leaves, tags and wires take part in rendering and ray casting but not in
+collisions; trunks, posts, arms, brackets and obstacles collide with the robot.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from orchard_sim.config import RobotConfig
+from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, robot_xml_path
+from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory, Primitives, static_primitives
+from orchard_sim.world.layout import OrchardLayout
+
+GEOM_PREFIX: dict[GeomCategory, str] = {
+    GeomCategory.GROUND: "ground",
+    GeomCategory.TREE: "tree",
+    GeomCategory.CANOPY: "canopy",
+    GeomCategory.POST: "post",
+    GeomCategory.WIRE: "wire",
+    GeomCategory.TAG: "tag",
+    GeomCategory.OBSTACLE: "obstacle",
+}
+"""Geom names are ``<prefix>_<element>_<n>``; the robot's geoms start with ``scout/``."""
+
+RGBA: dict[GeomCategory, tuple[float, float, float, float]] = {
+    GeomCategory.GROUND: (0.42, 0.36, 0.26, 1.0),
+    GeomCategory.TREE: (0.36, 0.25, 0.16, 1.0),
+    GeomCategory.CANOPY: (0.22, 0.48, 0.18, 1.0),
+    GeomCategory.POST: (0.62, 0.62, 0.60, 1.0),
+    GeomCategory.WIRE: (0.75, 0.75, 0.78, 1.0),
+    GeomCategory.TAG: (0.95, 0.95, 0.95, 1.0),
+    GeomCategory.OBSTACLE: (0.85, 0.35, 0.10, 1.0),
+}
+
+COLLIDES = {GeomCategory.TREE, GeomCategory.POST, GeomCategory.OBSTACLE}
+"""Static categories that collide with the robot (contype/conaffinity bit 1)."""
+
+GROUND_BIT = 2
+"""Contact bit of the ground: the tyre spheres and the chassis collide with it."""
+
+
+def _add_ground(spec: mujoco.MjSpec, layout: OrchardLayout) -> None:
+    terrain = layout.terrain
+    centre = terrain.centre_xy_m
+    half_x, half_y = 0.5 * terrain.size_xy_m[0], 0.5 * terrain.size_xy_m[1]
+    common = {
+        "name": "ground",
+        "group": MUJOCO_GROUP[GeomCategory.GROUND],
+        "rgba": RGBA[GeomCategory.GROUND],
+        "contype": GROUND_BIT,
+        "conaffinity": GROUND_BIT,
+        "condim": 3,
+        "friction": [terrain.friction, 0.01, 0.001],
+    }
+    if terrain.flat:
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[half_x, half_y, 0.1],
+            pos=[centre[0], centre[1], 0.0],
+            **common,
+        )
+        return
+    heights = terrain.heights_m
+    h_min, h_max = float(heights.min()), float(heights.max())
+    elevation = max(h_max - h_min, 1e-3)
+    n_y, n_x = heights.shape
+    spec.add_hfield(
+        name="terrain",
+        size=[half_x, half_y, elevation, 0.5],
+        nrow=n_y,
+        ncol=n_x,
+        userdata=((heights - h_min) / elevation).ravel().tolist(),
+    )
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname="terrain",
+        pos=[centre[0], centre[1], h_min],
+        **common,
+    )
+
+
+def _add_static(spec: mujoco.MjSpec, prims: Primitives) -> None:
+    counters: dict[tuple[int, int], int] = {}
+    world = spec.worldbody
+    for i in range(len(prims)):
+        category = GeomCategory(int(prims.category[i]))
+        element = int(prims.element[i])
+        key = (int(category), element)
+        n = counters.get(key, 0)
+        counters[key] = n + 1
+        collides = category in COLLIDES
+        world.add_geom(
+            name=f"{GEOM_PREFIX[category]}_{element}_{n}",
+            type=mujoco.mjtGeom(int(prims.kind[i])),
+            size=prims.size[i],
+            pos=prims.pos_m[i],
+            quat=prims.quat_wxyz[i],
+            group=MUJOCO_GROUP[category],
+            rgba=RGBA[category],
+            contype=1 if collides else 0,
+            conaffinity=1 if collides else 0,
+            condim=3,
+        )
+
+
+def build_spec(
+    layout: OrchardLayout,
+    robot: RobotConfig | None = None,
+    start_xy_yaw: tuple[float, float, float] | None = None,
+    physics_step_s: float = 0.002,
+) -> mujoco.MjSpec:
+    """The orchard and the Scout as an editable ``MjSpec`` (see :func:`build_model`)."""
+    del robot  # The robot's limits live in the drive; its geometry is in assets/scout.
+    spec = mujoco.MjSpec()
+    spec.modelname = "orchard"
+    spec.option.timestep = physics_step_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    # Cheap rendering: coarse tessellation, no multisampling, no shadows (see NOTES.md).
+    spec.visual.quality.shadowsize = 0
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.numslices = 12
+    spec.visual.quality.numstacks = 6
+    spec.visual.map.znear = 0.01
+    spec.visual.map.zfar = 500.0
+    spec.stat.extent = float(np.max(layout.terrain.size_xy_m))
+    spec.worldbody.add_light(
+        name="sun", pos=[*layout.terrain.centre_xy_m, 50.0], dir=[0.3, 0.2, -1.0],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False,
+    )
+
+    _add_ground(spec, layout)
+    _add_static(spec, static_primitives(layout))
+
+    if start_xy_yaw is None:
+        lane = layout.lanes[0]
+        start_xy_yaw = (*lane.points_xy_m[0], float(lane.heading_rad[0]))
+    x, y, yaw = start_xy_yaw
+    z = float(layout.terrain.height_at(np.array([x, y]))) + RIDE_HEIGHT_M + 0.01
+    robot_spec = mujoco.MjSpec.from_file(str(robot_xml_path()))
+    frame = spec.worldbody.add_frame(pos=[x, y, z], quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+    frame.attach_body(robot_spec.body("base_link"), ROBOT_PREFIX, "")
+    return spec
+
+
+def build_model(
+    layout: OrchardLayout,
+    robot: RobotConfig | None = None,
+    start_xy_yaw: tuple[float, float, float] | None = None,
+    physics_step_s: float = 0.002,
+) -> mujoco.MjModel:
+    """Compile the orchard with the Scout standing in it.
+
+    Args:
+        layout: The orchard.
+        robot: The robot section of the scenario (limits are applied by the drive).
+        start_xy_yaw: Where the robot starts (world x, y in metres, yaw in radians); by
+            default at the start of alley 0, facing along it.
+        physics_step_s: MuJoCo timestep.
+
+    Returns:
+        The compiled model. Geom names encode their category (see :data:`GEOM_PREFIX`).
+    """
+    return build_spec(layout, robot, start_xy_yaw, physics_step_s).compile()
+
+
+def geom_categories(model: mujoco.MjModel) -> np.ndarray:
+    """:class:`GeomCategory` of every geom of a model built by :func:`build_model`."""
+    by_prefix = {prefix: category for category, prefix in GEOM_PREFIX.items()}
+    out = np.empty(model.ngeom, dtype=int)
+    for i in range(model.ngeom):
+        name = model.geom(i).name
+        if name.startswith(ROBOT_PREFIX):
+            out[i] = GeomCategory.ROBOT
+        else:
+            out[i] = by_prefix[name.split("_", 1)[0]]
+    return out
+
+
+def export_mjcf(model_spec: mujoco.MjSpec, path: str | Path) -> None:
+    """Write the model as MJCF XML, atomically (temporary file, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(model_spec.to_xml())
+    os.replace(tmp, path)

@@ -1,0 +1,182 @@
+"""Survey files: an orchard's trees, trellis posts and tag brackets as a CSV table.
+
+One row per surveyed object::
+
+    kind,row,index,x_m,y_m,height_m,leader_left_deg,leader_right_deg
+    tree,0,0,0.012,-0.031,3.08,29.1,31.4
+    post,0,0,-1.5,0.0,,,
+    bracket,0,0,1.5,0.0,,,
+
+``kind`` is ``tree``, ``post`` or ``bracket``; ``row`` and ``index`` number the rows and the
+objects along each row; ``x_m``, ``y_m`` are world ENU metres (east, north of the orchard
+origin). The tree columns ``height_m`` and the leader angles (from the vertical) are optional:
+an empty cell takes the scenario's mean. Every row needs at least two posts, which define the
+row line the alleys are derived from. Ground heights come from the scenario's terrain.
+
+Reading a survey is how a real orchard becomes the simulated one: export the layout, or
+write the table from a field survey, and point ``orchard.survey_path`` at it.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from orchard_sim.config import OrchardConfig
+from orchard_sim.world.layout import OrchardLayout, PlantedOrchard, assemble_layout
+
+COLUMNS = ("kind", "row", "index", "x_m", "y_m", "height_m", "leader_left_deg", "leader_right_deg")
+KINDS = ("tree", "post", "bracket")
+
+
+class SurveyError(ValueError):
+    """A survey file that cannot be used; the message is one line naming file, line, field."""
+
+
+def export_survey(layout: OrchardLayout, path: str | Path) -> None:
+    """Write the layout's planted positions as a survey CSV (atomically).
+
+    Positions are written to the micrometre, so reading the file back rebuilds the same
+    orchard.
+    """
+    planted = layout.planted
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(COLUMNS)
+        for i in range(len(planted.tree_row)):
+            left, right = np.degrees(planted.tree_leader_angle_rad[i])
+            writer.writerow(
+                [
+                    "tree",
+                    int(planted.tree_row[i]),
+                    int(planted.tree_index[i]),
+                    f"{planted.tree_xy_m[i, 0]:.6f}",
+                    f"{planted.tree_xy_m[i, 1]:.6f}",
+                    f"{planted.tree_height_m[i]:.6f}",
+                    f"{left:.6f}",
+                    f"{right:.6f}",
+                ]
+            )
+        for kind, rows, indices, xys in (
+            ("post", planted.post_row, planted.post_index, planted.post_xy_m),
+            ("bracket", planted.bracket_row, planted.bracket_index, planted.bracket_xy_m),
+        ):
+            for i in range(len(rows)):
+                writer.writerow(
+                    [kind, int(rows[i]), int(indices[i]), f"{xys[i, 0]:.6f}", f"{xys[i, 1]:.6f}",
+                     "", "", ""]
+                )
+    os.replace(tmp, path)
+
+
+def _number(path: Path, line: int, field: str, text: str, *, integer: bool = False) -> float:
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise SurveyError(f"{path}:{line}: {field} = {text!r}: must be {kind}") from None
+    if not integer and not math.isfinite(value):
+        raise SurveyError(f"{path}:{line}: {field} = {text!r}: must be finite")
+    if integer and value < 0:
+        raise SurveyError(f"{path}:{line}: {field} = {text!r}: must be >= 0")
+    return value
+
+
+def read_survey(path: str | Path, cfg: OrchardConfig) -> PlantedOrchard:
+    """Parse a survey CSV into planted positions.
+
+    Args:
+        path: The CSV file.
+        cfg: The orchard section, for the defaults of optional tree columns.
+
+    Returns:
+        The planted orchard.
+
+    Raises:
+        SurveyError: Missing file or columns, a bad value, or a row with fewer than two posts.
+    """
+    path = Path(path)
+    try:
+        handle = path.open(newline="")
+    except OSError as error:
+        raise SurveyError(f"{path}: cannot read the survey: {error.strerror}") from None
+    trees: list[tuple[int, int, float, float, float, float, float]] = []
+    objects: dict[str, list[tuple[int, int, float, float]]] = {"post": [], "bracket": []}
+    y_angle = cfg.trellis.y_angle_deg
+    with handle:
+        reader = csv.DictReader(handle)
+        missing = [c for c in COLUMNS[:5] if c not in (reader.fieldnames or [])]
+        if missing:
+            raise SurveyError(f"{path}:1: missing column(s) {', '.join(missing)}")
+        for line, record in enumerate(reader, start=2):
+            kind = (record.get("kind") or "").strip()
+            if kind not in KINDS:
+                raise SurveyError(f"{path}:{line}: kind = {kind!r}: must be one of {KINDS}")
+            row = int(_number(path, line, "row", record["row"], integer=True))
+            index = int(_number(path, line, "index", record["index"], integer=True))
+            x = _number(path, line, "x_m", record["x_m"])
+            y = _number(path, line, "y_m", record["y_m"])
+            if kind != "tree":
+                objects[kind].append((row, index, x, y))
+                continue
+
+            def optional(field: str, default: float, line: int = line, rec: dict = record) -> float:
+                text = (rec.get(field) or "").strip()
+                return default if text == "" else _number(path, line, field, text)
+
+            height = optional("height_m", cfg.tree.height_m)
+            if height <= cfg.trellis.fork_height_m:
+                raise SurveyError(
+                    f"{path}:{line}: height_m = {height}: must exceed the fork height "
+                    f"{cfg.trellis.fork_height_m} m"
+                )
+            trees.append(
+                (row, index, x, y, height, optional("leader_left_deg", y_angle),
+                 optional("leader_right_deg", y_angle))
+            )
+    posts = objects["post"]
+    rows = sorted({p[0] for p in posts})
+    for row in sorted({t[0] for t in trees} | set(rows)):
+        if sum(p[0] == row for p in posts) < 2:
+            raise SurveyError(f"{path}: row {row} has fewer than two posts; its line is unknown")
+    tree_table = np.array(trees, dtype=float).reshape(-1, 7)
+    post_table = np.array(posts, dtype=float).reshape(-1, 4)
+    bracket_table = np.array(objects["bracket"], dtype=float).reshape(-1, 4)
+    return PlantedOrchard(
+        tree_row=tree_table[:, 0].astype(int),
+        tree_index=tree_table[:, 1].astype(int),
+        tree_xy_m=tree_table[:, 2:4],
+        tree_height_m=tree_table[:, 4],
+        tree_leader_angle_rad=np.radians(tree_table[:, 5:7]),
+        post_row=post_table[:, 0].astype(int),
+        post_index=post_table[:, 1].astype(int),
+        post_xy_m=post_table[:, 2:4],
+        bracket_row=bracket_table[:, 0].astype(int),
+        bracket_index=bracket_table[:, 1].astype(int),
+        bracket_xy_m=bracket_table[:, 2:4],
+    )
+
+
+def layout_from_survey(
+    cfg: OrchardConfig, path: str | Path, rng: np.random.Generator
+) -> OrchardLayout:
+    """Build an orchard from a survey file.
+
+    Args:
+        cfg: The orchard section (tree shapes, canopy, trellis, tags, terrain).
+        path: The survey CSV.
+        rng: Random generator; consumed the same way as :func:`generate_layout` so that an
+            exported survey read back with the same seed gives the same orchard.
+
+    Returns:
+        The layout.
+    """
+    planted = read_survey(path, cfg)
+    _, assemble_rng = rng.spawn(2)
+    return assemble_layout(cfg, planted, assemble_rng)
