@@ -116,18 +116,24 @@ class Simulation:
         )
 
     def step(self, command: Twist) -> None:
-        """Apply a command for one control period (several physics steps)."""
+        """Apply a command for one control period (several physics steps).
+
+        Contacts with trunks, posts and brackets are checked once per control period.
+        """
         self.data.ctrl[self._actuators] = self.drive.command(command)
-        for _ in range(self.clock.steps_per_control):
-            mujoco.mj_step(self.model, self.data)
-            self.clock.advance()
-            self._count_collisions()
-            if self.scheduler is not None:
+        if self.scheduler is None:
+            mujoco.mj_step(self.model, self.data, nstep=self.clock.steps_per_control)
+            self.clock.advance(self.clock.steps_per_control)
+        else:
+            for _ in range(self.clock.steps_per_control):
+                mujoco.mj_step(self.model, self.data)
+                self.clock.advance()
                 self.scheduler.tick(self.clock.physics_steps)
+        self._count_collisions()
         self._record()
 
     def _count_collisions(self) -> None:
-        """Count each new contact between the robot and a trunk, leader, post or bracket."""
+        """Count each contact begun between the robot and a trunk, leader, post or bracket."""
         ncon = self.data.ncon
         if ncon == 0:
             if self._touching:

@@ -16,12 +16,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from orchard_sim.config import OrchardConfig
 from orchard_sim.world.terrain import Terrain, generate_terrain
 
 LANE_SAMPLE_SPACING_M = 0.5
 """Spacing of the points of a lane centre-line."""
+
+END_TOLERANCE_M = 0.01
+"""How far past the end of one row a point of the other still counts as beside it."""
+
+CURVATURE_WINDOW_M = 10.0
+"""Length over which lane heading and curvature are smoothed (longer than a post bay)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,30 +306,79 @@ def _row_polylines(planted: PlantedOrchard) -> dict[int, np.ndarray]:
     return lines
 
 
-def _heading_along(line: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Direction of a polyline at the segment nearest to each query point."""
-    seg_start, seg_end = line[:-1], line[1:]
-    seg = seg_end - seg_start
-    rel = xy[:, None, :] - seg_start[None, :, :]
-    t = np.clip(np.einsum("nsk,sk->ns", rel, seg) / np.einsum("sk,sk->s", seg, seg), 0.0, 1.0)
-    closest = seg_start[None] + t[..., None] * seg[None]
-    nearest = np.argmin(np.linalg.norm(xy[:, None, :] - closest, axis=-1), axis=1)
-    return np.arctan2(seg[nearest, 1], seg[nearest, 0])
+def _heading_along(line: np.ndarray, xy: np.ndarray, half_window_m: float = 1.0) -> np.ndarray:
+    """Direction of a polyline at the projection of each query point.
+
+    The direction is the chord from 1 m before to 1 m after the projection, so it is
+    continuous along the line (a post standing on a vertex gets the bisector of its two
+    spans, and does not flip between them under a micrometre's change).
+    """
+    arc = _polyline_arc_length(line)
+    a, ab = line[:-1], np.diff(line, axis=0)
+    t = np.einsum("nsk,sk->ns", xy[:, None] - a[None], ab) / np.einsum("sk,sk->s", ab, ab)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    nearest = np.argmin(np.linalg.norm(xy[:, None] - closest, axis=2), axis=1)
+    s = arc[nearest] + t[np.arange(len(xy)), nearest] * np.diff(arc)[nearest]
+    lo = np.clip(s - half_window_m, 0.0, arc[-1])
+    hi = np.clip(s + half_window_m, 0.0, arc[-1])
+    p_lo = np.column_stack([np.interp(lo, arc, line[:, k]) for k in range(2)])
+    p_hi = np.column_stack([np.interp(hi, arc, line[:, k]) for k in range(2)])
+    d = p_hi - p_lo
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def _closest_on_polyline(points: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest point of a polyline to each query point, and whether it lies past an end."""
+    a, ab = line[:-1], np.diff(line, axis=0)
+    t = np.einsum("nsk,sk->ns", points[:, None] - a[None], ab) / np.einsum("sk,sk->s", ab, ab)
+    t_clamped = np.clip(t, 0.0, 1.0)
+    closest = a[None] + t_clamped[..., None] * ab[None]
+    nearest = np.argmin(np.linalg.norm(points[:, None] - closest, axis=2), axis=1)
+    rows = np.arange(len(points))
+    # Beyond an end by more than 1 cm; the tolerance keeps rows whose ends line up (the usual
+    # case) from flipping in and out under micrometre changes, e.g. a survey round trip.
+    seg_length = np.linalg.norm(ab, axis=1)[nearest]
+    t_near = t[rows, nearest]
+    past_end = ((nearest == 0) & (t_near * seg_length < -END_TOLERANCE_M)) | (
+        (nearest == len(ab) - 1) & ((t_near - 1.0) * seg_length > END_TOLERANCE_M)
+    )
+    return closest[rows, nearest], past_end
 
 
 def _make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
-    """Centre-line between two rows' post lines, sampled every ~0.5 m."""
-    length = 0.5 * (_polyline_arc_length(left)[-1] + _polyline_arc_length(right)[-1])
+    """Centre-line between two rows' post lines, sampled every ~0.5 m.
+
+    Each point of the finer of the two lines is paired with the closest point of the other;
+    their midpoints, where both rows are present, form the lane. Rows of different lengths
+    (curved rows planted at equal spacing along each row) give a lane over their overlap.
+    """
+    mids = []
+    for line, other in ((left, right), (right, left)):
+        length = _polyline_arc_length(line)[-1]
+        samples = _resample(line, np.linspace(0.0, 1.0, int(np.ceil(length / 0.25)) + 1))
+        closest, past_end = _closest_on_polyline(samples, other)
+        mids.append(0.5 * (samples + closest)[~past_end])
+    # Both passes give the same curve; order the union along the lane and thin it out.
+    forward = left[-1] - left[0]
+    forward /= np.linalg.norm(forward)
+    union = np.concatenate(mids)
+    union = union[np.argsort(union @ forward)]
+    length = _polyline_arc_length(union)[-1]
     n = max(3, int(np.ceil(length / LANE_SAMPLE_SPACING_M)) + 1)
-    fractions = np.linspace(0.0, 1.0, n)
-    points = 0.5 * (_resample(left, fractions) + _resample(right, fractions))
+    points = _resample(union, np.linspace(0.0, 1.0, n))
     arc = _polyline_arc_length(points)
     d = np.gradient(points, arc, axis=0)
-    dd = np.gradient(d, arc, axis=0)
-    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    curvature = (d[:, 0] * dd[:, 1] - d[:, 1] * dd[:, 0]) / np.maximum(
-        np.linalg.norm(d, axis=1) ** 3, 1e-12
-    )
+    raw_heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    # Row lines are chords between posts, so heading is smoothed (and curvature taken as its
+    # derivative) over a window of one post bay or more: a quadratic Savitzky-Golay fit.
+    step = arc[-1] / (n - 1)
+    window = min(n if n % 2 else n - 1, 2 * int(np.ceil(CURVATURE_WINDOW_M / step / 2)) + 1)
+    if window >= 5:
+        heading = savgol_filter(raw_heading, window, 2, mode="interp")
+        curvature = savgol_filter(raw_heading, window, 2, deriv=1, delta=step, mode="interp")
+    else:
+        heading, curvature = raw_heading, np.gradient(raw_heading, arc)
     return Lane(alley, points, heading, curvature, arc)
 
 

@@ -6,10 +6,12 @@ vectorised step per kind, so a 400-tree orchard meshes in well under a second. E
 remembers the category and element of the primitive it came from, which is how a LiDAR hit
 is labelled (tree, canopy, post, wire, ground, tag, obstacle).
 
-Tessellation error against MuJoCo's analytic shapes stays under the LiDAR's 3 cm range
-noise: 16-sided cylinders deviate by r * (1 - cos(pi/16)) = 2 % of the radius (1.4 mm on a
-7 cm trunk); leaf clusters use a once-subdivided icosphere (80 faces; faces lie within 5 % of the
-radius of the true surface, 1.5 cm on a 0.3 m cluster).
+Tessellation error against MuJoCo's analytic shapes stays well under the LiDAR's 3 cm range
+noise. Templates are scaled so their faces straddle the true surface (vertices slightly
+outside, face centres slightly inside) rather than lying wholly inside it: 16-sided cylinders
+are then within +-1 % of the radius (0.7 mm on a 7 cm trunk), leaf clusters (icosphere, 320
+faces) within +-0.9 % (4 mm on a 0.42 m semi-axis). Measured against MuJoCo's own ray casts
+in tests/world/test_mesh_and_terrain.py.
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ from orchard_sim.world.layout import OrchardLayout
 
 CYLINDER_SECTIONS = 16
 WIRE_SECTIONS = 6
-SPHERE_SUBDIVISIONS = 1
+SPHERE_SUBDIVISIONS = 2
+CAP_SUBDIVISIONS = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,8 +67,18 @@ def _quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
 
 
 def _unit_cylinder(sections: int) -> trimesh.Trimesh:
-    """Cylinder of radius 1 from z = -1 to z = 1."""
-    return trimesh.creation.cylinder(radius=1.0, height=2.0, sections=sections)
+    """Cylinder of (mean) radius 1 from z = -1 to z = 1."""
+    cylinder = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=sections)
+    cylinder.vertices[:, :2] *= 2.0 / (1.0 + np.cos(np.pi / sections))
+    return cylinder
+
+
+def _unit_sphere(subdivisions: int) -> trimesh.Trimesh:
+    """Icosphere of (mean) radius 1: vertices just outside, face centres just inside."""
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    plane_distance = np.abs(np.einsum("ij,ij->i", sphere.face_normals, sphere.triangles[:, 0]))
+    sphere.vertices *= 2.0 / (1.0 + plane_distance.min())
+    return sphere
 
 
 def _place(template: trimesh.Trimesh, scale: np.ndarray, pos: np.ndarray, rot: np.ndarray,
@@ -82,8 +95,8 @@ def _place(template: trimesh.Trimesh, scale: np.ndarray, pos: np.ndarray, rot: n
 
 def _primitive_triangles(prims: Primitives) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Triangles of all primitives: vertices, faces, and the primitive index of each face."""
-    sphere = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=1.0)
-    small_sphere = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
+    sphere = _unit_sphere(SPHERE_SUBDIVISIONS)
+    small_sphere = _unit_sphere(CAP_SUBDIVISIONS)
     box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
     rot = _quat_to_matrix(prims.quat_wxyz)
     size = prims.size

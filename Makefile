@@ -1,0 +1,52 @@
+# orchard-sim: everything a fresh machine needs goes through these targets.
+#   make demo   creates .venv, installs everything, runs scenarios/demo.yaml
+#   make test   creates .venv if missing, installs, runs the test suite
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+
+# Debian packages for headless MuJoCo rendering (EGL on Mesa); installed only when missing.
+SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
+
+.PHONY: install system-deps demo test lint format bench clean
+
+install: $(STAMP)
+
+system-deps:
+	@missing=""; for pkg in $(SYSTEM_PACKAGES); do \
+	  dpkg -s $$pkg >/dev/null 2>&1 || missing="$$missing $$pkg"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+
+$(STAMP): pyproject.toml | system-deps
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/orchard-sim run scenarios/demo.yaml --out results/demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy orchard_sim
+
+format: $(STAMP)
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_physics.py
+
+clean:
+	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

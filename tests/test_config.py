@@ -1,0 +1,82 @@
+"""Scenario validation: good files load, each kind of bad file is one clear line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from orchard_sim.config import ScenarioError, Scenario, load_scenario, scenario_to_yaml
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "scenario.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_demo_scenario_loads_with_defaults() -> None:
+    scenario = load_scenario(REPO / "scenarios" / "demo.yaml")
+    assert scenario.orchard.n_rows == 3
+    assert scenario.orchard.row_spacing_m == pytest.approx(6.0)
+    assert scenario.orchard.tree_spacing_m == pytest.approx(3.0)
+    assert scenario.sim.physics_steps_per_control == 10
+
+
+def test_seed_override_replaces_the_file_seed(tmp_path: Path) -> None:
+    path = write(tmp_path, "seed: 3\n")
+    assert load_scenario(path).seed == 3
+    assert load_scenario(path, seed=11).seed == 11
+
+
+def test_resolved_yaml_round_trips(tmp_path: Path) -> None:
+    scenario = load_scenario(REPO / "scenarios" / "demo.yaml")
+    again = load_scenario(write(tmp_path, scenario_to_yaml(scenario)))
+    assert again == scenario
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "value_fragment"),
+    [
+        ("orchard:\n  n_rowz: 3\n", "orchard.n_rowz", "3"),
+        ("orchard:\n  n_rows: three\n", "orchard.n_rows", "'three'"),
+        ("orchard:\n  row_spacing_m: -6.0\n", "orchard.row_spacing_m", "-6.0"),
+        ("orchard:\n  tree_spacing_m: 0\n", "orchard.tree_spacing_m", "0"),
+        ("sim:\n  physics_step_s: 0.002\n  control_rate_hz: 30\n", "sim.control_rate_hz", "30"),
+        ("robot:\n  speed_mps: 2.5\n", "robot.speed_mps", "2.5"),
+        ("orchard:\n  canopy:\n    porosity: 1.5\n", "orchard.canopy.porosity", "1.5"),
+        ("route:\n  alleys: [0, 7]\n", "route", "alley 7"),
+        ("orchard:\n  trellis:\n    wire_heights_m: [0.5]\n", "orchard.trellis.wire_heights_m", "0.5"),
+    ],
+)
+def test_bad_scenarios_name_the_field(
+    tmp_path: Path, text: str, field: str, value_fragment: str
+) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(path)
+    message = str(caught.value)
+    assert "\n" not in message
+    assert message.startswith(str(path))
+    assert field in message
+    assert value_fragment in message
+
+
+def test_unknown_field_is_called_unknown(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="unknown field"):
+        load_scenario(write(tmp_path, "robot:\n  wings: 2\n"))
+
+
+def test_not_yaml_and_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="not valid YAML at line"):
+        load_scenario(write(tmp_path, "orchard: [1, 2\n"))
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "absent.yaml")
+
+
+def test_configs_are_frozen() -> None:
+    scenario = Scenario()
+    with pytest.raises(Exception, match="frozen"):
+        scenario.orchard.n_rows = 9  # type: ignore[misc]
