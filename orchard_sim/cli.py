@@ -28,9 +28,7 @@ console = Console()
 
 T = TypeVar("T")
 
-ScenarioArg = Annotated[
-    Path, typer.Argument(help="Scenario YAML file.", show_default=False)
-]
+ScenarioArg = Annotated[Path, typer.Argument(help="Scenario YAML file.", show_default=False)]
 SeedOption = Annotated[
     int | None, typer.Option("--seed", help="Replace the scenario's seed.", min=0)
 ]
@@ -73,7 +71,8 @@ def world(
     """Build the scenario's orchard and describe it; optionally export it."""
     from orchard_sim.seeding import child_generators
     from orchard_sim.world import make_layout
-    from orchard_sim.world.build import build_spec, export_mjcf as write_mjcf
+    from orchard_sim.world.build import build_spec
+    from orchard_sim.world.build import export_mjcf as write_mjcf
     from orchard_sim.world.survey import export_survey as write_survey
 
     for path, what in ((export_mjcf, "--export-mjcf"), (export_survey, "--export-survey")):

@@ -90,8 +90,7 @@ class TrellisConfig(_Section):
         for height in value:
             if not fork < height <= top:
                 raise ValueError(
-                    f"each wire height must lie between the fork ({fork} m) and the top "
-                    f"({top} m)"
+                    f"each wire height must lie between the fork ({fork} m) and the top ({top} m)"
                 )
         return value
 

@@ -52,8 +52,9 @@ def simulate(scenario: Scenario) -> RunResult:
     route = build_route(layout, scenario.route)
     model = build_model(layout, scenario.robot, route.start_xy_yaw, scenario.sim.physics_step_s)
     clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
-    sim = Simulation(model, clock, SkidSteerDrive(scenario.robot, clock.control_period_s),
-                     layout.terrain)
+    sim = Simulation(
+        model, clock, SkidSteerDrive(scenario.robot, clock.control_period_s), layout.terrain
+    )
     sim.reset(route.start_xy_yaw)
     driver = ScriptedDriver(route, scenario.robot, scenario.route.lookahead_m)
 

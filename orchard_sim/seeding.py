@@ -15,4 +15,6 @@ STREAMS = ("world", "sensors", "nav")
 def child_generators(seed: int) -> dict[str, np.random.Generator]:
     """A generator per purpose in :data:`STREAMS`, all derived from ``seed``."""
     children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return {name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)}
+    return {
+        name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)
+    }

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchard_sim.config import ScenarioError, Scenario, load_scenario, scenario_to_yaml
+from orchard_sim.config import Scenario, ScenarioError, load_scenario, scenario_to_yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -48,7 +48,11 @@ def test_resolved_yaml_round_trips(tmp_path: Path) -> None:
         ("robot:\n  speed_mps: 2.5\n", "robot.speed_mps", "2.5"),
         ("orchard:\n  canopy:\n    porosity: 1.5\n", "orchard.canopy.porosity", "1.5"),
         ("route:\n  alleys: [0, 7]\n", "route", "alley 7"),
-        ("orchard:\n  trellis:\n    wire_heights_m: [0.5]\n", "orchard.trellis.wire_heights_m", "0.5"),
+        (
+            "orchard:\n  trellis:\n    wire_heights_m: [0.5]\n",
+            "orchard.trellis.wire_heights_m",
+            "0.5",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_field(

@@ -54,10 +54,12 @@ class SkidSteerDrive:
     def limit(self, command: Twist) -> Twist:
         """The command after speed, yaw-rate and acceleration limits (updates the state)."""
         cfg, dt = self.cfg, self.control_period_s
-        v = float(np.clip(command.linear_mps, -self.geometry.top_speed_mps,
-                          self.geometry.top_speed_mps))
-        w = float(np.clip(command.angular_radps, -cfg.max_angular_rate_radps,
-                          cfg.max_angular_rate_radps))
+        v = float(
+            np.clip(command.linear_mps, -self.geometry.top_speed_mps, self.geometry.top_speed_mps)
+        )
+        w = float(
+            np.clip(command.angular_radps, -cfg.max_angular_rate_radps, cfg.max_angular_rate_radps)
+        )
         dv = cfg.max_accel_mps2 * dt
         dw = cfg.max_angular_accel_radps2 * dt
         v = float(np.clip(v, self._current.linear_mps - dv, self._current.linear_mps + dv))

@@ -1,0 +1,1 @@
+"""Scoring: metrics as pure functions of ground truth, with names and units."""

@@ -1,0 +1,1 @@
+"""The simulation loop: clock, sensor scheduler, ground truth, scripted route."""

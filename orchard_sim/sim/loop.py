@@ -91,7 +91,13 @@ class Simulation:
             x, y, yaw = start_xy_yaw
             z = float(self.terrain.height_at(np.array([x, y]))) + RIDE_HEIGHT_M + 0.01
             self.data.qpos[self._qpos : self._qpos + 7] = [
-                x, y, z, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)
+                x,
+                y,
+                z,
+                np.cos(yaw / 2),
+                0.0,
+                0.0,
+                np.sin(yaw / 2),
             ]
         mujoco.mj_forward(self.model, self.data)
         self.clock.reset()

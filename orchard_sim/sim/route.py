@@ -38,7 +38,8 @@ class Route:
     def start_xy_yaw(self) -> tuple[float, float, float]:
         """Start position and the direction of the first segment."""
         d = self.points_xy_m[1] - self.points_xy_m[0]
-        return (*map(float, self.points_xy_m[0]), float(np.arctan2(d[1], d[0])))
+        x, y = self.points_xy_m[0]
+        return (float(x), float(y), float(np.arctan2(d[1], d[0])))
 
     @property
     def length_m(self) -> float:
@@ -70,9 +71,7 @@ def u_turn(end_xy: np.ndarray, heading_rad: float, target_xy: np.ndarray) -> np.
     a = np.linspace(-0.5 * np.pi, 0.0, 16)
     b = np.linspace(0.0, 0.5 * np.pi, 16)
     first = np.column_stack([x_turn + radius * np.cos(a), radius + radius * np.sin(a)])
-    second = np.column_stack(
-        [x_turn + radius * np.cos(b), lateral - radius + radius * np.sin(b)]
-    )
+    second = np.column_stack([x_turn + radius * np.cos(b), lateral - radius + radius * np.sin(b)])
     local = np.vstack([[0.0, 0.0], first, second, [dx, lateral]])
     local[:, 1] *= side
     return end_xy + local @ to_local
@@ -91,14 +90,14 @@ def build_route(layout: OrchardLayout, cfg: RouteConfig) -> Route:
         if pieces:
             prev = pieces[-1][0]
             d = prev[-1] - prev[-2]
-            turn = u_turn(prev[-1], float(np.arctan2(d[1], d[0])), lane[0])
-            pieces.append((_densify(turn), True))
+            headland = u_turn(prev[-1], float(np.arctan2(d[1], d[0])), lane[0])
+            pieces.append((_densify(headland), True))
         pieces.append((_densify(lane), False))
     points = [pieces[0][0]]
     in_turn = [np.full(len(pieces[0][0]), pieces[0][1])]
-    for pts, turn in pieces[1:]:
+    for pts, is_turn in pieces[1:]:
         points.append(pts[1:])
-        in_turn.append(np.full(len(pts) - 1, turn))
+        in_turn.append(np.full(len(pts) - 1, is_turn))
     xy = np.concatenate(points)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
     return Route(xy, np.concatenate(in_turn), arc)

@@ -134,8 +134,11 @@ def build_spec(
     spec.visual.map.zfar = 500.0
     spec.stat.extent = float(np.max(layout.terrain.size_xy_m))
     spec.worldbody.add_light(
-        name="sun", pos=[*layout.terrain.centre_xy_m, 50.0], dir=[0.3, 0.2, -1.0],
-        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False,
+        name="sun",
+        pos=[*layout.terrain.centre_xy_m, 50.0],
+        dir=[0.3, 0.2, -1.0],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        castshadow=False,
     )
 
     _add_ground(spec, layout)

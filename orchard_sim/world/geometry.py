@@ -13,6 +13,7 @@ from enum import IntEnum
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from orchard_sim.world.layout import OrchardLayout
 
@@ -88,7 +89,7 @@ def quat_z_to(direction: np.ndarray) -> np.ndarray:
     return q / norm[:, None]
 
 
-def quat_yaw(yaw_rad: np.ndarray) -> np.ndarray:
+def quat_yaw(yaw_rad: npt.ArrayLike) -> np.ndarray:
     """Quaternions (w, x, y, z) of rotations about +z."""
     half = 0.5 * np.asarray(yaw_rad, dtype=float)
     return np.column_stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)])
@@ -103,12 +104,13 @@ class _Builder:
     def add(
         self,
         kind: int,
-        size: np.ndarray,
-        pos: np.ndarray,
-        quat: np.ndarray,
+        size: npt.ArrayLike,
+        pos: npt.ArrayLike,
+        quat: npt.ArrayLike,
         category: GeomCategory,
-        element: np.ndarray,
+        element: npt.ArrayLike,
     ) -> None:
+        pos = np.asarray(pos, dtype=float).reshape(-1, 3)
         n = len(pos)
         if n == 0:
             return
@@ -129,7 +131,7 @@ class _Builder:
     def add_segments(
         self,
         kind: int,
-        radius: np.ndarray,
+        radius: npt.ArrayLike,
         start: np.ndarray,
         end: np.ndarray,
         category: GeomCategory,
@@ -165,17 +167,29 @@ def tree_segments(layout: OrchardLayout) -> tuple[np.ndarray, np.ndarray, np.nda
     heading = layout.tree_row_heading_rad
     n = len(base)
     left = np.column_stack([-np.sin(heading), np.cos(heading), np.zeros(n)])
-    fork = base + [0.0, 0.0, cfg.tree.trunk_height_m]
-    starts, ends, radii, trees = [base - [0.0, 0.0, 0.1]], [fork], [np.full(n, cfg.tree.trunk_radius_m)], [np.arange(n)]
+    fork = base + np.array([0.0, 0.0, cfg.tree.trunk_height_m])
+    starts, ends, radii, trees = (
+        [base - np.array([0.0, 0.0, 0.1])],
+        [fork],
+        [np.full(n, cfg.tree.trunk_radius_m)],
+        [np.arange(n)],
+    )
     for side, sign in enumerate((1.0, -1.0)):
         angle = layout.planted.tree_leader_angle_rad[:, side]
         length = (layout.planted.tree_height_m - cfg.tree.trunk_height_m) / np.cos(angle)
-        direction = sign * np.sin(angle)[:, None] * left + np.cos(angle)[:, None] * [0.0, 0.0, 1.0]
+        direction = sign * np.sin(angle)[:, None] * left + np.cos(angle)[:, None] * np.array(
+            [0.0, 0.0, 1.0]
+        )
         starts.append(fork)
         ends.append(fork + length[:, None] * direction)
         radii.append(np.full(n, cfg.tree.leader_radius_m))
         trees.append(np.arange(n))
-    return np.concatenate(starts), np.concatenate(ends), np.concatenate(radii), np.concatenate(trees)
+    return (
+        np.concatenate(starts),
+        np.concatenate(ends),
+        np.concatenate(radii),
+        np.concatenate(trees),
+    )
 
 
 def static_primitives(layout: OrchardLayout) -> Primitives:
@@ -209,16 +223,21 @@ def static_primitives(layout: OrchardLayout) -> Primitives:
     post_base = layout.post_base_xyz_m
     n_posts = len(post_base)
     post_ids = np.arange(n_posts)
-    fork = post_base + [0.0, 0.0, trellis.fork_height_m]
+    fork = post_base + np.array([0.0, 0.0, trellis.fork_height_m])
     b.add_segments(
-        CYLINDER, trellis.post_radius_m, post_base - [0.0, 0.0, 0.3], fork, GeomCategory.POST, post_ids
+        CYLINDER,
+        trellis.post_radius_m,
+        post_base - np.array([0.0, 0.0, 0.3]),
+        fork,
+        GeomCategory.POST,
+        post_ids,
     )
     heading = layout.post_row_heading_rad
     left = np.column_stack([-np.sin(heading), np.cos(heading), np.zeros(n_posts)])
     y_angle = np.radians(trellis.y_angle_deg)
     arm_length = (trellis.top_height_m - trellis.fork_height_m) / np.cos(y_angle)
     for sign in (1.0, -1.0):
-        direction = sign * np.sin(y_angle) * left + [0.0, 0.0, np.cos(y_angle)]
+        direction = sign * np.sin(y_angle) * left + np.array([0.0, 0.0, np.cos(y_angle)])
         b.add_segments(
             CAPSULE,
             0.7 * trellis.post_radius_m,
@@ -242,11 +261,16 @@ def static_primitives(layout: OrchardLayout) -> Primitives:
     n_brackets = len(layout.bracket_base_xyz_m)
     if n_brackets:
         top = cfg.tags.height_m + 0.6 * tags.size_m + 0.1
-        bracket_pos = layout.bracket_base_xyz_m + [0.0, 0.0, 0.5 * top - 0.15]
+        bracket_pos = layout.bracket_base_xyz_m + np.array([0.0, 0.0, 0.5 * top - 0.15])
         b.add(
             BOX,
-            np.column_stack([np.full(n_brackets, 0.02), np.full(n_brackets, 0.02),
-                             np.full(n_brackets, 0.5 * top + 0.15)]),
+            np.column_stack(
+                [
+                    np.full(n_brackets, 0.02),
+                    np.full(n_brackets, 0.02),
+                    np.full(n_brackets, 0.5 * top + 0.15),
+                ]
+            ),
             bracket_pos,
             quat_yaw(layout.bracket_row_heading_rad),
             GeomCategory.POST,
@@ -258,8 +282,9 @@ def static_primitives(layout: OrchardLayout) -> Primitives:
         yaw = np.arctan2(tags.normal_xy[:, 1], tags.normal_xy[:, 0])
         b.add(
             BOX,
-            np.column_stack([np.full(n_tags, 0.004), np.full(n_tags, half_plate),
-                             np.full(n_tags, half_plate)]),
+            np.column_stack(
+                [np.full(n_tags, 0.004), np.full(n_tags, half_plate), np.full(n_tags, half_plate)]
+            ),
             tags.centre_xyz_m,
             quat_yaw(yaw),
             GeomCategory.TAG,
@@ -268,9 +293,21 @@ def static_primitives(layout: OrchardLayout) -> Primitives:
 
     for i, obstacle in enumerate(layout.obstacles):
         if obstacle.kind == "box":
-            b.add(BOX, [0.5 * obstacle.size_m], [obstacle.centre_xyz_m],
-                  quat_yaw([obstacle.yaw_rad]), GeomCategory.OBSTACLE, [i])
+            b.add(
+                BOX,
+                [0.5 * obstacle.size_m],
+                [obstacle.centre_xyz_m],
+                quat_yaw([obstacle.yaw_rad]),
+                GeomCategory.OBSTACLE,
+                [i],
+            )
         else:
-            b.add(CYLINDER, [[0.5 * obstacle.size_m[0], 0.5 * obstacle.size_m[2]]],
-                  [obstacle.centre_xyz_m], quat_yaw([0.0]), GeomCategory.OBSTACLE, [i])
+            b.add(
+                CYLINDER,
+                [[0.5 * obstacle.size_m[0], 0.5 * obstacle.size_m[2]]],
+                [obstacle.centre_xyz_m],
+                quat_yaw([0.0]),
+                GeomCategory.OBSTACLE,
+                [i],
+            )
     return b.build()

@@ -401,7 +401,7 @@ def _grow_canopy(
             angle = leader_angle[tree, side]
             leader_length = (height[tree] - fork) / np.cos(angle)
             start = max(0.0, (canopy.start_height_m - fork) / np.cos(angle))
-            n = max(1, int(round(canopy.clusters_per_m * (leader_length - start))))
+            n = max(1, round(canopy.clusters_per_m * (leader_length - start)))
             t = start + (leader_length - start) * (np.arange(n) + rng.random(n)) / n
             lateral = sign * np.sin(angle) * t + rng.normal(0.0, 0.1, n)
             up = fork + np.cos(angle) * t + rng.normal(0.0, 0.05, n)

@@ -81,8 +81,13 @@ def _unit_sphere(subdivisions: int) -> trimesh.Trimesh:
     return sphere
 
 
-def _place(template: trimesh.Trimesh, scale: np.ndarray, pos: np.ndarray, rot: np.ndarray,
-           offset_z: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _place(
+    template: trimesh.Trimesh,
+    scale: np.ndarray,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    offset_z: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (N*V, 3) and faces (N*F, 3) of N scaled, rotated, moved copies of a template."""
     v = template.vertices[None, :, :] * scale[:, None, :]
     if offset_z is not None:
@@ -103,14 +108,23 @@ def _primitive_triangles(prims: Primitives) -> tuple[np.ndarray, np.ndarray, np.
     vertices, faces, owner = [], [], []
     n_vertices = 0
 
-    def emit(mask: np.ndarray, template: trimesh.Trimesh, scale: np.ndarray,
-             offset_z: np.ndarray | None = None) -> None:
+    def emit(
+        mask: np.ndarray,
+        template: trimesh.Trimesh,
+        scale: np.ndarray,
+        offset_z: np.ndarray | None = None,
+    ) -> None:
         nonlocal n_vertices
         idx = np.flatnonzero(mask)
         if len(idx) == 0:
             return
-        v, f = _place(template, scale[idx], prims.pos_m[idx], rot[idx],
-                      None if offset_z is None else offset_z[idx])
+        v, f = _place(
+            template,
+            scale[idx],
+            prims.pos_m[idx],
+            rot[idx],
+            None if offset_z is None else offset_z[idx],
+        )
         vertices.append(v)
         faces.append(f + n_vertices)
         owner.append(np.repeat(idx, len(template.faces)))
@@ -140,8 +154,14 @@ def _ground_triangles(layout: OrchardLayout) -> tuple[np.ndarray, np.ndarray]:
     lo = terrain.origin_xy_m
     sx, sy = terrain.size_xy_m
     if terrain.flat:
-        v = np.array([[lo[0], lo[1], 0.0], [lo[0] + sx, lo[1], 0.0],
-                      [lo[0] + sx, lo[1] + sy, 0.0], [lo[0], lo[1] + sy, 0.0]])
+        v = np.array(
+            [
+                [lo[0], lo[1], 0.0],
+                [lo[0] + sx, lo[1], 0.0],
+                [lo[0] + sx, lo[1] + sy, 0.0],
+                [lo[0], lo[1] + sy, 0.0],
+            ]
+        )
         return v, np.array([[0, 1, 2], [0, 2, 3]])
     n_y, n_x = terrain.heights_m.shape
     xs = lo[0] + terrain.resolution_m * np.arange(n_x)

@@ -69,8 +69,16 @@ def export_survey(layout: OrchardLayout, path: str | Path) -> None:
         ):
             for i in range(len(rows)):
                 writer.writerow(
-                    [kind, int(rows[i]), int(indices[i]), f"{xys[i, 0]:.6f}", f"{xys[i, 1]:.6f}",
-                     "", "", ""]
+                    [
+                        kind,
+                        int(rows[i]),
+                        int(indices[i]),
+                        f"{xys[i, 0]:.6f}",
+                        f"{xys[i, 1]:.6f}",
+                        "",
+                        "",
+                        "",
+                    ]
                 )
     os.replace(tmp, path)
 
@@ -137,8 +145,15 @@ def read_survey(path: str | Path, cfg: OrchardConfig) -> PlantedOrchard:
                     f"{cfg.trellis.fork_height_m} m"
                 )
             trees.append(
-                (row, index, x, y, height, optional("leader_left_deg", y_angle),
-                 optional("leader_right_deg", y_angle))
+                (
+                    row,
+                    index,
+                    x,
+                    y,
+                    height,
+                    optional("leader_left_deg", y_angle),
+                    optional("leader_right_deg", y_angle),
+                )
             )
     posts = objects["post"]
     rows = sorted({p[0] for p in posts})

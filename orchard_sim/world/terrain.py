@@ -88,8 +88,8 @@ def generate_terrain(
     res = cfg.resolution_m
     lo = np.floor(bounds_xy_m[0] / res) * res
     hi = np.ceil(bounds_xy_m[1] / res) * res
-    n_x = int(round((hi[0] - lo[0]) / res)) + 1
-    n_y = int(round((hi[1] - lo[1]) / res)) + 1
+    n_x = round((hi[0] - lo[0]) / res) + 1
+    n_y = round((hi[1] - lo[1]) / res) + 1
     size = ((n_x - 1) * res, (n_y - 1) * res)
     if cfg.is_flat:
         return Terrain(lo, size, res, np.zeros((2, 2)), flat=True, friction=cfg.friction)

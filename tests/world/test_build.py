@@ -63,8 +63,7 @@ def test_generated_orchards_compile_and_step_without_warnings(name: str) -> None
 def test_same_seed_same_model_different_seed_different() -> None:
     cfg = small_orchard(terrain={"roughness_m": 0.02})
     xml = [
-        build_spec(generate_layout(cfg, np.random.default_rng(seed))).to_xml()
-        for seed in (4, 4, 5)
+        build_spec(generate_layout(cfg, np.random.default_rng(seed))).to_xml() for seed in (4, 4, 5)
     ]
     assert xml[0] == xml[1]
     assert xml[0] != xml[2]

@@ -97,8 +97,9 @@ def distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("curvature", [0.0, 0.01])
 def test_lanes_lie_midway_between_rows_straight_and_curved(curvature: float) -> None:
-    cfg = small_orchard(n_rows=4, trees_per_row=20, row_curvature_per_m=curvature,
-                        position_jitter_m=0.0)
+    cfg = small_orchard(
+        n_rows=4, trees_per_row=20, row_curvature_per_m=curvature, position_jitter_m=0.0
+    )
     layout = generate_layout(cfg, np.random.default_rng(0))
     posts = layout.post_base_xyz_m[:, :2]
     for lane in layout.lanes:
@@ -106,8 +107,7 @@ def test_lanes_lie_midway_between_rows_straight_and_curved(curvature: float) -> 
             line = posts[layout.planted.post_row == row]
             # Half the row spacing; curved rows are chords between posts 9 m apart, whose
             # sagitta at a 100 m radius is 9^2 / (8 * 100) = 0.10 m.
-            np.testing.assert_allclose(distance_to_polyline(lane.points_xy_m, line), 3.0,
-                                       atol=0.11)
+            np.testing.assert_allclose(distance_to_polyline(lane.points_xy_m, line), 3.0, atol=0.11)
     if curvature:
         lane = layout.lanes[1]
         # Alley 1 is 9 m left of row 0's reference arc: radius 100 - 9 m.

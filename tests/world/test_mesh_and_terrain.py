@@ -51,8 +51,11 @@ def test_mesh_and_mujoco_agree_on_rays(terrain: dict) -> None:
     azimuth = rng.uniform(-np.pi, np.pi, n)
     elevation = np.radians(rng.uniform(-15.0, 15.0, n))
     directions = np.column_stack(
-        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-         np.sin(elevation)]
+        [
+            np.cos(elevation) * np.cos(azimuth),
+            np.cos(elevation) * np.sin(azimuth),
+            np.sin(elevation),
+        ]
     )
     model, mesh, mj_dist, mj_geom, tm_dist, tm_face = cast_both(layout, origins, directions)
     both = np.isfinite(mj_dist) & np.isfinite(tm_dist)
@@ -81,16 +84,25 @@ def test_terrain_height_matches_the_heightfield() -> None:
     geom_id = np.zeros(1, dtype=np.int32)
     errors = []
     for x, y in xy:
-        dist = mujoco.mj_ray(model, data, np.array([x, y, 20.0]), np.array([0.0, 0.0, -1.0]),
-                             ground_group, 1, -1, geom_id)
+        dist = mujoco.mj_ray(
+            model,
+            data,
+            np.array([x, y, 20.0]),
+            np.array([0.0, 0.0, -1.0]),
+            ground_group,
+            1,
+            -1,
+            geom_id,
+        )
         errors.append((20.0 - dist) - float(layout.terrain.height_at(np.array([x, y]))))
     # Bilinear interpolation vs MuJoCo's two triangles per cell: a few mm on 5 cm roughness.
     assert np.max(np.abs(errors)) < 0.01
 
 
 def test_terrain_roughness_and_slope_are_as_configured() -> None:
-    cfg = small_orchard(n_rows=6, trees_per_row=20,
-                        terrain={"roughness_m": 0.04, "slope_across_rows_deg": 5.0})
+    cfg = small_orchard(
+        n_rows=6, trees_per_row=20, terrain={"roughness_m": 0.04, "slope_across_rows_deg": 5.0}
+    )
     terrain = generate_layout(cfg, np.random.default_rng(0)).terrain
     n_y, n_x = terrain.heights_m.shape
     y = terrain.origin_xy_m[1] + terrain.resolution_m * np.arange(n_y)
@@ -101,10 +113,11 @@ def test_terrain_roughness_and_slope_are_as_configured() -> None:
 
 
 def test_trees_and_posts_stand_on_the_ground() -> None:
-    layout = generate_layout(small_orchard(terrain={"roughness_m": 0.05}),
-                             np.random.default_rng(1))
+    layout = generate_layout(small_orchard(terrain={"roughness_m": 0.05}), np.random.default_rng(1))
     terrain = layout.terrain
-    np.testing.assert_allclose(layout.tree_base_xyz_m[:, 2],
-                               terrain.height_at(layout.tree_base_xyz_m[:, :2]))
-    np.testing.assert_allclose(layout.post_base_xyz_m[:, 2],
-                               terrain.height_at(layout.post_base_xyz_m[:, :2]))
+    np.testing.assert_allclose(
+        layout.tree_base_xyz_m[:, 2], terrain.height_at(layout.tree_base_xyz_m[:, :2])
+    )
+    np.testing.assert_allclose(
+        layout.post_base_xyz_m[:, 2], terrain.height_at(layout.post_base_xyz_m[:, :2])
+    )

@@ -1,0 +1,76 @@
+"""The clock and the sensor scheduler: rates, latencies, stamp order, no future."""
+
+from __future__ import annotations
+
+import pytest
+
+from orchard_sim.sim.clock import SimClock
+from orchard_sim.sim.scheduler import Scheduler
+
+
+def test_control_period_must_divide_into_physics_steps() -> None:
+    clock = SimClock(0.002, 50.0)
+    assert clock.steps_per_control == 10
+    assert clock.control_period_s == pytest.approx(0.02)
+    with pytest.raises(ValueError, match="whole number"):
+        SimClock(0.002, 30.0)
+    with pytest.raises(ValueError, match="whole number"):
+        SimClock(0.002, 1000.0)
+
+
+def test_clock_time_is_derived_from_the_step_count() -> None:
+    clock = SimClock(0.002, 50.0)
+    for _ in range(100_000):
+        clock.advance()
+    assert clock.time_s == 200.0
+    clock.reset()
+    assert clock.time_s == 0.0
+
+
+def run(scheduler: Scheduler, steps: int) -> list:
+    out = []
+    for step in range(1, steps + 1):
+        scheduler.tick(step)
+        out += scheduler.ready(step * scheduler.physics_step_s)
+    return out
+
+
+def test_tasks_sample_at_their_rates_and_arrive_after_their_latency() -> None:
+    scheduler = Scheduler(0.002)
+    scheduler.add("imu", 100.0, lambda t: ("imu", t))
+    scheduler.add("lidar", 10.0, lambda t: ("lidar", t), latency_s=0.03)
+    deliveries = run(scheduler, 500)  # one second
+    imu = [d for d in deliveries if d.name == "imu"]
+    lidar = [d for d in deliveries if d.name == "lidar"]
+    assert len(imu) == 100
+    # Sampled at 0.1 .. 1.0 s; the 1.0 s scan arrives at 1.03 s, after the end.
+    assert len(lidar) == 9
+    assert [round(d.stamp_s, 6) for d in lidar[:2]] == [0.1, 0.2]
+    for d in deliveries:
+        assert d.delivered_s == pytest.approx(d.stamp_s + (0.03 if d.name == "lidar" else 0.0))
+        assert d.reading == (d.name, d.stamp_s)
+
+
+def test_deliveries_come_in_order_and_never_early() -> None:
+    scheduler = Scheduler(0.001)
+    scheduler.add("slow", 20.0, lambda t: t, latency_s=0.045)
+    scheduler.add("fast", 200.0, lambda t: t, latency_s=0.002)
+    released_at = []
+    for step in range(1, 1001):
+        scheduler.tick(step)
+        now = step * 0.001
+        for d in scheduler.ready(now):
+            assert d.delivered_s <= now + 1e-12
+            released_at.append(d.delivered_s)
+    assert released_at == sorted(released_at)
+
+
+def test_bad_tasks_are_refused() -> None:
+    scheduler = Scheduler(0.002)
+    scheduler.add("a", 10.0, lambda t: t)
+    with pytest.raises(ValueError, match="already"):
+        scheduler.add("a", 10.0, lambda t: t)
+    with pytest.raises(ValueError, match="whole number"):
+        scheduler.add("b", 300.0, lambda t: t)
+    with pytest.raises(ValueError, match="latency"):
+        scheduler.add("c", 10.0, lambda t: t, latency_s=-0.1)

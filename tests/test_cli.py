@@ -1,0 +1,150 @@
+"""The command line: what it writes, and how it refuses bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from orchard_sim.cli import app
+from orchard_sim.sim.truth import GroundTruth, read_tum
+
+REPO = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+SMALL = """name: small
+seed: 2
+orchard:
+  n_rows: 3
+  trees_per_row: 5
+route:
+  alleys: [1, 0]
+"""
+
+
+@pytest.fixture
+def scenario(tmp_path: Path) -> Path:
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL)
+    return path
+
+
+def test_help_lists_the_commands() -> None:
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    assert "world" in result.output and "run" in result.output
+
+
+def test_run_writes_config_truth_and_metrics(tmp_path: Path, scenario: Path) -> None:
+    out = tmp_path / "results" / "small"
+    result = runner.invoke(app, ["run", str(scenario), "--out", str(out), "--seed", "5"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == [
+        "config.yaml",
+        "metrics.json",
+        "truth.npz",
+        "truth.tum",
+    ]
+    metrics = json.loads((out / "metrics.json").read_text())
+    for name in ("distance_driven_m", "duration_s", "collisions_trees_posts", "rtf"):
+        assert set(metrics[name]) >= {"value", "unit"}
+    assert metrics["distance_driven_m"]["unit"] == "m"
+    assert metrics["route_completed"]["value"] == 1.0
+    assert "seed: 5" in (out / "config.yaml").read_text()
+    t, xyz, quat = read_tum(out / "truth.tum")
+    truth = GroundTruth.load_npz(out / "truth.npz")
+    np.testing.assert_allclose(xyz, truth.position_m, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-5)
+    assert t[-1] == pytest.approx(metrics["duration_s"]["value"], abs=1e-6)
+    # The route starts in alley 1 (y = 9 m) and ends in alley 0 (y = 3 m).
+    assert xyz[0, 1] == pytest.approx(9.0, abs=0.05)
+    assert xyz[-1, 1] == pytest.approx(3.0, abs=0.1)
+
+
+def test_world_exports_mjcf_and_survey(tmp_path: Path, scenario: Path) -> None:
+    mjcf, survey = tmp_path / "orchard.xml", tmp_path / "trees.csv"
+    result = runner.invoke(
+        app, ["world", str(scenario), "--export-mjcf", str(mjcf), "--export-survey", str(survey)]
+    )
+    assert result.exit_code == 0, result.output
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    assert model.ngeom > 100 and model.nu == 4
+    header, *rows = survey.read_text().splitlines()
+    assert header.startswith("kind,row,index,x_m,y_m")
+    assert sum(r.startswith("tree,") for r in rows) == 15
+    # The survey builds the same orchard back.
+    twin = tmp_path / "twin.yaml"
+    twin.write_text(SMALL.replace("  n_rows: 3\n", f"  n_rows: 3\n  survey_path: {survey}\n"))
+    again = runner.invoke(app, ["world", str(twin), "--export-survey", str(tmp_path / "b.csv")])
+    assert again.exit_code == 0, again.output
+    assert (tmp_path / "b.csv").read_text() == survey.read_text()
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("orchard:\n  n_rowz: 3\n", "orchard.n_rowz = 3: unknown field"),
+        ("orchard:\n  row_spacing_m: -1\n", "orchard.row_spacing_m = -1"),
+        ("sim:\n  control_rate_hz: 33\n", "sim.control_rate_hz = 33"),
+        ("robot:\n  speed_mps: fast\n", "robot.speed_mps = 'fast'"),
+    ],
+)
+def test_bad_scenarios_exit_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(path), "--out", str(out)])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert str(path) in lines[0] and fragment in lines[0]
+    assert not out.exists()
+
+
+def test_bad_survey_and_unwritable_export_exit_2(tmp_path: Path, scenario: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("kind,row,index,x_m,y_m\npost,0,0,0,zero\n")
+    twin = tmp_path / "twin.yaml"
+    twin.write_text(SMALL.replace("  n_rows: 3\n", f"  n_rows: 3\n  survey_path: {bad}\n"))
+    result = runner.invoke(app, ["world", str(twin)])
+    assert result.exit_code == 2
+    assert f"{bad}:2: y_m = 'zero'" in result.stderr
+    result = runner.invoke(
+        app, ["world", str(scenario), "--export-mjcf", str(tmp_path / "missing" / "o.xml")]
+    )
+    assert result.exit_code == 2
+    assert "does not exist" in result.stderr
+
+
+def test_a_failed_run_leaves_earlier_results_intact(tmp_path: Path, scenario: Path) -> None:
+    out = tmp_path / "results"
+    assert runner.invoke(app, ["run", str(scenario), "--out", str(out)]).exit_code == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SMALL.replace("alleys: [1, 0]", "alleys: [5]"))
+    result = runner.invoke(app, ["run", str(bad), "--out", str(out)])
+    assert result.exit_code == 2
+    assert "route" in result.stderr and "alley 5" in result.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_console_script_exits_2_without_traceback(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text("orchard:\n  tree_spacing_m: -3\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchard_sim", "run", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.count("\n") == 1
+    assert "orchard.tree_spacing_m = -3" in proc.stderr
