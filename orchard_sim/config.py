@@ -25,6 +25,8 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from orchard_sim.sim.clock import steps_per_period
+
 PositiveFloat = Annotated[float, Field(gt=0.0)]
 NonNegativeFloat = Annotated[float, Field(ge=0.0)]
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -220,20 +222,14 @@ class SimConfig(_Section):
     @classmethod
     def _control_divides_physics(cls, value: float, info: Any) -> float:
         step = info.data.get("physics_step_s")
-        if step is None:
-            return value
-        ratio = 1.0 / (value * step)
-        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(
-                f"the control period 1/{value:g} Hz must be a whole number of physics steps of "
-                f"{step:g} s"
-            )
+        if step is not None:
+            steps_per_period(value, step)  # raises ValueError naming the rule
         return value
 
     @property
     def physics_steps_per_control(self) -> int:
         """Number of physics steps in one control period."""
-        return round(1.0 / (self.control_rate_hz * self.physics_step_s))
+        return steps_per_period(self.control_rate_hz, self.physics_step_s)
 
 
 class RouteConfig(_Section):

@@ -15,6 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from orchard_sim.sim.clock import steps_per_period
+
 
 @dataclass(frozen=True)
 class Delivery:
@@ -80,16 +82,14 @@ class Scheduler:
         """
         if any(task.name == name for task in self._tasks):
             raise ValueError(f"a task named {name!r} is already scheduled")
-        ratio = 1.0 / (rate_hz * self.physics_step_s)
-        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(
-                f"{name}: period 1/{rate_hz:g} Hz is not a whole number of "
-                f"{self.physics_step_s:g} s physics steps"
-            )
+        try:
+            period_steps = steps_per_period(rate_hz, self.physics_step_s)
+        except ValueError as error:
+            raise ValueError(f"{name}: {error}") from None
         if latency_s < 0.0:
             raise ValueError(f"{name}: latency must be >= 0, got {latency_s}")
         phase = round(phase_s / self.physics_step_s)
-        self._tasks.append(_Task(name, round(ratio), latency_s, sample, phase))
+        self._tasks.append(_Task(name, period_steps, latency_s, sample, phase))
 
     def tick(self, physics_step: int) -> None:
         """Sample every task due at this physics step and queue its reading."""
