@@ -39,7 +39,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/mypy orchard_sim
+	$(VENV)/bin/mypy orchard_sim nav_stack
 
 format: $(STAMP)
 	$(VENV)/bin/ruff format .

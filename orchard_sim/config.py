@@ -105,6 +105,23 @@ class TagConfig(_Section):
     size_m: PositiveFloat = Field(0.16, description="Edge of the tag's black square.")
     height_m: PositiveFloat = Field(1.0, description="Height of the tag centre above ground.")
     family: Literal["tag36h11"] = "tag36h11"
+    occlusion_fraction: Annotated[float, Field(ge=0.0, lt=1.0)] = Field(
+        0.0, description="Fraction of each tag's area hidden behind a leaf in front of it."
+    )
+    survey_error_m: NonNegativeFloat = Field(
+        0.01, description="SD per axis of the surveyed tag positions given to the nav stack."
+    )
+
+
+class LightingConfig(_Section):
+    """The sun: a directional light, for the camera."""
+
+    sun_elevation_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 50.0
+    sun_azimuth_deg: float = Field(135.0, description="Clockwise from north, as a compass.")
+    intensity: Annotated[float, Field(ge=0.0, le=2.0)] = Field(
+        0.8, description="Diffuse intensity of the sun (0 = dark, 1 = bright)."
+    )
+    ambient: Annotated[float, Field(ge=0.0, le=1.0)] = 0.35
 
 
 class TerrainConfig(_Section):
@@ -173,6 +190,7 @@ class OrchardConfig(_Section):
     trellis: TrellisConfig = TrellisConfig()
     tags: TagConfig = TagConfig()
     terrain: TerrainConfig = TerrainConfig()
+    lighting: LightingConfig = LightingConfig()
     obstacles: tuple[ObstacleConfig, ...] = ()
 
     @field_validator("row_curvature_per_m")
@@ -232,6 +250,147 @@ class SimConfig(_Section):
         return steps_per_period(self.control_rate_hz, self.physics_step_s)
 
 
+class _SensorSection(_Section):
+    enabled: bool = True
+    rate_hz: PositiveFloat
+    latency_s: NonNegativeFloat = 0.0
+
+
+class LidarConfig(_SensorSection):
+    """A spinning multi-beam LiDAR (defaults: Velodyne VLP-16 / Leishen C16)."""
+
+    preset: Literal["vlp16", "c16", "hdl32"] = Field(
+        "vlp16", description="Channel pattern (elevations and firing order)."
+    )
+    rate_hz: PositiveFloat = 10.0
+    columns: Annotated[int, Field(ge=36, le=7200)] = Field(
+        1800, description="Firings per revolution (1800 = 0.2 degree at 10 Hz)."
+    )
+    min_range_m: NonNegativeFloat = 0.3
+    max_range_m: PositiveFloat = 100.0
+    range_noise_m: NonNegativeFloat = Field(0.03, description="SD of the range noise.")
+    dropout_probability: Probability = Field(
+        0.02, description="Probability that a return is lost (dust, low reflectivity)."
+    )
+    pose_groups: Annotated[int, Field(ge=1, le=1800)] = Field(
+        90,
+        description="Column groups per sweep that share one interpolated sensor pose "
+        "(must divide columns; 90 groups at 10 Hz = 1.1 ms each).",
+    )
+
+    @field_validator("pose_groups")
+    @classmethod
+    def _groups_divide_columns(cls, value: int, info: Any) -> int:
+        columns = info.data.get("columns", 1800)
+        if columns % value:
+            raise ValueError(f"must divide columns ({columns})")
+        return value
+
+
+class ImuConfig(_SensorSection):
+    """A consumer MEMS 9-axis IMU.
+
+    Defaults: white-noise densities of the TDK InvenSense ICM-20948 datasheet (accelerometer
+    230 ug/sqrt(Hz) = 2.3e-3 m/s^2/sqrt(Hz); gyroscope 0.015 deg/s/sqrt(Hz) = 2.6e-4
+    rad/s/sqrt(Hz)); scale-factor tolerances of the same part (0.5 % and 1.5 %, taken as 2
+    SD); bias random walks of the order used for consumer MEMS in VINS-Mono and Kalibr
+    configurations. The scale factors and fixed errors are the unit's own (drawn from
+    ``unit_seed``, the same across runs); the turn-on biases are drawn at every power-on.
+    """
+
+    rate_hz: PositiveFloat = 200.0
+    accel_noise_density: NonNegativeFloat = 2.3e-3
+    gyro_noise_density: NonNegativeFloat = 2.6e-4
+    accel_bias_random_walk: NonNegativeFloat = 4.0e-4
+    gyro_bias_random_walk: NonNegativeFloat = 3.0e-5
+    accel_turn_on_bias_sd: NonNegativeFloat = 0.01
+    gyro_turn_on_bias_sd: NonNegativeFloat = 0.002
+    accel_scale_sd: NonNegativeFloat = 0.0025
+    gyro_scale_sd: NonNegativeFloat = 0.0075
+    accel_fixed_error_sd: NonNegativeFloat = 0.05
+    gyro_fixed_error_sd: NonNegativeFloat = 0.005
+    magnetic_field_enu_t: tuple[float, float, float] = Field(
+        (0.0, 2.8e-5, -4.4e-5), description="Earth's field in ENU, tesla (mid-latitude north)."
+    )
+    magnetometer_noise_t: NonNegativeFloat = 3.0e-7
+    unit_seed: Annotated[int, Field(ge=0)] = Field(
+        0, description="Which physical unit: fixes its scale factors and fixed errors."
+    )
+
+
+class GnssConfig(_SensorSection):
+    """An RTK GNSS receiver whose sky is masked by the orchard."""
+
+    rate_hz: PositiveFloat = 10.0
+    latency_s: NonNegativeFloat = 0.02
+    origin_latitude_deg: Annotated[float, Field(ge=-89.0, le=89.0)] = 34.30
+    origin_longitude_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = 108.07
+    origin_height_m: float = Field(450.0, description="Ellipsoidal height of the origin.")
+    n_satellites: Annotated[int, Field(ge=0, le=80)] = Field(
+        24, description="Satellites above the elevation mask (GPS + BeiDou + Galileo)."
+    )
+    elevation_mask_deg: Annotated[float, Field(ge=0.0, le=60.0)] = 15.0
+    rtk_min_clear: Annotated[int, Field(ge=4)] = Field(
+        8, description="Clear satellites needed for an RTK fixed solution."
+    )
+    float_min_usable: Annotated[int, Field(ge=4)] = 6
+    single_min_usable: Annotated[int, Field(ge=4)] = 4
+    fixed_sigma_m: tuple[PositiveFloat, PositiveFloat] = Field(
+        (0.015, 0.03), description="Horizontal and vertical SD of a fixed solution."
+    )
+    float_sigma_m: tuple[PositiveFloat, PositiveFloat] = (0.3, 0.6)
+    single_sigma_m: tuple[PositiveFloat, PositiveFloat] = (2.0, 4.0)
+    time_to_fix_s: NonNegativeFloat = Field(
+        8.0, description="Mean time in good conditions to regain a fix after losing it."
+    )
+    wrong_fix_rate_per_s: NonNegativeFloat = Field(
+        0.01, description="Rate of wrong fixes per second near trees (half the sky blocked)."
+    )
+    wrong_fix_offset_m: NonNegativeFloat = Field(
+        0.25, description="SD of a wrong fix's horizontal offset (wrong integer ambiguity)."
+    )
+    multipath_sigma_m: NonNegativeFloat = Field(
+        0.03, description="SD of the multipath bias when half the sky is blocked."
+    )
+    multipath_time_constant_s: PositiveFloat = 5.0
+
+
+class CameraConfig(_SensorSection):
+    """A forward RGB camera rendered by MuJoCo (EGL, headless)."""
+
+    enabled: bool = False
+    rate_hz: PositiveFloat = 10.0
+    width_px: Annotated[int, Field(ge=32, le=4096)] = 1280
+    height_px: Annotated[int, Field(ge=32, le=4096)] = 720
+    fovy_deg: Annotated[float, Field(gt=5.0, lt=150.0)] = 60.0
+    render_profile: Literal["fast", "quality"] = Field(
+        "fast",
+        description="fast: coarse tessellation, no anti-aliasing, geoms beyond "
+        "cull_distance_m or outside the view cone hidden; quality: MuJoCo defaults.",
+    )
+    cull_distance_m: PositiveFloat = 20.0
+    tag_detection_range_m: PositiveFloat = Field(
+        12.0, description="Frames are rendered only when a tag is in view within this range."
+    )
+
+
+class WheelOdometryConfig(_SensorSection):
+    """Quadrature encoders on the four wheels."""
+
+    rate_hz: PositiveFloat = 50.0
+    ticks_per_revolution: Annotated[int, Field(ge=1)] = 4096
+
+
+class SensorsConfig(_Section):
+    """The robot's sensors."""
+
+    lidar: LidarConfig = LidarConfig()
+    imu: ImuConfig = ImuConfig()
+    gnss: GnssConfig = GnssConfig()
+    camera: CameraConfig = CameraConfig()
+    wheel_odometry: WheelOdometryConfig = WheelOdometryConfig()
+
+
 class RouteConfig(_Section):
     """The scripted route driven until a navigation stack drives the robot."""
 
@@ -249,6 +408,7 @@ class Scenario(_Section):
     orchard: OrchardConfig = OrchardConfig()
     robot: RobotConfig = RobotConfig()
     sim: SimConfig = SimConfig()
+    sensors: SensorsConfig = SensorsConfig()
     route: RouteConfig = RouteConfig()
 
     @field_validator("route")

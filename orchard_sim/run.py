@@ -16,11 +16,13 @@ from pathlib import Path
 
 from orchard_sim.config import Scenario, ScenarioError, scenario_to_yaml
 from orchard_sim.robot.drive import SkidSteerDrive
-from orchard_sim.scoring.metrics import Metric, run_metrics, write_metrics
+from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics, write_metrics
 from orchard_sim.seeding import child_generators
+from orchard_sim.sensors.suite import SensorLog, SensorSuite
 from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.route import ScriptedDriver, build_route
+from orchard_sim.sim.scheduler import Scheduler
 from orchard_sim.sim.truth import GroundTruth
 from orchard_sim.world import make_layout
 from orchard_sim.world.build import build_model
@@ -33,6 +35,7 @@ class RunResult:
     metrics: dict[str, Metric]
     truth: GroundTruth
     warnings: tuple[str, ...]
+    sensor_log: SensorLog
 
 
 def simulate(scenario: Scenario) -> RunResult:
@@ -52,21 +55,31 @@ def simulate(scenario: Scenario) -> RunResult:
     route = build_route(layout, scenario.route)
     model = build_model(layout, scenario.robot, route.start_xy_yaw, scenario.sim.physics_step_s)
     clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
-    sim = Simulation(
-        model, clock, SkidSteerDrive(scenario.robot, clock.control_period_s), layout.terrain
-    )
+    drive = SkidSteerDrive(scenario.robot, clock.control_period_s)
+    scheduler = Scheduler(clock.physics_step_s)
+    sim = Simulation(model, clock, drive, layout.terrain, scheduler)
+    suite = SensorSuite(scenario, model, sim.data, layout)
+    suite.attach(scheduler)
+    sim.on_physics_step = suite.context.record
     sim.reset(route.start_xy_yaw)
+    suite.reset()
     driver = ScriptedDriver(route, scenario.robot, scenario.route.lookahead_m)
 
     wall_start = time.perf_counter()
-    while not driver.finished and clock.time_s < scenario.sim.max_duration_s:
-        state = sim.state
-        sim.step(driver.command(state.position_m[:2], state.yaw_rad))
+    try:
+        while not driver.finished and clock.time_s < scenario.sim.max_duration_s:
+            state = sim.state
+            sim.step(driver.command(state.position_m[:2], state.yaw_rad))
+            for delivery in scheduler.ready(clock.time_s):
+                suite.record(delivery.name, delivery.reading)
+    finally:
+        suite.close()
     wall = time.perf_counter() - wall_start
 
     truth = sim.truth()
     metrics = run_metrics(truth, sim.collisions, wall, route.length_m, driver.finished)
-    return RunResult(metrics, truth, tuple(sim.warnings()))
+    metrics.update(sensor_metrics(suite.log))
+    return RunResult(metrics, truth, tuple(sim.warnings()), suite.log)
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path) -> RunResult:

@@ -7,6 +7,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from nav_stack.messages import FixQuality
+from orchard_sim.sensors.suite import SensorLog
 from orchard_sim.sim.truth import GroundTruth
 
 
@@ -54,6 +58,43 @@ def run_metrics(
             "real-time factor: simulated time / wall-clock time",
         ),
     }
+
+
+def sensor_metrics(log: SensorLog) -> dict[str, Metric]:
+    """GNSS availability and accuracy by fix state, and what the other sensors delivered."""
+    out: dict[str, Metric] = {}
+    fixes = log.readings.get("gnss", [])
+    if fixes:
+        quality = np.array([int(f.quality) for f in fixes])
+        for name, q in (
+            ("fixed", FixQuality.RTK_FIXED),
+            ("float", FixQuality.RTK_FLOAT),
+            ("single", FixQuality.SINGLE),
+            ("none", FixQuality.NONE),
+        ):
+            out[f"gnss_{name}_fraction"] = Metric(
+                float(np.mean(quality == q)), "fraction", f"GNSS fixes in state {name}"
+            )
+        errors = np.array([t.error_enu_m for t in log.truth["gnss"]])
+        fixed = quality == FixQuality.RTK_FIXED
+        if fixed.any():
+            horizontal = np.linalg.norm(errors[fixed, :2], axis=1)
+            out["gnss_fixed_horizontal_rmse_m"] = Metric(
+                float(np.sqrt(np.mean(horizontal**2))),
+                "m",
+                "horizontal error of fixed solutions, RMS (wrong fixes included)",
+            )
+    scans = log.readings.get("lidar", [])
+    if scans:
+        out["lidar_points_per_scan"] = Metric(
+            float(np.mean([len(s.range_m) for s in scans])), "count", "returns per LiDAR sweep"
+        )
+    for name, unit in (("imu", "count"), ("wheel_odometry", "count"), ("camera", "count")):
+        if name in log.readings:
+            out[f"{name}_messages"] = Metric(
+                float(len(log.readings[name])), unit, f"{name} messages delivered"
+            )
+    return out
 
 
 def write_metrics(metrics: dict[str, Metric], path: str | Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -43,6 +44,8 @@ class Simulation:
         drive: Maps twist commands to wheel speeds.
         terrain: The ground, to stand the robot on at reset.
         scheduler: Sensor tasks; ticked every physics step. Optional.
+        on_physics_step: Called with the time after every physics step (before the scheduler
+            is ticked), e.g. ``SensorContext.record``. Optional.
 
     Raises:
         ValueError: If the model's timestep differs from the clock's physics step.
@@ -55,6 +58,7 @@ class Simulation:
         drive: SkidSteerDrive,
         terrain: Terrain,
         scheduler: Scheduler | None = None,
+        on_physics_step: Callable[[float], None] | None = None,
     ) -> None:
         if abs(model.opt.timestep - clock.physics_step_s) > 1e-12:
             raise ValueError(
@@ -67,6 +71,7 @@ class Simulation:
         self.drive = drive
         self.terrain = terrain
         self.scheduler = scheduler
+        self.on_physics_step = on_physics_step
         self._base = model.body(f"{ROBOT_PREFIX}base_link").id
         root = model.joint(f"{ROBOT_PREFIX}root")
         self._qpos = root.qposadr[0]
@@ -134,6 +139,8 @@ class Simulation:
             for _ in range(self.clock.steps_per_control):
                 mujoco.mj_step(self.model, self.data)
                 self.clock.advance()
+                if self.on_physics_step is not None:
+                    self.on_physics_step(self.clock.time_s)
                 self.scheduler.tick(self.clock.physics_steps)
         self._count_collisions()
         self._record()

@@ -2,9 +2,11 @@
 
 Following dm_control's observables, *when* a sensor samples (its rate) and *when* the reading
 reaches the consumer (its latency) are kept apart from *what* it measures. The scheduler owns
-both: at each physics step it asks every due task to sample, stamps the reading with the
-sampling time, and holds it until ``stamp + latency``. Readings are released in delivery
-order (ties by stamp, then by registration order), so a consumer never sees the future.
+both: a task samples at the ideal times ``phase + k / rate``; at the first physics step at or
+after an ideal time it is called with that ideal time (a 200 Hz IMU on 2 ms physics steps is
+called at steps 3, 5, 8, 10, ... with stamps 5, 10, 15, 20 ms and interpolates its state).
+The reading is held until ``stamp + latency`` and readings are released in delivery order
+(ties by stamp, then by registration order), so a consumer never sees the future.
 """
 
 from __future__ import annotations
@@ -14,8 +16,6 @@ import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
-
-from orchard_sim.sim.clock import steps_per_period
 
 
 @dataclass(frozen=True)
@@ -40,10 +40,16 @@ class _Pending:
 @dataclass
 class _Task:
     name: str
-    period_steps: int
+    period_s: float
     latency_s: float
     sample: Callable[[float], Any]
-    phase_steps: int
+    phase_s: float
+    count: int = 0
+
+    @property
+    def next_due_s(self) -> float:
+        # From the count, not by accumulation, so ideal times never drift.
+        return self.phase_s + self.count * self.period_s
 
 
 class Scheduler:
@@ -65,44 +71,49 @@ class Scheduler:
         rate_hz: float,
         sample: Callable[[float], Any],
         latency_s: float = 0.0,
-        phase_s: float = 0.0,
+        phase_s: float | None = None,
     ) -> None:
         """Register a task that samples at ``rate_hz`` and is delivered ``latency_s`` later.
 
         Args:
             name: Task name (unique).
-            rate_hz: Sampling rate.
-            sample: Called with the sampling time; returns the reading (None: no reading).
+            rate_hz: Sampling rate; at most one sample per physics step.
+            sample: Called with the ideal sampling time; returns the reading (None: none).
             latency_s: Delay from sampling to delivery (>= 0).
-            phase_s: Offset of the first sample from t = 0.
+            phase_s: Time of the first sample (default: one period after t = 0).
 
         Raises:
-            ValueError: On a duplicate name, a period that is not a whole number of physics
-                steps, or a negative latency.
+            ValueError: On a duplicate name, a rate above the physics rate, or a negative
+                latency.
         """
         if any(task.name == name for task in self._tasks):
             raise ValueError(f"a task named {name!r} is already scheduled")
-        try:
-            period_steps = steps_per_period(rate_hz, self.physics_step_s)
-        except ValueError as error:
-            raise ValueError(f"{name}: {error}") from None
+        if rate_hz * self.physics_step_s > 1.0 + 1e-9:
+            raise ValueError(
+                f"{name}: {rate_hz:g} Hz is faster than the physics rate "
+                f"{1.0 / self.physics_step_s:g} Hz"
+            )
         if latency_s < 0.0:
             raise ValueError(f"{name}: latency must be >= 0, got {latency_s}")
-        phase = round(phase_s / self.physics_step_s)
-        self._tasks.append(_Task(name, period_steps, latency_s, sample, phase))
+        period = 1.0 / rate_hz
+        self._tasks.append(
+            _Task(name, period, latency_s, sample, period if phase_s is None else phase_s)
+        )
 
     def tick(self, physics_step: int) -> None:
-        """Sample every task due at this physics step and queue its reading."""
+        """Sample every task whose ideal time has come by this physics step."""
         t = physics_step * self.physics_step_s
         for task in self._tasks:
-            if physics_step >= task.phase_steps and (
-                (physics_step - task.phase_steps) % task.period_steps == 0
-            ):
-                reading = task.sample(t)
+            while task.next_due_s <= t + 1e-9:
+                stamp = task.next_due_s
+                task.count += 1
+                reading = task.sample(stamp)
                 if reading is not None:
                     heapq.heappush(
                         self._pending,
-                        _Pending(t + task.latency_s, t, next(self._seq), task.name, reading),
+                        _Pending(
+                            stamp + task.latency_s, stamp, next(self._seq), task.name, reading
+                        ),
                     )
 
     def ready(self, time_s: float) -> list[Delivery]:
@@ -114,6 +125,8 @@ class Scheduler:
         return out
 
     def reset(self) -> None:
-        """Drop every queued reading (tasks stay registered)."""
+        """Drop every queued reading and restart every task's clock (tasks stay registered)."""
         self._pending.clear()
         self._seq = itertools.count()
+        for task in self._tasks:
+            task.count = 0

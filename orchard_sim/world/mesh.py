@@ -9,8 +9,9 @@ is labelled (tree, canopy, post, wire, ground, tag, obstacle).
 Tessellation error against MuJoCo's analytic shapes stays well under the LiDAR's 3 cm range
 noise. Templates are scaled so their faces straddle the true surface (vertices slightly
 outside, face centres slightly inside) rather than lying wholly inside it: 16-sided cylinders
-are then within +-1 % of the radius (0.7 mm on a 7 cm trunk), leaf clusters (icosphere, 320
-faces) within +-0.9 % (4 mm on a 0.42 m semi-axis). Measured against MuJoCo's own ray casts
+are then within +-1 % of the radius (0.7 mm on a 7 cm trunk), leaf clusters (icosphere, 80
+faces) within +-3.4 % (1.4 cm on a 0.42 m semi-axis); finer spheres quadruple the faces and
+the BVH build time for no gain a porous canopy could show. Measured against MuJoCo's own ray casts
 in tests/world/test_mesh_and_terrain.py.
 """
 
@@ -35,8 +36,8 @@ from orchard_sim.world.layout import OrchardLayout
 
 CYLINDER_SECTIONS = 16
 WIRE_SECTIONS = 6
-SPHERE_SUBDIVISIONS = 2
-CAP_SUBDIVISIONS = 1
+SPHERE_SUBDIVISIONS = 1
+CAP_SUBDIVISIONS = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,11 +48,15 @@ class StaticMesh:
         mesh: All triangles, world ENU.
         face_category: (F,) :class:`GeomCategory` of each face.
         face_element: (F,) index of the tree, post, wire ... each face belongs to.
+        face_primitive: (F,) index into ``primitives`` of each face's shape (-1: ground).
+        primitives: The shapes the mesh was made from.
     """
 
     mesh: trimesh.Trimesh
     face_category: np.ndarray
     face_element: np.ndarray
+    face_primitive: np.ndarray
+    primitives: Primitives
 
 
 def _quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -191,5 +196,6 @@ def static_mesh(layout: OrchardLayout, prims: Primitives | None = None) -> Stati
     faces = np.concatenate([f, gf + len(v)])
     category = np.concatenate([prims.category[owner], np.full(len(gf), int(GeomCategory.GROUND))])
     element = np.concatenate([prims.element[owner], np.zeros(len(gf), dtype=int)])
+    primitive = np.concatenate([owner, np.full(len(gf), -1)])
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
-    return StaticMesh(mesh=mesh, face_category=category, face_element=element)
+    return StaticMesh(mesh, category, element, primitive, prims)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from orchard_sim.sim.clock import SimClock
@@ -65,12 +66,34 @@ def test_deliveries_come_in_order_and_never_early() -> None:
     assert released_at == sorted(released_at)
 
 
+def test_a_rate_that_does_not_divide_the_step_keeps_exact_stamps() -> None:
+    scheduler = Scheduler(0.002)
+    called_at: list[float] = []
+
+    def sample(t: float) -> float:
+        called_at.append(current[0])
+        return t
+
+    current = [0.0]
+    scheduler.add("imu", 200.0, sample)
+    stamps = []
+    for step in range(1, 501):
+        current[0] = step * 0.002
+        scheduler.tick(step)
+        stamps += [d.stamp_s for d in scheduler.ready(current[0])]
+    assert len(stamps) == 200  # 5 ms .. 1 s
+    np.testing.assert_allclose(stamps, 0.005 * np.arange(1, 201), atol=1e-12)
+    # Sampled at the first physics step at or after each ideal time, never before it.
+    lag = np.array(called_at) - np.array(stamps)
+    assert lag.min() >= -1e-12 and lag.max() <= 0.002 + 1e-12
+
+
 def test_bad_tasks_are_refused() -> None:
     scheduler = Scheduler(0.002)
     scheduler.add("a", 10.0, lambda t: t)
     with pytest.raises(ValueError, match="already"):
         scheduler.add("a", 10.0, lambda t: t)
-    with pytest.raises(ValueError, match="whole number"):
-        scheduler.add("b", 300.0, lambda t: t)
+    with pytest.raises(ValueError, match="faster than the physics rate"):
+        scheduler.add("b", 600.0, lambda t: t)
     with pytest.raises(ValueError, match="latency"):
         scheduler.add("c", 10.0, lambda t: t, latency_s=-0.1)

@@ -1,0 +1,199 @@
+"""What every sensor shares: the true-state view it measures from, and its own random stream.
+
+Sensors never see the nav stack and the nav stack never sees this module: a sensor reads the
+true state through :class:`SensorContext` and returns a message of ``nav_stack.messages``.
+"""
+
+from __future__ import annotations
+
+import zlib
+from typing import Any, Protocol
+
+import mujoco
+import numpy as np
+
+from orchard_sim.robot.scout import ROBOT_PREFIX
+
+HISTORY_S = 0.25
+"""How far back the context keeps the robot's pose (longer than a LiDAR sweep)."""
+
+
+def sensor_rng(seed: int, name: str) -> np.random.Generator:
+    """The random generator of sensor ``name`` in a run with ``seed``.
+
+    Derived from the seed and a stable hash of the name, so each sensor's noise depends on
+    nothing but the seed and its name: adding or removing a sensor never changes another's.
+    """
+    key = (1, zlib.crc32(name.encode()))
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of quaternions (..., 4) given as (w, x, y, z)."""
+    q = quat_wxyz / np.linalg.norm(quat_wxyz, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+class PoseHistory:
+    """Ring buffer of base_link poses, one per physics step, with interpolation in time."""
+
+    def __init__(self, physics_step_s: float, span_s: float = HISTORY_S) -> None:
+        self.size = int(np.ceil(span_s / physics_step_s)) + 2
+        self.time_s = np.full(self.size, -np.inf)
+        self.position_m = np.zeros((self.size, 3))
+        self.quat_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (self.size, 1))
+        self._next = 0
+
+    def clear(self) -> None:
+        """Forget everything."""
+        self.time_s[:] = -np.inf
+        self._next = 0
+
+    def push(self, time_s: float, position_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        """Record the pose at ``time_s`` (times must increase)."""
+        i = self._next % self.size
+        self.time_s[i] = time_s
+        self.position_m[i] = position_m
+        self.quat_wxyz[i] = quat_wxyz
+        self._next += 1
+
+    def interpolate(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (N, 3) and rotation matrices (N, 3, 3) at ``times_s``.
+
+        Positions are interpolated linearly, orientations by normalised linear interpolation
+        of quaternions (exact to well under a millidegree over one 2 ms step). Times outside
+        the buffer take the nearest recorded pose.
+        """
+        count = min(self._next, self.size)
+        order = (self._next - count + np.arange(count)) % self.size
+        t, pos, quat = self.time_s[order], self.position_m[order], self.quat_wxyz[order]
+        times_s = np.atleast_1d(np.asarray(times_s, dtype=float))
+        if count == 1:
+            return np.repeat(pos, len(times_s), 0), np.repeat(quat_to_matrix(quat), len(times_s), 0)
+        hi = np.clip(np.searchsorted(t, times_s), 1, count - 1)
+        lo = hi - 1
+        w = np.clip((times_s - t[lo]) / (t[hi] - t[lo]), 0.0, 1.0)[:, None]
+        p = (1 - w) * pos[lo] + w * pos[hi]
+        q_hi = quat[hi] * np.sign(np.sum(quat[lo] * quat[hi], axis=1, keepdims=True))
+        q = (1 - w) * quat[lo] + w * q_hi
+        return p, quat_to_matrix(q)
+
+
+class SensorContext:
+    """The true state sensors measure: MuJoCo's model and data, and recent robot poses.
+
+    Only the simulator creates one; it is handed to ``Sensor.measure``. Attributes are read
+    only for sensors.
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, physics_step_s: float, scene: Any = None
+    ) -> None:
+        self.model = model
+        self.data = data
+        self.physics_step_s = physics_step_s
+        self.scene = scene
+        self.poses = PoseHistory(physics_step_s)
+        self.base_body = model.body(f"{ROBOT_PREFIX}base_link").id
+        root = model.joint(f"{ROBOT_PREFIX}root")
+        self._qpos = int(root.qposadr[0])
+        self._accel = _sensor_slice(model, f"{ROBOT_PREFIX}imu_accel")
+        self._gyro = _sensor_slice(model, f"{ROBOT_PREFIX}imu_gyro")
+        self.imu_time_s = np.full(2, -np.inf)
+        self.imu_values = np.zeros((2, 6))
+        self.time_s = 0.0
+        self.stamp_s = 0.0
+        """The ideal time of the sample being taken (set by the scheduler before ``measure``)."""
+
+    def record(self, time_s: float) -> None:
+        """Called by the simulator after every physics step."""
+        self.time_s = time_s
+        q = self.data.qpos
+        self.poses.push(time_s, q[self._qpos : self._qpos + 3], q[self._qpos + 3 : self._qpos + 7])
+        # mj_step evaluates sensors before integrating: they describe the previous step's time.
+        self.imu_time_s[0], self.imu_values[0] = self.imu_time_s[1], self.imu_values[1]
+        self.imu_time_s[1] = time_s - self.physics_step_s
+        self.imu_values[1, :3] = self.data.sensordata[self._accel]
+        self.imu_values[1, 3:] = self.data.sensordata[self._gyro]
+
+    def imu_truth(self, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """True specific force (m/s^2) and angular velocity (rad/s) at the IMU site, IMU frame.
+
+        Linear interpolation between the two latest physics steps (or extrapolation by at most
+        one step, for a sample whose ideal time falls after the last evaluated sensors).
+        """
+        t0, t1 = self.imu_time_s
+        if not np.isfinite(t0) or t1 <= t0:
+            values = self.imu_values[1]
+        else:
+            w = (time_s - t0) / (t1 - t0)
+            values = (1 - w) * self.imu_values[0] + w * self.imu_values[1]
+        return values[:3].copy(), values[3:].copy()
+
+    def reset(self, time_s: float = 0.0) -> None:
+        """Called by the simulator at reset, after the robot is placed (and mj_forward)."""
+        self.poses.clear()
+        self.imu_time_s[:] = -np.inf
+        self.record(time_s + self.physics_step_s)
+        self.poses.clear()
+        self.poses.push(
+            time_s,
+            self.data.qpos[self._qpos : self._qpos + 3],
+            self.data.qpos[self._qpos + 3 : self._qpos + 7],
+        )
+        self.time_s = time_s
+
+    def site_offset(self, site_name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) and rotation (3, 3) of a robot site in the base_link frame."""
+        site = self.model.site(f"{ROBOT_PREFIX}{site_name}")
+        return site.pos.copy(), quat_to_matrix(site.quat.copy())
+
+    def site_poses(self, site_name: str, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (N, 3) and rotations (N, 3, 3) of a robot site at ``times_s``."""
+        offset, rotation = self.site_offset(site_name)
+        base_pos, base_rot = self.poses.interpolate(times_s)
+        return base_pos + base_rot @ offset, base_rot @ rotation
+
+
+def _sensor_slice(model: mujoco.MjModel, name: str) -> slice:
+    sensor = model.sensor(name)
+    return slice(int(sensor.adr[0]), int(sensor.adr[0] + sensor.dim[0]))
+
+
+class Sensor(Protocol):
+    """A sensor: a frozen config, a rate and latency for the scheduler, and ``measure``."""
+
+    name: str
+    rate_hz: float
+    latency_s: float
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Power-on: draw turn-on biases, clear internal state."""
+
+    def measure(self, state: SensorContext, rng: np.random.Generator) -> Any:
+        """The reading at ``state.stamp_s`` (a ``nav_stack.messages`` type), or None."""
+
+    def truth(self) -> Any:
+        """What the simulator knows about the last reading (for scoring), or None."""
+
+    def close(self) -> None:
+        """Release resources."""
+
+
+class SensorBase:
+    """Defaults for sensors without a truth side channel or resources to release."""
+
+    def truth(self) -> Any:
+        """No truth side channel."""
+        return None
+
+    def close(self) -> None:
+        """Nothing to release."""

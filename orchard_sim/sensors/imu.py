@@ -1,0 +1,120 @@
+"""A 9-axis MEMS IMU at the robot's ``imu`` site, with the error model of the INS study.
+
+Each accelerometer and gyroscope axis reads ``a * f + b`` (scale factor ``a``, fixed error
+``b``: the unit's own, drawn from ``unit_seed``), plus a turn-on bias drawn at power-on, a
+bias random walk and white noise. The magnetometer reads the configured Earth field rotated
+into the IMU frame, with white noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nav_stack.messages import ImuSample
+from orchard_sim.config import ImuConfig
+from orchard_sim.sensors.base import SensorBase, SensorContext
+from orchard_sim.sensors.noise import (
+    GaussianNoise,
+    NoiseChain,
+    RandomWalkBias,
+    ScaleAndOffset,
+    TurnOnBias,
+    WhiteNoise,
+)
+
+
+@dataclass(frozen=True)
+class ImuUnitErrors:
+    """The deterministic errors of one IMU unit (what a calibration should find)."""
+
+    accel_scale: np.ndarray
+    accel_fixed_error_mps2: np.ndarray
+    gyro_scale: np.ndarray
+    gyro_fixed_error_radps: np.ndarray
+
+
+def unit_errors(cfg: ImuConfig) -> ImuUnitErrors:
+    """Scale factors and fixed errors of the unit ``cfg.unit_seed``."""
+    rng = np.random.default_rng(np.random.SeedSequence(cfg.unit_seed, spawn_key=(2,)))
+    return ImuUnitErrors(
+        accel_scale=1.0 + cfg.accel_scale_sd * rng.standard_normal(3),
+        accel_fixed_error_mps2=cfg.accel_fixed_error_sd * rng.standard_normal(3),
+        gyro_scale=1.0 + cfg.gyro_scale_sd * rng.standard_normal(3),
+        gyro_fixed_error_radps=cfg.gyro_fixed_error_sd * rng.standard_normal(3),
+    )
+
+
+class ImuErrorModel:
+    """The noise chains of the three triads; usable without a simulation (calibration)."""
+
+    def __init__(self, cfg: ImuConfig) -> None:
+        self.cfg = cfg
+        self.unit = unit_errors(cfg)
+        self.accel = NoiseChain(
+            [
+                ScaleAndOffset(self.unit.accel_scale, self.unit.accel_fixed_error_mps2),
+                TurnOnBias(cfg.accel_turn_on_bias_sd),
+                RandomWalkBias(cfg.accel_bias_random_walk),
+                WhiteNoise(cfg.accel_noise_density),
+            ]
+        )
+        self.gyro = NoiseChain(
+            [
+                ScaleAndOffset(self.unit.gyro_scale, self.unit.gyro_fixed_error_radps),
+                TurnOnBias(cfg.gyro_turn_on_bias_sd),
+                RandomWalkBias(cfg.gyro_bias_random_walk),
+                WhiteNoise(cfg.gyro_noise_density),
+            ]
+        )
+        self.mag = GaussianNoise(cfg.magnetometer_noise_t)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Power-on: new turn-on biases, random walks back to zero."""
+        self.accel.reset(rng)
+        self.gyro.reset(rng)
+
+    def corrupt(
+        self,
+        specific_force: np.ndarray,
+        angular_velocity: np.ndarray,
+        magnetic_field: np.ndarray,
+        dt_s: float,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured (accelerometer, gyroscope, magnetometer) for one sample."""
+        return (
+            self.accel.apply(specific_force, dt_s, rng),
+            self.gyro.apply(angular_velocity, dt_s, rng),
+            self.mag.apply(magnetic_field, dt_s, rng),
+        )
+
+
+class Imu(SensorBase):
+    """The IMU sensor.
+
+    Args:
+        cfg: IMU section of the scenario.
+    """
+
+    name = "imu"
+
+    def __init__(self, cfg: ImuConfig) -> None:
+        self.cfg = cfg
+        self.rate_hz = cfg.rate_hz
+        self.latency_s = cfg.latency_s
+        self.errors = ImuErrorModel(cfg)
+        self.field_world_t = np.asarray(cfg.magnetic_field_enu_t, dtype=float)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Power-on."""
+        self.errors.reset(rng)
+
+    def measure(self, state: SensorContext, rng: np.random.Generator) -> ImuSample:
+        """The sample at ``state.stamp_s``."""
+        force, omega = state.imu_truth(state.stamp_s)
+        _, rotation = state.site_poses("imu", np.array([state.stamp_s]))
+        field = rotation[0].T @ self.field_world_t
+        accel, gyro, mag = self.errors.corrupt(force, omega, field, 1.0 / self.rate_hz, rng)
+        return ImuSample(state.stamp_s, accel, gyro, mag)

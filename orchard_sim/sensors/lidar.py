@@ -1,0 +1,188 @@
+"""A spinning multi-beam LiDAR, ray-cast against the orchard with motion distortion.
+
+The channel pattern is data (:data:`PRESETS`): the elevation of each laser in firing order
+and the time between two lasers' firings. One revolution has ``columns`` firings of all
+lasers; a point's time is ``column * column_period + laser * firing_interval``. The sensor
+pose is interpolated from the robot's recorded poses at the middle of each group of columns,
+so a moving robot produces the distorted sweep a real one does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nav_stack.messages import Extrinsics, LidarScan
+from orchard_sim.config import CanopyConfig, LidarConfig
+from orchard_sim.sensors.base import SensorBase, SensorContext
+from orchard_sim.sensors.noise import GaussianNoise
+from orchard_sim.sensors.raycast import SceneRaycaster
+
+
+@dataclass(frozen=True)
+class ChannelPattern:
+    """Lasers of a spinning LiDAR in firing order.
+
+    Attributes:
+        name: Model name.
+        elevation_deg: Elevation of each laser, in firing order.
+        firing_interval_s: Time between consecutive lasers of one column.
+    """
+
+    name: str
+    elevation_deg: tuple[float, ...]
+    firing_interval_s: float
+
+    @property
+    def n_lasers(self) -> int:
+        """Number of lasers (channels)."""
+        return len(self.elevation_deg)
+
+    @property
+    def ring(self) -> np.ndarray:
+        """Ring number of each laser in firing order (0 = lowest beam)."""
+        return np.argsort(np.argsort(self.elevation_deg))
+
+
+_VLP16 = (
+    -15.0,
+    1.0,
+    -13.0,
+    3.0,
+    -11.0,
+    5.0,
+    -9.0,
+    7.0,
+    -7.0,
+    9.0,
+    -5.0,
+    11.0,
+    -3.0,
+    13.0,
+    -1.0,
+    15.0,
+)
+_HDL32 = tuple(
+    float(e)
+    for pair in zip(
+        np.round(-30.67 + 1.333 * np.arange(16), 2),
+        np.round(-9.33 + 1.333 * np.arange(16), 2),
+        strict=True,
+    )
+    for e in pair
+)
+
+PRESETS: dict[str, ChannelPattern] = {
+    # Velodyne VLP-16: 16 lasers, -15..+15 deg in 2 deg steps, interleaved, 2.304 us apart.
+    "vlp16": ChannelPattern("Velodyne VLP-16", _VLP16, 2.304e-6),
+    # Leishen C16: the same pattern as the VLP-16 (the reference NDT study's sensor).
+    "c16": ChannelPattern("Leishen C16", _VLP16, 2.304e-6),
+    # Velodyne HDL-32E: 32 lasers, -30.67..+10.67 deg, interleaved, 1.152 us apart.
+    "hdl32": ChannelPattern("Velodyne HDL-32E", _HDL32, 1.152e-6),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class LidarLabels:
+    """What each point of a scan hit: for scoring only, never given to the nav stack."""
+
+    category: np.ndarray
+    element: np.ndarray
+
+
+class Lidar(SensorBase):
+    """Ray-cast spinning LiDAR at the robot's ``lidar`` site.
+
+    Args:
+        cfg: LiDAR section of the scenario.
+        canopy: Canopy section (its porosity).
+        raycaster: The orchard's ray caster.
+        extrinsics: Pose of the ``lidar`` site in base_link.
+    """
+
+    name = "lidar"
+
+    def __init__(
+        self,
+        cfg: LidarConfig,
+        canopy: CanopyConfig,
+        raycaster: SceneRaycaster,
+        extrinsics: Extrinsics,
+    ) -> None:
+        self.cfg = cfg
+        self.rate_hz = cfg.rate_hz
+        self.latency_s = cfg.latency_s
+        self.porosity = canopy.porosity
+        self.raycaster = raycaster
+        self.extrinsics = extrinsics
+        self.pattern = PRESETS[cfg.preset]
+        self.sweep_s = 1.0 / cfg.rate_hz
+        self._range_noise = GaussianNoise(cfg.range_noise_m)
+        self.last_labels: LidarLabels | None = None
+
+        n_lasers, n_cols = self.pattern.n_lasers, cfg.columns
+        column = np.repeat(np.arange(n_cols), n_lasers)
+        laser = np.tile(np.arange(n_lasers), n_cols)
+        elevation = np.radians(np.asarray(self.pattern.elevation_deg))[laser]
+        self.azimuth_rad = 2.0 * np.pi * column / n_cols
+        self.ring = self.pattern.ring[laser]
+        column_period_s = self.sweep_s / n_cols
+        self.time_offset_s = column * column_period_s + laser * self.pattern.firing_interval_s
+        self.directions = np.column_stack(
+            [
+                np.cos(elevation) * np.cos(self.azimuth_rad),
+                np.cos(elevation) * np.sin(self.azimuth_rad),
+                np.sin(elevation),
+            ]
+        )
+        # Rays are column-major, so a group of columns is a contiguous block of rays.
+        self.n_groups = cfg.pose_groups
+        self.rays_per_group = n_lasers * n_cols // self.n_groups
+        columns_per_group = n_cols // self.n_groups
+        self.group_time_s = (np.arange(self.n_groups) + 0.5) * columns_per_group * column_period_s
+        self._directions_grouped = self.directions.reshape(self.n_groups, self.rays_per_group, 3)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Nothing to draw at power-on."""
+        self.last_labels = None
+
+    def truth(self) -> LidarLabels | None:
+        """What each point of the last scan hit."""
+        return self.last_labels
+
+    def measure(self, state: SensorContext, rng: np.random.Generator) -> LidarScan:
+        """The sweep that ends at ``state.stamp_s``."""
+        scan, labels = self.measure_labelled(state, rng)
+        self.last_labels = labels
+        return scan
+
+    def measure_labelled(
+        self, state: SensorContext, rng: np.random.Generator
+    ) -> tuple[LidarScan, LidarLabels]:
+        """The sweep and, separately, what each of its points hit."""
+        start = state.stamp_s - self.sweep_s
+        origins_g, rotations_g = state.site_poses("lidar", start + self.group_time_s)
+        origins = np.repeat(origins_g, self.rays_per_group, axis=0)
+        world_dirs = (self._directions_grouped @ rotations_g.transpose(0, 2, 1)).reshape(-1, 3)
+        hits = self.raycaster.cast(origins, world_dirs, self.cfg.max_range_m, self.porosity, rng)
+
+        measured = self._range_noise.apply(hits.distance_m, 0.0, rng)
+        keep = (
+            hits.hit
+            & (measured >= self.cfg.min_range_m)
+            & (measured <= self.cfg.max_range_m)
+            & (rng.random(len(measured)) >= self.cfg.dropout_probability)
+        )
+        r = measured[keep]
+        scan = LidarScan(
+            stamp_s=start,
+            sweep_duration_s=self.sweep_s,
+            points_m=self.directions[keep] * r[:, None],
+            range_m=r,
+            ring=self.ring[keep],
+            azimuth_rad=self.azimuth_rad[keep],
+            time_offset_s=self.time_offset_s[keep],
+            extrinsics=self.extrinsics,
+        )
+        return scan, LidarLabels(hits.category[keep], hits.element[keep])

@@ -1,0 +1,167 @@
+"""Ray casting against the static orchard with Embree, with porous leaves.
+
+``mj_multiRay`` tests every world-body geom for every ray (about 0.8 s per 28,800-ray scan
+in a 400-tree orchard); Embree's BVH over the triangle mesh of the same scene does it in
+about 10 ms, nearly independent of orchard size. The BVH is built once, when the caster is
+made (0.3-4 s for 100-1600 trees), never lazily at the first scan.
+
+Leaves are porous: a ray that enters a leaf cluster passes through it with probability
+``porosity`` and goes on from where it leaves the cluster (the exit of the analytic ellipsoid,
+so a cluster costs one more cast, not two); leaving a cluster never stops a ray.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+from orchard_sim.sensors.base import quat_to_matrix
+from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.mesh import StaticMesh
+
+MAX_LEAF_LAYERS = 8
+"""After this many leaf clusters a ray is taken as stopped by leaves."""
+
+RESTART_OFFSET_M = 1e-3
+"""A ray going on past a leaf restarts this far beyond the hit."""
+
+
+@dataclass(frozen=True, eq=False)
+class RayHits:
+    """Result of casting N rays.
+
+    Attributes:
+        distance_m: (N,) distance to the hit, inf where nothing was hit within range.
+        category: (N,) :class:`GeomCategory` hit, -1 for none.
+        element: (N,) element (tree, post, wire, tag ...) hit, -1 for none.
+        leaf_layers: (N,) leaf clusters the ray entered (and passed or stopped in).
+    """
+
+    distance_m: np.ndarray
+    category: np.ndarray
+    element: np.ndarray
+    leaf_layers: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        """True where something was hit."""
+        return np.isfinite(self.distance_m)
+
+
+class SceneRaycaster:
+    """Casts rays against a :class:`StaticMesh` (the robot is not in it: it never sees itself).
+
+    Args:
+        scene: The labelled triangle mesh of the orchard.
+    """
+
+    def __init__(self, scene: StaticMesh) -> None:
+        triangles = scene.mesh.vertices[scene.mesh.faces].astype(np.float32)
+        self._embree = rtcore_scene.EmbreeScene()
+        TriangleMesh(self._embree, triangles)
+        self.face_category = scene.face_category.astype(np.int16)
+        self.face_element = scene.face_element.astype(np.int32)
+        self.face_normal = scene.mesh.face_normals.astype(np.float32)
+        self._is_leaf = self.face_category == GeomCategory.CANOPY
+        # Leaf clusters as ellipsoids, by face: centre, rotation, semi-axes.
+        self.face_primitive = scene.face_primitive.astype(np.int32)
+        prims = scene.primitives
+        self._ellipsoid_centre = prims.pos_m
+        self._ellipsoid_rotation = quat_to_matrix(prims.quat_wxyz)
+        self._ellipsoid_radii = np.maximum(prims.size, 1e-9)
+        # Build the BVH now, not at the first scan.
+        self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+
+    def _first_hits(
+        self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        result = self._embree.run(origins, directions, dists=max_range_m, output=1)
+        return result["tfar"], result["primID"]
+
+    def _exit_distance(self, points: np.ndarray, dirs: np.ndarray, prim: np.ndarray) -> np.ndarray:
+        """Distance from points on leaf clusters to where rays along ``dirs`` leave them."""
+        rot = self._ellipsoid_rotation[prim]
+        radii = self._ellipsoid_radii[prim]
+        local_p = np.einsum("nji,nj->ni", rot, points - self._ellipsoid_centre[prim]) / radii
+        local_d = np.einsum("nji,nj->ni", rot, dirs) / radii
+        a = np.einsum("ij,ij->i", local_d, local_d)
+        b = 2.0 * np.einsum("ij,ij->i", local_p, local_d)
+        c = np.einsum("ij,ij->i", local_p, local_p) - 1.0
+        disc = b * b - 4.0 * a * c
+        # Grazing hits on the tessellation just outside the true ellipsoid: no skip.
+        t_exit = (-b + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+        return np.where(disc > 0.0, np.maximum(t_exit, 0.0), 0.0)
+
+    def cast(
+        self,
+        origins_m: np.ndarray,
+        directions: np.ndarray,
+        max_range_m: float,
+        porosity: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ) -> RayHits:
+        """Cast rays from ``origins_m`` (N, 3) along unit ``directions`` (N, 3).
+
+        Args:
+            origins_m: Ray origins, world ENU.
+            directions: Unit directions.
+            max_range_m: Nothing beyond this is hit.
+            porosity: Probability of passing through each leaf cluster entered.
+            rng: Needed when ``porosity`` > 0.
+
+        Returns:
+            The first solid hit, or the leaf that stopped the ray.
+        """
+        origins = np.ascontiguousarray(origins_m, dtype=np.float32)
+        dirs = np.ascontiguousarray(directions, dtype=np.float32)
+        n = len(origins)
+        t, face = self._first_hits(origins, dirs, np.full(n, max_range_m, np.float32))
+        distance = np.where(face >= 0, t, np.inf).astype(float)
+        layers = np.zeros(n, dtype=np.int16)
+        # Only rays that met leaves go on; everything else is final after one pass.
+        active = np.flatnonzero(face >= 0)
+        active = active[self._is_leaf[face[active]]]
+        travelled = np.zeros(n)
+        for _ in range(MAX_LEAF_LAYERS + 1):
+            if len(active) == 0:
+                break
+            prim = face[active]
+            entering = np.einsum("ij,ij->i", self.face_normal[prim], dirs[active]) < 0.0
+            layers[active[entering]] += 1
+            passes = ~entering
+            if porosity > 0.0:
+                assert rng is not None, "porous casting needs a random generator"
+                passes |= entering & (rng.random(len(active)) < porosity)
+            passes &= layers[active] < MAX_LEAF_LAYERS
+            go_on = active[passes]
+            if len(go_on) == 0:
+                break
+            # Restart beyond the cluster (entering rays) or just beyond the leaf (leaving rays);
+            # undo the hit until something further is found.
+            skip = np.zeros(len(go_on))
+            through = entering[passes]
+            skip[through] = self._exit_distance(
+                origins[go_on[through]] + dirs[go_on[through]] * distance[go_on[through], None],
+                dirs[go_on[through]],
+                self.face_primitive[face[go_on[through]]],
+            )
+            travelled[go_on] = distance[go_on] + skip + RESTART_OFFSET_M
+            distance[go_on] = np.inf
+            face[go_on] = -1
+            start = origins[go_on] + dirs[go_on] * travelled[go_on, None].astype(np.float32)
+            remaining = (max_range_m - travelled[go_on]).astype(np.float32)
+            t_next, prim_next = self._first_hits(start, dirs[go_on], remaining)
+            hit = prim_next >= 0
+            hit_rays = go_on[hit]
+            distance[hit_rays] = travelled[hit_rays] + t_next[hit]
+            face[hit_rays] = prim_next[hit]
+            active = hit_rays[self._is_leaf[prim_next[hit]]]
+        found = face >= 0
+        category = np.full(n, -1, dtype=np.int16)
+        element = np.full(n, -1, dtype=np.int32)
+        category[found] = self.face_category[face[found]]
+        element[found] = self.face_element[face[found]]
+        return RayHits(distance, category, element, layers)

@@ -1,0 +1,121 @@
+"""The robot's sensors for a scenario, wired to the scheduler, with a log of what they gave."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+
+from nav_stack.messages import Extrinsics
+from orchard_sim.config import Scenario
+from orchard_sim.robot.scout import ROBOT_PREFIX
+from orchard_sim.sensors.base import Sensor, SensorContext, sensor_rng
+from orchard_sim.sensors.gnss import Gnss
+from orchard_sim.sensors.imu import Imu
+from orchard_sim.sensors.lidar import Lidar
+from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.sensors.wheel_odometry import WheelEncoders
+from orchard_sim.sim.scheduler import Scheduler
+from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.mesh import static_mesh
+
+
+def site_extrinsics(model: mujoco.MjModel, site_name: str) -> Extrinsics:
+    """The calibrated pose of a robot site in base_link (what the robot's URDF would say)."""
+    site = model.site(f"{ROBOT_PREFIX}{site_name}")
+    return Extrinsics(site.pos.copy(), site.quat.copy())
+
+
+@dataclass
+class SensorLog:
+    """Every reading each sensor produced, with its truth side channel (for scoring)."""
+
+    readings: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
+    truth: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
+
+
+class SensorSuite:
+    """Builds the enabled sensors of a scenario and schedules them.
+
+    Args:
+        scenario: The scenario (its ``sensors`` section, canopy porosity, seed).
+        model: The compiled orchard model.
+        data: Its data (shared with the simulation).
+        layout: The orchard (for the ray-casting mesh and the camera's tags).
+        raycaster: A prebuilt ray caster for this layout (built here when None).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        layout: OrchardLayout,
+        raycaster: SceneRaycaster | None = None,
+    ) -> None:
+        cfg = scenario.sensors
+        self.scenario = scenario
+        self.context = SensorContext(model, data, scenario.sim.physics_step_s)
+        needs_rays = cfg.lidar.enabled or cfg.gnss.enabled
+        if raycaster is None and needs_rays:
+            raycaster = SceneRaycaster(static_mesh(layout))
+        self.raycaster = raycaster
+        self.sensors: list[Sensor] = []
+        canopy = scenario.orchard.canopy
+        if cfg.lidar.enabled:
+            assert raycaster is not None
+            self.sensors.append(
+                Lidar(cfg.lidar, canopy, raycaster, site_extrinsics(model, "lidar"))
+            )
+        if cfg.imu.enabled:
+            self.sensors.append(Imu(cfg.imu))
+        if cfg.gnss.enabled:
+            assert raycaster is not None
+            self.sensors.append(Gnss(cfg.gnss, canopy, raycaster))
+        if cfg.wheel_odometry.enabled:
+            self.sensors.append(WheelEncoders.for_model(cfg.wheel_odometry, model))
+        if cfg.camera.enabled:
+            from orchard_sim.sensors.camera import Camera
+
+            self.sensors.append(Camera(cfg.camera, model, data, layout))
+        self.rngs = {s.name: sensor_rng(scenario.seed, s.name) for s in self.sensors}
+        self.log = SensorLog()
+        self._truth_of: dict[int, Any] = {}
+
+    def attach(self, scheduler: Scheduler) -> None:
+        """Register every sensor with the scheduler."""
+        for sensor in self.sensors:
+            scheduler.add(sensor.name, sensor.rate_hz, self._sampler(sensor), sensor.latency_s)
+
+    def _sampler(self, sensor: Sensor) -> Callable[[float], Any]:
+        def sample(stamp_s: float) -> Any:
+            self.context.stamp_s = stamp_s
+            reading = sensor.measure(self.context, self.rngs[sensor.name])
+            if reading is not None:
+                # Truth travels beside the reading, keyed by identity, never inside it.
+                self._truth_of[id(reading)] = sensor.truth()
+            return reading
+
+        return sample
+
+    def reset(self) -> None:
+        """Power-on every sensor with its own generator (re-seeded: runs repeat exactly)."""
+        self.rngs = {s.name: sensor_rng(self.scenario.seed, s.name) for s in self.sensors}
+        for sensor in self.sensors:
+            sensor.reset(self.rngs[sensor.name])
+        self.context.reset(0.0)
+        self.log = SensorLog()
+        self._truth_of = {}
+
+    def record(self, name: str, reading: Any) -> None:
+        """Keep a delivered reading, and its truth side channel, in the log."""
+        self.log.readings[name].append(reading)
+        self.log.truth[name].append(self._truth_of.pop(id(reading), None))
+
+    def close(self) -> None:
+        """Release what the sensors hold (the camera's renderer)."""
+        for sensor in self.sensors:
+            sensor.close()
