@@ -107,8 +107,10 @@ class SensorContext:
         self._qpos = int(root.qposadr[0])
         self._accel = _sensor_slice(model, f"{ROBOT_PREFIX}imu_accel")
         self._gyro = _sensor_slice(model, f"{ROBOT_PREFIX}imu_gyro")
+        # Running integral of (specific force, angular velocity) and its time, for the two
+        # latest physics steps: an IMU reading is the mean over its sample interval.
         self.imu_time_s = np.full(2, -np.inf)
-        self.imu_values = np.zeros((2, 6))
+        self.imu_integral = np.zeros((2, 6))
         self.time_s = 0.0
         self.stamp_s = 0.0
         """The ideal time of the sample being taken (set by the scheduler before ``measure``)."""
@@ -118,25 +120,26 @@ class SensorContext:
         self.time_s = time_s
         q = self.data.qpos
         self.poses.push(time_s, q[self._qpos : self._qpos + 3], q[self._qpos + 3 : self._qpos + 7])
-        # mj_step evaluates sensors before integrating: they describe the previous step's time.
-        self.imu_time_s[0], self.imu_values[0] = self.imu_time_s[1], self.imu_values[1]
-        self.imu_time_s[1] = time_s - self.physics_step_s
-        self.imu_values[1, :3] = self.data.sensordata[self._accel]
-        self.imu_values[1, 3:] = self.data.sensordata[self._gyro]
+        # mj_step evaluates sensors at the start of the step: that acceleration and angular
+        # velocity act over the whole step just taken.
+        sensordata = self.data.sensordata
+        self.imu_time_s[0] = self.imu_time_s[1]
+        self.imu_integral[0] = self.imu_integral[1]
+        self.imu_time_s[1] = time_s
+        self.imu_integral[1, :3] += sensordata[self._accel] * self.physics_step_s
+        self.imu_integral[1, 3:] += sensordata[self._gyro] * self.physics_step_s
 
-    def imu_truth(self, time_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """True specific force (m/s^2) and angular velocity (rad/s) at the IMU site, IMU frame.
+    def imu_integral_at(self, time_s: float) -> np.ndarray:
+        """Integral since reset of (specific force, angular velocity) at ``time_s`` (6,).
 
-        Linear interpolation between the two latest physics steps (or extrapolation by at most
-        one step, for a sample whose ideal time falls after the last evaluated sensors).
+        Linear within the latest physics step (the sensors are constant over a step), so a
+        sample whose ideal time falls between two steps gets the exact integral.
         """
         t0, t1 = self.imu_time_s
         if not np.isfinite(t0) or t1 <= t0:
-            values = self.imu_values[1]
-        else:
-            w = (time_s - t0) / (t1 - t0)
-            values = (1 - w) * self.imu_values[0] + w * self.imu_values[1]
-        return values[:3].copy(), values[3:].copy()
+            return self.imu_integral[1].copy()
+        w = (time_s - t0) / (t1 - t0)
+        return (1 - w) * self.imu_integral[0] + w * self.imu_integral[1]
 
     def reset(self, time_s: float = 0.0) -> None:
         """Called by the simulator at reset, after the robot is placed (and mj_forward)."""

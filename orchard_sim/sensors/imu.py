@@ -1,5 +1,10 @@
 """A 9-axis MEMS IMU at the robot's ``imu`` site, with the error model of the INS study.
 
+Each sample is the mean of the true specific force and angular velocity over its sample
+interval, as a MEMS part's internal high-rate sampling and decimation filter give it: the
+readings integrate back to the true velocity and attitude, and the tyre-scrub vibration of the
+physics (hundreds of Hz) is not aliased into the 200 Hz stream.
+
 Each accelerometer and gyroscope axis reads ``a * f + b`` (scale factor ``a``, fixed error
 ``b``: the unit's own, drawn from ``unit_seed``), plus a turn-on bias drawn at power-on, a
 bias random walk and white noise. The magnetometer reads the configured Earth field rotated
@@ -52,10 +57,12 @@ class ImuErrorModel:
     def __init__(self, cfg: ImuConfig) -> None:
         self.cfg = cfg
         self.unit = unit_errors(cfg)
+        self.accel_turn_on = TurnOnBias(cfg.accel_turn_on_bias_sd)
+        self.gyro_turn_on = TurnOnBias(cfg.gyro_turn_on_bias_sd)
         self.accel = NoiseChain(
             [
                 ScaleAndOffset(self.unit.accel_scale, self.unit.accel_fixed_error_mps2),
-                TurnOnBias(cfg.accel_turn_on_bias_sd),
+                self.accel_turn_on,
                 RandomWalkBias(cfg.accel_bias_random_walk),
                 WhiteNoise(cfg.accel_noise_density),
             ]
@@ -63,7 +70,7 @@ class ImuErrorModel:
         self.gyro = NoiseChain(
             [
                 ScaleAndOffset(self.unit.gyro_scale, self.unit.gyro_fixed_error_radps),
-                TurnOnBias(cfg.gyro_turn_on_bias_sd),
+                self.gyro_turn_on,
                 RandomWalkBias(cfg.gyro_bias_random_walk),
                 WhiteNoise(cfg.gyro_noise_density),
             ]
@@ -106,14 +113,22 @@ class Imu(SensorBase):
         self.latency_s = cfg.latency_s
         self.errors = ImuErrorModel(cfg)
         self.field_world_t = np.asarray(cfg.magnetic_field_enu_t, dtype=float)
+        self._last_stamp_s = 0.0
+        self._last_integral = np.zeros(6)
 
     def reset(self, rng: np.random.Generator) -> None:
         """Power-on."""
         self.errors.reset(rng)
+        self._last_stamp_s = 0.0
+        self._last_integral = np.zeros(6)
 
     def measure(self, state: SensorContext, rng: np.random.Generator) -> ImuSample:
-        """The sample at ``state.stamp_s``."""
-        force, omega = state.imu_truth(state.stamp_s)
+        """The sample at ``state.stamp_s``: the mean over the interval since the last one."""
+        integral = state.imu_integral_at(state.stamp_s)
+        interval = max(state.stamp_s - self._last_stamp_s, 1e-12)
+        mean = (integral - self._last_integral) / interval
+        self._last_stamp_s, self._last_integral = state.stamp_s, integral
+        force, omega = mean[:3], mean[3:]
         _, rotation = state.site_poses("imu", np.array([state.stamp_s]))
         field = rotation[0].T @ self.field_world_t
         accel, gyro, mag = self.errors.corrupt(force, omega, field, 1.0 / self.rate_hz, rng)

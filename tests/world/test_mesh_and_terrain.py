@@ -1,14 +1,14 @@
-"""The ray-casting mesh matches the MuJoCo model; the terrain matches the heightfield."""
+"""The ray caster (Embree on the mesh) matches MuJoCo's own ray casts; terrain matches too."""
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
 import pytest
-import trimesh
 
 from orchard_sim.config import RobotConfig
 from orchard_sim.robot.scout import ROBOT_PREFIX
+from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.world.build import build_model, geom_categories
 from orchard_sim.world.layout import generate_layout
 from orchard_sim.world.mesh import static_mesh
@@ -27,16 +27,9 @@ def cast_both(layout, origins: np.ndarray, directions: np.ndarray):
         dist = mujoco.mj_ray(model, data, o, d, None, 1, robot, geom_id)
         if dist >= 0:
             mj_dist[i], mj_geom[i] = dist, geom_id[0]
-    mesh = static_mesh(layout)
-    intersector = trimesh.ray.ray_pyembree.RayMeshIntersector(mesh.mesh)
-    locations, ray_index, tri_index = intersector.intersects_location(
-        origins, directions, multiple_hits=False
-    )
-    tm_dist = np.full(len(origins), np.inf)
-    tm_face = np.full(len(origins), -1)
-    tm_dist[ray_index] = np.linalg.norm(locations - origins[ray_index], axis=1)
-    tm_face[ray_index] = tri_index
-    return model, mesh, mj_dist, mj_geom, tm_dist, tm_face
+    # The production caster (Embree), without porosity: every leaf is a hit.
+    hits = SceneRaycaster(static_mesh(layout)).cast(origins, directions, 1000.0)
+    return model, mj_dist, mj_geom, hits
 
 
 @pytest.mark.parametrize("terrain", [{}, {"roughness_m": 0.03}])
@@ -57,7 +50,8 @@ def test_mesh_and_mujoco_agree_on_rays(terrain: dict) -> None:
             np.sin(elevation),
         ]
     )
-    model, mesh, mj_dist, mj_geom, tm_dist, tm_face = cast_both(layout, origins, directions)
+    model, mj_dist, mj_geom, hits = cast_both(layout, origins, directions)
+    tm_dist = hits.distance_m
     both = np.isfinite(mj_dist) & np.isfinite(tm_dist)
     gap = np.abs(np.where(both, mj_dist, 0.0) - np.where(both, tm_dist, 0.0))
     agree = both & (gap < 0.05)
@@ -65,7 +59,7 @@ def test_mesh_and_mujoco_agree_on_rays(terrain: dict) -> None:
     same_miss = ~np.isfinite(mj_dist) & ~np.isfinite(tm_dist)
     assert (agree | same_miss).mean() >= 0.99
     categories = geom_categories(model)
-    assert (categories[mj_geom[agree]] == mesh.face_category[tm_face[agree]]).mean() >= 0.99
+    assert (categories[mj_geom[agree]] == hits.category[agree]).mean() >= 0.99
 
 
 def test_terrain_height_matches_the_heightfield() -> None:

@@ -1,0 +1,43 @@
+"""Dead reckoning from wheel encoders with the differential-drive model."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from nav_stack.messages import WheelOdometry
+
+
+def integrate_wheel_odometry(
+    messages: Sequence[WheelOdometry],
+    start_xy_yaw: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    track_m: float | None = None,
+) -> np.ndarray:
+    """Integrate encoder counts into a planar trajectory.
+
+    Each side's travel is the mean of its two wheels; the yaw change is the difference of
+    the sides over the track. With the geometric track a skid-steer robot's turns come out
+    too sharp (its wheels slip); pass an effective ``track_m`` to calibrate.
+
+    Args:
+        messages: Encoder messages in stamp order.
+        start_xy_yaw: Pose at the first message.
+        track_m: Track to use; defaults to each message's nominal track.
+
+    Returns:
+        (N, 4) rows of stamp, x, y, yaw.
+    """
+    x, y, yaw = start_xy_yaw
+    out = [(messages[0].stamp_s, x, y, yaw)] if messages else []
+    for previous, current in zip(messages[:-1], messages[1:], strict=True):
+        metres_per_tick = 2.0 * np.pi * current.wheel_radius_m / current.ticks_per_revolution
+        travel = (current.ticks - previous.ticks) * metres_per_tick
+        left, right = 0.5 * (travel[0] + travel[2]), 0.5 * (travel[1] + travel[3])
+        track = current.track_m if track_m is None else track_m
+        distance, turn = 0.5 * (left + right), (right - left) / track
+        x += distance * np.cos(yaw + 0.5 * turn)
+        y += distance * np.sin(yaw + 0.5 * turn)
+        yaw += turn
+        out.append((current.stamp_s, x, y, yaw))
+    return np.array(out).reshape(-1, 4)

@@ -1,0 +1,136 @@
+"""LiDAR: geometry, channel pattern, motion distortion, porosity, never seeing itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from nav_stack.messages import Extrinsics
+from orchard_sim.config import CanopyConfig, LidarConfig, Scenario
+from orchard_sim.run import simulate
+from orchard_sim.sensors.lidar import PRESETS, Lidar
+from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.layout import generate_layout
+from orchard_sim.world.mesh import static_mesh
+from tests.conftest import small_orchard
+from tests.sensors.stubs import PoseTrack, mesh_scene, still
+
+IDENTITY = Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+def wall(x_m: float) -> trimesh.Trimesh:
+    """A wall facing -x at ``x_m``, 40 m wide and 20 m high."""
+    box = trimesh.creation.box(extents=(0.2, 40.0, 20.0))
+    box.apply_translation((x_m + 0.1, 0.0, 0.0))
+    return box
+
+
+def make_lidar(scene, **cfg) -> Lidar:
+    return Lidar(LidarConfig(**cfg), CanopyConfig(), SceneRaycaster(scene), IDENTITY)
+
+
+def scan_at(lidar: Lidar, track: PoseTrack, stamp_s: float, seed: int = 0):
+    track.stamp_s = stamp_s
+    return lidar.measure_labelled(track, np.random.default_rng(seed))
+
+
+def test_ranges_to_a_wall_match_geometry_within_the_noise() -> None:
+    lidar = make_lidar(mesh_scene((wall(5.0), GeomCategory.OBSTACLE)), dropout_probability=0.0)
+    scan, labels = scan_at(lidar, still((0.0, 0.0, 0.0)), 0.1)
+    elevation = np.arcsin(lidar.directions[:, 2])
+    direction = scan.points_m / scan.range_m[:, None]
+    expected = 5.0 / direction[:, 0]
+    residual = scan.range_m - expected
+    # 3 cm range noise: over ~9,000 returns the mean is within 2 mm, the SD within 5 %.
+    assert abs(residual.mean()) < 0.002
+    assert residual.std() == pytest.approx(0.03, rel=0.05)
+    assert np.all(labels.category == GeomCategory.OBSTACLE)
+    # Only the forward half (|azimuth| < 90 deg) sees the wall.
+    assert np.all(np.cos(scan.azimuth_rad) > 0)
+    assert np.abs(elevation).max() <= np.radians(15.0) + 1e-9
+
+
+def test_range_to_a_cylinder_and_a_box() -> None:
+    cylinder = trimesh.creation.cylinder(radius=0.5, height=4.0, sections=64)
+    cylinder.apply_translation((0.0, 8.0, 0.0))
+    box = trimesh.creation.box(extents=(1.0, 1.0, 4.0))
+    box.apply_translation((-6.5, 0.0, 0.0))
+    scene = mesh_scene((cylinder, GeomCategory.TREE), (box, GeomCategory.OBSTACLE))
+    lidar = make_lidar(scene, dropout_probability=0.0, range_noise_m=0.0)
+    scan, labels = scan_at(lidar, still((0.0, 0.0, 0.0)), 0.1)
+    flat = scan.ring == 7  # the +-1 deg rings are nearly horizontal
+    tree = flat & (labels.category == GeomCategory.TREE)
+    horizontal = scan.range_m[tree] * np.cos(np.radians(1.0))
+    assert horizontal.min() == pytest.approx(7.5, abs=0.01)
+    obstacle = flat & (labels.category == GeomCategory.OBSTACLE)
+    assert (scan.range_m[obstacle] * np.cos(np.radians(1.0))).min() == pytest.approx(6.0, abs=0.01)
+
+
+def test_ring_azimuth_and_timing_follow_the_vlp16_preset() -> None:
+    lidar = make_lidar(mesh_scene((wall(5.0), GeomCategory.OBSTACLE)))
+    pattern = PRESETS["vlp16"]
+    assert pattern.elevation_deg[:4] == (-15.0, 1.0, -13.0, 3.0)
+    elevation = np.degrees(np.arcsin(lidar.directions[:, 2]))
+    for ring in range(16):
+        np.testing.assert_allclose(elevation[lidar.ring == ring], -15.0 + 2.0 * ring, atol=1e-9)
+    azimuth = np.degrees(lidar.azimuth_rad[lidar.ring == 0])
+    np.testing.assert_allclose(np.diff(azimuth), 0.2, atol=1e-9)
+    assert len(lidar.directions) == 28_800
+    assert lidar.time_offset_s.min() == 0.0 and lidar.time_offset_s.max() < 0.1
+    # Lasers of one column fire 2.304 us apart in the interleaved order.
+    np.testing.assert_allclose(np.diff(lidar.time_offset_s[:16]), 2.304e-6)
+    assert len(PRESETS["hdl32"].elevation_deg) == 32
+
+
+def test_a_moving_robot_sees_a_distorted_scan() -> None:
+    speed = 1.5
+    track = PoseTrack(lambda t: (np.array([speed * t, 0.0, 0.0]), np.eye(3)))
+    lidar = make_lidar(mesh_scene((wall(10.0), GeomCategory.OBSTACLE)),
+                       dropout_probability=0.0, range_noise_m=0.0)
+    scan, _ = scan_at(lidar, track, 0.2)  # the sweep from 0.1 s to 0.2 s
+    forward = (scan.ring == 7) & (np.cos(scan.azimuth_rad) > np.cos(np.radians(1.0)))
+    first = forward & (scan.time_offset_s < 0.01)
+    last = forward & (scan.time_offset_s > 0.09)
+    # Straight ahead at the start of the sweep and again at its end: the robot has come
+    # 0.1 s x 1.5 m/s closer. The group pose holds for 1.1 ms (1.7 mm at 1.5 m/s).
+    x_first = scan.points_m[first, 0].mean()
+    x_last = scan.points_m[last, 0].mean()
+    assert x_first - x_last == pytest.approx(speed * 0.1, abs=0.005)
+    predicted = 10.0 - speed * (0.1 + scan.time_offset_s[forward])
+    np.testing.assert_allclose(scan.points_m[forward, 0], predicted, atol=0.003)
+
+
+def test_porous_canopy_lets_the_trellis_show_through() -> None:
+    layout = generate_layout(small_orchard(n_rows=4, trees_per_row=12), np.random.default_rng(0))
+    caster = SceneRaycaster(static_mesh(layout))
+    lane = layout.lanes[1]
+    position = (*lane.points_xy_m[len(lane.points_xy_m) // 2], 0.49)
+    fractions = {}
+    for porosity in (0.0, 0.35, 1.0):
+        lidar = Lidar(LidarConfig(), CanopyConfig(porosity=porosity), caster, IDENTITY)
+        _, labels = scan_at(lidar, still(position), 0.1, seed=3)
+        counts = np.bincount(labels.category, minlength=8) / len(labels.category)
+        fractions[porosity] = counts
+    canopy, solid = GeomCategory.CANOPY, [GeomCategory.TREE, GeomCategory.POST]
+    assert fractions[1.0][canopy] == 0.0
+    assert fractions[0.0][canopy] > fractions[0.35][canopy] > 0.0
+    assert sum(fractions[0.35][c] for c in solid) > sum(fractions[0.0][c] for c in solid)
+
+
+def test_the_robot_never_sees_itself_in_a_full_run() -> None:
+    scenario = Scenario.model_validate(
+        {"orchard": {"n_rows": 3, "trees_per_row": 4}, "route": {"alleys": [0]},
+         "sensors": {"imu": {"enabled": False}, "gnss": {"enabled": False}},
+         "sim": {"max_duration_s": 3.0}}
+    )
+    result = simulate(scenario)
+    scans = result.sensor_log.readings["lidar"]
+    assert len(scans) == 30  # 10 Hz for 3 s, no latency
+    for scan in scans:
+        p = scan.points_m
+        # The Scout's body relative to the LiDAR: 0.93 x 0.70 m, below the sensor.
+        inside = (p[:, 0] > -0.7) & (p[:, 0] < 0.3) & (np.abs(p[:, 1]) < 0.4) & (p[:, 2] < 0.0)
+        assert not inside.any()
+        assert scan.range_m.min() >= 0.3
