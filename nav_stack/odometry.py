@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -30,7 +31,7 @@ def integrate_wheel_odometry(
     """
     x, y, yaw = start_xy_yaw
     out = [(messages[0].stamp_s, x, y, yaw)] if messages else []
-    for previous, current in zip(messages[:-1], messages[1:], strict=True):
+    for previous, current in itertools.pairwise(messages):
         metres_per_tick = 2.0 * np.pi * current.wheel_radius_m / current.ticks_per_revolution
         travel = (current.ticks - previous.ticks) * metres_per_tick
         left, right = 0.5 * (travel[0] + travel[2]), 0.5 * (travel[1] + travel[3])

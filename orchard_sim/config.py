@@ -343,6 +343,11 @@ class GnssConfig(_SensorSection):
     time_to_fix_s: NonNegativeFloat = Field(
         8.0, description="Mean time in good conditions to regain a fix after losing it."
     )
+    fix_loss_rate_per_s: NonNegativeFloat = Field(
+        0.5,
+        description="Rate of losing a fix (cycle slips) with half the sky blocked; it scales "
+        "with the square of the blocked fraction and is zero under an open sky.",
+    )
     wrong_fix_rate_per_s: NonNegativeFloat = Field(
         0.01, description="Rate of wrong fixes per second near trees (half the sky blocked)."
     )

@@ -6,7 +6,9 @@ that passes through leaves is *attenuated* (usable for a float or single solutio
 fixing ambiguities); one that meets nothing is *clear*. The counts drive the fix state:
 
 - RTK fixed when at least ``rtk_min_clear`` satellites are clear, after ``time_to_fix_s``
-  (randomised) of such conditions once the fix was lost;
+  (randomised) of such conditions once the fix was lost; a fix is also lost at random (cycle
+  slips under leaves) at ``fix_loss_rate_per_s`` times the square of the blocked sky over
+  half the sky;
 - otherwise float with ``float_min_usable`` usable satellites, single with
   ``single_min_usable``, else none.
 
@@ -164,8 +166,17 @@ class Gnss(SensorBase):
         attenuated = int((~hits.hit & (hits.leaf_layers > 0)).sum())
         return SkyView(n - blocked - attenuated, attenuated, blocked)
 
+    def _lose_fix(self, rng: np.random.Generator) -> None:
+        self._fixed = False
+        self._good_for_s = 0.0
+        self._needed_s = self.cfg.time_to_fix_s * rng.uniform(0.5, 1.5)
+
     def _quality(self, view: SkyView, rng: np.random.Generator) -> FixQuality:
         cfg = self.cfg
+        crowding = view.blocked_fraction / 0.5
+        slip = rng.random() < cfg.fix_loss_rate_per_s * crowding**2 * self.dt_s
+        if self._fixed and (slip or view.clear < cfg.rtk_min_clear):
+            self._lose_fix(rng)
         if view.clear >= cfg.rtk_min_clear:
             if not self._fixed:
                 self._good_for_s += self.dt_s
@@ -173,10 +184,6 @@ class Gnss(SensorBase):
                     self._fixed = True
             if self._fixed:
                 return FixQuality.RTK_FIXED
-        elif self._fixed:
-            self._fixed = False
-            self._good_for_s = 0.0
-            self._needed_s = cfg.time_to_fix_s * rng.uniform(0.5, 1.5)
         if view.usable >= cfg.float_min_usable:
             return FixQuality.RTK_FLOAT
         if view.usable >= cfg.single_min_usable:

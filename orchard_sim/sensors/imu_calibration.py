@@ -45,8 +45,9 @@ class CalibrationResult:
         return self.offset_estimated_mps2 - self.offset_true_mps2
 
 
-def record_six_positions(cfg: ImuConfig, seconds_per_position: float,
-                         rng: np.random.Generator) -> tuple[np.ndarray, ImuErrorModel]:
+def record_six_positions(
+    cfg: ImuConfig, seconds_per_position: float, rng: np.random.Generator
+) -> tuple[np.ndarray, ImuErrorModel]:
     """Mean accelerometer reading (6, 3) in each position, held still for the given time."""
     model = ImuErrorModel(cfg)
     model.reset(rng)
@@ -61,8 +62,9 @@ def record_six_positions(cfg: ImuConfig, seconds_per_position: float,
     return np.array(means), model
 
 
-def fit_scale_and_offset(mean_readings: np.ndarray, g_mps2: float = GRAVITY_MPS2
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def fit_scale_and_offset(
+    mean_readings: np.ndarray, g_mps2: float = GRAVITY_MPS2
+) -> tuple[np.ndarray, np.ndarray]:
     """Least squares on |(f - b) / a| = g over the positions; returns (a, b)."""
 
     def residual(params: np.ndarray) -> np.ndarray:
@@ -73,8 +75,9 @@ def fit_scale_and_offset(mean_readings: np.ndarray, g_mps2: float = GRAVITY_MPS2
     return fit.x[:3], fit.x[3:]
 
 
-def six_position_calibration(cfg: ImuConfig, seconds_per_position: float = 10.0,
-                             seed: int = 0) -> CalibrationResult:
+def six_position_calibration(
+    cfg: ImuConfig, seconds_per_position: float = 10.0, seed: int = 0
+) -> CalibrationResult:
     """Simulate the six-position procedure for the unit of ``cfg`` and score it."""
     rng = np.random.default_rng(seed)
     means, model = record_six_positions(cfg, seconds_per_position, rng)

@@ -32,6 +32,53 @@ def mesh_scene(*parts: tuple[trimesh.Trimesh, GeomCategory]) -> StaticMesh:
     meshes = [m for m, _ in parts]
     combined = trimesh.util.concatenate(meshes)
     category = np.concatenate([np.full(len(m.faces), int(c)) for m, c in parts])
-    empty = Primitives(*(np.zeros((0,) + shape) for shape in ((), (3,), (3,), (4,), (), ())))
-    return StaticMesh(combined, category, np.zeros(len(category), dtype=int),
-                      np.full(len(category), -1), empty)
+    empty = Primitives(*(np.zeros((0, *shape)) for shape in ((), (3,), (3,), (4,), (), ())))
+    return StaticMesh(
+        combined, category, np.zeros(len(category), dtype=int), np.full(len(category), -1), empty
+    )
+
+
+def drive_open_loop(sensors: dict, commands: list[tuple[float, float, float]]):
+    """Drive the Scout open-loop through (seconds, v, omega) segments from a headland start.
+
+    Only the sensors named in ``sensors`` (a scenario ``sensors`` section) are configured;
+    LiDAR, GNSS, IMU and encoders are off unless it turns them on.
+
+    Returns:
+        The sensor suite (with its log) and the ground truth.
+    """
+    from orchard_sim.config import Scenario
+    from orchard_sim.robot.drive import SkidSteerDrive, Twist
+    from orchard_sim.sensors.suite import SensorSuite
+    from orchard_sim.sim.clock import SimClock
+    from orchard_sim.sim.loop import Simulation
+    from orchard_sim.sim.scheduler import Scheduler
+    from orchard_sim.world.build import build_model
+    from orchard_sim.world.layout import generate_layout
+
+    section = {name: {"enabled": False} for name in ("lidar", "gnss", "imu", "wheel_odometry")}
+    for name, cfg in sensors.items():
+        section[name] = {"enabled": True, **cfg}
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {"n_rows": 3, "trees_per_row": 6, "headland_width_m": 14.0},
+            "sensors": section,
+        }
+    )
+    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+    start = (-12.0, 3.0, 0.0)  # in the headland, facing alley 0
+    model = build_model(layout, scenario.robot, start)
+    clock = SimClock(0.002, 50.0)
+    scheduler = Scheduler(clock.physics_step_s)
+    sim = Simulation(model, clock, SkidSteerDrive(scenario.robot, 0.02), layout.terrain, scheduler)
+    suite = SensorSuite(scenario, model, sim.data, layout)
+    suite.attach(scheduler)
+    sim.on_physics_step = suite.context.record
+    sim.reset(start)
+    suite.reset()
+    for seconds, v, w in commands:
+        for _ in range(round(seconds * 50)):
+            sim.step(Twist(v, w))
+            for delivery in scheduler.ready(clock.time_s):
+                suite.record(delivery.name, delivery.reading)
+    return suite, sim.truth()

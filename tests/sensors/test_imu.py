@@ -5,67 +5,46 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchard_sim.config import ImuConfig, Scenario
-from orchard_sim.robot.drive import SkidSteerDrive, Twist
+from orchard_sim.config import ImuConfig
 from orchard_sim.sensors.base import quat_to_matrix
 from orchard_sim.sensors.imu import ImuErrorModel
 from orchard_sim.sensors.imu_calibration import GRAVITY_MPS2, six_position_calibration
 from orchard_sim.sensors.noise import NoiseChain, RandomWalkBias, WhiteNoise, allan_deviation
-from orchard_sim.sensors.suite import SensorSuite
-from orchard_sim.sim.clock import SimClock
-from orchard_sim.sim.loop import Simulation
-from orchard_sim.sim.scheduler import Scheduler
-from orchard_sim.world.build import build_model
-from orchard_sim.world.layout import generate_layout
+from tests.sensors.stubs import drive_open_loop
 
 QUIET = {
-    "accel_noise_density": 0.0, "gyro_noise_density": 0.0,
-    "accel_bias_random_walk": 0.0, "gyro_bias_random_walk": 0.0,
-    "accel_turn_on_bias_sd": 0.0, "gyro_turn_on_bias_sd": 0.0,
-    "accel_scale_sd": 0.0, "gyro_scale_sd": 0.0,
-    "accel_fixed_error_sd": 0.0, "gyro_fixed_error_sd": 0.0, "magnetometer_noise_t": 0.0,
+    "accel_noise_density": 0.0,
+    "gyro_noise_density": 0.0,
+    "accel_bias_random_walk": 0.0,
+    "gyro_bias_random_walk": 0.0,
+    "accel_turn_on_bias_sd": 0.0,
+    "gyro_turn_on_bias_sd": 0.0,
+    "accel_scale_sd": 0.0,
+    "gyro_scale_sd": 0.0,
+    "accel_fixed_error_sd": 0.0,
+    "gyro_fixed_error_sd": 0.0,
+    "magnetometer_noise_t": 0.0,
 }
 
 
 def drive_with_imu(imu: dict, commands: list[tuple[float, float, float]]):
-    """Drive the Scout open-loop through (seconds, v, omega) segments with only the IMU on.
-
-    Returns the IMU samples and the ground truth.
-    """
-    scenario = Scenario.model_validate({
-        "orchard": {"n_rows": 3, "trees_per_row": 6, "headland_width_m": 14.0},
-        "sensors": {"lidar": {"enabled": False}, "gnss": {"enabled": False}, "imu": imu,
-                    "wheel_odometry": {"enabled": False}},
-    })
-    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
-    start = (-12.0, 3.0, 0.0)  # in the headland, facing alley 0
-    model = build_model(layout, scenario.robot, start)
-    clock = SimClock(0.002, 50.0)
-    scheduler = Scheduler(clock.physics_step_s)
-    sim = Simulation(model, clock, SkidSteerDrive(scenario.robot, 0.02), layout.terrain,
-                     scheduler)
-    suite = SensorSuite(scenario, model, sim.data, layout)
-    suite.attach(scheduler)
-    sim.on_physics_step = suite.context.record
-    sim.reset(start)
-    suite.reset()
-    for seconds, v, w in commands:
-        for _ in range(round(seconds * 50)):
-            sim.step(Twist(v, w))
-            for delivery in scheduler.ready(clock.time_s):
-                suite.record(delivery.name, delivery.reading)
-    return suite.log.readings["imu"], sim.truth(), suite.sensors[0]
+    """IMU samples, ground truth and the IMU sensor of an open-loop drive."""
+    suite, truth = drive_open_loop({"imu": imu}, commands)
+    return suite.log.readings["imu"], truth, suite.sensors[0]
 
 
 def test_at_rest_the_imu_reads_gravity_and_its_biases() -> None:
     cfg = ImuConfig(accel_bias_random_walk=0.0, gyro_bias_random_walk=0.0)
-    samples, _, imu = drive_with_imu(cfg.model_dump(), [(3.0, 0.0, 0.0)])
+    samples, _, imu = drive_with_imu(cfg.model_dump(exclude={"enabled"}), [(3.0, 0.0, 0.0)])
     # After the robot has settled on its suspension (1 s).
     accel = np.array([s.specific_force_mps2 for s in samples[200:]])
     gyro = np.array([s.angular_velocity_radps for s in samples[200:]])
     errors = imu.errors
-    expected_accel = (errors.unit.accel_scale * np.array([0.0, 0.0, GRAVITY_MPS2])
-                      + errors.unit.accel_fixed_error_mps2 + errors.accel_turn_on.bias)
+    expected_accel = (
+        errors.unit.accel_scale * np.array([0.0, 0.0, GRAVITY_MPS2])
+        + errors.unit.accel_fixed_error_mps2
+        + errors.accel_turn_on.bias
+    )
     expected_gyro = errors.unit.gyro_fixed_error_radps + errors.gyro_turn_on.bias
     # 400 samples of white noise: the mean is within 4 SD of its standard error.
     accel_se = cfg.accel_noise_density * np.sqrt(cfg.rate_hz / len(accel))

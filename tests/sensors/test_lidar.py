@@ -87,8 +87,9 @@ def test_ring_azimuth_and_timing_follow_the_vlp16_preset() -> None:
 def test_a_moving_robot_sees_a_distorted_scan() -> None:
     speed = 1.5
     track = PoseTrack(lambda t: (np.array([speed * t, 0.0, 0.0]), np.eye(3)))
-    lidar = make_lidar(mesh_scene((wall(10.0), GeomCategory.OBSTACLE)),
-                       dropout_probability=0.0, range_noise_m=0.0)
+    lidar = make_lidar(
+        mesh_scene((wall(10.0), GeomCategory.OBSTACLE)), dropout_probability=0.0, range_noise_m=0.0
+    )
     scan, _ = scan_at(lidar, track, 0.2)  # the sweep from 0.1 s to 0.2 s
     forward = (scan.ring == 7) & (np.cos(scan.azimuth_rad) > np.cos(np.radians(1.0)))
     first = forward & (scan.time_offset_s < 0.01)
@@ -121,9 +122,12 @@ def test_porous_canopy_lets_the_trellis_show_through() -> None:
 
 def test_the_robot_never_sees_itself_in_a_full_run() -> None:
     scenario = Scenario.model_validate(
-        {"orchard": {"n_rows": 3, "trees_per_row": 4}, "route": {"alleys": [0]},
-         "sensors": {"imu": {"enabled": False}, "gnss": {"enabled": False}},
-         "sim": {"max_duration_s": 3.0}}
+        {
+            "orchard": {"n_rows": 3, "trees_per_row": 4},
+            "route": {"alleys": [0]},
+            "sensors": {"imu": {"enabled": False}, "gnss": {"enabled": False}},
+            "sim": {"max_duration_s": 3.0},
+        }
     )
     result = simulate(scenario)
     scans = result.sensor_log.readings["lidar"]
