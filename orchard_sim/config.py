@@ -106,7 +106,9 @@ class TagConfig(_Section):
     height_m: PositiveFloat = Field(1.0, description="Height of the tag centre above ground.")
     family: Literal["tag36h11"] = "tag36h11"
     occlusion_fraction: Annotated[float, Field(ge=0.0, lt=1.0)] = Field(
-        0.0, description="Fraction of each tag's area hidden behind a leaf in front of it."
+        0.0,
+        description="Fraction of each tag plate hidden by leaves hanging in front of it, "
+        "from the top edge down.",
     )
     survey_error_m: NonNegativeFloat = Field(
         0.01, description="SD per axis of the surveyed tag positions given to the nav stack."

@@ -18,6 +18,10 @@ from orchard_sim.config import RobotConfig
 from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, robot_xml_path
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory, Primitives, static_primitives
 from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.tags import BLACK_CELLS, CELLS_WITH_BORDER, plate_mesh, tag_image
+
+TAG_HALF_THICKNESS_M = 0.004
+"""Half the thickness of a tag plate (the box primitive of geometry.py has the same)."""
 
 GEOM_PREFIX: dict[GeomCategory, str] = {
     GeomCategory.GROUND: "ground",
@@ -87,7 +91,35 @@ def _add_ground(spec: mujoco.MjSpec, layout: OrchardLayout) -> None:
     )
 
 
-def _add_static(spec: mujoco.MjSpec, prims: Primitives) -> None:
+def _add_tag_assets(spec: mujoco.MjSpec, layout: OrchardLayout) -> None:
+    """One texture and material per tag, and the plate mesh they share."""
+    tags = layout.tags
+    if len(tags.tag_id) == 0:
+        return
+    half_plate = 0.5 * tags.size_m * CELLS_WITH_BORDER / BLACK_CELLS
+    vertices, faces, texcoord, face_texcoord = plate_mesh(TAG_HALF_THICKNESS_M, half_plate)
+    spec.add_mesh(
+        name="tag_plate",
+        uservert=vertices.ravel().tolist(),
+        userface=faces.ravel().tolist(),
+        usertexcoord=texcoord.ravel().tolist(),
+        userfacetexcoord=face_texcoord.ravel().tolist(),
+    )
+    for tag_id in tags.tag_id:
+        image = tag_image(int(tag_id))
+        texture = spec.add_texture(
+            name=f"tag_{tag_id}",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=image.shape[1],
+            height=image.shape[0],
+            nchannel=3,
+        )
+        texture.data = image.tobytes()
+        material = spec.add_material(name=f"tag_{tag_id}")
+        material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = f"tag_{tag_id}"
+
+
+def _add_static(spec: mujoco.MjSpec, prims: Primitives, textured_tags: bool) -> None:
     counters: dict[tuple[int, int], int] = {}
     world = spec.worldbody
     for i in range(len(prims)):
@@ -97,7 +129,7 @@ def _add_static(spec: mujoco.MjSpec, prims: Primitives) -> None:
         n = counters.get(key, 0)
         counters[key] = n + 1
         collides = category in COLLIDES
-        world.add_geom(
+        geom = world.add_geom(
             name=f"{GEOM_PREFIX[category]}_{element}_{n}",
             type=mujoco.mjtGeom(int(prims.kind[i])),
             size=prims.size[i],
@@ -109,6 +141,48 @@ def _add_static(spec: mujoco.MjSpec, prims: Primitives) -> None:
             conaffinity=1 if collides else 0,
             condim=3,
         )
+        if category == GeomCategory.TAG and textured_tags:
+            # The same plate as the box, as a mesh with the tag image on its front face.
+            geom.type = mujoco.mjtGeom.mjGEOM_MESH
+            geom.meshname = "tag_plate"
+            geom.material = f"tag_{element}"
+            geom.rgba = [1.0, 1.0, 1.0, 1.0]
+
+
+def _add_lighting(spec: mujoco.MjSpec, layout: OrchardLayout, render_profile: str) -> None:
+    """The sun (direction and intensity from the scenario), ambient light and a sky."""
+    light = layout.config.lighting
+    elevation, azimuth = np.radians(light.sun_elevation_deg), np.radians(light.sun_azimuth_deg)
+    towards_sun = np.array(
+        [
+            np.sin(azimuth) * np.cos(elevation),
+            np.cos(azimuth) * np.cos(elevation),
+            np.sin(elevation),
+        ]
+    )
+    spec.worldbody.add_light(
+        name="sun",
+        pos=[*layout.terrain.centre_xy_m, 50.0],
+        dir=(-towards_sun).tolist(),
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        castshadow=render_profile == "quality",
+        diffuse=[light.intensity] * 3,
+        ambient=[0.0] * 3,
+        specular=[0.1] * 3,
+    )
+    # The headlight carries the sky's ambient light (shadows are not black) and nothing else.
+    spec.visual.headlight.diffuse = [0.0, 0.0, 0.0]
+    spec.visual.headlight.ambient = [light.ambient] * 3
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.72, 0.95],
+        rgb2=[0.95, 0.97, 1.0],
+        width=64,
+        height=64,
+    )
 
 
 def build_spec(
@@ -116,6 +190,8 @@ def build_spec(
     robot: RobotConfig | None = None,
     start_xy_yaw: tuple[float, float, float] | None = None,
     physics_step_s: float = 0.002,
+    render_profile: str = "fast",
+    offscreen_size: tuple[int, int] = (1280, 720),
 ) -> mujoco.MjSpec:
     """The orchard and the Scout as an editable ``MjSpec`` (see :func:`build_model`)."""
     del robot  # The robot's limits live in the drive; its geometry is in assets/scout.
@@ -125,24 +201,21 @@ def build_spec(
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
-    # Cheap rendering: coarse tessellation, no multisampling, no shadows (see NOTES.md).
-    spec.visual.quality.shadowsize = 0
-    spec.visual.quality.offsamples = 0
-    spec.visual.quality.numslices = 12
-    spec.visual.quality.numstacks = 6
+    if render_profile == "fast":
+        # Coarse tessellation, no multisampling, no shadows: 0.2 -> 15+ frames/s (NOTES.md).
+        spec.visual.quality.shadowsize = 0
+        spec.visual.quality.offsamples = 0
+        spec.visual.quality.numslices = 12
+        spec.visual.quality.numstacks = 6
     spec.visual.map.znear = 0.01
     spec.visual.map.zfar = 500.0
+    spec.visual.global_.offwidth = max(offscreen_size[0], 640)
+    spec.visual.global_.offheight = max(offscreen_size[1], 480)
     spec.stat.extent = float(np.max(layout.terrain.size_xy_m))
-    spec.worldbody.add_light(
-        name="sun",
-        pos=[*layout.terrain.centre_xy_m, 50.0],
-        dir=[0.3, 0.2, -1.0],
-        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-        castshadow=False,
-    )
-
+    _add_lighting(spec, layout, render_profile)
     _add_ground(spec, layout)
-    _add_static(spec, static_primitives(layout))
+    _add_tag_assets(spec, layout)
+    _add_static(spec, static_primitives(layout), textured_tags=True)
 
     if start_xy_yaw is None:
         lane = layout.lanes[0]
@@ -160,6 +233,8 @@ def build_model(
     robot: RobotConfig | None = None,
     start_xy_yaw: tuple[float, float, float] | None = None,
     physics_step_s: float = 0.002,
+    render_profile: str = "fast",
+    offscreen_size: tuple[int, int] = (1280, 720),
 ) -> mujoco.MjModel:
     """Compile the orchard with the Scout standing in it.
 
@@ -169,11 +244,16 @@ def build_model(
         start_xy_yaw: Where the robot starts (world x, y in metres, yaw in radians); by
             default at the start of alley 0, facing along it.
         physics_step_s: MuJoCo timestep.
+        render_profile: ``fast`` (coarse tessellation, no anti-aliasing or shadows) or
+            ``quality`` (MuJoCo's defaults, sun shadows).
+        offscreen_size: Largest (width, height) a camera will render at.
 
     Returns:
         The compiled model. Geom names encode their category (see :data:`GEOM_PREFIX`).
     """
-    return build_spec(layout, robot, start_xy_yaw, physics_step_s).compile()
+    return build_spec(
+        layout, robot, start_xy_yaw, physics_step_s, render_profile, offscreen_size
+    ).compile()
 
 
 def geom_categories(model: mujoco.MjModel) -> np.ndarray:

@@ -291,6 +291,28 @@ def static_primitives(layout: OrchardLayout) -> Primitives:
             tags.tag_id,
         )
 
+        occlusion = cfg.tags.occlusion_fraction
+        if occlusion > 0.0:
+            # Leaves hanging in front of each tag, hiding that fraction of the plate from the
+            # top edge down.
+            normal = np.column_stack([tags.normal_xy, np.zeros(n_tags)])
+            centre = tags.centre_xyz_m + 0.03 * normal
+            centre[:, 2] += half_plate * (1.0 - occlusion)
+            b.add(
+                BOX,
+                np.column_stack(
+                    [
+                        np.full(n_tags, 0.002),
+                        np.full(n_tags, 1.1 * half_plate),
+                        np.full(n_tags, occlusion * half_plate),
+                    ]
+                ),
+                centre,
+                quat_yaw(yaw),
+                GeomCategory.CANOPY,
+                np.full(n_tags, -1),
+            )
+
     for i, obstacle in enumerate(layout.obstacles):
         if obstacle.kind == "box":
             b.add(

@@ -1,0 +1,1 @@
+"""Perception: what the nav stack extracts from raw sensor messages."""

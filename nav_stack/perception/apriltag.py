@@ -1,0 +1,78 @@
+"""AprilTag detection and pose from a camera frame (OpenCV's ArUco module, tag36h11).
+
+Corners are refined with the AprilTag method (without refinement they sit ~0.5 px inside the
+black border and poses at 2 m come out ~4 cm long). That refinement gives up on tags in deep
+shadow, so tags found only without it are refined to sub-pixel corners instead (less exact:
+about 1 cm at 2 m). The pose is OpenCV's IPPE solution for a square whose edge is the black
+square of the tag, not the printed plate with its margin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from nav_stack.messages import CameraFrame
+
+_FAMILIES = {"tag36h11": cv2.aruco.DICT_APRILTAG_36h11}
+
+
+@dataclass(frozen=True)
+class TagDetection:
+    """One detected tag.
+
+    Attributes:
+        tag_id: Decoded id.
+        corners_px: (4, 2) image corners: top-left, top-right, bottom-right, bottom-left.
+        position_m: (3,) tag centre in the camera's optical frame (x right, y down, z fwd).
+        rotation: (3, 3) tag frame (x right, y up, z out of the tag) in the optical frame.
+    """
+
+    tag_id: int
+    corners_px: np.ndarray
+    position_m: np.ndarray
+    rotation: np.ndarray
+
+
+class AprilTagDetector:
+    """Detects tags of one family and size.
+
+    Args:
+        size_m: Edge of the black square.
+        family: Tag family.
+    """
+
+    def __init__(self, size_m: float, family: str = "tag36h11") -> None:
+        dictionary = cv2.aruco.getPredefinedDictionary(_FAMILIES[family])
+        self._detectors = []
+        for method in (cv2.aruco.CORNER_REFINE_APRILTAG, cv2.aruco.CORNER_REFINE_SUBPIX):
+            parameters = cv2.aruco.DetectorParameters()
+            parameters.cornerRefinementMethod = method
+            self._detectors.append(cv2.aruco.ArucoDetector(dictionary, parameters))
+        h = 0.5 * size_m
+        self._object = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+    def detect(self, frame: CameraFrame) -> list[TagDetection]:
+        """All tags in a frame, with their poses."""
+        gray = cv2.cvtColor(frame.image_rgb, cv2.COLOR_RGB2GRAY)
+        found: dict[int, np.ndarray] = {}
+        for detector in self._detectors:
+            corners, ids, _ = detector.detectMarkers(gray)
+            for tag_corners, tag_id in zip(
+                corners, [] if ids is None else ids.ravel(), strict=True
+            ):
+                found.setdefault(int(tag_id), tag_corners)
+        camera_matrix = frame.intrinsics.matrix()
+        out = []
+        for tag_id, tag_corners in sorted(found.items()):
+            image_points = tag_corners.reshape(4, 2).astype(float)
+            ok, rvec, tvec = cv2.solvePnP(
+                self._object, image_points, camera_matrix, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+            )
+            if not ok:
+                continue
+            rotation, _ = cv2.Rodrigues(rvec)
+            out.append(TagDetection(int(tag_id), image_points, tvec.ravel(), rotation))
+        return out

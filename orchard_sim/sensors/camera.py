@@ -1,0 +1,147 @@
+"""A forward RGB camera rendered headless by MuJoCo (EGL), with cheap rendering by default.
+
+Rendering costs geometry, not pixels (NOTES.md): the ``fast`` profile compiles coarse
+tessellation without anti-aliasing or shadows (see ``world/build.py``) and, per frame, hides
+static geoms beyond ``cull_distance_m`` or outside the view cone (alpha 0 makes MuJoCo skip
+them). Frames in which no tag can be seen (none within ``tag_detection_range_m``, in the
+field of view and facing the camera) are not rendered at all: the sensor returns no frame,
+which for a tag-based navigation stack is the same as a frame without tags.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from nav_stack.messages import CameraFrame, CameraIntrinsics, Extrinsics
+from orchard_sim.config import CameraConfig
+from orchard_sim.robot.scout import ROBOT_PREFIX
+from orchard_sim.sensors.base import SensorBase, SensorContext, quat_to_matrix
+from orchard_sim.world.build import geom_categories
+from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.layout import OrchardLayout
+
+# MuJoCo's camera frame looks along -z with +y up; OpenCV's optical frame looks along +z with
+# +y down: the same x axis, y and z flipped.
+MUJOCO_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+
+def intrinsics_for(cfg: CameraConfig) -> CameraIntrinsics:
+    """Pinhole intrinsics of MuJoCo's perspective camera (square pixels, centred)."""
+    fy = 0.5 * cfg.height_px / np.tan(0.5 * np.radians(cfg.fovy_deg))
+    return CameraIntrinsics(
+        cfg.width_px, cfg.height_px, fy, fy, 0.5 * (cfg.width_px - 1), 0.5 * (cfg.height_px - 1)
+    )
+
+
+def _matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rotation.ravel())
+    return quat
+
+
+class Camera(SensorBase):
+    """The ``front_camera`` of the Scout.
+
+    Args:
+        cfg: Camera section of the scenario.
+        model: The compiled orchard (its offscreen buffer must hold the resolution).
+        data: The simulation's data.
+        layout: The orchard (tag poses, to skip frames without tags).
+    """
+
+    name = "camera"
+
+    def __init__(
+        self, cfg: CameraConfig, model: mujoco.MjModel, data: mujoco.MjData, layout: OrchardLayout
+    ) -> None:
+        self.cfg = cfg
+        self.rate_hz = cfg.rate_hz
+        self.latency_s = cfg.latency_s
+        self.model = model
+        self.camera_id = model.camera(f"{ROBOT_PREFIX}front_camera").id
+        model.cam_fovy[self.camera_id] = cfg.fovy_deg
+        self.renderer = mujoco.Renderer(model, cfg.height_px, cfg.width_px)
+        self.option = mujoco.MjvOption()
+        self.option.geomgroup[:] = 1  # groups 3-5 (canopy, trellis, tags) are hidden by default
+        self.intrinsics = intrinsics_for(cfg)
+        self._tan_half_v = np.tan(0.5 * np.radians(cfg.fovy_deg))
+        self._tan_half_h = self._tan_half_v * cfg.width_px / cfg.height_px
+        categories = geom_categories(model)
+        self._static = np.flatnonzero(
+            (categories != GeomCategory.ROBOT) & (categories != GeomCategory.GROUND)
+        )
+        self._static_pos = model.geom_pos[self._static].copy()
+        self._static_radius = model.geom_rbound[self._static].copy()
+        self._alpha = model.geom_rgba[self._static, 3].copy()
+        self._tag_centre = layout.tags.centre_xyz_m
+        self._tag_normal = np.column_stack(
+            [layout.tags.normal_xy, np.zeros(len(layout.tags.tag_id))]
+        )
+        body_pos = model.cam_pos[self.camera_id]
+        body_rot = quat_to_matrix(model.cam_quat[self.camera_id].copy()) @ MUJOCO_TO_OPTICAL
+        self.extrinsics = Extrinsics(body_pos.copy(), _matrix_to_quat_wxyz(body_rot))
+        self.rendered = 0
+        self.skipped = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Nothing random at power-on."""
+        self.rendered = 0
+        self.skipped = 0
+
+    def close(self) -> None:
+        """Release the EGL context (it can crash at interpreter exit otherwise)."""
+        self.renderer.close()
+
+    def _camera_pose(self, state: SensorContext) -> tuple[np.ndarray, np.ndarray]:
+        # mj_step leaves positions one step old; bring cameras up to the current state.
+        mujoco.mj_kinematics(self.model, state.data)
+        mujoco.mj_camlight(self.model, state.data)
+        position = state.data.cam_xpos[self.camera_id].copy()
+        rotation = state.data.cam_xmat[self.camera_id].reshape(3, 3) @ MUJOCO_TO_OPTICAL
+        return position, rotation
+
+    def _in_view(
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        points: np.ndarray,
+        radius: np.ndarray | float,
+        max_range: float,
+    ) -> np.ndarray:
+        local = (points - position) @ rotation  # optical frame: z forward
+        z = local[:, 2]
+        margin = radius / np.maximum(z, 1e-6)
+        near = np.linalg.norm(local, axis=1) < max_range + radius
+        return (
+            near
+            & (z > -radius)
+            & (np.abs(local[:, 0]) / np.maximum(z, 1e-6) < self._tan_half_h + margin)
+            & (np.abs(local[:, 1]) / np.maximum(z, 1e-6) < self._tan_half_v + margin)
+        )
+
+    def tags_in_view(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """Indices of tags within range, in the field of view and facing the camera."""
+        facing = np.einsum("ij,ij->i", self._tag_normal, position - self._tag_centre) > 0
+        visible = self._in_view(
+            position, rotation, self._tag_centre, 0.0, self.cfg.tag_detection_range_m
+        )
+        return np.flatnonzero(facing & visible)
+
+    def measure(self, state: SensorContext, rng: np.random.Generator) -> CameraFrame | None:
+        """The image at ``state.stamp_s``, or None when no tag can be in view."""
+        position, rotation = self._camera_pose(state)
+        if len(self._tag_centre) and len(self.tags_in_view(position, rotation)) == 0:
+            self.skipped += 1
+            return None
+        if self.cfg.render_profile == "fast":
+            shown = self._in_view(
+                position, rotation, self._static_pos, self._static_radius, self.cfg.cull_distance_m
+            )
+            self.model.geom_rgba[self._static, 3] = np.where(shown, self._alpha, 0.0)
+        self.renderer.update_scene(state.data, camera=self.camera_id, scene_option=self.option)
+        image = self.renderer.render()
+        if self.cfg.render_profile == "fast":
+            self.model.geom_rgba[self._static, 3] = self._alpha
+        self.rendered += 1
+        return CameraFrame(state.stamp_s, image.copy(), self.intrinsics, self.extrinsics)

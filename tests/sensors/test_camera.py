@@ -1,0 +1,101 @@
+"""Camera: rendered AprilTags are detected with the right id and pose; frames without tags
+are skipped; leaves in front of a tag defeat detection only when they hide enough of it."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from nav_stack.perception.apriltag import AprilTagDetector
+from orchard_sim.config import Scenario
+from orchard_sim.sensors.base import SensorContext
+from orchard_sim.sensors.camera import MUJOCO_TO_OPTICAL, Camera
+from orchard_sim.world.build import TAG_HALF_THICKNESS_M, build_model
+from orchard_sim.world.layout import generate_layout
+
+CAMERA_AHEAD_OF_BASE_M = 0.47
+
+
+def camera_facing_tag(
+    distance_m: float, tags: dict | None = None, render_profile="fast", lateral_m: float = 0.0
+):
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {
+                "n_rows": 3,
+                "trees_per_row": 8,
+                "canopy": {"start_height_m": 1.9},
+                "tags": tags or {},
+            },
+            "sensors": {"camera": {"enabled": True, "render_profile": render_profile}},
+        }
+    )
+    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+    t = layout.tags
+    # A tag on row 1 that faces alley 0 (normal -y).
+    index = int(
+        np.flatnonzero((t.normal_xy[:, 1] < -0.5) & (np.abs(t.centre_xyz_m[:, 1] - 6.0) < 0.2))[1]
+    )
+    centre = t.centre_xyz_m[index]
+    start = (centre[0] + lateral_m, centre[1] - distance_m - CAMERA_AHEAD_OF_BASE_M, np.pi / 2)
+    model = build_model(layout, scenario.robot, start, render_profile=render_profile)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    context = SensorContext(model, data, 0.002)
+    context.reset(0.0)
+    camera = Camera(scenario.sensors.camera, model, data, layout)
+    return camera, context, layout, index
+
+
+@pytest.mark.parametrize("render_profile", ["fast", "quality"])
+def test_a_tag_at_2_m_is_detected_with_its_id_and_pose(render_profile: str) -> None:
+    camera, context, layout, index = camera_facing_tag(2.0, render_profile=render_profile)
+    try:
+        frame = camera.measure(context, np.random.default_rng(0))
+        assert frame is not None and frame.image_rgb.shape == (720, 1280, 3)
+        detections = AprilTagDetector(layout.tags.size_m).detect(frame)
+        by_id = {d.tag_id: d for d in detections}
+        tag_id = int(layout.tags.tag_id[index])
+        assert tag_id in by_id
+        data, cam = context.data, camera.camera_id
+        position = data.cam_xpos[cam]
+        rotation = data.cam_xmat[cam].reshape(3, 3) @ MUJOCO_TO_OPTICAL
+        normal = np.array([*layout.tags.normal_xy[index], 0.0])
+        face = layout.tags.centre_xyz_m[index] + TAG_HALF_THICKNESS_M * normal
+        truth = rotation.T @ (face - position)
+        error = np.linalg.norm(by_id[tag_id].position_m - truth)
+        # A few millimetres at 2 m (measured 2.8 mm with AprilTag corner refinement); in the
+        # quality profile the tag stands in the canopy's shadow and gets sub-pixel corners.
+        assert error < (0.005 if render_profile == "fast" else 0.015)
+        # The tag faces the camera: its z axis points back along the optical axis.
+        assert by_id[tag_id].rotation[2, 2] < -0.99
+    finally:
+        camera.close()
+
+
+def test_frames_without_a_tag_in_view_are_not_rendered() -> None:
+    camera, context, layout, _ = camera_facing_tag(2.0)
+    try:
+        # Turn the robot to face along the alley into the open headland, away from all tags.
+        qpos = context.data.qpos
+        qpos[0], qpos[1] = -30.0, 3.0
+        qpos[3:7] = [np.cos(np.pi / 2), 0.0, 0.0, np.sin(np.pi / 2)]  # facing -x
+        mujoco.mj_forward(context.model, context.data)
+        assert camera.measure(context, np.random.default_rng(0)) is None
+        assert camera.skipped == 1 and camera.rendered == 0
+    finally:
+        camera.close()
+
+
+# Leaves over the white margin (10 % of the plate) leave the tag readable; leaves across the
+# black border defeat OpenCV's detector.
+@pytest.mark.parametrize(("occlusion", "detected"), [(0.0, True), (0.06, True), (0.3, False)])
+def test_leaves_in_front_of_a_tag(occlusion: float, detected: bool) -> None:
+    camera, context, layout, index = camera_facing_tag(2.0, {"occlusion_fraction": occlusion})
+    try:
+        frame = camera.measure(context, np.random.default_rng(0))
+        ids = {d.tag_id for d in AprilTagDetector(layout.tags.size_m).detect(frame)}
+        assert (int(layout.tags.tag_id[index]) in ids) == detected
+    finally:
+        camera.close()
