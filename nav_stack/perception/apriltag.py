@@ -66,7 +66,7 @@ class AprilTagDetector:
                 found.setdefault(int(tag_id), tag_corners)
         camera_matrix = frame.intrinsics.matrix()
         out = []
-        for tag_id, tag_corners in sorted(found.items()):
+        for found_id, tag_corners in sorted(found.items()):
             image_points = tag_corners.reshape(4, 2).astype(float)
             ok, rvec, tvec = cv2.solvePnP(
                 self._object, image_points, camera_matrix, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
@@ -74,5 +74,5 @@ class AprilTagDetector:
             if not ok:
                 continue
             rotation, _ = cv2.Rodrigues(rvec)
-            out.append(TagDetection(int(tag_id), image_points, tvec.ravel(), rotation))
+            out.append(TagDetection(found_id, image_points, tvec.ravel(), rotation))
         return out

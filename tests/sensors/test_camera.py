@@ -75,7 +75,7 @@ def test_a_tag_at_2_m_is_detected_with_its_id_and_pose(render_profile: str) -> N
 
 
 def test_frames_without_a_tag_in_view_are_not_rendered() -> None:
-    camera, context, layout, _ = camera_facing_tag(2.0)
+    camera, context, _, _ = camera_facing_tag(2.0)
     try:
         # Turn the robot to face along the alley into the open headland, away from all tags.
         qpos = context.data.qpos
