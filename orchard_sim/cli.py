@@ -112,7 +112,7 @@ def run(
     out: Annotated[Path, typer.Option("--out", help="Results folder (replaced if present).")],
     seed: SeedOption = None,
 ) -> None:
-    """Run a scenario and write config.yaml, truth.tum, truth.npz and metrics.json."""
+    """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
     from orchard_sim.run import run_scenario
 
     cfg = _guard(lambda: load_scenario(scenario, seed=seed))
@@ -126,6 +126,33 @@ def run(
     console.print(table)
     for warning in result.warnings:
         console.print(f"[yellow]MuJoCo warning: {warning}[/yellow]")
+
+
+@app.command("imu-calibration")
+def imu_calibration(
+    scenario: ScenarioArg,
+    seconds: Annotated[
+        float, typer.Option(help="Time held still in each position.", min=1.0)
+    ] = 10.0,
+    seed: SeedOption = None,
+) -> None:
+    """Six-position static calibration of the scenario's IMU, scored against its true errors."""
+    from orchard_sim.sensors.imu_calibration import six_position_calibration
+
+    cfg = _guard(lambda: load_scenario(scenario, seed=seed))
+    result = six_position_calibration(cfg.sensors.imu, seconds, seed=cfg.seed)
+    table = Table(title=f"six-position calibration, IMU unit {cfg.sensors.imu.unit_seed}")
+    for column in ("axis", "scale true", "scale est.", "offset true m/s^2", "offset est. m/s^2"):
+        table.add_column(column, justify="right")
+    for axis, name in enumerate("xyz"):
+        table.add_row(
+            name,
+            f"{result.scale_true[axis]:.5f}",
+            f"{result.scale_estimated[axis]:.5f}",
+            f"{result.offset_true_mps2[axis]:+.4f}",
+            f"{result.offset_estimated_mps2[axis]:+.4f}",
+        )
+    console.print(table)
 
 
 def main() -> None:

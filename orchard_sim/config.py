@@ -377,7 +377,13 @@ class CameraConfig(_SensorSection):
     )
     cull_distance_m: PositiveFloat = 20.0
     tag_detection_range_m: PositiveFloat = Field(
-        12.0, description="Frames are rendered only when a tag is in view within this range."
+        12.0, description="Tags farther than this are never counted as detectable."
+    )
+    min_tag_pixels: PositiveFloat = Field(
+        10.0,
+        description="A frame is rendered only if some tag in view spans at least this many "
+        "pixels across (foreshortening included); OpenCV's default minimum marker perimeter "
+        "(3 % of 1280 px) is about 10 px an edge.",
     )
 
 

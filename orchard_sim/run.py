@@ -14,6 +14,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from orchard_sim.config import Scenario, ScenarioError, scenario_to_yaml
 from orchard_sim.robot.drive import SkidSteerDrive
 from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics, write_metrics
@@ -93,11 +95,67 @@ def run_scenario(scenario: Scenario, out_dir: str | Path) -> RunResult:
         result.truth.write_tum(staging / "truth.tum")
         result.truth.save_npz(staging / "truth.npz")
         write_metrics(result.metrics, staging / "metrics.json")
+        write_sensor_logs(result.sensor_log, staging)
         _replace_dir(staging, out_dir)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return result
+
+
+def write_sensor_logs(log: SensorLog, folder: Path) -> None:
+    """GNSS fixes as CSV (with their true errors), IMU and encoder samples as NumPy archives.
+
+    LiDAR scans and camera frames are not written: a 90 s run holds 15 million points.
+    """
+    fixes = log.readings.get("gnss", [])
+    if fixes:
+        rows = []
+        for fix, truth in zip(fixes, log.truth["gnss"], strict=True):
+            rows.append(
+                [
+                    fix.stamp_s,
+                    fix.latitude_deg,
+                    fix.longitude_deg,
+                    fix.height_m,
+                    int(fix.quality),
+                    fix.satellites_used,
+                    *fix.sigma_enu_m,
+                    *truth.error_enu_m,
+                    truth.view.clear,
+                    truth.view.blocked_fraction,
+                ]
+            )
+        header = (
+            "stamp_s,latitude_deg,longitude_deg,height_m,quality,satellites_used,"
+            "sigma_e_m,sigma_n_m,sigma_u_m,true_error_e_m,true_error_n_m,true_error_u_m,"
+            "clear_satellites,blocked_fraction"
+        )
+        np.savetxt(
+            folder / "gnss.csv",
+            np.array(rows),
+            delimiter=",",
+            header=header,
+            comments="",
+            fmt="%.9g",
+        )
+    samples = log.readings.get("imu", [])
+    if samples:
+        np.savez(
+            folder / "imu.npz",
+            stamp_s=np.array([s.stamp_s for s in samples]),
+            specific_force_mps2=np.array([s.specific_force_mps2 for s in samples]),
+            angular_velocity_radps=np.array([s.angular_velocity_radps for s in samples]),
+            magnetic_field_t=np.array([s.magnetic_field_t for s in samples]),
+        )
+    ticks = log.readings.get("wheel_odometry", [])
+    if ticks:
+        np.savez(
+            folder / "wheel_odometry.npz",
+            stamp_s=np.array([m.stamp_s for m in ticks]),
+            ticks=np.array([m.ticks for m in ticks]),
+            ticks_per_revolution=ticks[0].ticks_per_revolution,
+        )
 
 
 def _replace_dir(new: Path, target: Path) -> None:

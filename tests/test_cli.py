@@ -47,12 +47,24 @@ def test_run_writes_config_truth_and_metrics(tmp_path: Path, scenario: Path) -> 
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == [
         "config.yaml",
+        "gnss.csv",
+        "imu.npz",
         "metrics.json",
         "truth.npz",
         "truth.tum",
+        "wheel_odometry.npz",
     ]
+    gnss = np.loadtxt(out / "gnss.csv", delimiter=",", skiprows=1)
+    assert gnss.shape[1] == 14 and len(gnss) > 100
     metrics = json.loads((out / "metrics.json").read_text())
-    for name in ("distance_driven_m", "duration_s", "collisions_trees_posts", "rtf"):
+    for name in (
+        "distance_driven_m",
+        "duration_s",
+        "collisions_trees_posts",
+        "rtf",
+        "gnss_fixed_fraction",
+        "lidar_points_per_scan",
+    ):
         assert set(metrics[name]) >= {"value", "unit"}
     assert metrics["distance_driven_m"]["unit"] == "m"
     assert metrics["route_completed"]["value"] == 1.0

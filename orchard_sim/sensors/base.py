@@ -111,6 +111,7 @@ class SensorContext:
         # latest physics steps: an IMU reading is the mean over its sample interval.
         self.imu_time_s = np.full(2, -np.inf)
         self.imu_integral = np.zeros((2, 6))
+        self._site_offsets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.time_s = 0.0
         self.stamp_s = 0.0
         """The ideal time of the sample being taken (set by the scheduler before ``measure``)."""
@@ -154,10 +155,18 @@ class SensorContext:
         )
         self.time_s = time_s
 
+    def base_rotation(self) -> np.ndarray:
+        """Rotation (3, 3) of base_link in the world at the current physics step."""
+        rotation = np.empty(9)
+        mujoco.mju_quat2Mat(rotation, self.data.qpos[self._qpos + 3 : self._qpos + 7])
+        return rotation.reshape(3, 3)
+
     def site_offset(self, site_name: str) -> tuple[np.ndarray, np.ndarray]:
         """Position (3,) and rotation (3, 3) of a robot site in the base_link frame."""
-        site = self.model.site(f"{ROBOT_PREFIX}{site_name}")
-        return site.pos.copy(), quat_to_matrix(site.quat.copy())
+        if site_name not in self._site_offsets:
+            site = self.model.site(f"{ROBOT_PREFIX}{site_name}")
+            self._site_offsets[site_name] = (site.pos.copy(), quat_to_matrix(site.quat.copy()))
+        return self._site_offsets[site_name]
 
     def site_poses(self, site_name: str, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions (N, 3) and rotations (N, 3, 3) of a robot site at ``times_s``."""

@@ -3,9 +3,10 @@
 Rendering costs geometry, not pixels (NOTES.md): the ``fast`` profile compiles coarse
 tessellation without anti-aliasing or shadows (see ``world/build.py``) and, per frame, hides
 static geoms beyond ``cull_distance_m`` or outside the view cone (alpha 0 makes MuJoCo skip
-them). Frames in which no tag can be seen (none within ``tag_detection_range_m``, in the
-field of view and facing the camera) are not rendered at all: the sensor returns no frame,
-which for a tag-based navigation stack is the same as a frame without tags.
+them). Frames in which no tag can be decoded are not rendered at all: no tag in the field of
+view, facing the camera, within ``tag_detection_range_m`` and spanning ``min_tag_pixels``
+across once foreshortened. The sensor then returns no frame, which for a tag-based navigation
+stack is the same as a frame without usable tags.
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ class Camera(SensorBase):
         self._static_radius = model.geom_rbound[self._static].copy()
         self._alpha = model.geom_rgba[self._static, 3].copy()
         self._tag_centre = layout.tags.centre_xyz_m
+        self._tag_size_m = layout.tags.size_m
         self._tag_normal = np.column_stack(
             [layout.tags.normal_xy, np.zeros(len(layout.tags.tag_id))]
         )

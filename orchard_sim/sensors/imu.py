@@ -129,7 +129,8 @@ class Imu(SensorBase):
         mean = (integral - self._last_integral) / interval
         self._last_stamp_s, self._last_integral = state.stamp_s, integral
         force, omega = mean[:3], mean[3:]
-        _, rotation = state.site_poses("imu", np.array([state.stamp_s]))
-        field = rotation[0].T @ self.field_world_t
+        # The IMU site is aligned with base_link; the orientation of the current physics step
+        # (at most one 2 ms step after the stamp) is exact to well under the field noise.
+        field = state.base_rotation().T @ self.field_world_t
         accel, gyro, mag = self.errors.corrupt(force, omega, field, 1.0 / self.rate_hz, rng)
         return ImuSample(state.stamp_s, accel, gyro, mag)

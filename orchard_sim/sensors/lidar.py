@@ -141,7 +141,9 @@ class Lidar(SensorBase):
         self.rays_per_group = n_lasers * n_cols // self.n_groups
         columns_per_group = n_cols // self.n_groups
         self.group_time_s = (np.arange(self.n_groups) + 0.5) * columns_per_group * column_period_s
-        self._directions_grouped = self.directions.reshape(self.n_groups, self.rays_per_group, 3)
+        self._directions_grouped = self.directions.reshape(
+            self.n_groups, self.rays_per_group, 3
+        ).astype(np.float32)
 
     def reset(self, rng: np.random.Generator) -> None:
         """Nothing to draw at power-on."""
@@ -163,7 +165,7 @@ class Lidar(SensorBase):
         """The sweep and, separately, what each of its points hit."""
         start = state.stamp_s - self.sweep_s
         origins_g, rotations_g = state.site_poses("lidar", start + self.group_time_s)
-        origins = np.repeat(origins_g, self.rays_per_group, axis=0)
+        origins = np.repeat(origins_g.astype(np.float32), self.rays_per_group, axis=0)
         world_dirs = (self._directions_grouped @ rotations_g.transpose(0, 2, 1)).reshape(-1, 3)
         hits = self.raycaster.cast(origins, world_dirs, self.cfg.max_range_m, self.porosity, rng)
 
@@ -185,4 +187,4 @@ class Lidar(SensorBase):
             time_offset_s=self.time_offset_s[keep],
             extrinsics=self.extrinsics,
         )
-        return scan, LidarLabels(hits.category[keep], hits.element[keep])
+        return scan, LidarLabels(*hits.labels(keep))

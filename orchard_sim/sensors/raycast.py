@@ -35,20 +35,46 @@ class RayHits:
 
     Attributes:
         distance_m: (N,) distance to the hit, inf where nothing was hit within range.
-        category: (N,) :class:`GeomCategory` hit, -1 for none.
-        element: (N,) element (tree, post, wire, tag ...) hit, -1 for none.
+        face: (N,) triangle hit, -1 for none.
         leaf_layers: (N,) leaf clusters the ray entered (and passed or stopped in).
+        face_category: Category of every triangle of the scene.
+        face_element: Element of every triangle of the scene.
     """
 
     distance_m: np.ndarray
-    category: np.ndarray
-    element: np.ndarray
+    face: np.ndarray
     leaf_layers: np.ndarray
+    face_category: np.ndarray
+    face_element: np.ndarray
 
     @property
     def hit(self) -> np.ndarray:
         """True where something was hit."""
-        return np.isfinite(self.distance_m)
+        return self.face >= 0
+
+    def labels(self, rays: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """:class:`GeomCategory` and element hit by the selected rays (-1 for none).
+
+        Looked up on demand: gathering labels from a scene of a million triangles costs
+        about a millisecond per 28,800 rays, so callers select the rays they keep first.
+        """
+        face = self.face[rays]
+        found = face >= 0
+        category = np.full(len(face), -1, dtype=np.int16)
+        element = np.full(len(face), -1, dtype=np.int32)
+        category[found] = self.face_category[face[found]]
+        element[found] = self.face_element[face[found]]
+        return category, element
+
+    @property
+    def category(self) -> np.ndarray:
+        """:class:`GeomCategory` hit by each ray, -1 for none."""
+        return self.labels()[0]
+
+    @property
+    def element(self) -> np.ndarray:
+        """Element hit by each ray, -1 for none."""
+        return self.labels()[1]
 
 
 class SceneRaycaster:
@@ -119,7 +145,7 @@ class SceneRaycaster:
         dirs = np.ascontiguousarray(directions, dtype=np.float32)
         n = len(origins)
         t, face = self._first_hits(origins, dirs, np.full(n, max_range_m, np.float32))
-        distance = np.where(face >= 0, t, np.inf).astype(float)
+        distance = np.where(face >= 0, t.astype(float), np.inf)
         layers = np.zeros(n, dtype=np.int16)
         # Only rays that met leaves go on; everything else is final after one pass.
         active = np.flatnonzero(face >= 0)
@@ -159,9 +185,4 @@ class SceneRaycaster:
             distance[hit_rays] = travelled[hit_rays] + t_next[hit]
             face[hit_rays] = prim_next[hit]
             active = hit_rays[self._is_leaf[prim_next[hit]]]
-        found = face >= 0
-        category = np.full(n, -1, dtype=np.int16)
-        element = np.full(n, -1, dtype=np.int32)
-        category[found] = self.face_category[face[found]]
-        element[found] = self.face_element[face[found]]
-        return RayHits(distance, category, element, layers)
+        return RayHits(distance, face, layers, self.face_category, self.face_element)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -97,13 +98,12 @@ def _add_tag_assets(spec: mujoco.MjSpec, layout: OrchardLayout) -> None:
     if len(tags.tag_id) == 0:
         return
     half_plate = 0.5 * tags.size_m * CELLS_WITH_BORDER / BLACK_CELLS
-    vertices, faces, texcoord, face_texcoord = plate_mesh(TAG_HALF_THICKNESS_M, half_plate)
+    vertices, faces, texcoord = plate_mesh(TAG_HALF_THICKNESS_M, half_plate)
     spec.add_mesh(
         name="tag_plate",
         uservert=vertices.ravel().tolist(),
         userface=faces.ravel().tolist(),
         usertexcoord=texcoord.ravel().tolist(),
-        userfacetexcoord=face_texcoord.ravel().tolist(),
     )
     for tag_id in tags.tag_id:
         image = tag_image(int(tag_id))
@@ -270,8 +270,29 @@ def geom_categories(model: mujoco.MjModel) -> np.ndarray:
 
 
 def export_mjcf(model_spec: mujoco.MjSpec, path: str | Path) -> None:
-    """Write the model as MJCF XML, atomically (temporary file, then rename)."""
+    """Write the model as MJCF XML, atomically (temporary file, then rename).
+
+    MJCF cannot hold in-memory textures, so the tag images are written as PNG files into a
+    folder beside the XML (``<name>_textures/``) that the XML refers to.
+    """
     path = Path(path)
+    spec = model_spec.copy()
+    texture_dir = path.with_name(f"{path.stem}_textures")
+    for texture in spec.textures:
+        if len(texture.data) == 0:
+            continue
+        texture_dir.mkdir(exist_ok=True)
+        image = np.frombuffer(bytes(texture.data), np.uint8).reshape(
+            texture.height, texture.width, texture.nchannel
+        )
+        png = texture_dir / f"{texture.name}.png"
+        cv2.imwrite(str(png), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        texture.data = b""
+        texture.file = str(png.relative_to(path.parent))
+        texture.width = texture.height = 0
+        texture.nchannel = 3
+    spec.texturedir = ""
+    spec.modelfiledir = str(path.parent.resolve())  # resolves the relative texture paths
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(model_spec.to_xml())
+    tmp.write_text(spec.to_xml())
     os.replace(tmp, path)

@@ -27,36 +27,34 @@ def tag_image(tag_id: int, pixels_per_cell: int = 12) -> np.ndarray:
 
 def plate_mesh(
     half_thickness_m: float, half_size_m: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A thin box whose +x face carries the whole texture; the other faces are white.
 
-    Seen from the front (from +x), the image's top row is at +z and its left column at -y.
+    Every face has its own four vertices, so each vertex has one texture coordinate (MJCF
+    stores only per-vertex coordinates). Seen from the front (from +x), the image's top row is
+    at +z and its left column at -y.
 
     Returns:
-        vertices (8, 3), faces (12, 3), texture coordinates (5, 2), and per-face texture
-        coordinate indices (12, 3).
+        vertices (24, 3), faces (12, 3), texture coordinates (24, 2).
     """
     t, h = half_thickness_m, half_size_m
-    vertices = np.array([[x, y, z] for x in (-t, t) for y in (-h, h) for z in (-h, h)])
-    # Vertex index = 4 * (x > 0) + 2 * (y > 0) + (z > 0).
-    faces = np.array(
-        [
-            [4, 6, 7],
-            [4, 7, 5],  # +x front: (-h,-h) (h,-h) (h,h) / (-h,-h) (h,h) (-h,h)
-            [0, 1, 3],
-            [0, 3, 2],  # -x back
-            [0, 4, 5],
-            [0, 5, 1],  # -y
-            [2, 3, 7],
-            [2, 7, 6],  # +y
-            [0, 2, 6],
-            [0, 6, 4],  # -z
-            [1, 5, 7],
-            [1, 7, 3],  # +z
-        ]
-    )
-    # MuJoCo samples texture row 0 at v = 0; the image's top row must be at +z.
-    texcoord = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0], [0.02, 0.02]])
-    white = [4, 4, 4]
-    face_texcoord = np.array([[0, 1, 2], [0, 2, 3]] + [white] * 10)
-    return vertices, faces, texcoord, face_texcoord
+    # Corners of each face, counter-clockwise seen from outside: (normal axis, sign).
+    quads = {
+        (0, 1): [(t, -h, -h), (t, h, -h), (t, h, h), (t, -h, h)],
+        (0, -1): [(-t, h, -h), (-t, -h, -h), (-t, -h, h), (-t, h, h)],
+        (1, 1): [(t, h, -h), (-t, h, -h), (-t, h, h), (t, h, h)],
+        (1, -1): [(-t, -h, -h), (t, -h, -h), (t, -h, h), (-t, -h, h)],
+        (2, 1): [(t, -h, h), (t, h, h), (-t, h, h), (-t, -h, h)],
+        (2, -1): [(-t, -h, -h), (-t, h, -h), (t, h, -h), (t, -h, -h)],
+    }
+    vertices, faces, texcoord = [], [], []
+    for key, corners in quads.items():
+        base = len(vertices)
+        vertices += corners
+        faces += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+        if key == (0, 1):
+            # MuJoCo samples texture row 0 at v = 0; the image's top row must be at +z.
+            texcoord += [(0.0, 1.0), (1.0, 1.0), (1.0, 0.0), (0.0, 0.0)]
+        else:
+            texcoord += [(0.02, 0.02)] * 4  # the white quiet zone
+    return np.array(vertices), np.array(faces), np.array(texcoord)

@@ -15,7 +15,11 @@ from orchard_sim.world.build import build_model
 from orchard_sim.world.layout import generate_layout
 from tests.conftest import small_orchard
 
-SMALL = {"orchard": {"n_rows": 3, "trees_per_row": 6}, "route": {"alleys": [0, 1]}}
+SMALL = {
+    "orchard": {"n_rows": 3, "trees_per_row": 6},
+    "route": {"alleys": [0, 1]},
+    "sensors": {"lidar": {"enabled": False}, "gnss": {"enabled": False}},
+}
 
 
 def make_sim(layout, start, scheduler=None) -> Simulation:
@@ -43,10 +47,17 @@ def test_truth_is_recorded_at_the_control_rate(small_layout) -> None:
 
 def test_same_seed_same_numbers_bit_for_bit() -> None:
     rough = {**SMALL["orchard"], "terrain": {"roughness_m": 0.03}}
-    scenario = Scenario.model_validate({**SMALL, "orchard": rough, "seed": 3})
+    scenario = Scenario.model_validate(
+        {**SMALL, "orchard": rough, "seed": 3, "sensors": {}, "sim": {"max_duration_s": 15.0}}
+    )
     a, b = simulate(scenario), simulate(scenario)
     np.testing.assert_array_equal(a.truth.position_m, b.truth.position_m)
     np.testing.assert_array_equal(a.truth.quat_wxyz, b.truth.quat_wxyz)
+    for name in ("lidar", "imu", "gnss"):
+        assert len(a.sensor_log.readings[name]) > 0
+    np.testing.assert_array_equal(
+        a.sensor_log.readings["lidar"][-1].points_m, b.sensor_log.readings["lidar"][-1].points_m
+    )
     other = simulate(scenario.model_copy(update={"seed": 4}))
     assert not np.array_equal(other.truth.position_m[-1], a.truth.position_m[-1])
 

@@ -62,11 +62,14 @@ def test_generated_orchards_compile_and_step_without_warnings(name: str) -> None
 
 def test_same_seed_same_model_different_seed_different() -> None:
     cfg = small_orchard(terrain={"roughness_m": 0.02})
-    xml = [
-        build_spec(generate_layout(cfg, np.random.default_rng(seed))).to_xml() for seed in (4, 4, 5)
+    models = [
+        build_spec(generate_layout(cfg, np.random.default_rng(seed))).compile()
+        for seed in (4, 4, 5)
     ]
-    assert xml[0] == xml[1]
-    assert xml[0] != xml[2]
+    fields = ("geom_pos", "geom_size", "geom_quat", "hfield_data", "tex_data", "geom_type")
+    for field in fields:
+        np.testing.assert_array_equal(getattr(models[0], field), getattr(models[1], field))
+    assert not np.array_equal(models[0].geom_pos, models[2].geom_pos)
 
 
 def test_geom_groups_and_categories(small_layout) -> None:

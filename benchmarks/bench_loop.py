@@ -1,0 +1,87 @@
+"""Camera frame rate and whole-loop real-time factor in a 400-tree orchard (issue 3's bars).
+
+- One 1280x720 frame in the fast render profile: >= 10 frames/s on one core.
+- The whole loop (physics, scripted driver, LiDAR 10 Hz, IMU 200 Hz, GNSS 10 Hz, wheel
+  encoders 50 Hz) without the camera: RTF >= 5; with the camera at 10 Hz: RTF >= 1.5.
+
+    .venv/bin/python benchmarks/bench_loop.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+
+from orchard_sim.config import Scenario
+from orchard_sim.run import simulate
+from orchard_sim.sensors.base import SensorContext
+from orchard_sim.sensors.camera import Camera
+from orchard_sim.world.build import build_model
+from orchard_sim.world.layout import generate_layout
+
+ORCHARD = {"n_rows": 10, "trees_per_row": 40}
+
+
+def render_rate(profile: str) -> tuple[float, int]:
+    scenario = Scenario.model_validate(
+        {"orchard": ORCHARD, "sensors": {"camera": {"enabled": True, "render_profile": profile}}}
+    )
+    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+    lane = layout.lanes[4]
+    model = build_model(
+        layout, scenario.robot, (*lane.points_xy_m[10], 0.0), render_profile=profile
+    )
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    context = SensorContext(model, data, 0.002)
+    camera = Camera(scenario.sensors.camera, model, data, layout)
+    rng = np.random.default_rng(0)
+    times = []
+    try:
+        for i in range(20):
+            data.qpos[0] = lane.points_xy_m[10 + 4 * i, 0]
+            mujoco.mj_forward(model, data)
+            context.reset(0.0)
+            t = time.perf_counter()
+            frame = camera.measure(context, rng)
+            times.append(time.perf_counter() - t)
+            assert frame is not None
+    finally:
+        camera.close()
+    return 1.0 / float(np.median(times[2:])), model.ngeom
+
+
+def loop_rtf(camera: bool) -> tuple[float, dict]:
+    scenario = Scenario.model_validate(
+        {
+            "orchard": ORCHARD,
+            "route": {"alleys": [4]},
+            "sim": {"max_duration_s": 20.0},
+            "sensors": {"camera": {"enabled": camera}},
+        }
+    )
+    result = simulate(scenario)
+    return result.metrics["rtf"].value, {k: v.value for k, v in result.metrics.items()}
+
+
+def main() -> None:
+    for profile in ("fast", "quality"):
+        fps, ngeom = render_rate(profile)
+        bar = " [bar >= 10: " + ("ok" if fps >= 10 else "MISSED") + "]" if profile == "fast" else ""
+        print(f"render 1280x720 {profile:>7}: {fps:5.1f} frames/s ({ngeom} geoms){bar}")
+    for camera, bar in ((False, 5.0), (True, 1.5)):
+        t = time.perf_counter()
+        rtf, metrics = loop_rtf(camera)
+        wall = time.perf_counter() - t
+        extra = f", camera frames {metrics.get('camera_messages', 0):.0f}" if camera else ""
+        print(
+            f"whole loop, 400 trees, camera {'on ' if camera else 'off'}: RTF {rtf:4.1f} "
+            f"[bar >= {bar}: {'ok' if rtf >= bar else 'MISSED'}] (20 s simulated, "
+            f"{wall:.1f} s wall incl. build{extra})"
+        )
+
+
+if __name__ == "__main__":
+    main()
