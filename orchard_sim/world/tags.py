@@ -47,7 +47,9 @@ def plate_mesh(
         (2, 1): [(t, -h, h), (t, h, h), (-t, h, h), (-t, -h, h)],
         (2, -1): [(-t, -h, -h), (-t, h, -h), (t, h, -h), (t, -h, -h)],
     }
-    vertices, faces, texcoord = [], [], []
+    vertices: list[tuple[float, float, float]] = []
+    faces: list[list[int]] = []
+    texcoord: list[tuple[float, float]] = []
     for key, corners in quads.items():
         base = len(vertices)
         vertices += corners
