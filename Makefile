@@ -47,6 +47,8 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_physics.py
+	$(PY) benchmarks/bench_lidar.py
+	$(PY) benchmarks/bench_loop.py
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

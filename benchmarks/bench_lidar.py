@@ -1,7 +1,8 @@
 """LiDAR scan time against orchard size (issue 3's bar: <= 15 ms per 28,800-ray scan).
 
 For 100 to 1600 trees, builds the orchard and its ray caster, then times full VLP-16 scans
-(porous canopy, range noise, dropout) from several points along an alley, one core.
+(porous canopy, range noise, dropout) as the robot would take them: every 0.1 m (1 m/s at
+10 Hz) along 6 m of an alley, at four places along it. One core; run it alone.
 
     .venv/bin/python benchmarks/bench_lidar.py
 """
@@ -19,7 +20,8 @@ from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.world.layout import generate_layout
 from orchard_sim.world.mesh import static_mesh
 
-SCANS = 20
+PLACES = 4
+SCANS_PER_PLACE = 60
 
 
 def main() -> None:
@@ -40,8 +42,9 @@ def main() -> None:
         lane = layout.lanes[4].points_xy_m
         rng = np.random.default_rng(1)
         times, returns = [], []
-        for i in range(SCANS):
-            xy = lane[int(len(lane) * (i + 0.5) / SCANS)]
+        for i in range(PLACES * SCANS_PER_PLACE):
+            place, step = divmod(i, SCANS_PER_PLACE)
+            xy = lane[int(len(lane) * (place + 0.5) / PLACES)] + [0.1 * step - 3.0, 0.0]
             origin = np.array([[xy[0], xy[1], 0.49]])
             origins = np.repeat(origin, lidar.rays_per_group * lidar.n_groups, axis=0)
             t = time.perf_counter()

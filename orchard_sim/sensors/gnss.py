@@ -30,6 +30,7 @@ import pymap3d
 from nav_stack.messages import FixQuality, GnssFix
 from orchard_sim.config import CanopyConfig, GnssConfig
 from orchard_sim.sensors.base import SensorBase, SensorContext
+from orchard_sim.sensors.noise import GaussMarkov
 from orchard_sim.sensors.raycast import SceneRaycaster
 
 SKY_RANGE_M = 150.0
@@ -91,26 +92,6 @@ class GnssTruth:
 
     error_enu_m: np.ndarray
     view: SkyView
-
-
-class GaussMarkov:
-    """First-order Gauss-Markov process per axis with a given stationary SD."""
-
-    def __init__(self, time_constant_s: float, size: int = 3) -> None:
-        self.time_constant_s = time_constant_s
-        self.value = np.zeros(size)
-
-    def reset(self) -> None:
-        """Back to zero."""
-        self.value[:] = 0.0
-
-    def step(self, sigma: np.ndarray | float, dt_s: float, rng: np.random.Generator) -> np.ndarray:
-        """Advance by ``dt_s`` with stationary SD ``sigma``; returns the new value."""
-        phi = np.exp(-dt_s / self.time_constant_s)
-        self.value = phi * self.value + np.sqrt(1 - phi**2) * np.asarray(sigma) * (
-            rng.standard_normal(self.value.shape)
-        )
-        return self.value
 
 
 class Gnss(SensorBase):

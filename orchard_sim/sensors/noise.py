@@ -125,6 +125,26 @@ class NoiseChain(NoisePiece):
         return value
 
 
+class GaussMarkov:
+    """First-order Gauss-Markov process per axis with a given stationary SD."""
+
+    def __init__(self, time_constant_s: float, size: int = 3) -> None:
+        self.time_constant_s = time_constant_s
+        self.value = np.zeros(size)
+
+    def reset(self) -> None:
+        """Back to zero."""
+        self.value[:] = 0.0
+
+    def step(self, sigma: np.ndarray | float, dt_s: float, rng: np.random.Generator) -> np.ndarray:
+        """Advance by ``dt_s`` with stationary SD ``sigma``; returns the new value."""
+        phi = np.exp(-dt_s / self.time_constant_s)
+        self.value = phi * self.value + np.sqrt(1 - phi**2) * np.asarray(sigma) * (
+            rng.standard_normal(self.value.shape)
+        )
+        return self.value
+
+
 def allan_deviation(samples: np.ndarray, dt_s: float, taus_s: np.ndarray) -> np.ndarray:
     """Overlapping Allan deviation of a (N,) rate signal at averaging times ``taus_s``."""
     theta = np.concatenate([[0.0], np.cumsum(samples) * dt_s])

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nav_stack.messages import TagMap
 from orchard_sim.config import OrchardConfig
 from orchard_sim.world.layout import OrchardLayout, PlantedOrchard, assemble_layout
 
@@ -195,3 +196,27 @@ def layout_from_survey(
     planted = read_survey(path, cfg)
     _, assemble_rng = rng.spawn(2)
     return assemble_layout(cfg, planted, assemble_rng)
+
+
+def surveyed_tag_map(layout: OrchardLayout, rng: np.random.Generator) -> TagMap:
+    """The tag map a surveyor hands the robot: true poses plus survey error, never the truth.
+
+    Each tag's centre is off by ``tags.survey_error_m`` (SD per axis); its facing is the row's
+    direction as surveyed, with the same error turned into an angle over the plate's width.
+
+    Args:
+        layout: The orchard.
+        rng: The survey's random generator (the nav stream of the run).
+    """
+    tags = layout.tags
+    error = layout.config.tags.survey_error_m
+    centre = tags.centre_xyz_m + error * rng.standard_normal(tags.centre_xyz_m.shape)
+    yaw = np.arctan2(tags.normal_xy[:, 1], tags.normal_xy[:, 0])
+    yaw = yaw + (error / max(tags.size_m, 1e-9)) * rng.standard_normal(len(yaw))
+    return TagMap(
+        tags.family,
+        tags.size_m,
+        tags.tag_id.copy(),
+        centre,
+        np.column_stack([np.cos(yaw), np.sin(yaw)]),
+    )

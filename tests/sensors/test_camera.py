@@ -18,7 +18,11 @@ CAMERA_AHEAD_OF_BASE_M = 0.47
 
 
 def camera_facing_tag(
-    distance_m: float, tags: dict | None = None, render_profile="fast", lateral_m: float = 0.0
+    distance_m: float,
+    tags: dict | None = None,
+    render_profile: str = "fast",
+    lateral_m: float = 0.0,
+    lighting: dict | None = None,
 ):
     scenario = Scenario.model_validate(
         {
@@ -26,6 +30,7 @@ def camera_facing_tag(
                 "n_rows": 3,
                 "trees_per_row": 8,
                 "canopy": {"start_height_m": 1.9},
+                "lighting": lighting or {},
                 "tags": tags or {},
             },
             "sensors": {"camera": {"enabled": True, "render_profile": render_profile}},
@@ -99,3 +104,18 @@ def test_leaves_in_front_of_a_tag(occlusion: float, detected: bool) -> None:
         assert (int(layout.tags.tag_id[index]) in ids) == detected
     finally:
         camera.close()
+
+
+def test_the_sun_lights_the_scene() -> None:
+    brightness = []
+    for intensity in (0.2, 1.0):
+        camera, context, _, _ = camera_facing_tag(
+            2.0, lighting={"intensity": intensity, "ambient": 0.1}
+        )
+        try:
+            frame = camera.measure(context, np.random.default_rng(0))
+            # The ground (lower third of the image) is lit by the sun plus a little ambient.
+            brightness.append(frame.image_rgb[480:].mean())
+        finally:
+            camera.close()
+    assert brightness[1] > 1.8 * brightness[0]

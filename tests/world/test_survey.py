@@ -9,7 +9,12 @@ import pytest
 
 from orchard_sim.world import make_layout
 from orchard_sim.world.layout import generate_layout
-from orchard_sim.world.survey import SurveyError, export_survey, layout_from_survey
+from orchard_sim.world.survey import (
+    SurveyError,
+    export_survey,
+    layout_from_survey,
+    surveyed_tag_map,
+)
 from tests.conftest import small_orchard
 from tests.world.test_layout import arrays
 
@@ -91,3 +96,18 @@ def test_missing_columns_and_file(tmp_path: Path) -> None:
         layout_from_survey(small_orchard(), path, np.random.default_rng(0))
     with pytest.raises(SurveyError, match="cannot read"):
         layout_from_survey(small_orchard(), tmp_path / "none.csv", np.random.default_rng(0))
+
+
+def test_the_tag_map_carries_survey_error_not_the_truth() -> None:
+    layout = generate_layout(
+        small_orchard(n_rows=6, trees_per_row=30, tags={"survey_error_m": 0.02}),
+        np.random.default_rng(0),
+    )
+    tag_map = surveyed_tag_map(layout, np.random.default_rng(1))
+    np.testing.assert_array_equal(tag_map.tag_id, layout.tags.tag_id)
+    error = tag_map.centre_xyz_m - layout.tags.centre_xyz_m
+    # 216 tags x 3 axes: the SD is within 10 % of the configured 2 cm.
+    assert error.std() == pytest.approx(0.02, rel=0.1)
+    assert np.abs(error.mean(axis=0)).max() < 0.005
+    np.testing.assert_allclose(np.linalg.norm(tag_map.normal_xy, axis=1), 1.0)
+    assert tag_map.size_m == pytest.approx(0.16) and tag_map.family == "tag36h11"
