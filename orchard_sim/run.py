@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from orchard_sim.config import Scenario, ScenarioError, scenario_to_yaml
-from orchard_sim.robot.drive import SkidSteerDrive
+from orchard_sim.robot.drive import SkidSteerDrive, Twist
 from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics, write_metrics
 from orchard_sim.seeding import child_generators
 from orchard_sim.sensors.suite import SensorLog, SensorSuite
@@ -28,6 +28,7 @@ from orchard_sim.sim.scheduler import Scheduler
 from orchard_sim.sim.truth import GroundTruth
 from orchard_sim.world import make_layout
 from orchard_sim.world.build import build_model
+from orchard_sim.world.layout import OrchardLayout
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,53 @@ class RunResult:
     truth: GroundTruth
     warnings: tuple[str, ...]
     sensor_log: SensorLog
+
+
+class Session:
+    """The simulation and the sensors of a scenario, wired together and reset.
+
+    Args:
+        scenario: The scenario.
+        layout: Its orchard.
+        start_xy_yaw: Where the robot starts (world x, y in metres, yaw in radians).
+    """
+
+    def __init__(
+        self, scenario: Scenario, layout: OrchardLayout, start_xy_yaw: tuple[float, float, float]
+    ) -> None:
+        camera = scenario.sensors.camera
+        model = build_model(
+            layout,
+            scenario.robot,
+            start_xy_yaw,
+            scenario.sim.physics_step_s,
+            camera.render_profile,
+            (camera.width_px, camera.height_px),
+        )
+        clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
+        self.scheduler = Scheduler(clock.physics_step_s)
+        self.sim = Simulation(
+            model,
+            clock,
+            SkidSteerDrive(scenario.robot, clock.control_period_s),
+            layout.terrain,
+            self.scheduler,
+        )
+        self.suite = SensorSuite(scenario, model, self.sim.data, layout)
+        self.suite.attach(self.scheduler)
+        self.sim.on_physics_step = self.suite.context.record
+        self.sim.reset(start_xy_yaw)
+        self.suite.reset()
+
+    def step(self, command: Twist) -> None:
+        """One control period; readings that arrive are kept in the sensor log."""
+        self.sim.step(command)
+        for delivery in self.scheduler.ready(self.sim.clock.time_s):
+            self.suite.record(delivery.name, delivery.reading)
+
+    def close(self) -> None:
+        """Release the sensors' resources (the camera's renderer)."""
+        self.suite.close()
 
 
 def simulate(scenario: Scenario) -> RunResult:
@@ -55,33 +103,23 @@ def simulate(scenario: Scenario) -> RunResult:
                 f"(the orchard has alleys 0..{len(layout.lanes) - 1})"
             )
     route = build_route(layout, scenario.route)
-    model = build_model(layout, scenario.robot, route.start_xy_yaw, scenario.sim.physics_step_s)
-    clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
-    drive = SkidSteerDrive(scenario.robot, clock.control_period_s)
-    scheduler = Scheduler(clock.physics_step_s)
-    sim = Simulation(model, clock, drive, layout.terrain, scheduler)
-    suite = SensorSuite(scenario, model, sim.data, layout)
-    suite.attach(scheduler)
-    sim.on_physics_step = suite.context.record
-    sim.reset(route.start_xy_yaw)
-    suite.reset()
+    session = Session(scenario, layout, route.start_xy_yaw)
     driver = ScriptedDriver(route, scenario.robot, scenario.route.lookahead_m)
+    sim = session.sim
 
     wall_start = time.perf_counter()
     try:
-        while not driver.finished and clock.time_s < scenario.sim.max_duration_s:
+        while not driver.finished and sim.clock.time_s < scenario.sim.max_duration_s:
             state = sim.state
-            sim.step(driver.command(state.position_m[:2], state.yaw_rad))
-            for delivery in scheduler.ready(clock.time_s):
-                suite.record(delivery.name, delivery.reading)
+            session.step(driver.command(state.position_m[:2], state.yaw_rad))
     finally:
-        suite.close()
+        session.close()
     wall = time.perf_counter() - wall_start
 
     truth = sim.truth()
     metrics = run_metrics(truth, sim.collisions, wall, route.length_m, driver.finished)
-    metrics.update(sensor_metrics(suite.log))
-    return RunResult(metrics, truth, tuple(sim.warnings()), suite.log)
+    metrics.update(sensor_metrics(session.suite.log))
+    return RunResult(metrics, truth, tuple(sim.warnings()), session.suite.log)
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path) -> RunResult:

@@ -48,12 +48,8 @@ def drive_open_loop(sensors: dict, commands: list[tuple[float, float, float]]):
         The sensor suite (with its log) and the ground truth.
     """
     from orchard_sim.config import Scenario
-    from orchard_sim.robot.drive import SkidSteerDrive, Twist
-    from orchard_sim.sensors.suite import SensorSuite
-    from orchard_sim.sim.clock import SimClock
-    from orchard_sim.sim.loop import Simulation
-    from orchard_sim.sim.scheduler import Scheduler
-    from orchard_sim.world.build import build_model
+    from orchard_sim.robot.drive import Twist
+    from orchard_sim.run import Session
     from orchard_sim.world.layout import generate_layout
 
     section = {name: {"enabled": False} for name in ("lidar", "gnss", "imu", "wheel_odometry")}
@@ -66,19 +62,9 @@ def drive_open_loop(sensors: dict, commands: list[tuple[float, float, float]]):
         }
     )
     layout = generate_layout(scenario.orchard, np.random.default_rng(0))
-    start = (-12.0, 3.0, 0.0)  # in the headland, facing alley 0
-    model = build_model(layout, scenario.robot, start)
-    clock = SimClock(0.002, 50.0)
-    scheduler = Scheduler(clock.physics_step_s)
-    sim = Simulation(model, clock, SkidSteerDrive(scenario.robot, 0.02), layout.terrain, scheduler)
-    suite = SensorSuite(scenario, model, sim.data, layout)
-    suite.attach(scheduler)
-    sim.on_physics_step = suite.context.record
-    sim.reset(start)
-    suite.reset()
+    session = Session(scenario, layout, (-12.0, 3.0, 0.0))  # headland, facing alley 0
     for seconds, v, w in commands:
         for _ in range(round(seconds * 50)):
-            sim.step(Twist(v, w))
-            for delivery in scheduler.ready(clock.time_s):
-                suite.record(delivery.name, delivery.reading)
-    return suite, sim.truth()
+            session.step(Twist(v, w))
+    session.close()
+    return session.suite, session.sim.truth()
