@@ -1,0 +1,1 @@
+"""Sensors: what the robot measures, from the true state, with realistic noise."""
