@@ -9,7 +9,7 @@ Arrays inside frozen dataclasses are not copied; treat them as read-only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -182,3 +182,110 @@ class TagMap:
     tag_id: np.ndarray
     centre_xyz_m: np.ndarray
     normal_xy: np.ndarray
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """A localizer's belief about base_link, in the map frame (world ENU of the survey).
+
+    Attributes:
+        stamp_s: Time the estimate refers to.
+        position_m: (3,) base_link origin.
+        quat_wxyz: (4,) rotation from base_link to the map frame.
+        covariance: (6, 6) over x, y, z, roll, pitch, yaw (m², rad²); the rotation block is
+            about the body axes for small angles.
+        mode: What the estimate rests on, e.g. ``rtk``, ``gnss``, ``lidar``,
+            ``dead_reckoning``, ``lost`` (the localizer documents its modes).
+        linear_velocity_mps: (3,) velocity in the map frame (zeros when not estimated).
+    """
+
+    stamp_s: float
+    position_m: np.ndarray
+    quat_wxyz: np.ndarray
+    covariance: np.ndarray
+    mode: str
+    linear_velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading of the body x axis, counter-clockwise from east."""
+        w, x, y, z = self.quat_wxyz
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class TwistCommand:
+    """A velocity command for base_link (REP-103 body frame).
+
+    Attributes:
+        stamp_s: Time the command was issued.
+        linear_mps: Forward speed.
+        angular_radps: Yaw rate, counter-clockwise positive.
+    """
+
+    stamp_s: float
+    linear_mps: float
+    angular_radps: float
+
+
+@dataclass(frozen=True)
+class GroundTruthPose:
+    """The true pose of base_link: **not a sensor reading**.
+
+    The simulator delivers it only to localizers that declare ``uses_ground_truth = True``
+    (the ``oracle``), which exist to score planners and controllers alone. No real robot has
+    it, and no other component ever receives it.
+    """
+
+    stamp_s: float
+    position_m: np.ndarray
+    quat_wxyz: np.ndarray
+    linear_velocity_mps: np.ndarray
+
+
+@dataclass(frozen=True)
+class NavContext:
+    """What the robot knows about itself and its site before it moves (its configuration).
+
+    Attributes:
+        geodetic_origin: (latitude_deg, longitude_deg, height_m) of the map frame's origin:
+            GNSS fixes are converted to the map frame with it.
+        magnetic_field_enu_t: The site's geomagnetic field in the map frame (from a field
+            model such as the WMM, as a real robot would take it).
+        gnss_antenna: Pose of the GNSS antenna phase centre on the robot.
+        imu: Pose of the IMU on the robot.
+        cruise_speed_mps: Speed along the alleys asked for by the mission.
+        turn_speed_mps: Speed in headland turns.
+        max_speed_mps: The robot's top speed.
+        max_angular_rate_radps: Yaw-rate limit.
+        max_accel_mps2: Linear acceleration limit.
+        tag_map: Surveyed AprilTags, when the orchard has them.
+    """
+
+    geodetic_origin: tuple[float, float, float]
+    magnetic_field_enu_t: np.ndarray
+    gnss_antenna: Extrinsics
+    imu: Extrinsics
+    cruise_speed_mps: float = 1.0
+    turn_speed_mps: float = 0.5
+    max_speed_mps: float = 1.5
+    max_angular_rate_radps: float = 1.5
+    max_accel_mps2: float = 1.0
+    tag_map: TagMap | None = None
+
+
+@dataclass(frozen=True)
+class Mission:
+    """What the robot is asked to do.
+
+    Attributes:
+        alleys: Alleys to cover in order (serpentine coverage), U-turning between them.
+        goal_xy_m: A point to drive to instead (point-to-point), map frame; None for coverage.
+    """
+
+    alleys: tuple[int, ...] = ()
+    goal_xy_m: tuple[float, float] | None = None
+
+
+SensorMessage = ImuSample | GnssFix | LidarScan | CameraFrame | WheelOdometry
+"""Everything a sensor can deliver to the navigation stack."""

@@ -23,7 +23,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from orchard_sim.sim.clock import steps_per_period
 
@@ -405,12 +412,50 @@ class SensorsConfig(_Section):
 
 
 class RouteConfig(_Section):
-    """The scripted route driven until a navigation stack drives the robot."""
+    """The mission: which alleys to cover, or a point to drive to."""
 
     alleys: tuple[Annotated[int, Field(ge=0)], ...] = Field(
-        (0, 1), min_length=1, description="Alleys to drive in order, U-turning between them."
+        (0, 1),
+        min_length=1,
+        description="Alleys to cover in order, U-turning between them (serpentine planner).",
     )
-    lookahead_m: PositiveFloat = Field(1.5, description="Look-ahead of the scripted driver.")
+    goal_xy_m: tuple[float, float] | None = Field(
+        None, description="Goal of the point_to_point planner, world x, y."
+    )
+
+
+ParamValue = float | int | bool | str | None | list[float]
+
+
+class NavConfig(_Section):
+    """The navigation stack: components by registered name, and their parameters."""
+
+    localizer: str = Field("gnss_ins_ekf", description="A registered localizer.")
+    planner: str = Field("serpentine", description="A registered planner.")
+    controller: str = Field("pure_pursuit", description="A registered controller.")
+    localizer_params: dict[str, ParamValue] = Field(default_factory=dict)
+    planner_params: dict[str, ParamValue] = Field(default_factory=dict)
+    controller_params: dict[str, ParamValue] = Field(default_factory=dict)
+    vector_map_path: str | None = Field(
+        None,
+        description="A vector-map folder (point/node/lane/dtlane CSV) to use instead of the "
+        "one built from the survey.",
+    )
+    survey_error_m: NonNegativeFloat = Field(
+        0.02, description="SD per axis of the surveyed post positions the vector map is built on."
+    )
+
+    @model_validator(mode="after")
+    def _components_exist(self) -> NavConfig:
+        from nav_stack import registry
+
+        for kind in ("localizer", "planner", "controller"):
+            name = getattr(self, kind)
+            try:
+                registry.check_params(kind, name, getattr(self, f"{kind}_params"))
+            except registry.RegistryError as error:
+                raise ValueError(str(error)) from None
+        return self
 
 
 class Scenario(_Section):
@@ -423,6 +468,7 @@ class Scenario(_Section):
     sim: SimConfig = SimConfig()
     sensors: SensorsConfig = SensorsConfig()
     route: RouteConfig = RouteConfig()
+    nav: NavConfig = NavConfig()
 
     @field_validator("route")
     @classmethod
@@ -504,6 +550,9 @@ def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
         survey = (data.get("orchard") or {}).get("survey_path")
         if isinstance(survey, str) and not Path(survey).is_absolute():
             data["orchard"]["survey_path"] = str(path.parent / survey)
+        vector_map = (data.get("nav") or {}).get("vector_map_path")
+        if isinstance(vector_map, str) and not Path(vector_map).is_absolute():
+            data["nav"]["vector_map_path"] = str(path.parent / vector_map)
     return scenario_from_dict(data, source=str(path))
 
 

@@ -12,20 +12,22 @@ import shutil
 import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path as FilePath
 
 import numpy as np
 
+from nav_stack.planning.path import Path
 from orchard_sim.config import Scenario, ScenarioError, scenario_to_yaml
+from orchard_sim.navigation import NavStack, build_nav_stack, ground_truth_message
 from orchard_sim.robot.drive import SkidSteerDrive, Twist
 from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics, write_metrics
+from orchard_sim.scoring.navigation import EstimateTrack, navigation_metrics
 from orchard_sim.seeding import child_generators
 from orchard_sim.sensors.suite import SensorLog, SensorSuite
 from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
-from orchard_sim.sim.route import ScriptedDriver, build_route
-from orchard_sim.sim.scheduler import Scheduler
-from orchard_sim.sim.truth import GroundTruth
+from orchard_sim.sim.scheduler import Delivery, Scheduler
+from orchard_sim.sim.truth import GroundTruth, write_tum
 from orchard_sim.world import make_layout
 from orchard_sim.world.build import build_model
 from orchard_sim.world.layout import OrchardLayout
@@ -39,6 +41,9 @@ class RunResult:
     truth: GroundTruth
     warnings: tuple[str, ...]
     sensor_log: SensorLog
+    estimate: EstimateTrack
+    path: Path | None
+    nav: NavStack
 
 
 class Session:
@@ -77,61 +82,132 @@ class Session:
         self.sim.reset(start_xy_yaw)
         self.suite.reset()
 
-    def step(self, command: Twist) -> None:
-        """One control period; readings that arrive are kept in the sensor log."""
+    def step(self, command: Twist) -> list[Delivery]:
+        """One control period; readings that arrived are kept in the sensor log and returned."""
         self.sim.step(command)
-        for delivery in self.scheduler.ready(self.sim.clock.time_s):
+        deliveries = self.scheduler.ready(self.sim.clock.time_s)
+        for delivery in deliveries:
             self.suite.record(delivery.name, delivery.reading)
+        return deliveries
 
     def close(self) -> None:
         """Release the sensors' resources (the camera's renderer)."""
         self.suite.close()
 
 
-def simulate(scenario: Scenario) -> RunResult:
-    """Run a scenario in memory.
+def start_pose(layout: OrchardLayout, scenario: Scenario) -> tuple[float, float, float]:
+    """Where the robot stands at t = 0: the start of the mission's first alley (true lane).
 
     Raises:
         ScenarioError: If the route names an alley the orchard does not have.
     """
-    streams = child_generators(scenario.seed)
-    layout = make_layout(scenario.orchard, streams["world"])
     for alley in scenario.route.alleys:
         if alley >= len(layout.lanes):
             raise ScenarioError(
                 f"route.alleys = {list(scenario.route.alleys)}: alley {alley} does not exist "
                 f"(the orchard has alleys 0..{len(layout.lanes) - 1})"
             )
-    route = build_route(layout, scenario.route)
-    session = Session(scenario, layout, route.start_xy_yaw)
-    driver = ScriptedDriver(route, scenario.robot, scenario.route.lookahead_m)
-    sim = session.sim
+    lane = layout.lanes[scenario.route.alleys[0]]
+    x, y = lane.points_xy_m[0]
+    return float(x), float(y), float(lane.heading_rad[0])
 
+
+def simulate(scenario: Scenario) -> RunResult:
+    """Run a scenario in memory: the nav stack drives the robot from sensor messages alone.
+
+    Each control period the localizer is handed every message that has arrived (in stamp
+    order; each call timed), then asked for its estimate; once it has one that is not
+    ``lost``, the planner plans the mission from it; the controller turns estimate and path
+    into the twist for the next period. The run ends when the controller has finished the
+    path or at ``sim.max_duration_s``.
+
+    Raises:
+        ScenarioError: If the route, the nav components or the vector map are refused.
+    """
+    streams = child_generators(scenario.seed)
+    layout = make_layout(scenario.orchard, streams["world"])
+    start = start_pose(layout, scenario)
+    session = Session(scenario, layout, start)
+    try:
+        nav = build_nav_stack(scenario, session.sim.model, layout, streams["map_survey"])
+    except BaseException:
+        session.close()
+        raise
+    sim, localizer, controller = session.sim, nav.localizer, nav.controller
+    feed_truth = bool(getattr(localizer, "uses_ground_truth", False))
+    path: Path | None = None
+    update_s: list[float] = []
+    est_rows: list[tuple[float, np.ndarray, np.ndarray, str]] = []
+    modes: list[str] = []
+    deliveries: list[Delivery] = []
     wall_start = time.perf_counter()
     try:
-        while not driver.finished and sim.clock.time_s < scenario.sim.max_duration_s:
-            state = sim.state
-            session.step(driver.command(state.position_m[:2], state.yaw_rad))
+        while sim.clock.time_s < scenario.sim.max_duration_s:
+            for delivery in deliveries:
+                tic = time.perf_counter()
+                localizer.update(delivery.reading)
+                update_s.append(time.perf_counter() - tic)
+            if feed_truth:
+                localizer.update(ground_truth_message(sim.state))
+            estimate = localizer.estimate()
+            modes.append(localizer.mode)
+            if estimate is not None:
+                est_rows.append(
+                    (estimate.stamp_s, estimate.position_m, estimate.quat_wxyz, estimate.mode)
+                )
+            if path is None and estimate is not None and estimate.mode != "lost":
+                xy = estimate.position_m[:2]
+                try:
+                    path = nav.planner.plan(
+                        nav.vector_map, (float(xy[0]), float(xy[1]), estimate.yaw_rad), nav.mission
+                    )
+                except ValueError as error:
+                    raise ScenarioError(
+                        f"nav.planner = {scenario.nav.planner!r}: {error}"
+                    ) from None
+                controller.reset(path)
+            if path is not None and controller.finished:
+                break
+            command = controller.command(estimate, sim.clock.time_s) if path is not None else None
+            twist = Twist(command.linear_mps, command.angular_radps) if command else Twist(0.0, 0.0)
+            deliveries = session.step(twist)
     finally:
         session.close()
     wall = time.perf_counter() - wall_start
 
     truth = sim.truth()
-    metrics = run_metrics(truth, sim.collisions, wall, route.length_m, driver.finished)
+    track = EstimateTrack(
+        np.array([r[0] for r in est_rows]),
+        np.array([r[1] for r in est_rows]).reshape(-1, 3),
+        np.array([r[2] for r in est_rows]).reshape(-1, 4),
+        np.array([r[3] for r in est_rows], dtype=object),
+    )
+    finished = path is not None and controller.finished
+    metrics = run_metrics(
+        truth, sim.collisions, wall, path.length_m if path is not None else 0.0, finished
+    )
     metrics.update(sensor_metrics(session.suite.log))
-    return RunResult(metrics, truth, tuple(sim.warnings()), session.suite.log)
+    metrics.update(
+        navigation_metrics(truth, track, path, layout, np.array(modes), np.array(update_s))
+    )
+    return RunResult(metrics, truth, tuple(sim.warnings()), session.suite.log, track, path, nav)
 
 
-def run_scenario(scenario: Scenario, out_dir: str | Path) -> RunResult:
+def run_scenario(scenario: Scenario, out_dir: str | FilePath) -> RunResult:
     """Run a scenario and write its results folder (see the module docstring)."""
-    out_dir = Path(out_dir)
+    out_dir = FilePath(out_dir)
     result = simulate(scenario)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    staging = FilePath(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
         (staging / "config.yaml").write_text(scenario_to_yaml(scenario))
         result.truth.write_tum(staging / "truth.tum")
         result.truth.save_npz(staging / "truth.npz")
+        track = result.estimate
+        write_tum(staging / "estimate.tum", track.time_s, track.position_m, track.quat_wxyz)
+        if result.path is not None:
+            write_path_csv(result.path, staging / "path.csv")
+        result.nav.vector_map.save(staging / "vector_map")
         write_metrics(result.metrics, staging / "metrics.json")
         write_sensor_logs(result.sensor_log, staging)
         _replace_dir(staging, out_dir)
@@ -141,7 +217,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path) -> RunResult:
     return result
 
 
-def write_sensor_logs(log: SensorLog, folder: Path) -> None:
+def write_sensor_logs(log: SensorLog, folder: FilePath) -> None:
     """GNSS fixes as CSV (with their true errors), IMU and encoder samples as NumPy archives.
 
     LiDAR scans and camera frames are not written: a 90 s run holds 15 million points.
@@ -196,7 +272,28 @@ def write_sensor_logs(log: SensorLog, folder: Path) -> None:
         )
 
 
-def _replace_dir(new: Path, target: Path) -> None:
+def write_path_csv(path: Path, out: FilePath) -> None:
+    """The planned path: one row per point with heading, curvature, speed and turn flag."""
+    np.savetxt(
+        out,
+        np.column_stack(
+            [
+                path.arc_length_m,
+                path.points_xy_m,
+                path.heading_rad,
+                path.curvature_per_m,
+                path.speed_mps,
+                path.in_turn.astype(int),
+            ]
+        ),
+        delimiter=",",
+        header="arc_length_m,x_m,y_m,heading_rad,curvature_per_m,speed_mps,in_turn",
+        comments="",
+        fmt="%.6g",
+    )
+
+
+def _replace_dir(new: FilePath, target: FilePath) -> None:
     """Move ``new`` to ``target``; an existing ``target`` is removed only after the move."""
     if not target.exists():
         new.rename(target)

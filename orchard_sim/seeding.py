@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-STREAMS = ("world", "sensors", "nav")
+STREAMS = ("world", "sensors", "nav", "map_survey")
 
 
 def child_generators(seed: int) -> dict[str, np.random.Generator]:

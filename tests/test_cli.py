@@ -47,11 +47,14 @@ def test_run_writes_config_truth_and_metrics(tmp_path: Path, scenario: Path) -> 
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == [
         "config.yaml",
+        "estimate.tum",
         "gnss.csv",
         "imu.npz",
         "metrics.json",
+        "path.csv",
         "truth.npz",
         "truth.tum",
+        "vector_map",
         "wheel_odometry.npz",
     ]
     gnss = np.loadtxt(out / "gnss.csv", delimiter=",", skiprows=1)
@@ -60,7 +63,10 @@ def test_run_writes_config_truth_and_metrics(tmp_path: Path, scenario: Path) -> 
     for name in (
         "distance_driven_m",
         "duration_s",
-        "collisions_trees_posts",
+        "collisions",
+        "tracking_lateral_mean",
+        "loc_ate_rmse",
+        "localizer_update_p95",
         "rtf",
         "gnss_fixed_fraction",
         "lidar_points_per_scan",
@@ -137,13 +143,13 @@ def test_bad_survey_and_unwritable_export_exit_2(tmp_path: Path, scenario: Path)
 def test_a_failed_run_leaves_earlier_results_intact(tmp_path: Path, scenario: Path) -> None:
     out = tmp_path / "results"
     assert runner.invoke(app, ["run", str(scenario), "--out", str(out)]).exit_code == 0
-    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     bad = tmp_path / "bad.yaml"
     bad.write_text(SMALL.replace("alleys: [1, 0]", "alleys: [5]"))
     result = runner.invoke(app, ["run", str(bad), "--out", str(out)])
     assert result.exit_code == 2
     assert "route" in result.stderr and "alley 5" in result.stderr
-    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
 
 
 def test_console_script_exits_2_without_traceback(tmp_path: Path) -> None:

@@ -49,8 +49,10 @@ def run_metrics(
         ),
         "route_length_m": Metric(route_length_m, "m", "length of the route to drive"),
         "route_completed": Metric(float(route_completed), "bool", "1 if the route was finished"),
-        "collisions_trees_posts": Metric(
-            float(collisions), "count", "contacts begun with trunks, leaders, posts, brackets"
+        "collisions": Metric(
+            float(collisions),
+            "count",
+            "contacts begun with trunks, leaders, posts, brackets, obstacles",
         ),
         "rtf": Metric(
             duration / wall_time_s if wall_time_s > 0 else float("inf"),
@@ -75,6 +77,9 @@ def sensor_metrics(log: SensorLog) -> dict[str, Metric]:
             out[f"gnss_{name}_fraction"] = Metric(
                 float(np.mean(quality == q)), "fraction", f"GNSS fixes in state {name}"
             )
+        out["gnss_fix_fraction"] = Metric(
+            out["gnss_fixed_fraction"].value, "fraction", "GNSS availability: RTK-fixed share"
+        )
         errors = np.array([t.error_enu_m for t in log.truth["gnss"]])
         fixed = quality == FixQuality.RTK_FIXED
         if fixed.any():

@@ -1,1 +1,1 @@
-"""The simulation loop: clock, sensor scheduler, ground truth, scripted route."""
+"""The simulation loop: clock, sensor scheduler, ground truth."""

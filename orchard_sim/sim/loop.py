@@ -84,7 +84,9 @@ class Simulation:
         )
         categories = geom_categories(model)
         self._is_robot = categories == GeomCategory.ROBOT
-        self._is_hard = (categories == GeomCategory.TREE) | (categories == GeomCategory.POST)
+        self._is_hard = np.isin(
+            categories, [GeomCategory.TREE, GeomCategory.POST, GeomCategory.OBSTACLE]
+        )
         self._touching: set[int] = set()
         self.collisions = 0
         self._recorder = TruthRecorder()

@@ -45,9 +45,7 @@ class GroundTruth:
 
     def write_tum(self, path: str | Path) -> None:
         """Write the trajectory as TUM text: ``t x y z qx qy qz qw`` (atomically)."""
-        q = self.quat_wxyz
-        table = np.column_stack([self.time_s, self.position_m, q[:, 1], q[:, 2], q[:, 3], q[:, 0]])
-        _write_atomic(path, table, "%.6f")
+        write_tum(path, self.time_s, self.position_m, self.quat_wxyz)
 
     def save_npz(self, path: str | Path) -> None:
         """Write every field to a NumPy archive."""
@@ -61,6 +59,24 @@ class GroundTruth:
         """Read an archive written by :meth:`save_npz`."""
         with np.load(path) as data:
             return cls(**{name: data[name] for name in cls.__dataclass_fields__})
+
+
+def write_tum(
+    path: str | Path, time_s: np.ndarray, position_m: np.ndarray, quat_wxyz: np.ndarray
+) -> None:
+    """Write a trajectory as TUM text: ``t x y z qx qy qz qw`` (atomically)."""
+    q = np.asarray(quat_wxyz).reshape(-1, 4)
+    table = np.column_stack(
+        [
+            np.asarray(time_s),
+            np.asarray(position_m).reshape(-1, 3),
+            q[:, 1],
+            q[:, 2],
+            q[:, 3],
+            q[:, 0],
+        ]
+    )
+    _write_atomic(path, table, "%.6f")
 
 
 def _write_atomic(path: str | Path, table: np.ndarray, fmt: str) -> None:

@@ -296,7 +296,7 @@ def _resample(points: np.ndarray, fractions: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(target, arc, points[:, k]) for k in range(2)], axis=-1)
 
 
-def _row_polylines(planted: PlantedOrchard) -> dict[int, np.ndarray]:
+def row_polylines(planted: PlantedOrchard) -> dict[int, np.ndarray]:
     """Each row's line through its posts, ordered by post index."""
     lines = {}
     for row in np.unique(planted.post_row):
@@ -346,7 +346,7 @@ def _closest_on_polyline(points: np.ndarray, line: np.ndarray) -> tuple[np.ndarr
     return closest[rows, nearest], past_end
 
 
-def _make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
+def make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
     """Centre-line between two rows' post lines, sampled every ~0.5 m.
 
     Each point of the finer of the two lines is paired with the closest point of the other;
@@ -449,7 +449,7 @@ def assemble_layout(
         The complete layout.
     """
     terrain_rng, canopy_rng = rng.spawn(2)
-    lines = _row_polylines(planted)
+    lines = row_polylines(planted)
     row_ids = sorted(lines)
     if len(row_ids) < 2:
         raise ValueError("an orchard needs at least two rows of posts")
@@ -530,7 +530,7 @@ def assemble_layout(
     )
 
     lanes = tuple(
-        _make_lane(i, lines[row_ids[i]], lines[row_ids[i + 1]]) for i in range(len(row_ids) - 1)
+        make_lane(i, lines[row_ids[i]], lines[row_ids[i + 1]]) for i in range(len(row_ids) - 1)
     )
 
     headlands = []

@@ -20,6 +20,7 @@ write the table from a field survey, and point ``orchard.survey_path`` at it.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -27,8 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from nav_stack.messages import TagMap
+from nav_stack.planning.vector_map import VectorMap
 from orchard_sim.config import OrchardConfig
-from orchard_sim.world.layout import OrchardLayout, PlantedOrchard, assemble_layout
+from orchard_sim.world.layout import (
+    OrchardLayout,
+    PlantedOrchard,
+    assemble_layout,
+    make_lane,
+    row_polylines,
+)
 
 COLUMNS = ("kind", "row", "index", "x_m", "y_m", "height_m", "leader_left_deg", "leader_right_deg")
 KINDS = ("tree", "post", "bracket")
@@ -220,3 +228,40 @@ def surveyed_tag_map(layout: OrchardLayout, rng: np.random.Generator) -> TagMap:
         centre,
         np.column_stack([np.cos(yaw), np.sin(yaw)]),
     )
+
+
+def surveyed_vector_map(
+    layout: OrchardLayout, error_m: float, rng: np.random.Generator
+) -> VectorMap:
+    """The vector map a surveyor hands the robot: lanes between the *surveyed* post lines.
+
+    Each post's position is off by ``error_m`` (SD per axis, as an RTK survey pole gives);
+    the alleys' centre-lines are derived from those positions exactly as the orchard derives
+    its true lanes, so the map carries the survey's error and never the truth. Heights are
+    the terrain under each point (a survey measures them too).
+
+    Args:
+        layout: The orchard.
+        error_m: Survey error SD per axis.
+        rng: The survey's random generator.
+    """
+    planted = layout.planted
+    noisy = dataclasses.replace(
+        planted,
+        post_xy_m=planted.post_xy_m + error_m * rng.standard_normal(planted.post_xy_m.shape),
+    )
+    lines = row_polylines(noisy)
+    rows = sorted(lines)
+    lanes = [make_lane(i, lines[rows[i]], lines[rows[i + 1]]) for i in range(len(rows) - 1)]
+    centrelines = [
+        np.column_stack([lane.points_xy_m, layout.terrain.height_at(lane.points_xy_m)])
+        for lane in lanes
+    ]
+    half_widths = []
+    for i, lane in enumerate(lanes):
+        d_left = np.min(np.linalg.norm(lines[rows[i]][:, None] - lane.points_xy_m[None], axis=2))
+        d_right = np.min(
+            np.linalg.norm(lines[rows[i + 1]][:, None] - lane.points_xy_m[None], axis=2)
+        )
+        half_widths.append(float(min(d_left, d_right)))
+    return VectorMap.from_alleys(centrelines, [lane.curvature_per_m for lane in lanes], half_widths)

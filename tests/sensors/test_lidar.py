@@ -127,6 +127,7 @@ def test_the_robot_never_sees_itself_in_a_full_run() -> None:
             "route": {"alleys": [0]},
             "sensors": {"imu": {"enabled": False}, "gnss": {"enabled": False}},
             "sim": {"max_duration_s": 3.0},
+            "nav": {"localizer": "oracle"},
         }
     )
     result = simulate(scenario)

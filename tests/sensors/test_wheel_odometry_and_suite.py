@@ -53,6 +53,7 @@ def small(**sensors) -> Scenario:
             "route": {"alleys": [0]},
             "sim": {"max_duration_s": 2.0},
             "sensors": sensors,
+            "nav": {"localizer": "oracle"},  # drives at once, whatever the sensors
         }
     )
 

@@ -19,6 +19,7 @@ SMALL = {
     "orchard": {"n_rows": 3, "trees_per_row": 6},
     "route": {"alleys": [0, 1]},
     "sensors": {"lidar": {"enabled": False}, "gnss": {"enabled": False}},
+    "nav": {"localizer": "oracle"},
 }
 
 
@@ -65,7 +66,7 @@ def test_same_seed_same_numbers_bit_for_bit() -> None:
 def test_route_is_completed_without_collisions_and_without_warnings() -> None:
     result = simulate(Scenario.model_validate(SMALL))
     assert result.metrics["route_completed"].value == 1.0
-    assert result.metrics["collisions_trees_posts"].value == 0.0
+    assert result.metrics["collisions"].value == 0.0
     assert result.metrics["distance_driven_m"].value == pytest.approx(
         result.metrics["route_length_m"].value, rel=0.02
     )

@@ -1,0 +1,1 @@
+"""Path-following controllers: an estimate in, a twist out."""

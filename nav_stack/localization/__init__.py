@@ -1,0 +1,1 @@
+"""Localizers: sensor messages in, a pose estimate out."""

@@ -1,0 +1,375 @@
+"""GNSS/INS error-state Kalman filter: IMU strapdown, wheel odometry, RTK fixes.
+
+The multi-mode satellite/sensor navigation of the INS study. The nominal state is position,
+velocity and attitude of base_link in the map frame (world ENU) with accelerometer and
+gyroscope biases; a 15-dimensional error state (position, velocity, attitude about the body
+axes, the two biases) carries the covariance (Solà, "Quaternion kinematics for the
+error-state Kalman filter", 2017, local-angle form).
+
+- **Prediction** with every IMU sample (200 Hz): strapdown integration of specific force and
+  angular rate, less the estimated biases.
+- **Wheel odometry**: the encoders' mean wheel speed is the forward body velocity; a ground
+  robot does not slide sideways or take off, so lateral and vertical body velocity are
+  measured as zero (the non-holonomic constraint). At rest this also holds the biases still.
+- **GNSS**: each fix, converted from latitude/longitude to the map frame, measures the
+  antenna's position (lever arm applied) with the receiver's reported sigma, brought forward
+  by the estimated velocity over the fix's age. Fixes that fail a chi-square gate on the
+  innovation are rejected (wrong fixes near trees); many consecutive rejections mean the
+  filter itself drifted, and the next fix is taken with the position covariance reopened.
+- **Alignment**: before it moves the robot stands still for ``alignment_s``: the mean
+  specific force gives roll and pitch, the magnetometer (tilt-compensated, against the site's
+  field) gives yaw, the mean angular rate the gyro bias; the first fix gives position.
+
+Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``), ``gnss`` (a float,
+DGPS or single solution accepted), ``dead_reckoning`` (no fix accepted lately; IMU and wheels
+carry the estimate while its horizontal sigma stays under ``lost_sigma_m``), ``lost`` (not
+aligned yet, no fix ever, or the sigma grew past ``lost_sigma_m``).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+from nav_stack.geometry import (
+    quat_from_euler,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_matrix,
+    skew,
+)
+from nav_stack.messages import (
+    FixQuality,
+    GnssFix,
+    ImuSample,
+    NavContext,
+    PoseEstimate,
+    WheelOdometry,
+)
+
+GATE_CHI2_3DOF = 16.27
+"""99.9 % quantile of chi-square with 3 degrees of freedom."""
+
+STANDSTILL_SPEED_MPS = 0.02
+"""Wheel speeds under this count as standing still (for the alignment)."""
+
+_P, _V, _TH, _BA, _BG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+
+
+class GnssInsEkf:
+    """Error-state EKF over IMU, wheel odometry and GNSS (see the module docstring).
+
+    Noise defaults are the datasheet figures of a consumer MEMS IMU (TDK ICM-20948) and of
+    an RTK receiver, as an engineer would configure the filter for the Scout's sensors.
+
+    Args:
+        context: Lever arms, geodetic origin, the site's magnetic field.
+        accel_noise_density: Accelerometer white noise, m/s²/√Hz.
+        gyro_noise_density: Gyroscope white noise, rad/s/√Hz.
+        accel_bias_random_walk: m/s³/√Hz.
+        gyro_bias_random_walk: rad/s²/√Hz.
+        gyro_scale_uncertainty: Relative scale-factor error of the gyro, added as process
+            noise proportional to the turn rate (the filter does not estimate scale).
+        accel_bias_sd: Initial accelerometer bias uncertainty, m/s².
+        wheel_speed_sd_mps: Noise of the forward speed from the encoders.
+        wheel_slip_per_radps: Extra forward-speed sigma per rad/s of turn rate (skid).
+        nonholonomic_sd_mps: Sigma of the zero lateral / vertical body velocity.
+        gnss_sigma_floor_m: Smallest sigma taken for a fix.
+        gnss_timeout_s: A fix accepted within this time sets the mode.
+        max_consecutive_rejections: After this many rejected fixes in a row, the next is taken.
+        lost_sigma_m: Horizontal position sigma beyond which the filter reports ``lost``.
+        alignment_s: Standstill time used for the initial alignment.
+        gravity_mps2: Local gravity.
+    """
+
+    name = "gnss_ins_ekf"
+    uses_ground_truth = False
+
+    def __init__(
+        self,
+        context: NavContext,
+        accel_noise_density: float = 2.3e-3,
+        gyro_noise_density: float = 2.6e-4,
+        accel_bias_random_walk: float = 4.0e-4,
+        gyro_bias_random_walk: float = 3.0e-5,
+        gyro_scale_uncertainty: float = 0.015,
+        accel_bias_sd: float = 0.05,
+        wheel_speed_sd_mps: float = 0.02,
+        wheel_slip_per_radps: float = 0.1,
+        nonholonomic_sd_mps: float = 0.03,
+        gnss_sigma_floor_m: float = 0.01,
+        gnss_timeout_s: float = 0.5,
+        max_consecutive_rejections: int = 10,
+        lost_sigma_m: float = 1.0,
+        alignment_s: float = 1.0,
+        gravity_mps2: float = 9.81,
+    ) -> None:
+        for key, value in (
+            ("accel_noise_density", accel_noise_density),
+            ("gyro_noise_density", gyro_noise_density),
+            ("wheel_speed_sd_mps", wheel_speed_sd_mps),
+            ("nonholonomic_sd_mps", nonholonomic_sd_mps),
+            ("gnss_sigma_floor_m", gnss_sigma_floor_m),
+            ("gnss_timeout_s", gnss_timeout_s),
+            ("lost_sigma_m", lost_sigma_m),
+            ("alignment_s", alignment_s),
+            ("gravity_mps2", gravity_mps2),
+        ):
+            if not value > 0:
+                raise ValueError(f"{key} = {value}: must be > 0")
+        self.context = context
+        self.accel_noise_density = accel_noise_density
+        self.gyro_noise_density = gyro_noise_density
+        self.accel_bias_random_walk = accel_bias_random_walk
+        self.gyro_bias_random_walk = gyro_bias_random_walk
+        self.gyro_scale_uncertainty = gyro_scale_uncertainty
+        self.accel_bias_sd = accel_bias_sd
+        self.wheel_speed_sd_mps = wheel_speed_sd_mps
+        self.wheel_slip_per_radps = wheel_slip_per_radps
+        self.nonholonomic_sd_mps = nonholonomic_sd_mps
+        self.gnss_sigma_floor_m = gnss_sigma_floor_m
+        self.gnss_timeout_s = gnss_timeout_s
+        self.max_consecutive_rejections = max_consecutive_rejections
+        self.lost_sigma_m = lost_sigma_m
+        self.alignment_s = alignment_s
+        self.gravity = np.array([0.0, 0.0, -gravity_mps2])
+        self.lever_arm_m = np.asarray(context.gnss_antenna.translation_m, dtype=float)
+        self.field_enu = np.asarray(context.magnetic_field_enu_t, dtype=float)
+        self.reset()
+
+    # ---------------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Back to the unaligned state."""
+        self.p = np.zeros(3)
+        self.v = np.zeros(3)
+        self.q = np.array([1.0, 0.0, 0.0, 0.0])
+        self.ba = np.zeros(3)
+        self.bg = np.zeros(3)
+        self.P = np.eye(15)
+        self.aligned = False
+        self.stamp_s = -np.inf
+        self.gyro_radps = np.zeros(3)
+        self.accel_mps2 = np.zeros(3)
+        self._static: deque[ImuSample] = deque()
+        self._first_imu_s: float | None = None
+        self._last_wheels: WheelOdometry | None = None
+        self._moving = False
+        self._last_fix_accepted_s = -np.inf
+        self._last_fix_quality = FixQuality.NONE
+        self._rejections = 0
+        self.accepted_fixes = 0
+        self.rejected_fixes = 0
+
+    def update(self, message: Any) -> None:
+        """Take one message; messages older than the filter's time are dropped."""
+        if isinstance(message, ImuSample):
+            self._on_imu(message)
+        elif isinstance(message, WheelOdometry):
+            self._on_wheels(message)
+        elif isinstance(message, GnssFix):
+            self._on_gnss(message)
+
+    def estimate(self) -> PoseEstimate | None:
+        """The current estimate, or None before alignment."""
+        if not self.aligned:
+            return None
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = self.P[_P, _P]
+        cov[3:, 3:] = self.P[_TH, _TH]
+        cov[:3, 3:] = self.P[_P, _TH]
+        cov[3:, :3] = self.P[_TH, _P]
+        return PoseEstimate(
+            float(self.stamp_s), self.p.copy(), self.q.copy(), cov, self.mode, self.v.copy()
+        )
+
+    @property
+    def mode(self) -> str:
+        """``rtk``, ``gnss``, ``dead_reckoning`` or ``lost`` (module docstring)."""
+        if not self.aligned:
+            return "lost"
+        if self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s:
+            return "rtk" if self._last_fix_quality == FixQuality.RTK_FIXED else "gnss"
+        horizontal_sigma = float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
+        return "dead_reckoning" if horizontal_sigma <= self.lost_sigma_m else "lost"
+
+    # ---------------------------------------------------------------------------------------
+    # IMU: alignment, then strapdown prediction
+    # ---------------------------------------------------------------------------------------
+
+    def _on_imu(self, sample: ImuSample) -> None:
+        if sample.stamp_s <= self.stamp_s:
+            return
+        f = np.asarray(sample.specific_force_mps2, dtype=float)
+        w = np.asarray(sample.angular_velocity_radps, dtype=float)
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+            return
+        if not self.aligned:
+            self.stamp_s = sample.stamp_s
+            if self._first_imu_s is None:
+                self._first_imu_s = sample.stamp_s
+            if self._moving:  # Alignment needs a standstill: start the window again.
+                self._static.clear()
+            self._static.append(sample)
+            while self._static and self._static[0].stamp_s < sample.stamp_s - self.alignment_s:
+                self._static.popleft()
+            return
+        dt = min(sample.stamp_s - self.stamp_s, 0.1)
+        self.stamp_s = sample.stamp_s
+        self.gyro_radps, self.accel_mps2 = w, f
+        self._predict(f - self.ba, w - self.bg, dt)
+
+    def _predict(self, f_b: np.ndarray, w_b: np.ndarray, dt: float) -> None:
+        R = quat_to_matrix(self.q)
+        a_w = R @ f_b + self.gravity
+        self.p = self.p + self.v * dt + 0.5 * a_w * dt * dt
+        self.v = self.v + a_w * dt
+        self.q = quat_multiply(self.q, quat_from_rotvec(w_b * dt))
+        self.q /= np.linalg.norm(self.q)
+
+        Phi = np.eye(15)
+        Phi[_P, _V] = np.eye(3) * dt
+        Phi[_V, _TH] = -R @ skew(f_b) * dt
+        Phi[_V, _BA] = -R * dt
+        Phi[_TH, _TH] = np.eye(3) - skew(w_b) * dt
+        Phi[_TH, _BG] = -np.eye(3) * dt
+        gyro_var = self.gyro_noise_density**2 + (self.gyro_scale_uncertainty * np.abs(w_b)) ** 2
+        Q = np.zeros(15)
+        Q[_V] = self.accel_noise_density**2 * dt
+        Q[_TH] = gyro_var * dt
+        Q[_BA] = self.accel_bias_random_walk**2 * dt
+        Q[_BG] = self.gyro_bias_random_walk**2 * dt
+        self.P = Phi @ self.P @ Phi.T
+        self.P[np.diag_indices(15)] += Q
+
+    def _align(self, fix_enu: np.ndarray, sigma: np.ndarray) -> bool:
+        """Initial attitude, gyro bias and position; False if the standstill is too short."""
+        if self._first_imu_s is None or len(self._static) < 2:
+            return False
+        span = self._static[-1].stamp_s - self._static[0].stamp_s
+        if span < 0.9 * self.alignment_s or self._moving:
+            return False
+        f = np.mean([s.specific_force_mps2 for s in self._static], axis=0)
+        w = np.mean([s.angular_velocity_radps for s in self._static], axis=0)
+        m = np.mean([s.magnetic_field_t for s in self._static], axis=0)
+        roll = float(np.arctan2(f[1], f[2]))
+        pitch = float(np.arctan2(-f[0], np.hypot(f[1], f[2])))
+        # Level the magnetometer reading, then compare its bearing with the site's field.
+        level = quat_to_matrix(quat_from_euler(roll, pitch, 0.0)) @ m
+        field_bearing = np.arctan2(self.field_enu[1], self.field_enu[0])
+        yaw = float(field_bearing - np.arctan2(level[1], level[0]))
+        self.q = quat_from_euler(roll, pitch, yaw)
+        self.bg = w
+        self.ba = np.zeros(3)
+        self.v = np.zeros(3)
+        self.p = fix_enu - quat_to_matrix(self.q) @ self.lever_arm_m
+        self.P = np.diag(
+            [
+                *(np.maximum(sigma, self.gnss_sigma_floor_m) ** 2),
+                *([0.01**2] * 3),
+                *([np.radians(0.5) ** 2] * 2),
+                np.radians(3.0) ** 2,
+                *([self.accel_bias_sd**2] * 3),
+                *([(self.gyro_noise_density / np.sqrt(span)) ** 2 + 1e-8] * 3),
+            ]
+        )
+        self.stamp_s = self._static[-1].stamp_s
+        self.aligned = True
+        self._static.clear()
+        return True
+
+    # ---------------------------------------------------------------------------------------
+    # Corrections
+    # ---------------------------------------------------------------------------------------
+
+    def _on_wheels(self, message: WheelOdometry) -> None:
+        previous = self._last_wheels
+        if previous is not None and message.stamp_s <= previous.stamp_s:
+            return
+        self._last_wheels = message
+        if previous is None:
+            return
+        dt = message.stamp_s - previous.stamp_s
+        metres_per_tick = 2.0 * np.pi * message.wheel_radius_m / message.ticks_per_revolution
+        travel = (np.asarray(message.ticks) - np.asarray(previous.ticks)) * metres_per_tick
+        speed = float(np.mean(travel)) / dt
+        # A wheel at rest can tick back and forth by a count; standstill is under 2 cm/s.
+        self._moving = bool(np.max(np.abs(travel)) / dt > STANDSTILL_SPEED_MPS)
+        if not self.aligned or dt > 0.5:
+            return
+        R = quat_to_matrix(self.q)
+        v_body = R.T @ self.v
+        H = np.zeros((3, 15))
+        H[:, _V] = R.T
+        H[:, _TH] = skew(v_body)
+        slip = self.wheel_slip_per_radps * abs(float(self.gyro_radps[2] - self.bg[2]))
+        sd = np.array(
+            [self.wheel_speed_sd_mps + slip, self.nonholonomic_sd_mps, self.nonholonomic_sd_mps]
+        )
+        residual = np.array([speed, 0.0, 0.0]) - v_body
+        self._correct(H, residual, np.diag(sd**2), gate=None)
+
+    def _on_gnss(self, fix: GnssFix) -> None:
+        if fix.quality == FixQuality.NONE:
+            return
+        origin = self.context.geodetic_origin
+        enu = np.array(
+            pymap3d.geodetic2enu(
+                fix.latitude_deg, fix.longitude_deg, fix.height_m, *origin, deg=True
+            )
+        )
+        sigma = np.maximum(np.asarray(fix.sigma_enu_m, dtype=float), self.gnss_sigma_floor_m)
+        if not (np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma))):
+            return
+        if not self.aligned:
+            self._align(enu, sigma)
+            return
+        age = self.stamp_s - fix.stamp_s
+        if age < -0.05 or age > 1.0:
+            return
+        R = quat_to_matrix(self.q)
+        predicted = self.p + R @ self.lever_arm_m
+        measured = enu + self.v * max(age, 0.0)  # brought forward to the filter's time
+        H = np.zeros((3, 15))
+        H[:, _P] = np.eye(3)
+        H[:, _TH] = -R @ skew(self.lever_arm_m)
+        noise = np.diag(sigma**2)
+        residual = measured - predicted
+        if self._rejections >= self.max_consecutive_rejections:
+            # The filter, not the receiver, is off: reopen the position and take the fix.
+            self.P[_P, _P] += np.diag(residual**2)
+            gate = None
+        else:
+            gate = GATE_CHI2_3DOF
+        if self._correct(H, residual, noise, gate):
+            self._rejections = 0
+            self.accepted_fixes += 1
+            self._last_fix_accepted_s = self.stamp_s
+            self._last_fix_quality = FixQuality(fix.quality)
+        else:
+            self._rejections += 1
+            self.rejected_fixes += 1
+
+    def _correct(
+        self, H: np.ndarray, residual: np.ndarray, noise: np.ndarray, gate: float | None
+    ) -> bool:
+        PHt = self.P @ H.T
+        S = H @ PHt + noise
+        S_inv = np.linalg.inv(S)
+        if gate is not None and float(residual @ S_inv @ residual) > gate:
+            return False
+        K = PHt @ S_inv
+        dx = K @ residual
+        I_KH = np.eye(15) - K @ H
+        self.P = I_KH @ self.P @ I_KH.T + K @ noise @ K.T
+        self.P = 0.5 * (self.P + self.P.T)
+        self.p = self.p + dx[_P]
+        self.v = self.v + dx[_V]
+        self.q = quat_multiply(self.q, quat_from_rotvec(dx[_TH]))
+        self.q /= np.linalg.norm(self.q)
+        self.ba = self.ba + dx[_BA]
+        self.bg = self.bg + dx[_BG]
+        return True

@@ -1,0 +1,126 @@
+"""Components by name: the scenario picks them, third-party packages add to them.
+
+Three kinds: ``localizer``, ``planner``, ``controller``. Built-ins are registered below; a
+package adds its own through the entry-point groups ``orchard_sim.localizers``,
+``orchard_sim.planners`` and ``orchard_sim.controllers`` (see the README), each entry point
+naming a factory ``factory(context: NavContext, **params) -> component``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from typing import Any
+
+from nav_stack.messages import NavContext
+
+KINDS = ("localizer", "planner", "controller")
+ENTRY_POINT_GROUPS = {kind: f"orchard_sim.{kind}s" for kind in KINDS}
+
+Factory = Callable[..., Any]
+_REGISTRY: dict[str, dict[str, Factory]] = {kind: {} for kind in KINDS}
+_LOADED_ENTRY_POINTS = False
+
+
+class RegistryError(ValueError):
+    """An unknown component or a bad parameter; the message is one line."""
+
+
+def register(kind: str, name: str, factory: Factory) -> None:
+    """Register ``factory`` as component ``name`` of ``kind``.
+
+    Raises:
+        RegistryError: If ``kind`` is unknown or ``name`` is taken by another factory.
+    """
+    if kind not in _REGISTRY:
+        raise RegistryError(f"unknown component kind {kind!r} (kinds: {', '.join(KINDS)})")
+    existing = _REGISTRY[kind].get(name)
+    if existing is not None and existing is not factory:
+        raise RegistryError(f"{kind} {name!r} is already registered")
+    _REGISTRY[kind][name] = factory
+
+
+def _load_entry_points() -> None:
+    global _LOADED_ENTRY_POINTS
+    if _LOADED_ENTRY_POINTS:
+        return
+    _LOADED_ENTRY_POINTS = True
+    for kind, group in ENTRY_POINT_GROUPS.items():
+        for point in entry_points(group=group):
+            try:
+                register(kind, point.name, point.load())
+            except Exception as error:  # A broken plug-in must not take the built-ins down.
+                raise RegistryError(
+                    f"entry point {point.name!r} in group {group!r} cannot be loaded: {error}"
+                ) from None
+
+
+def names(kind: str) -> list[str]:
+    """Registered names of a kind, sorted."""
+    _load_entry_points()
+    if kind not in _REGISTRY:
+        raise RegistryError(f"unknown component kind {kind!r} (kinds: {', '.join(KINDS)})")
+    return sorted(_REGISTRY[kind])
+
+
+def factory(kind: str, name: str) -> Factory:
+    """The factory of a registered component.
+
+    Raises:
+        RegistryError: Naming the unknown component and the registered ones.
+    """
+    known = names(kind)
+    if name not in known:
+        raise RegistryError(f"unknown {kind} {name!r} (registered: {', '.join(known)})")
+    return _REGISTRY[kind][name]
+
+
+def check_params(kind: str, name: str, params: dict[str, Any]) -> None:
+    """Check that ``params`` are parameters the factory takes (names only).
+
+    Raises:
+        RegistryError: Naming the first unknown parameter and the accepted ones.
+    """
+    make = factory(kind, name)
+    signature = inspect.signature(make)
+    accepted = [p for p in signature.parameters if p != "context"]
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values()):
+        return
+    for key in params:
+        if key not in accepted:
+            raise RegistryError(
+                f"{kind} {name!r} has no parameter {key!r} (parameters: {', '.join(accepted)})"
+            )
+
+
+def create(kind: str, name: str, context: NavContext, params: dict[str, Any] | None = None) -> Any:
+    """Build a component.
+
+    Raises:
+        RegistryError: For an unknown component, parameter or a value the factory refuses.
+    """
+    params = dict(params or {})
+    check_params(kind, name, params)
+    try:
+        return factory(kind, name)(context, **params)
+    except (TypeError, ValueError) as error:
+        raise RegistryError(f"{kind} {name!r}: {error}") from None
+
+
+def _register_builtins() -> None:
+    from nav_stack.control.lqr import LqrController
+    from nav_stack.control.pure_pursuit import PurePursuit
+    from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
+    from nav_stack.localization.oracle import OracleLocalizer
+    from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
+
+    register("localizer", "gnss_ins_ekf", GnssInsEkf)
+    register("localizer", "oracle", OracleLocalizer)
+    register("planner", "serpentine", SerpentinePlanner)
+    register("planner", "point_to_point", PointToPointPlanner)
+    register("controller", "pure_pursuit", PurePursuit)
+    register("controller", "lqr", LqrController)
+
+
+_register_builtins()

@@ -1,0 +1,110 @@
+"""The bridge from a scenario to its navigation stack: what the robot is given, and the parts.
+
+The robot is given its own calibration (sensor mounts, limits), the site's geodetic origin and
+magnetic field, the surveyed tag map and the vector map built from the surveyed posts (or one
+read from ``nav.vector_map_path``). Nothing here hands it ground truth: that goes only to a
+localizer that declares ``uses_ground_truth`` (the oracle), through
+:func:`ground_truth_message`, in the run loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from nav_stack import registry
+from nav_stack.messages import GroundTruthPose, Mission, NavContext, TagMap
+from nav_stack.planning.vector_map import VectorMap, VectorMapError
+from orchard_sim.config import Scenario, ScenarioError
+from orchard_sim.robot.scout import SCOUT
+from orchard_sim.sensors.suite import site_extrinsics
+from orchard_sim.sim.loop import RobotState
+from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.survey import surveyed_tag_map, surveyed_vector_map
+
+
+@dataclass
+class NavStack:
+    """The scenario's localizer, planner and controller, and what they were given."""
+
+    context: NavContext
+    vector_map: VectorMap
+    mission: Mission
+    localizer: Any
+    planner: Any
+    controller: Any
+
+
+def nav_context(scenario: Scenario, model: mujoco.MjModel, tag_map: TagMap | None) -> NavContext:
+    """What the robot knows of itself and its site (from its calibration and the scenario)."""
+    gnss, robot = scenario.sensors.gnss, scenario.robot
+    return NavContext(
+        geodetic_origin=(gnss.origin_latitude_deg, gnss.origin_longitude_deg, gnss.origin_height_m),
+        magnetic_field_enu_t=np.array(scenario.sensors.imu.magnetic_field_enu_t),
+        gnss_antenna=site_extrinsics(model, "gnss_antenna"),
+        imu=site_extrinsics(model, "imu"),
+        cruise_speed_mps=robot.speed_mps,
+        turn_speed_mps=robot.turn_speed_mps,
+        max_speed_mps=SCOUT.top_speed_mps,
+        max_angular_rate_radps=robot.max_angular_rate_radps,
+        max_accel_mps2=robot.max_accel_mps2,
+        tag_map=tag_map,
+    )
+
+
+def vector_map_for(
+    scenario: Scenario, layout: OrchardLayout, rng: np.random.Generator
+) -> VectorMap:
+    """The scenario's vector map: read from ``nav.vector_map_path``, or surveyed.
+
+    Raises:
+        ScenarioError: If the named map cannot be read.
+    """
+    path = scenario.nav.vector_map_path
+    if path is None:
+        return surveyed_vector_map(layout, scenario.nav.survey_error_m, rng)
+    try:
+        return VectorMap.load(path)
+    except VectorMapError as error:
+        raise ScenarioError(f"nav.vector_map_path: {error}") from None
+
+
+def build_nav_stack(
+    scenario: Scenario,
+    model: mujoco.MjModel,
+    layout: OrchardLayout,
+    survey_rng: np.random.Generator,
+) -> NavStack:
+    """Build the components the scenario names, with the maps the robot is given.
+
+    Raises:
+        ScenarioError: Naming the ``nav`` field whose component or parameter is refused.
+    """
+    tag_rng, map_rng = survey_rng.spawn(2)
+    tag_map = surveyed_tag_map(layout, tag_rng) if len(layout.tags.tag_id) else None
+    context = nav_context(scenario, model, tag_map)
+    vector_map = vector_map_for(scenario, layout, map_rng)
+    nav = scenario.nav
+    parts = {}
+    for kind in registry.KINDS:
+        try:
+            parts[kind] = registry.create(
+                kind, getattr(nav, kind), context, getattr(nav, f"{kind}_params")
+            )
+        except registry.RegistryError as error:
+            raise ScenarioError(f"nav.{kind} = {getattr(nav, kind)!r}: {error}") from None
+    route = scenario.route
+    mission = Mission(alleys=tuple(route.alleys), goal_xy_m=route.goal_xy_m)
+    return NavStack(
+        context, vector_map, mission, parts["localizer"], parts["planner"], parts["controller"]
+    )
+
+
+def ground_truth_message(state: RobotState) -> GroundTruthPose:
+    """The true pose as a message, for localizers that declare ``uses_ground_truth`` only."""
+    return GroundTruthPose(
+        state.time_s, state.position_m, state.quat_wxyz, state.linear_velocity_mps
+    )

@@ -1,0 +1,352 @@
+"""How well the navigation stack did: pure functions of truth, estimate, path and layout.
+
+Conventions: the frame is the survey frame, so no trajectory alignment is done (an offset of
+the map is an error the robot really has). Errors in the *path frame* are split along the
+planned path's tangent (longitudinal) and normal (lateral, left positive) at the true
+position's closest path point. Means and SDs of lateral and heading errors are of absolute
+values, as the reference studies report them. Estimates are compared with the truth
+interpolated at the estimate's own stamp, so a localizer whose estimate lags is scored on
+where the robot was at the time it claims.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nav_stack.geometry import wrap_angle
+from nav_stack.planning.path import Path
+from orchard_sim.robot.scout import SCOUT
+from orchard_sim.scoring.metrics import Metric
+from orchard_sim.sim.truth import GroundTruth
+from orchard_sim.world.layout import OrchardLayout
+
+MOVING_SPEED_MPS = 0.05
+"""Tracking error is scored while the robot moves faster than this."""
+
+RPE_DISTANCE_M = 10.0
+"""Relative pose error is taken over this distance travelled."""
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateTrack:
+    """A localizer's estimates, one per control period once it had one.
+
+    Attributes:
+        time_s: (N,) the estimates' stamps.
+        position_m: (N, 3) estimated base_link positions.
+        quat_wxyz: (N, 4) estimated orientations.
+        mode: (N,) the localizer's mode at each.
+    """
+
+    time_s: np.ndarray
+    position_m: np.ndarray
+    quat_wxyz: np.ndarray
+    mode: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    def yaw_rad(self) -> np.ndarray:
+        """Estimated heading (unwrapped)."""
+        w, x, y, z = self.quat_wxyz.T
+        return np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def project_on_path(path: Path, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest point of the path polyline to each query point.
+
+    Returns:
+        Arc length of the closest point (N,), signed lateral offset of the query to the left
+        of the path (N,), and the path's unit tangent there (N, 2).
+    """
+    pts = path.points_xy_m
+    nearest = cKDTree(pts).query(xy_m)[1]
+    best_s = np.zeros(len(xy_m))
+    best_d = np.full(len(xy_m), np.inf)
+    best_lat = np.zeros(len(xy_m))
+    best_t = np.zeros((len(xy_m), 2))
+    for offset in (-1, 0):  # the segments before and after the nearest vertex
+        a_idx = np.clip(nearest + offset, 0, len(pts) - 2)
+        a, b = pts[a_idx], pts[a_idx + 1]
+        ab = b - a
+        length = np.maximum(np.linalg.norm(ab, axis=1), 1e-12)
+        tangent = ab / length[:, None]
+        rel = xy_m - a
+        t = np.clip(np.einsum("nk,nk->n", rel, tangent), 0.0, length)
+        closest = a + t[:, None] * tangent
+        d = np.linalg.norm(xy_m - closest, axis=1)
+        lateral = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
+        better = d < best_d
+        best_d[better] = d[better]
+        best_s[better] = path.arc_length_m[a_idx][better] + t[better]
+        best_lat[better] = lateral[better]
+        best_t[better] = tangent[better]
+    return best_s, best_lat, best_t
+
+
+def _stats(prefix: str, values: np.ndarray, unit: str, what: str) -> dict[str, Metric]:
+    if len(values) == 0:
+        nan = float("nan")
+        return {
+            f"{prefix}_mean": Metric(nan, unit, f"mean of {what} (no samples)"),
+            f"{prefix}_sd": Metric(nan, unit, f"SD of {what} (no samples)"),
+            f"{prefix}_max": Metric(nan, unit, f"max of {what} (no samples)"),
+        }
+    return {
+        f"{prefix}_mean": Metric(float(np.mean(values)), unit, f"mean of {what}"),
+        f"{prefix}_sd": Metric(float(np.std(values)), unit, f"SD of {what}"),
+        f"{prefix}_max": Metric(float(np.max(values)), unit, f"max of {what}"),
+    }
+
+
+def tracking_metrics(truth: GroundTruth, path: Path) -> dict[str, Metric]:
+    """The true position's lateral deviation from the planned path, while moving.
+
+    Reported over the whole path, over straight alleys and over headland turns.
+    """
+    speed = np.linalg.norm(truth.linear_velocity_mps[:, :2], axis=1)
+    moving = speed > MOVING_SPEED_MPS
+    xy = truth.position_m[moving, :2]
+    if len(xy):
+        s, lateral, _ = project_on_path(path, xy)
+        turn = np.interp(s, path.arc_length_m, path.in_turn.astype(float)) > 0.5
+    else:
+        lateral, turn = np.zeros(0), np.zeros(0, dtype=bool)
+    error = np.abs(lateral)
+    out = _stats("tracking_lateral", error, "m", "|lateral deviation| of the truth from the path")
+    out.update(_stats("tracking_lateral_straight", error[~turn], "m", "tracking error on alleys"))
+    out.update(_stats("tracking_lateral_turn", error[turn], "m", "tracking error on U-turns"))
+    return out
+
+
+def _truth_at(truth: GroundTruth, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Truth position and (unwrapped) yaw interpolated at the given times."""
+    position = np.column_stack(
+        [np.interp(time_s, truth.time_s, truth.position_m[:, k]) for k in range(3)]
+    )
+    return position, np.interp(time_s, truth.time_s, truth.yaw_rad())
+
+
+def localization_metrics(
+    truth: GroundTruth, estimate: EstimateTrack, path: Path | None
+) -> dict[str, Metric]:
+    """Estimate against truth: ATE, path-frame errors, heading error, RPE per 10 m.
+
+    Without a path the lateral / longitudinal split is taken along the true direction of
+    travel.
+    """
+    if len(estimate) == 0:
+        nan = float("nan")
+        return {
+            name: Metric(nan, unit, "no estimate")
+            for name, unit in (
+                ("loc_ate_rmse", "m"),
+                ("loc_lateral_mean", "m"),
+                ("loc_lateral_sd", "m"),
+                ("loc_heading_mean", "deg"),
+                ("loc_heading_sd", "deg"),
+            )
+        }
+    position, yaw = _truth_at(truth, estimate.time_s)
+    error = estimate.position_m - position
+    horizontal = error[:, :2]
+    if path is not None:
+        _, _, tangent = project_on_path(path, position[:, :2])
+    else:
+        tangent = np.column_stack([np.cos(yaw), np.sin(yaw)])
+    longitudinal = np.einsum("nk,nk->n", horizontal, tangent)
+    lateral = tangent[:, 0] * horizontal[:, 1] - tangent[:, 1] * horizontal[:, 0]
+    heading = np.degrees(np.abs(wrap_angle(estimate.yaw_rad() - yaw)))
+    out = {
+        "loc_ate_rmse": Metric(
+            float(np.sqrt(np.mean(np.sum(horizontal**2, axis=1)))),
+            "m",
+            "horizontal position error, RMS (no alignment: the survey frame)",
+        ),
+        "loc_vertical_rmse": Metric(
+            float(np.sqrt(np.mean(error[:, 2] ** 2))), "m", "vertical position error, RMS"
+        ),
+    }
+    out.update(_stats("loc_lateral", np.abs(lateral), "m", "|lateral error| in the path frame"))
+    out.update(
+        _stats(
+            "loc_longitudinal", np.abs(longitudinal), "m", "|longitudinal error| in the path frame"
+        )
+    )
+    out.update(_stats("loc_heading", heading, "deg", "|heading error|"))
+    out["loc_rpe_10m"] = Metric(
+        _rpe(position[:, :2], yaw, estimate.position_m[:, :2], estimate.yaw_rad()),
+        "m",
+        f"mean translation error of the motion over each {RPE_DISTANCE_M:.0f} m travelled",
+    )
+    return out
+
+
+def _rpe(
+    true_xy: np.ndarray, true_yaw: np.ndarray, est_xy: np.ndarray, est_yaw: np.ndarray
+) -> float:
+    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(true_xy, axis=0), axis=1))])
+    if travelled[-1] < RPE_DISTANCE_M:
+        return float("nan")
+    starts = np.flatnonzero(travelled <= travelled[-1] - RPE_DISTANCE_M)
+    ends = np.searchsorted(travelled, travelled[starts] + RPE_DISTANCE_M)
+
+    def local(xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        d = xy[ends] - xy[starts]
+        c, s = np.cos(yaw[starts]), np.sin(yaw[starts])
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+    return float(np.mean(np.linalg.norm(local(est_xy, est_yaw) - local(true_xy, true_yaw), axis=1)))
+
+
+def accuracy_metrics(
+    truth: GroundTruth, estimate: EstimateTrack, path: Path | None
+) -> dict[str, Metric]:
+    """The INS study's distance and duration accuracy, in percent (100 = exact).
+
+    Distance accuracy compares the distance the estimate says was travelled with the true
+    distance; duration accuracy compares the time the path's speed profile plans for the
+    route with the time the robot actually took (from starting to move until it stopped).
+    """
+    true_distance = truth.distance_m()
+    out = {}
+    if len(estimate) > 1 and true_distance > 0:
+        est_distance = float(
+            np.linalg.norm(np.diff(estimate.position_m[:, :2], axis=0), axis=1).sum()
+        )
+        out["distance_accuracy"] = Metric(
+            100.0 * (1.0 - abs(est_distance - true_distance) / true_distance),
+            "%",
+            "100 * (1 - |estimated - true distance| / true distance)",
+        )
+    else:
+        out["distance_accuracy"] = Metric(float("nan"), "%", "no estimate or no motion")
+    speed = np.linalg.norm(truth.linear_velocity_mps[:, :2], axis=1)
+    moving = np.flatnonzero(speed > MOVING_SPEED_MPS)
+    if path is not None and len(moving) > 1:
+        actual = float(truth.time_s[moving[-1]] - truth.time_s[moving[0]])
+        planned = path.planned_duration_s()
+        out["duration_accuracy"] = Metric(
+            100.0 * (1.0 - abs(actual - planned) / planned),
+            "%",
+            "100 * (1 - |actual - planned time to traverse| / planned)",
+        )
+    else:
+        out["duration_accuracy"] = Metric(float("nan"), "%", "no path or no motion")
+    return out
+
+
+def completion(truth: GroundTruth, path: Path | None, tolerance_m: float = 1.0) -> float:
+    """Fraction of the path's length the robot reached (within ``tolerance_m`` of it)."""
+    if path is None or len(truth) == 0:
+        return 0.0
+    s, lateral, _ = project_on_path(path, truth.position_m[:, :2])
+    near = np.abs(lateral) < tolerance_m
+    end_gap = np.linalg.norm(truth.position_m[:, :2] - path.points_xy_m[-1], axis=1)
+    reached = float(np.max(s[near])) if near.any() else 0.0
+    if end_gap.min() < 0.3:
+        reached = path.length_m
+    return reached / path.length_m if path.length_m > 0 else 0.0
+
+
+def min_clearance_m(
+    truth: GroundTruth, layout: OrchardLayout, length_m: float, width_m: float
+) -> float:
+    """Smallest gap between the robot's footprint and a trunk, post, bracket or obstacle.
+
+    The footprint is the chassis rectangle at each truth sample; trunks and posts are circles
+    of their radius; obstacles count by their centre less half their smallest extent.
+    """
+    cfg = layout.config
+    centres = [layout.tree_base_xyz_m[:, :2], layout.post_base_xyz_m[:, :2]]
+    radii = [
+        np.full(len(layout.tree_base_xyz_m), cfg.tree.trunk_radius_m),
+        np.full(len(layout.post_base_xyz_m), cfg.trellis.post_radius_m),
+    ]
+    if len(layout.bracket_base_xyz_m):
+        centres.append(layout.bracket_base_xyz_m[:, :2])
+        radii.append(np.full(len(layout.bracket_base_xyz_m), 0.03))
+    for obstacle in layout.obstacles:
+        centres.append(obstacle.centre_xyz_m[None, :2])
+        radii.append(np.array([0.5 * float(np.min(obstacle.size_m[:2]))]))
+    xy, radius = np.concatenate(centres), np.concatenate(radii)
+    if len(xy) == 0 or len(truth) == 0:
+        return float("inf")
+    tree = cKDTree(xy)
+    yaw = truth.yaw_rad()
+    best = np.inf
+    reach = 0.5 * np.hypot(length_m, width_m) + 3.0
+    for k in range(0, len(truth), 5):
+        p = truth.position_m[k, :2]
+        idx = tree.query_ball_point(p, reach)
+        if not idx:
+            continue
+        d = xy[idx] - p
+        c, s = np.cos(yaw[k]), np.sin(yaw[k])
+        local_x = np.abs(c * d[:, 0] + s * d[:, 1]) - 0.5 * length_m
+        local_y = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.5 * width_m
+        gap = np.hypot(np.maximum(local_x, 0.0), np.maximum(local_y, 0.0)) - radius[idx]
+        best = min(best, float(gap.min()))
+    return best
+
+
+def mode_fractions(estimate_modes: np.ndarray) -> dict[str, Metric]:
+    """Fraction of control periods the localizer spent in each mode."""
+    out: dict[str, Metric] = {}
+    if len(estimate_modes) == 0:
+        return out
+    for mode in sorted(set(estimate_modes.tolist())):
+        out[f"loc_mode_{mode}_fraction"] = Metric(
+            float(np.mean(estimate_modes == mode)), "fraction", f"time in localizer mode {mode}"
+        )
+    return out
+
+
+def timing_metrics(update_durations_s: np.ndarray) -> dict[str, Metric]:
+    """Median and 95th percentile of the wall-clock time of a localizer update."""
+    values = [float("nan"), float("nan")]
+    if len(update_durations_s):
+        values = [float(v) * 1e3 for v in np.percentile(update_durations_s, [50, 95])]
+    return {
+        "localizer_update_p50": Metric(values[0], "ms", "median wall time of a localizer update"),
+        "localizer_update_p95": Metric(values[1], "ms", "95th percentile of the same"),
+    }
+
+
+def navigation_metrics(
+    truth: GroundTruth,
+    estimate: EstimateTrack,
+    path: Path | None,
+    layout: OrchardLayout,
+    modes: np.ndarray,
+    update_durations_s: np.ndarray,
+) -> dict[str, Metric]:
+    """Every navigation metric of a run (tracking, localization, accuracy, safety, compute).
+
+    Args:
+        truth: Ground truth of the run.
+        estimate: The localizer's estimates.
+        path: The planned path (None if the robot never had one).
+        layout: The orchard (for the clearance to trunks and posts).
+        modes: The localizer's mode at each control period.
+        update_durations_s: Wall time of each localizer update.
+    """
+    out: dict[str, Metric] = {}
+    if path is not None:
+        out.update(tracking_metrics(truth, path))
+    else:
+        out.update(_stats("tracking_lateral", np.zeros(0), "m", "tracking error (no path)"))
+    out.update(localization_metrics(truth, estimate, path))
+    out.update(accuracy_metrics(truth, estimate, path))
+    out["completion"] = Metric(completion(truth, path), "fraction", "fraction of the path driven")
+    out["min_clearance"] = Metric(
+        min_clearance_m(truth, layout, SCOUT.length_m, SCOUT.width_m),
+        "m",
+        "smallest gap between the chassis and a trunk, post, bracket or obstacle",
+    )
+    out.update(mode_fractions(modes))
+    out.update(timing_metrics(update_durations_s))
+    return out

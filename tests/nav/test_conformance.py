@@ -1,0 +1,107 @@
+"""Every registered component passes the conformance helper, and the registry refuses nonsense."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nav_stack import registry
+from nav_stack.conformance import ConformanceError, check_controller, check_localizer
+from nav_stack.geometry import quat_from_euler
+from nav_stack.messages import Mission, PoseEstimate
+from nav_stack.planning.planners import SerpentinePlanner
+from orchard_sim.config import Scenario
+from orchard_sim.navigation import ground_truth_message, nav_context
+from orchard_sim.robot.drive import Twist
+from orchard_sim.run import Session, start_pose
+from orchard_sim.world import make_layout
+from tests.nav.test_vector_map_and_planners import context, straight_alleys
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """Messages of 2 s standing and 4 s driving (with a turn), truth poses interleaved."""
+    scenario = Scenario.model_validate(
+        {"seed": 3, "orchard": {"n_rows": 3, "trees_per_row": 6}, "route": {"alleys": [0]}}
+    )
+    layout = make_layout(scenario.orchard, np.random.default_rng(0))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    messages = []
+    try:
+        for k in range(300):
+            twist = Twist(0.0, 0.0) if k < 100 else Twist(0.8, 0.3 if k > 200 else 0.0)
+            messages += [d.reading for d in session.step(twist)]
+            messages.append(ground_truth_message(session.sim.state))
+        ctx = nav_context(scenario, session.sim.model, None)
+    finally:
+        session.close()
+    messages.sort(key=lambda m: m.stamp_s)
+    return ctx, messages
+
+
+@pytest.mark.parametrize("name", registry.names("localizer"))
+def test_every_localizer_conforms(name: str, recorded) -> None:
+    ctx, messages = recorded
+    check_localizer(lambda: registry.create("localizer", name, ctx), messages)
+
+
+def along_path_estimates(path) -> list[PoseEstimate]:
+    out = []
+    for k, i in enumerate(range(0, len(path.points_xy_m), 5)):
+        x, y = path.points_xy_m[i]
+        yaw = path.heading_rad[i] + 0.05 * np.sin(0.3 * k)
+        out.append(
+            PoseEstimate(
+                0.02 * k,
+                np.array([x, y + 0.1 * np.sin(0.1 * k), 0.0]),
+                quat_from_euler(0.0, 0.0, yaw),
+                np.eye(6) * 1e-4,
+                "rtk",
+            )
+        )
+    return out
+
+
+@pytest.mark.parametrize("name", registry.names("controller"))
+def test_every_controller_conforms(name: str) -> None:
+    path = SerpentinePlanner(context()).plan(straight_alleys(2), (0, 3, 0), Mission((0, 1)))
+    check_controller(
+        lambda: registry.create("controller", name, context()), path, along_path_estimates(path)
+    )
+
+
+@pytest.mark.parametrize("name", registry.names("planner"))
+def test_every_planner_is_deterministic_and_plans_on_the_map(name: str) -> None:
+    vmap = straight_alleys(3)
+    mission = Mission(alleys=(0, 1), goal_xy_m=(10.0, 9.0))
+    a = registry.create("planner", name, context()).plan(vmap, (0.0, 3.0, 0.0), mission)
+    b = registry.create("planner", name, context()).plan(vmap, (0.0, 3.0, 0.0), mission)
+    np.testing.assert_array_equal(a.points_xy_m, b.points_xy_m)
+    assert a.length_m > 5.0 and np.all(np.diff(a.arc_length_m) > 0)
+
+
+def test_the_checker_catches_a_localizer_that_reads_the_future(recorded) -> None:
+    ctx, messages = recorded
+
+    class Clairvoyant(registry.factory("localizer", "oracle")):  # type: ignore[misc]
+        def estimate(self):
+            est = super().estimate()
+            if est is None:
+                return None
+            return PoseEstimate(
+                est.stamp_s + 0.5, est.position_m, est.quat_wxyz, est.covariance, "x"
+            )
+
+    with pytest.raises(ConformanceError, match="reads the future"):
+        check_localizer(lambda: Clairvoyant(ctx), messages)
+
+
+def test_registry_refuses_unknown_components_and_parameters() -> None:
+    with pytest.raises(registry.RegistryError, match=r"unknown localizer 'nope'.*gnss_ins_ekf"):
+        registry.create("localizer", "nope", context())
+    with pytest.raises(registry.RegistryError, match="has no parameter 'speed'"):
+        registry.create("controller", "pure_pursuit", context(), {"speed": 1.0})
+    with pytest.raises(registry.RegistryError, match="lookahead_m = -1"):
+        registry.create("controller", "pure_pursuit", context(), {"lookahead_m": -1})
+    assert {"gnss_ins_ekf", "oracle"} <= set(registry.names("localizer"))
+    assert {"pure_pursuit", "lqr"} <= set(registry.names("controller"))

@@ -1,0 +1,84 @@
+"""The closed loop: the nav stack drives the Scout from sensor data alone and is scored."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from orchard_sim.config import Scenario
+from orchard_sim.run import simulate
+
+ORCHARD = {"n_rows": 3, "trees_per_row": 8, "missing_tree_probability": 0.0}
+NO_LIDAR = {"lidar": {"enabled": False}}
+
+
+def scenario(seed: int = 0, **sections) -> Scenario:
+    data = {
+        "seed": seed,
+        "orchard": ORCHARD,
+        "robot": {"speed_mps": 1.0},
+        "route": {"alleys": [0, 1]},
+        "sensors": NO_LIDAR,
+        "sim": {"max_duration_s": 120.0},
+    }
+    data.update(sections)
+    return Scenario.model_validate(data)
+
+
+@pytest.mark.parametrize("controller", ["pure_pursuit", "lqr"])
+def test_oracle_and_controller_complete_the_serpentine_within_5_cm(controller: str) -> None:
+    result = simulate(scenario(nav={"localizer": "oracle", "controller": controller}))
+    m = result.metrics
+    assert m["completion"].value == pytest.approx(1.0)
+    assert m["route_completed"].value == 1.0
+    assert m["collisions"].value == 0
+    assert m["tracking_lateral_mean"].value < 0.05
+    assert m["tracking_lateral_max"].value < 0.25
+    assert m["min_clearance"].value > 1.0
+    assert m["loc_ate_rmse"].value == pytest.approx(0.0, abs=1e-9)
+    assert m["loc_mode_oracle_fraction"].value == 1.0
+
+
+def open_sky(seed: int) -> Scenario:
+    # Canopy off: the leaves let every ray through; trunks and posts still stand.
+    return scenario(seed, orchard={**ORCHARD, "canopy": {"porosity": 1.0}})
+
+
+def dense_canopy(seed: int) -> Scenario:
+    canopy = {"clusters_per_m": 5.0, "cluster_radius_m": 0.4, "porosity": 0.15}
+    return scenario(seed, orchard={**ORCHARD, "canopy": canopy, "tree": {"height_m": 3.5}})
+
+
+@pytest.fixture(scope="module")
+def ekf_runs():
+    seeds = (0, 1, 2)
+    return {
+        "open": [simulate(open_sky(s)).metrics for s in seeds],
+        "dense": [simulate(dense_canopy(s)).metrics for s in seeds],
+    }
+
+
+def test_gnss_ins_ekf_in_open_sky_is_within_3_cm_laterally(ekf_runs) -> None:
+    for m in ekf_runs["open"]:
+        assert m["completion"].value == pytest.approx(1.0)
+        assert m["loc_lateral_mean"].value < 0.03
+        assert m["loc_heading_mean"].value < 1.0
+        # Fixes still drop now and then (fix_loss_rate_per_s) and take seconds to come back.
+        assert m["loc_mode_rtk_fraction"].value > 0.6
+        assert m["distance_accuracy"].value > 98.0
+
+
+def test_under_dense_canopy_the_ekf_leaves_rtk_and_its_error_grows(ekf_runs) -> None:
+    for open_m, dense_m in zip(ekf_runs["open"], ekf_runs["dense"], strict=True):
+        assert dense_m["loc_mode_rtk_fraction"].value < open_m["loc_mode_rtk_fraction"].value - 0.2
+        assert dense_m["loc_ate_rmse"].value > open_m["loc_ate_rmse"].value
+        assert dense_m["gnss_fix_fraction"].value < open_m["gnss_fix_fraction"].value
+    mean = {k: np.mean([m["loc_ate_rmse"].value for m in v]) for k, v in ekf_runs.items()}
+    assert mean["dense"] > 2.0 * mean["open"]
+
+
+def test_same_scenario_same_estimate() -> None:
+    short = scenario(4, sim={"max_duration_s": 8.0})
+    a, b = simulate(short), simulate(short)
+    np.testing.assert_array_equal(a.estimate.position_m, b.estimate.position_m)
+    assert len(a.estimate) > 100
