@@ -49,6 +49,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_physics.py
 	$(PY) benchmarks/bench_lidar.py
 	$(PY) benchmarks/bench_loop.py
+	$(PY) benchmarks/bench_nav.py
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

@@ -29,7 +29,6 @@ from pydantic import (
     Field,
     ValidationError,
     field_validator,
-    model_validator,
 )
 
 from orchard_sim.sim.clock import steps_per_period
@@ -445,17 +444,30 @@ class NavConfig(_Section):
         0.02, description="SD per axis of the surveyed post positions the vector map is built on."
     )
 
-    @model_validator(mode="after")
-    def _components_exist(self) -> NavConfig:
+    @field_validator("localizer", "planner", "controller")
+    @classmethod
+    def _registered(cls, value: str, info: Any) -> str:
         from nav_stack import registry
 
-        for kind in ("localizer", "planner", "controller"):
-            name = getattr(self, kind)
+        try:
+            registry.factory(info.field_name, value)
+        except registry.RegistryError as error:
+            raise ValueError(str(error)) from None
+        return value
+
+    @field_validator("localizer_params", "planner_params", "controller_params")
+    @classmethod
+    def _known_params(cls, value: dict[str, ParamValue], info: Any) -> dict[str, ParamValue]:
+        from nav_stack import registry
+
+        kind = info.field_name.removesuffix("_params")
+        name = info.data.get(kind)
+        if name is not None:
             try:
-                registry.check_params(kind, name, getattr(self, f"{kind}_params"))
+                registry.check_params(kind, name, value)
             except registry.RegistryError as error:
                 raise ValueError(str(error)) from None
-        return self
+        return value
 
 
 class Scenario(_Section):
