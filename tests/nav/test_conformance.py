@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -105,3 +107,27 @@ def test_registry_refuses_unknown_components_and_parameters() -> None:
         registry.create("controller", "pure_pursuit", context(), {"lookahead_m": -1})
     assert {"gnss_ins_ekf", "oracle"} <= set(registry.names("localizer"))
     assert {"pure_pursuit", "lqr"} <= set(registry.names("controller"))
+
+
+def test_the_readme_plug_in_example_conforms(recorded) -> None:
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = text.split("# my_nav/dead_wheels.py\n", 1)[1].split("```", 1)[0]
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    ctx, messages = recorded
+    check_localizer(lambda: namespace["WheelsOnly"](ctx), messages)
+
+
+def test_entry_points_add_components(monkeypatch) -> None:
+    from importlib.metadata import EntryPoint
+
+    point = EntryPoint("oracle_again", "nav_stack.localization.oracle:OracleLocalizer", "x")
+    monkeypatch.setattr(
+        registry,
+        "entry_points",
+        lambda group: [point] if group == "orchard_sim.localizers" else [],
+    )
+    monkeypatch.setattr(registry, "_LOADED_ENTRY_POINTS", False)
+    monkeypatch.setattr(registry, "_REGISTRY", {k: dict(v) for k, v in registry._REGISTRY.items()})
+    assert "oracle_again" in registry.names("localizer")
+    assert registry.create("localizer", "oracle_again", context()).name == "oracle"
