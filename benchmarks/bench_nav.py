@@ -52,10 +52,12 @@ def main() -> None:
     for kind, values in sorted(times.items()):
         p50, p95 = np.percentile(values, [50, 95]) * 1e6
         print(
-            f"gnss_ins_ekf {kind:>14}: p50 {p50:6.1f} us, p95 {p95:6.1f} us ({len(values)} messages)"
+            f"gnss_ins_ekf {kind:>14}: p50 {p50:6.1f} us, p95 {p95:6.1f} us "
+            f"({len(values)} messages)"
         )
     print(
-        f"gnss_ins_ekf total: {total:.2f} s for {sim_s:.0f} s of data ({sim_s / total:.0f}x real time)"
+        f"gnss_ins_ekf total: {total:.2f} s for {sim_s:.0f} s of data "
+        f"({sim_s / total:.0f}x real time)"
     )
 
     path = result.path

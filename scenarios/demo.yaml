@@ -1,5 +1,6 @@
-# A small Y-trellis pear orchard that runs in seconds: three rows of twelve trees, down
-# alley 0, a U-turn in the headland, back up alley 1.
+# A small Y-trellis pear orchard that runs in seconds: three rows of twelve trees. The
+# navigation stack aligns its GNSS/INS filter standing still, then covers alley 0, U-turns in
+# the headland and comes back up alley 1 by pure pursuit on the surveyed vector map.
 name: demo
 seed: 0
 orchard:
@@ -18,3 +19,7 @@ robot:
   speed_mps: 1.0
 route:
   alleys: [0, 1]
+nav:
+  localizer: gnss_ins_ekf
+  planner: serpentine
+  controller: pure_pursuit

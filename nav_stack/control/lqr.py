@@ -14,6 +14,7 @@ from scipy.linalg import solve_discrete_are
 from nav_stack.control.follower import PathFollower
 from nav_stack.geometry import wrap_angle
 from nav_stack.messages import NavContext
+from nav_stack.params import require_positive
 from nav_stack.planning.path import Path
 
 
@@ -44,14 +45,9 @@ class LqrController(PathFollower):
         goal_tolerance_m: float = 0.15,
     ) -> None:
         super().__init__(context, goal_tolerance_m)
-        for name, value in (
-            ("q_lateral", q_lateral),
-            ("q_heading", q_heading),
-            ("r_yaw_rate", r_yaw_rate),
-            ("period_s", period_s),
-        ):
-            if value <= 0:
-                raise ValueError(f"{name} = {value}: must be > 0")
+        require_positive(
+            q_lateral=q_lateral, q_heading=q_heading, r_yaw_rate=r_yaw_rate, period_s=period_s
+        )
         if preview_m < 0:
             raise ValueError(f"preview_m = {preview_m}: must be >= 0")
         self.q = np.diag([q_lateral, q_heading])

@@ -7,6 +7,7 @@ import numpy as np
 from nav_stack.control.follower import PathFollower
 from nav_stack.geometry import wrap_angle
 from nav_stack.messages import NavContext
+from nav_stack.params import require_positive
 from nav_stack.planning.path import Path
 
 
@@ -54,13 +55,11 @@ class PurePursuit(PathFollower):
         goal_tolerance_m: float = 0.15,
     ) -> None:
         super().__init__(context, goal_tolerance_m)
-        for name, value in (
-            ("lookahead_gain_s", lookahead_gain_s),
-            ("min_lookahead_m", min_lookahead_m),
-            ("max_lookahead_m", max_lookahead_m),
-        ):
-            if value <= 0:
-                raise ValueError(f"{name} = {value}: must be > 0")
+        require_positive(
+            lookahead_gain_s=lookahead_gain_s,
+            min_lookahead_m=min_lookahead_m,
+            max_lookahead_m=max_lookahead_m,
+        )
         if lookahead_m is not None and lookahead_m <= 0:
             raise ValueError(f"lookahead_m = {lookahead_m}: must be > 0")
         if min_lookahead_m > max_lookahead_m:

@@ -49,6 +49,7 @@ from nav_stack.messages import (
     PoseEstimate,
     WheelOdometry,
 )
+from nav_stack.params import require_positive
 
 GATE_CHI2_3DOF = 16.27
 """99.9 % quantile of chi-square with 3 degrees of freedom."""
@@ -107,19 +108,17 @@ class GnssInsEkf:
         alignment_s: float = 1.0,
         gravity_mps2: float = 9.81,
     ) -> None:
-        for key, value in (
-            ("accel_noise_density", accel_noise_density),
-            ("gyro_noise_density", gyro_noise_density),
-            ("wheel_speed_sd_mps", wheel_speed_sd_mps),
-            ("nonholonomic_sd_mps", nonholonomic_sd_mps),
-            ("gnss_sigma_floor_m", gnss_sigma_floor_m),
-            ("gnss_timeout_s", gnss_timeout_s),
-            ("lost_sigma_m", lost_sigma_m),
-            ("alignment_s", alignment_s),
-            ("gravity_mps2", gravity_mps2),
-        ):
-            if not value > 0:
-                raise ValueError(f"{key} = {value}: must be > 0")
+        require_positive(
+            accel_noise_density=accel_noise_density,
+            gyro_noise_density=gyro_noise_density,
+            wheel_speed_sd_mps=wheel_speed_sd_mps,
+            nonholonomic_sd_mps=nonholonomic_sd_mps,
+            gnss_sigma_floor_m=gnss_sigma_floor_m,
+            gnss_timeout_s=gnss_timeout_s,
+            lost_sigma_m=lost_sigma_m,
+            alignment_s=alignment_s,
+            gravity_mps2=gravity_mps2,
+        )
         self.context = context
         self.accel_noise_density = accel_noise_density
         self.gyro_noise_density = gyro_noise_density

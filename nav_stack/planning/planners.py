@@ -12,7 +12,16 @@ BRAKING_FRACTION = 0.5
 """Speed profiles brake at this fraction of the robot's acceleration limit."""
 
 
-class SerpentinePlanner:
+class _Planner:
+    """Base of the planners: keeps the robot's speeds and limits."""
+
+    name = "planner"
+
+    def __init__(self, context: NavContext) -> None:
+        self.context = context
+
+
+class SerpentinePlanner(_Planner):
     """Coverage: down each alley of the mission in turn, a U-turn between consecutive ones.
 
     The first alley is driven in the direction that starts nearer the robot; each next alley
@@ -24,9 +33,6 @@ class SerpentinePlanner:
     """
 
     name = "serpentine"
-
-    def __init__(self, context: NavContext) -> None:
-        self.context = context
 
     def plan(
         self, vector_map: VectorMap, start_xy_yaw: tuple[float, float, float], mission: Mission
@@ -57,7 +63,7 @@ class SerpentinePlanner:
         return _path_of(vector_map, lanes, self.context)
 
 
-class PointToPointPlanner:
+class PointToPointPlanner(_Planner):
     """The shortest drive along the map's lanes from the robot to ``mission.goal_xy_m``.
 
     The path starts at the lane point nearest the robot whose direction is within 90° of its
@@ -69,9 +75,6 @@ class PointToPointPlanner:
     """
 
     name = "point_to_point"
-
-    def __init__(self, context: NavContext) -> None:
-        self.context = context
 
     def plan(
         self, vector_map: VectorMap, start_xy_yaw: tuple[float, float, float], mission: Mission

@@ -10,6 +10,7 @@ import pytest
 from nav_stack import registry
 from nav_stack.conformance import ConformanceError, check_controller, check_localizer
 from nav_stack.geometry import quat_from_euler
+from nav_stack.interfaces import Controller, Localizer
 from nav_stack.messages import Mission, PoseEstimate
 from nav_stack.planning.planners import SerpentinePlanner
 from orchard_sim.config import Scenario
@@ -131,3 +132,12 @@ def test_entry_points_add_components(monkeypatch) -> None:
     monkeypatch.setattr(registry, "_REGISTRY", {k: dict(v) for k, v in registry._REGISTRY.items()})
     assert "oracle_again" in registry.names("localizer")
     assert registry.create("localizer", "oracle_again", context()).name == "oracle"
+
+
+def test_the_tag_detector_is_a_perception_component() -> None:
+    from nav_stack.interfaces import Perception
+    from nav_stack.perception.apriltag import AprilTagDetector
+
+    assert isinstance(AprilTagDetector(0.16), Perception)
+    assert isinstance(registry.create("localizer", "gnss_ins_ekf", context()), Localizer)
+    assert isinstance(registry.create("controller", "lqr", context()), Controller)

@@ -1,0 +1,139 @@
+"""The GNSS/INS filter on synthetic, exactly consistent sensor streams (no simulator)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+import pytest
+
+from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
+from nav_stack.messages import (
+    Extrinsics,
+    FixQuality,
+    GnssFix,
+    ImuSample,
+    NavContext,
+    WheelOdometry,
+)
+
+ORIGIN = (34.3, 108.07, 450.0)
+FIELD = np.array([0.0, 2.8e-5, -4.4e-5])
+LEVER = np.array([-0.30, 0.0, 0.45])
+RADIUS, TPR = 0.165, 4096
+
+
+def context() -> NavContext:
+    return NavContext(
+        ORIGIN,
+        FIELD,
+        Extrinsics(LEVER, np.array([1.0, 0.0, 0.0, 0.0])),
+        Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+    )
+
+
+def straight_drive(
+    seconds: float,
+    seed: int,
+    gnss_until_s: float = np.inf,
+    wrong_fix_at_s: float | None = None,
+    yaw_rad: float = 0.4,
+):
+    """Stand 2 s, ramp to 1 m/s over 2 s, drive straight at heading ``yaw_rad``.
+
+    Sensor noise at datasheet level; returns (messages in stamp order, truth function).
+    """
+    rng = np.random.default_rng(seed)
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    heading = np.array([c, s, 0.0])
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def along(t: float) -> tuple[float, float, float]:  # distance, speed, acceleration
+        if t < 2.0:
+            return 0.0, 0.0, 0.0
+        if t < 4.0:
+            u = t - 2.0
+            return (
+                0.5 * (u - np.sin(np.pi * u / 2) * 2 / np.pi),
+                0.5 * (1 - np.cos(np.pi * u / 2)),
+                0.25 * np.pi * np.sin(np.pi * u / 2),
+            )
+        return 1.0 + (t - 4.0), 1.0, 0.0
+
+    def truth(t: float) -> np.ndarray:
+        return np.array([5.0, 3.0, 0.0]) + along(t)[0] * heading
+
+    messages = []
+    gyro_bias = np.array([0.002, -0.001, 0.003])
+    for k in range(1, int(seconds * 200) + 1):
+        t = k / 200
+        a = along(t)[2]
+        f = np.array([a, 0.0, 9.81]) + 2.3e-3 * np.sqrt(200) * rng.standard_normal(3)
+        w = gyro_bias + 2.6e-4 * np.sqrt(200) * rng.standard_normal(3)
+        m = rot.T @ FIELD + 3e-7 * rng.standard_normal(3)
+        messages.append(ImuSample(t, f, w, m))
+    for k in range(int(seconds * 50) + 1):
+        t = k / 50
+        ticks = np.full(4, int(along(t)[0] / (2 * np.pi * RADIUS) * TPR), dtype=np.int64)
+        messages.append(WheelOdometry(t, ticks, TPR, RADIUS, 0.582))
+    for k in range(1, int(min(seconds, gnss_until_s) * 10) + 1):
+        t = k / 10
+        antenna = truth(t) + rot @ LEVER + 0.015 * rng.standard_normal(3)
+        if wrong_fix_at_s is not None and abs(t - wrong_fix_at_s) < 1e-9:
+            antenna = antenna + np.array([0.0, 0.6, 0.0])
+        lat, lon, h = pymap3d.enu2geodetic(*antenna, *ORIGIN)
+        sigma = np.array([0.015, 0.015, 0.03])
+        messages.append(GnssFix(t, lat, lon, h, FixQuality.RTK_FIXED, 20, sigma))
+    messages.sort(key=lambda m: m.stamp_s)
+    return messages, truth
+
+
+def run(ekf: GnssInsEkf, messages, until_s: float = np.inf):
+    for m in messages:
+        if m.stamp_s > until_s:
+            break
+        ekf.update(m)
+    return ekf.estimate()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_converges_to_centimetres_and_a_fraction_of_a_degree(seed: int) -> None:
+    messages, truth = straight_drive(20.0, seed)
+    ekf = GnssInsEkf(context())
+    est = run(ekf, messages)
+    assert est is not None and est.mode == "rtk"
+    assert np.linalg.norm(est.position_m[:2] - truth(est.stamp_s)[:2]) < 0.03
+    assert abs(np.degrees(est.yaw_rad - 0.4)) < 0.5
+    # The gyro bias has been learnt (standstill and motion).
+    np.testing.assert_allclose(ekf.bg, [0.002, -0.001, 0.003], atol=5e-4)
+
+
+def test_a_wrong_fix_is_rejected_by_the_innovation_gate() -> None:
+    messages, truth = straight_drive(12.0, 0, wrong_fix_at_s=10.0)
+    ekf = GnssInsEkf(context())
+    run(ekf, messages, until_s=9.99)
+    rejected = ekf.rejected_fixes
+    est = run(ekf, [m for m in messages if 9.99 < m.stamp_s <= 10.01])
+    assert ekf.rejected_fixes == rejected + 1
+    assert np.linalg.norm(est.position_m[:2] - truth(est.stamp_s)[:2]) < 0.03
+
+
+def test_without_fixes_it_dead_reckons_then_says_it_is_lost() -> None:
+    messages, truth = straight_drive(40.0, 1, gnss_until_s=10.0)
+    ekf = GnssInsEkf(context(), lost_sigma_m=0.1)
+    assert run(ekf, messages, until_s=10.0).mode == "rtk"
+    est = run(ekf, [m for m in messages if 10.0 < m.stamp_s <= 12.0])
+    assert est.mode == "dead_reckoning"
+    # Wheels and the non-holonomic constraint hold it to decimetres over 2 s.
+    assert np.linalg.norm(est.position_m[:2] - truth(12.0)[:2]) < 0.1
+    est = run(ekf, [m for m in messages if m.stamp_s > 12.0])
+    sigma = np.sqrt(max(est.covariance[0, 0], est.covariance[1, 1]))
+    assert est.mode == "lost" and sigma > 0.1
+    # Its sigma is honest: the error stays within three of them.
+    assert np.linalg.norm(est.position_m[:2] - truth(est.stamp_s)[:2]) < 3.0 * sigma
+
+
+def test_with_no_fix_at_all_there_is_no_estimate() -> None:
+    messages, _ = straight_drive(5.0, 0, gnss_until_s=0.0)
+    ekf = GnssInsEkf(context())
+    assert run(ekf, messages) is None
+    assert ekf.mode == "lost"
