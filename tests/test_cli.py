@@ -166,3 +166,28 @@ def test_console_script_exits_2_without_traceback(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
     assert proc.stderr.count("\n") == 1
     assert "orchard.tree_spacing_m = -3" in proc.stderr
+
+
+def test_a_saved_vector_map_can_be_driven_again_and_a_broken_one_is_refused(
+    tmp_path: Path, scenario: Path
+) -> None:
+    first = tmp_path / "first"
+    assert runner.invoke(app, ["run", str(scenario), "--out", str(first)]).exit_code == 0
+    again = tmp_path / "again.yaml"
+    again.write_text(SMALL + f"nav:\n  vector_map_path: {first / 'vector_map'}\n")
+    second = tmp_path / "second"
+    result = runner.invoke(app, ["run", str(again), "--out", str(second)])
+    assert result.exit_code == 0, result.output
+    # Arc length, x, y, heading: the CSV keeps 0.1 mm, so the same path within that.
+    np.testing.assert_allclose(
+        np.loadtxt(second / "path.csv", delimiter=",", skiprows=1)[:, :4],
+        np.loadtxt(first / "path.csv", delimiter=",", skiprows=1)[:, :4],
+        atol=5e-4,
+    )
+    node = first / "vector_map" / "node.csv"
+    node.write_text(node.read_text().replace("\n2,", "\n2,x", 1))
+    result = runner.invoke(app, ["run", str(again), "--out", str(tmp_path / "third")])
+    assert result.exit_code == 2
+    assert f"{node}: line 3: pid = 'x" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "third").exists()
