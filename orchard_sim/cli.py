@@ -13,9 +13,11 @@ from typing import Annotated, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from orchard_sim.config import ScenarioError, load_scenario
+from orchard_sim.viz.recorder import NullRecorder
 from orchard_sim.world.survey import SurveyError
 
 app = typer.Typer(
@@ -24,7 +26,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console()
+console = Console() if sys.stdout.isatty() else Console(width=160)
 
 T = TypeVar("T")
 
@@ -32,6 +34,28 @@ ScenarioArg = Annotated[Path, typer.Argument(help="Scenario YAML file.", show_de
 SeedOption = Annotated[
     int | None, typer.Option("--seed", help="Replace the scenario's seed.", min=0)
 ]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Override a scenario field by dotted path, e.g. --set robot.speed_mps=1.5 "
+        "(repeatable; values are YAML).",
+    ),
+]
+
+
+def _overrides(assignments: list[str] | None) -> dict[str, object]:
+    from orchard_sim.overrides import check_path, parse_assignment
+
+    out: dict[str, object] = {}
+    for text in assignments or []:
+        try:
+            path, value = parse_assignment(text)
+            check_path(path)
+        except ScenarioError as error:
+            _fail(str(error))
+        out[path] = value
+    return out
 
 
 def _fail(message: str) -> None:
@@ -111,12 +135,23 @@ def run(
     scenario: ScenarioArg,
     out: Annotated[Path, typer.Option("--out", help="Results folder (replaced if present).")],
     seed: SeedOption = None,
+    set_: SetOption = None,
+    rerun: Annotated[
+        Path | None, typer.Option("--rerun", help="Record the run to this Rerun .rrd file.")
+    ] = None,
+    rerun_spawn: Annotated[
+        bool, typer.Option("--rerun-spawn", help="Open the Rerun viewer and stream to it.")
+    ] = False,
 ) -> None:
     """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
     from orchard_sim.run import run_scenario
 
-    cfg = _guard(lambda: load_scenario(scenario, seed=seed))
-    result = _guard(lambda: run_scenario(cfg, out))
+    overrides = _overrides(set_)
+    cfg = _guard(lambda: load_scenario(scenario, seed=seed, overrides=overrides))
+    if rerun is not None:
+        _check_writable(rerun, "--rerun")
+    recorder = _make_recorder(rerun, rerun_spawn, cfg.name)
+    result = _guard(lambda: run_scenario(cfg, out, recorder=recorder))
     table = Table(title=f"{cfg.name} (seed {cfg.seed}) -> {out}")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -126,6 +161,128 @@ def run(
     console.print(table)
     for warning in result.warnings:
         console.print(f"[yellow]MuJoCo warning: {warning}[/yellow]")
+
+
+def _make_recorder(path: Path | None, spawn: bool, name: str) -> NullRecorder | None:
+    if path is None and not spawn:
+        return None
+    from orchard_sim.viz.recorder import RerunRecorder
+
+    return RerunRecorder(name, path=path, spawn=spawn)
+
+
+@app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="Sweep YAML file.", show_default=False)],
+    out: Annotated[Path, typer.Option("--out", help="Sweep folder (runs/, results.csv).")],
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Parallel runs (default: one per core).", min=1)
+    ] = None,
+    executor: Annotated[
+        str, typer.Option("--executor", help="local (processes here) or ray (a Ray cluster).")
+    ] = "local",
+    address: Annotated[
+        str | None, typer.Option("--address", help="Ray cluster address (ray executor).")
+    ] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Skip runs already finished.")] = False,
+) -> None:
+    """Run a scenario sweep in parallel; write runs/, results.csv and aggregate.csv."""
+    from orchard_sim import sweep as sweeps
+
+    if executor not in ("local", "ray"):
+        _fail(f"--executor {executor!r}: must be local or ray")
+    spec = _guard(lambda: sweeps.load_sweep(sweep_file))
+    n_workers = workers or sweeps.default_workers()
+    runner = (
+        sweeps.LocalExecutor(n_workers)
+        if executor == "local"
+        else sweeps.RayExecutor(address, workers)
+    )
+    failed = 0
+
+    def report(outcome: sweeps.RunOutcome, done: int, total: int) -> None:
+        nonlocal failed
+        if outcome.status in (sweeps.STATUS_FAILED, sweeps.STATUS_TIMEOUT):
+            failed += 1
+            print(f"run {outcome.run_id}: {outcome.status}: {outcome.error}", file=sys.stderr)
+
+    interrupted = False
+    if sweeps.is_terminal():
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} done, {task.fields[failed]} failed"),
+            TimeRemainingColumn(),
+            console=console,
+        ) as bar:
+            task = bar.add_task(spec.name, total=len(spec.runs), failed=0)
+
+            def on_progress(outcome: sweeps.RunOutcome, done: int, total: int) -> None:
+                report(outcome, done, total)
+                bar.update(task, completed=done, failed=failed)
+
+            try:
+                outcomes = _guard(lambda: sweeps.run_sweep(spec, out, runner, resume, on_progress))
+            except KeyboardInterrupt:
+                interrupted = True
+    else:
+        try:
+            outcomes = _guard(lambda: sweeps.run_sweep(spec, out, runner, resume, report))
+        except KeyboardInterrupt:
+            interrupted = True
+    if interrupted:
+        print(f"interrupted: finished runs are kept in {out}", file=sys.stderr)
+        raise typer.Exit(code=130)
+    ok = sum(o.status in (sweeps.STATUS_OK, sweeps.STATUS_SKIPPED) for o in outcomes)
+    console.print(
+        f"{spec.name}: {ok}/{len(spec.runs)} runs ok, {failed} failed -> {out / 'results.csv'}"
+    )
+
+
+@app.command()
+def gate(
+    paths: Annotated[
+        list[Path], typer.Argument(help="Gate files, or folders of them.", show_default=False)
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Where the gates' runs go.")] = Path(
+        "results/gates"
+    ),
+    junit: Annotated[
+        Path | None, typer.Option("--junit", help="Write a JUnit XML report here.")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Parallel runs (default: one per core).", min=1)
+    ] = None,
+) -> None:
+    """Run accuracy gates; exit 0 if all criteria pass, 1 if any fails, 2 on a bad gate file."""
+    from orchard_sim import gate as gates
+    from orchard_sim.sweep import default_workers
+
+    try:  # every gate file is validated before anything runs
+        for gate_file in gates.gate_files(paths):
+            gates.load_gate(gate_file)
+    except ScenarioError as error:
+        _fail(str(error))
+    results = _guard(lambda: gates.run_gates(paths, out, workers or default_workers()))
+    if junit is not None:
+        _guard(lambda: gates.write_junit(results, junit))
+    table = Table(title="gates")
+    for column in ("gate", "grid point", "criterion", "actual", "status"):
+        table.add_column(column)
+    for r in results:
+        status = "[green]pass[/green]" if r.passed else "[red]FAIL[/red]"
+        actual = f"{r.actual:.4g}" if r.actual == r.actual else "-"
+        table.add_row(escape(r.gate), escape(r.point), r.criterion.describe(), actual, status)
+    console.print(table)
+    failed = [r for r in results if not r.passed]
+    for r in failed:
+        console.print(
+            f"[red]FAIL[/red] {escape(f'{r.gate} [{r.point}] {r.criterion.metric}: {r.message}')}"
+        )
+    console.print(f"{len(results) - len(failed)}/{len(results)} criteria pass")
+    raise typer.Exit(code=1 if failed else 0)
 
 
 @app.command("imu-calibration")

@@ -530,19 +530,11 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
         raise ScenarioError(_format_validation_error(source, error)) from None
 
 
-def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
-    """Read and validate a scenario YAML file.
-
-    Args:
-        path: The scenario file.
-        seed: If given, replaces the scenario's seed.
-
-    Returns:
-        The validated scenario. A relative ``orchard.survey_path`` is resolved against the
-        scenario file's folder.
+def read_scenario_data(path: str | Path) -> dict[str, Any]:
+    """Read a scenario YAML file as a mapping, relative paths in it resolved against its folder.
 
     Raises:
-        ScenarioError: If the file is missing, is not YAML, or does not validate.
+        ScenarioError: If the file is missing, is not YAML or is not a mapping.
     """
     path = Path(path)
     try:
@@ -556,15 +548,40 @@ def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ScenarioError(f"{path}: not valid YAML{where}") from None
     data = {} if data is None else data
-    if isinstance(data, dict):
-        if seed is not None:
-            data["seed"] = seed
-        survey = (data.get("orchard") or {}).get("survey_path")
-        if isinstance(survey, str) and not Path(survey).is_absolute():
-            data["orchard"]["survey_path"] = str(path.parent / survey)
-        vector_map = (data.get("nav") or {}).get("vector_map_path")
-        if isinstance(vector_map, str) and not Path(vector_map).is_absolute():
-            data["nav"]["vector_map_path"] = str(path.parent / vector_map)
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: the scenario must be a YAML mapping, not {type(data)}")
+    for section, key in (("orchard", "survey_path"), ("nav", "vector_map_path")):
+        value = (data.get(section) or {}).get(key)
+        if isinstance(value, str) and not Path(value).is_absolute():
+            data[section][key] = str(path.parent / value)
+    return data
+
+
+def load_scenario(
+    path: str | Path, seed: int | None = None, overrides: dict[str, Any] | None = None
+) -> Scenario:
+    """Read and validate a scenario YAML file.
+
+    Args:
+        path: The scenario file.
+        seed: If given, replaces the scenario's seed.
+        overrides: Dotted path -> value, applied before validation (see
+            :mod:`orchard_sim.overrides`).
+
+    Returns:
+        The validated scenario. Relative ``orchard.survey_path`` and ``nav.vector_map_path``
+        are resolved against the scenario file's folder.
+
+    Raises:
+        ScenarioError: If the file is missing, is not YAML, or does not validate.
+    """
+    data = read_scenario_data(path)
+    if seed is not None:
+        data["seed"] = seed
+    if overrides:
+        from orchard_sim.overrides import apply_overrides
+
+        return apply_overrides(data, overrides, source=str(path))
     return scenario_from_dict(data, source=str(path))
 
 

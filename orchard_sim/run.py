@@ -1,7 +1,9 @@
 """One run of a scenario: build the orchard, drive the route, score it, write the results.
 
 The results folder holds ``config.yaml`` (the resolved scenario), ``truth.tum`` (ground truth,
-TUM format), ``truth.npz`` (every truth field) and ``metrics.json``. It is written under a
+TUM format), ``truth.npz`` (every truth field), ``estimate.tum``, ``path.csv``, the
+``vector_map/`` the robot was given, ``orchard.csv`` (the true layout as a survey table, for
+plots), ``metrics.json`` and the sensor logs. It is written under a
 temporary name and renamed into place at the end, so a folder that exists is complete, and an
 earlier run's folder is replaced only once the new one is whole.
 """
@@ -28,9 +30,11 @@ from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.scheduler import Delivery, Scheduler
 from orchard_sim.sim.truth import GroundTruth, write_tum
+from orchard_sim.viz.recorder import NullRecorder
 from orchard_sim.world import make_layout
 from orchard_sim.world.build import build_model
 from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.survey import export_survey
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,7 @@ class RunResult:
     estimate: EstimateTrack
     path: Path | None
     nav: NavStack
+    layout: OrchardLayout
 
 
 class Session:
@@ -112,7 +117,7 @@ def start_pose(layout: OrchardLayout, scenario: Scenario) -> tuple[float, float,
     return float(x), float(y), float(lane.heading_rad[0])
 
 
-def simulate(scenario: Scenario) -> RunResult:
+def simulate(scenario: Scenario, recorder: NullRecorder | None = None) -> RunResult:
     """Run a scenario in memory: the nav stack drives the robot from sensor messages alone.
 
     Each control period the localizer is handed every message that has arrived (in stamp
@@ -121,9 +126,15 @@ def simulate(scenario: Scenario) -> RunResult:
     into the twist for the next period. The run ends when the controller has finished the
     path or at ``sim.max_duration_s``.
 
+    Args:
+        scenario: The scenario.
+        recorder: Where to record the run for viewing (e.g. a
+            :class:`~orchard_sim.viz.recorder.RerunRecorder`); nothing is recorded by default.
+
     Raises:
         ScenarioError: If the route, the nav components or the vector map are refused.
     """
+    recorder = recorder or NullRecorder()
     streams = child_generators(scenario.seed)
     layout = make_layout(scenario.orchard, streams["world"])
     start = start_pose(layout, scenario)
@@ -134,6 +145,8 @@ def simulate(scenario: Scenario) -> RunResult:
         session.close()
         raise
     sim, localizer, controller = session.sim, nav.localizer, nav.controller
+    recorder.start(layout, nav.vector_map, nav.context.geodetic_origin)
+    log = session.suite.log
     feed_truth = bool(getattr(localizer, "uses_ground_truth", False))
     path: Path | None = None
     update_s: list[float] = []
@@ -147,10 +160,14 @@ def simulate(scenario: Scenario) -> RunResult:
                 tic = time.perf_counter()
                 localizer.update(delivery.reading)
                 update_s.append(time.perf_counter() - tic)
+                recorder.reading(
+                    sim.clock.time_s, delivery.name, delivery.reading, log.truth[delivery.name][-1]
+                )
             if feed_truth:
                 localizer.update(ground_truth_message(sim.state))
             estimate = localizer.estimate()
             modes.append(localizer.mode)
+            recorder.poses(sim.clock.time_s, sim.state, estimate)
             if estimate is not None:
                 est_rows.append(
                     (estimate.stamp_s, estimate.position_m, estimate.quat_wxyz, estimate.mode)
@@ -166,6 +183,7 @@ def simulate(scenario: Scenario) -> RunResult:
                         f"nav.planner = {scenario.nav.planner!r}: {error}"
                     ) from None
                 controller.reset(path)
+                recorder.planned(sim.clock.time_s, path)
             if path is not None and controller.finished:
                 break
             command = controller.command(estimate, sim.clock.time_s) if path is not None else None
@@ -190,13 +208,19 @@ def simulate(scenario: Scenario) -> RunResult:
     metrics.update(
         navigation_metrics(truth, track, path, layout, np.array(modes), np.array(update_s))
     )
-    return RunResult(metrics, truth, tuple(sim.warnings()), session.suite.log, track, path, nav)
+    recorder.metrics(sim.clock.time_s, metrics)
+    recorder.close()
+    return RunResult(
+        metrics, truth, tuple(sim.warnings()), session.suite.log, track, path, nav, layout
+    )
 
 
-def run_scenario(scenario: Scenario, out_dir: str | FilePath) -> RunResult:
+def run_scenario(
+    scenario: Scenario, out_dir: str | FilePath, recorder: NullRecorder | None = None
+) -> RunResult:
     """Run a scenario and write its results folder (see the module docstring)."""
     out_dir = FilePath(out_dir)
-    result = simulate(scenario)
+    result = simulate(scenario, recorder)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = FilePath(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
@@ -208,6 +232,7 @@ def run_scenario(scenario: Scenario, out_dir: str | FilePath) -> RunResult:
         if result.path is not None:
             write_path_csv(result.path, staging / "path.csv")
         result.nav.vector_map.save(staging / "vector_map")
+        export_survey(result.layout, staging / "orchard.csv")
         write_metrics(result.metrics, staging / "metrics.json")
         write_sensor_logs(result.sensor_log, staging)
         _replace_dir(staging, out_dir)

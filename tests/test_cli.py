@@ -51,6 +51,7 @@ def test_run_writes_config_truth_and_metrics(tmp_path: Path, scenario: Path) -> 
         "gnss.csv",
         "imu.npz",
         "metrics.json",
+        "orchard.csv",
         "path.csv",
         "truth.npz",
         "truth.tum",

@@ -1,1 +1,43 @@
 """Scoring: metrics as pure functions of ground truth, with names and units."""
+
+from __future__ import annotations
+
+import fnmatch
+
+METRIC_PATTERNS = (
+    "distance_driven_m",
+    "duration_s",
+    "mean_speed_mps",
+    "route_length_m",
+    "route_completed",
+    "collisions",
+    "rtf",
+    "gnss_*_fraction",
+    "gnss_fixed_horizontal_rmse_m",
+    "lidar_points_per_scan",
+    "*_messages",
+    "tracking_lateral_mean",
+    "tracking_lateral_sd",
+    "tracking_lateral_max",
+    "tracking_lateral_straight_*",
+    "tracking_lateral_turn_*",
+    "loc_ate_rmse",
+    "loc_vertical_rmse",
+    "loc_lateral_*",
+    "loc_longitudinal_*",
+    "loc_heading_*",
+    "loc_rpe_10m",
+    "distance_accuracy",
+    "duration_accuracy",
+    "completion",
+    "min_clearance",
+    "loc_mode_*_fraction",
+    "localizer_update_p50",
+    "localizer_update_p95",
+)
+"""Every metric name a run can report (glob patterns where a family depends on the run)."""
+
+
+def is_metric_name(name: str) -> bool:
+    """Whether ``name`` is a metric a run can report (gates check names before running)."""
+    return any(fnmatch.fnmatchcase(name, pattern) for pattern in METRIC_PATTERNS)

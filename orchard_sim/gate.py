@@ -1,0 +1,280 @@
+"""Accuracy gates for CI: run scenarios over seeds, compare metrics with bounds, report JUnit.
+
+A gate file::
+
+    name: gnss_ins_ekf_open_sky
+    scenario: ekf_open_sky.yaml        # relative to the gate file; or `sweep: a_sweep.yaml`
+    seeds: [0, 1, 2]                   # with `scenario`: the runs
+    set: {nav.localizer: gnss_ins_ekf} # optional overrides
+    timeout_s: 600                     # per run
+    criteria:
+      - {metric: loc_lateral_mean, op: "<", bound: 0.03, over: mean}
+      - {metric: completion, op: ">=", bound: 1.0, over: each}
+
+``over`` says how the runs (the seeds) are combined before the comparison: ``mean``,
+``median``, ``max``, ``min``, or ``each`` (every run must pass on its own). For a sweep, each
+criterion is checked at every grid point (over that point's seeds). A failed or timed-out run
+fails the criteria of its grid point. Each criterion at each point is one JUnit test case.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from orchard_sim.config import ScenarioError
+from orchard_sim.scoring import is_metric_name
+from orchard_sim.sweep import (
+    STATUS_OK,
+    STATUS_SKIPPED,
+    LocalExecutor,
+    RunOutcome,
+    Sweep,
+    load_sweep,
+    run_sweep,
+    sweep_from_mapping,
+)
+
+OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}
+OVER: dict[str, Any] = {
+    "mean": np.mean,
+    "median": np.median,
+    "max": np.max,
+    "min": np.min,
+}
+GATE_KEYS = {"name", "scenario", "sweep", "seeds", "set", "timeout_s", "criteria"}
+
+
+class GateError(ScenarioError):
+    """A gate file that cannot be used; one line naming file, field and value."""
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """``metric op bound``, combining the runs by ``over``."""
+
+    metric: str
+    op: str
+    bound: float
+    over: str
+
+    def describe(self) -> str:
+        """E.g. ``loc_lateral_mean < 0.03 (mean over seeds)``."""
+        return f"{self.metric} {self.op} {self.bound:g} ({self.over} over seeds)"
+
+
+@dataclass(frozen=True)
+class Gate:
+    """A gate: its runs as a sweep, and its criteria."""
+
+    name: str
+    source: Path
+    sweep: Sweep
+    criteria: tuple[Criterion, ...]
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """One criterion at one grid point."""
+
+    gate: str
+    point: str
+    criterion: Criterion
+    actual: float
+    passed: bool
+    message: str
+    seconds: float
+
+
+def load_gate(path: str | Path) -> Gate:
+    """Read and validate a gate file (and the scenarios of all its runs).
+
+    Raises:
+        GateError: Naming the file and the field.
+    """
+    path = Path(path)
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise GateError(f"{path}: cannot read the gate: {error.strerror}") from None
+    except yaml.YAMLError:
+        raise GateError(f"{path}: not valid YAML") from None
+    if not isinstance(spec, dict):
+        raise GateError(f"{path}: a gate must be a YAML mapping")
+    unknown = sorted(set(spec) - GATE_KEYS)
+    if unknown:
+        raise GateError(f"{path}: {unknown[0]}: unknown key (keys: {sorted(GATE_KEYS)})")
+    if ("scenario" in spec) == ("sweep" in spec):
+        raise GateError(f"{path}: give exactly one of scenario or sweep")
+    name = str(spec.get("name", path.stem))
+    if "sweep" in spec:
+        sweep_path = path.parent / str(spec["sweep"])
+        try:
+            sweep = load_sweep(sweep_path)
+        except ScenarioError as error:
+            raise GateError(f"{path}: sweep: {error}") from None
+    else:
+        seeds = spec.get("seeds", [0])
+        if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
+            raise GateError(f"{path}: seeds = {seeds!r}: must be a list of integers")
+        overrides = spec.get("set") or {}
+        if not isinstance(overrides, dict):
+            raise GateError(f"{path}: set: must map override paths to values")
+        synthetic = {
+            "base": str((path.parent / str(spec["scenario"])).resolve()),
+            "grid": {**{k: [v] for k, v in overrides.items()}, "seed": seeds},
+            "timeout_s": spec.get("timeout_s", 3600.0),
+            "name": name,
+        }
+        try:
+            sweep = sweep_from_mapping(synthetic, path)
+        except ScenarioError as error:
+            raise GateError(f"{path}: {error}") from None
+    criteria = []
+    raw = spec.get("criteria")
+    if not isinstance(raw, list) or not raw:
+        raise GateError(f"{path}: criteria: must be a non-empty list")
+    for i, entry in enumerate(raw):
+        where = f"{path}: criteria[{i}]"
+        if not isinstance(entry, dict):
+            raise GateError(f"{where}: must be a mapping with metric, op, bound")
+        extra = sorted(set(entry) - {"metric", "op", "bound", "over"})
+        if extra:
+            raise GateError(f"{where}.{extra[0]}: unknown key")
+        metric = entry.get("metric")
+        if not isinstance(metric, str) or not is_metric_name(metric):
+            raise GateError(f"{where}.metric = {metric!r}: not a metric a run reports")
+        op = entry.get("op")
+        if op not in OPS:
+            raise GateError(f"{where}.op = {op!r}: must be one of {sorted(OPS)}")
+        bound = entry.get("bound")
+        if not isinstance(bound, int | float) or isinstance(bound, bool):
+            raise GateError(f"{where}.bound = {bound!r}: must be a number")
+        over = entry.get("over", "mean")
+        if over not in (*OVER, "each"):
+            raise GateError(f"{where}.over = {over!r}: must be one of {[*OVER, 'each']}")
+        criteria.append(Criterion(metric, op, float(bound), over))
+    return Gate(name, path, sweep, tuple(criteria))
+
+
+def gate_files(paths: list[Path]) -> list[Path]:
+    """Gate files named directly, and every ``*.yaml`` in folders named (sorted).
+
+    Raises:
+        GateError: For a path that does not exist or a folder without gates.
+    """
+    out = []
+    for path in paths:
+        if path.is_dir():
+            found = sorted(path.glob("*.yaml"))
+            if not found:
+                raise GateError(f"{path}: no gate files (*.yaml) in this folder")
+            out += found
+        elif path.is_file():
+            out.append(path)
+        else:
+            raise GateError(f"{path}: no such file or folder")
+    return out
+
+
+def evaluate(gate: Gate, outcomes: list[RunOutcome], seconds: float) -> list[CaseResult]:
+    """Check every criterion at every grid point of the gate's runs."""
+    specs = {s.run_id: s for s in gate.sweep.runs}
+    points: dict[str, list[RunOutcome]] = {}
+    for outcome in outcomes:
+        overrides = {k: v for k, v in specs[outcome.run_id].overrides.items() if k != "seed"}
+        label = ", ".join(f"{k}={v}" for k, v in overrides.items()) or "all"
+        points.setdefault(label, []).append(outcome)
+    results = []
+    for label, members in points.items():
+        bad = [m for m in members if m.status not in (STATUS_OK, STATUS_SKIPPED)]
+        for criterion in gate.criteria:
+            if bad:
+                message = f"{len(bad)} of {len(members)} runs did not finish: {bad[0].error}"
+                results.append(
+                    CaseResult(gate.name, label, criterion, math.nan, False, message, seconds)
+                )
+                continue
+            values = np.array([m.metrics.get(criterion.metric, math.nan) for m in members])
+            compare = OPS[criterion.op]
+            if np.isnan(values).any():
+                actual, passed = math.nan, False
+                message = f"{criterion.metric} missing or NaN in {int(np.isnan(values).sum())} runs"
+            elif criterion.over == "each":
+                failing = [v for v in values if not compare(v, criterion.bound)]
+                # The worst run: the largest for an upper bound, the smallest for a lower one.
+                if criterion.op in ("<", "<="):
+                    actual = float(values.max())
+                elif criterion.op in (">", ">="):
+                    actual = float(values.min())
+                else:
+                    actual = float(values[np.argmax(np.abs(values - criterion.bound))])
+                passed = not failing
+                message = (
+                    f"{len(failing)} of {len(values)} runs fail; worst {actual:.4g}, "
+                    f"expected {criterion.op} {criterion.bound:g}"
+                    if failing
+                    else f"all {len(values)} runs pass; worst {actual:.4g}"
+                )
+            else:
+                actual = float(OVER[criterion.over](values))
+                passed = bool(compare(actual, criterion.bound))
+                margin = actual - criterion.bound
+                message = f"actual {actual:.4g}, expected {criterion.op} {criterion.bound:g}"
+                if not passed:
+                    message += f" (off by {abs(margin):.3g})"
+            results.append(
+                CaseResult(gate.name, label, criterion, actual, passed, message, seconds)
+            )
+    return results
+
+
+def run_gates(paths: list[Path], out_dir: Path, workers: int) -> list[CaseResult]:
+    """Load every gate (all validated before any runs), run them, evaluate them."""
+    gates = [load_gate(p) for p in gate_files(paths)]
+    results = []
+    for gate in gates:
+        start = time.perf_counter()
+        outcomes = run_sweep(gate.sweep, out_dir / gate.name, LocalExecutor(workers))
+        results += evaluate(gate, outcomes, time.perf_counter() - start)
+    return results
+
+
+def write_junit(results: list[CaseResult], path: Path) -> None:
+    """One ``<testsuite>`` per gate, one ``<testcase>`` per criterion and grid point."""
+    root = ET.Element("testsuites", name="orchard-sim gates")
+    suites: dict[str, ET.Element] = {}
+    for result in results:
+        suite = suites.get(result.gate)
+        if suite is None:
+            suite = ET.SubElement(root, "testsuite", name=result.gate)
+            suites[result.gate] = suite
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            classname=f"{result.gate}.{result.point}",
+            name=result.criterion.describe(),
+            time=f"{result.seconds:.1f}",
+        )
+        ET.SubElement(case, "system-out").text = result.message
+        if not result.passed:
+            failure = ET.SubElement(case, "failure", message=result.message)
+            failure.text = f"expected {result.criterion.describe()}, actual {result.actual:.6g}"
+    for name, suite in suites.items():
+        members = [r for r in results if r.gate == name]
+        suite.set("tests", str(len(members)))
+        suite.set("failures", str(sum(not r.passed for r in members)))
+    root.set("tests", str(len(results)))
+    root.set("failures", str(sum(not r.passed for r in results)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+    tmp.replace(path)

@@ -1,0 +1,1 @@
+"""Looking at runs: Rerun recordings and report plots."""

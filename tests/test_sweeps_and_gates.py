@@ -1,0 +1,209 @@
+"""Sweeps (local and Ray), overrides and CI gates."""
+
+from __future__ import annotations
+
+import csv
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from orchard_sim.cli import app
+from orchard_sim.config import ScenarioError, load_scenario
+from orchard_sim.gate import GateError, load_gate
+from orchard_sim.sweep import LocalExecutor, RayExecutor, load_sweep, read_results, run_sweep
+
+runner = CliRunner()
+
+BASE = """name: tiny
+orchard:
+  n_rows: 3
+  trees_per_row: 4
+route:
+  alleys: [0]
+sensors:
+  lidar: {enabled: false}
+sim:
+  max_duration_s: 4.0
+nav:
+  localizer: oracle
+"""
+
+WALL_CLOCK = ("rtf", "localizer_update_p50", "localizer_update_p95")
+
+
+def write(folder: Path, name: str, text: str) -> Path:
+    path = folder / name
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def base(tmp_path: Path) -> Path:
+    return write(tmp_path, "base.yaml", BASE)
+
+
+def test_overrides_apply_by_dotted_path_and_bad_paths_are_named(base: Path) -> None:
+    scenario = load_scenario(base, overrides={"robot.speed_mps": 0.5, "nav.localizer": "oracle"})
+    assert scenario.robot.speed_mps == 0.5
+    scenario = load_scenario(base, overrides={"nav.controller_params.lookahead_m": 3.0})
+    assert scenario.nav.controller_params == {"lookahead_m": 3.0}
+    with pytest.raises(ScenarioError, match=r"robot has no field 'sped_mps'"):
+        load_scenario(base, overrides={"robot.sped_mps": 1.0})
+    with pytest.raises(ScenarioError, match=r"robot.speed_mps = 9"):
+        load_scenario(base, overrides={"robot.speed_mps": 9})
+
+
+def test_cli_set_overrides_and_refuses_a_bad_path(tmp_path: Path, base: Path) -> None:
+    out = tmp_path / "run"
+    result = runner.invoke(
+        app, ["run", str(base), "--out", str(out), "--set", "robot.speed_mps=0.5"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "speed_mps: 0.5" in (out / "config.yaml").read_text()
+    result = runner.invoke(app, ["run", str(base), "--out", str(out), "--set", "nav.nope=1"])
+    assert result.exit_code == 2
+    assert "nav has no field 'nope'" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def sweep_file(folder: Path, grid: str, timeout: float = 300.0) -> Path:
+    return write(folder, "sweep.yaml", f"base: base.yaml\ntimeout_s: {timeout}\ngrid:\n{grid}")
+
+
+def test_sweep_runs_every_point_records_a_crash_and_aggregates_over_seeds(
+    tmp_path: Path, base: Path
+) -> None:
+    path = sweep_file(
+        tmp_path,
+        "  nav.planner: [serpentine, point_to_point]\n  seed: [0, 1]\n",
+    )
+    sweep = load_sweep(path)
+    assert len(sweep.runs) == 4
+    outcomes = run_sweep(sweep, tmp_path / "out", LocalExecutor(2))
+    status = {o.run_id: o.status for o in outcomes}
+    # point_to_point without a goal fails at planning time: recorded, the others go on.
+    assert sorted(status.values()) == ["failed", "failed", "ok", "ok"]
+    rows = read_results(tmp_path / "out")
+    assert [r["run_id"] for r in rows] == [s.run_id for s in sweep.runs]
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert all("needs a goal" in r["error"] for r in failed)
+    assert {r["seed"] for r in rows} == {"0", "1"}
+    with (tmp_path / "out" / "aggregate.csv").open() as handle:
+        agg = list(csv.DictReader(handle))
+    assert [a["nav.planner"] for a in agg] == ["serpentine", "point_to_point"]
+    assert agg[0]["runs"] == "2" and agg[0]["ok"] == "2" and agg[1]["ok"] == "0"
+    values = [float(r["distance_driven_m"]) for r in rows if r["status"] == "ok"]
+    assert float(agg[0]["distance_driven_m_mean"]) == pytest.approx(sum(values) / 2, rel=1e-6)
+    assert (tmp_path / "out" / "results.parquet").exists()
+    # Only finished runs have folders; none is half-written.
+    finished = sorted(p.name for p in (tmp_path / "out" / "runs").iterdir())
+    assert finished == sorted(r["run_id"] for r in rows if r["status"] == "ok")
+
+
+def test_resume_skips_finished_runs_and_a_timeout_is_recorded(tmp_path: Path, base: Path) -> None:
+    sweep = load_sweep(sweep_file(tmp_path, "  seed: [0, 1]\n"))
+    out = tmp_path / "out"
+    run_sweep(sweep, out, LocalExecutor(2))
+    stamp = {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
+    again = run_sweep(sweep, out, LocalExecutor(2), resume=True)
+    assert [o.status for o in again] == ["resumed", "resumed"]
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()} == stamp
+    long_route = (
+        BASE.replace("max_duration_s: 4.0", "max_duration_s: 600")
+        .replace("trees_per_row: 4", "trees_per_row: 30")
+        .replace("alleys: [0]", "alleys: [0, 1, 0, 1]")
+    )
+    write(tmp_path, "slow.yaml", long_route)  # several minutes of simulated driving
+    sweep = load_sweep(write(tmp_path, "s2.yaml", "base: slow.yaml\ntimeout_s: 3\n"))
+    (outcome,) = run_sweep(sweep, tmp_path / "slow", LocalExecutor(1))
+    assert outcome.status == "timeout" and "timed out after 3 s" in outcome.error
+
+
+def test_a_bad_sweep_is_refused_before_anything_runs(tmp_path: Path, base: Path) -> None:
+    path = sweep_file(tmp_path, "  robot.speed_mps: [1.0, 7.0]\n")
+    result = runner.invoke(app, ["sweep", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert str(path) in result.stderr and "robot.speed_mps = 7.0" in result.stderr
+    assert not (tmp_path / "out").exists()
+    path = sweep_file(tmp_path, "  robot.no_such: [1]\n")
+    result = runner.invoke(app, ["sweep", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "robot has no field 'no_such'" in result.stderr
+
+
+def test_ray_executor_gives_the_same_table_as_local(tmp_path: Path, base: Path) -> None:
+    pytest.importorskip("ray")
+    sweep = load_sweep(sweep_file(tmp_path, "  robot.speed_mps: [0.5, 1.0]\n"))
+    local = run_sweep(sweep, tmp_path / "local", LocalExecutor(2))
+    remote = run_sweep(sweep, tmp_path / "ray", RayExecutor(None, 2))
+    assert [o.status for o in remote] == ["ok", "ok"]
+    assert [o.run_id for o in local] == [o.run_id for o in remote]
+    # The tables agree bit for bit except for the wall-clock columns (NaN equal to NaN).
+    rows_local, rows_ray = read_results(tmp_path / "local"), read_results(tmp_path / "ray")
+    assert len(rows_local) == 2
+    for a, b in zip(rows_local, rows_ray, strict=True):
+        assert {k: v for k, v in a.items() if k not in WALL_CLOCK} == {
+            k: v for k, v in b.items() if k not in WALL_CLOCK
+        }
+
+
+GATE = """name: tiny_gate
+scenario: base.yaml
+seeds: [0, 1]
+criteria:
+  - {metric: completion, op: ">=", bound: 0.2, over: each}
+  - {metric: tracking_lateral_mean, op: "<", bound: BOUND, over: mean}
+"""
+
+
+def test_gate_passes_fails_and_writes_junit(tmp_path: Path, base: Path) -> None:
+    gates = tmp_path / "gates"
+    gates.mkdir()
+    (gates / "base.yaml").write_text(BASE)
+    write(gates, "a.yaml", GATE.replace("BOUND", "0.05"))
+    junit = tmp_path / "report" / "junit.xml"
+    result = runner.invoke(
+        app, ["gate", str(gates / "a.yaml"), "--out", str(tmp_path / "runs"), "--junit", str(junit)]
+    )
+    assert result.exit_code == 0, result.output
+    root = ET.parse(junit).getroot()
+    assert root.get("tests") == "2" and root.get("failures") == "0"
+    write(gates, "a.yaml", GATE.replace("BOUND", "0.0001"))
+    result = runner.invoke(
+        app, ["gate", str(gates / "a.yaml"), "--out", str(tmp_path / "runs"), "--junit", str(junit)]
+    )
+    assert result.exit_code == 1
+    assert "FAIL tiny_gate [all] tracking_lateral_mean: actual" in result.output
+    root = ET.parse(junit).getroot()
+    assert root.get("failures") == "1"
+    failure = root.find(".//testcase/failure")
+    assert failure is not None and "expected < 0.0001" in failure.get("message", "")
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("  - {metric: no_such_metric, op: '<', bound: 1}\n", "no_such_metric"),
+        ("  - {metric: completion, op: '~', bound: 1}\n", "op = '~'"),
+        ("  - {metric: completion, op: '<', bound: high}\n", "bound = 'high'"),
+    ],
+)
+def test_a_bad_gate_exits_2_naming_the_field(
+    tmp_path: Path, base: Path, text: str, fragment: str
+) -> None:
+    path = write(tmp_path, "g.yaml", "scenario: base.yaml\ncriteria:\n" + text)
+    with pytest.raises(GateError, match="criteria"):
+        load_gate(path)
+    result = runner.invoke(app, ["gate", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and fragment in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_results_json_per_run_matches_the_table(tmp_path: Path, base: Path) -> None:
+    sweep = load_sweep(sweep_file(tmp_path, "  seed: [3]\n"))
+    (outcome,) = run_sweep(sweep, tmp_path / "out", LocalExecutor(1))
+    metrics = json.loads((tmp_path / "out" / "runs" / outcome.run_id / "metrics.json").read_text())
+    (row,) = read_results(tmp_path / "out")
+    assert float(row["completion"]) == pytest.approx(metrics["completion"]["value"])
