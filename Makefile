@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 # Debian packages for headless MuJoCo rendering (EGL on Mesa); installed only when missing.
 SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: install system-deps demo test lint format bench clean
+.PHONY: install system-deps demo test lint gates format bench clean
 
 install: $(STAMP)
 
@@ -35,6 +35,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+gates: $(STAMP)
+	$(VENV)/bin/orchard-sim gate scenarios/ci/ --out results/gates --junit results/gates/junit.xml
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -285,6 +285,19 @@ def gate(
     raise typer.Exit(code=1 if failed else 0)
 
 
+@app.command()
+def report(
+    folder: Annotated[
+        Path, typer.Argument(help="A sweep's or a run's results folder.", show_default=False)
+    ],
+) -> None:
+    """Write report.md and PNG plots (trajectories, errors, box plots, GNSS) into FOLDER."""
+    from orchard_sim.viz.report import write_report
+
+    path = _guard(lambda: write_report(folder))
+    console.print(f"wrote {path}")
+
+
 @app.command("imu-calibration")
 def imu_calibration(
     scenario: ScenarioArg,

@@ -84,8 +84,13 @@ class Session:
         self.suite = SensorSuite(scenario, model, self.sim.data, layout)
         self.suite.attach(self.scheduler)
         self.sim.on_physics_step = self.suite.context.record
-        self.sim.reset(start_xy_yaw)
-        self.suite.reset()
+        self.start_xy_yaw = start_xy_yaw
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Back to t = 0 at the start pose, the sensors powered on with ``seed``'s noise."""
+        self.sim.reset(self.start_xy_yaw)
+        self.suite.reset(seed)
 
     def step(self, command: Twist) -> list[Delivery]:
         """One control period; readings that arrived are kept in the sensor log and returned."""

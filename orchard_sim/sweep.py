@@ -17,7 +17,7 @@ anything runs. Each run writes ``runs/<id>/`` atomically (see :mod:`orchard_sim.
 times out is recorded with its error and does not stop the others. The table of all runs is
 ``results.csv`` (and ``results.parquet`` where pyarrow is installed), with one row per run:
 its id, status, error, every override, every metric; ``aggregate.csv`` has mean, SD, min and
-max of each metric over the seeds of each grid point.
+max of each metric over the seeds of each grid point; ``sweep.json`` names the override paths.
 """
 
 from __future__ import annotations
@@ -400,6 +400,9 @@ def write_tables(sweep: Sweep, outcomes: list[RunOutcome], out: Path) -> None:
     """Write ``results.csv`` (+ ``.parquet``) and ``aggregate.csv`` atomically."""
     columns, metric_names, rows = _table_rows(sweep, outcomes)
     _write_csv(out / "results.csv", columns, rows)
+    tmp = out / ".sweep.json.tmp"
+    tmp.write_text(json.dumps({"name": sweep.name, "override_paths": list(sweep.paths)}) + "\n")
+    os.replace(tmp, out / "sweep.json")
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq

@@ -101,9 +101,14 @@ class SensorSuite:
 
         return sample
 
-    def reset(self) -> None:
-        """Power-on every sensor with its own generator (re-seeded: runs repeat exactly)."""
-        self.rngs = {s.name: sensor_rng(self.scenario.seed, s.name) for s in self.sensors}
+    def reset(self, seed: int | None = None) -> None:
+        """Power-on every sensor with its own generator (re-seeded: runs repeat exactly).
+
+        Args:
+            seed: Seed of the sensors' noise; the scenario's seed when None.
+        """
+        seed = self.scenario.seed if seed is None else seed
+        self.rngs = {s.name: sensor_rng(seed, s.name) for s in self.sensors}
         for sensor in self.sensors:
             sensor.reset(self.rngs[sensor.name])
         self.context.reset(0.0)

@@ -1,0 +1,249 @@
+"""``OrchardNav-v0``: follow the serpentine route through the orchard from sensor data.
+
+- **Observation** (a ``Dict``, the parts chosen by ``observation``): ``lidar`` — the nearest
+  return in each of ``lidar_bins`` azimuth sectors of the latest scan, all rings (metres,
+  ``max_range`` where nothing returned); ``imu`` — the latest specific force and angular rate
+  (6,); ``gnss`` — the latest fix in the map frame (east, north, up from the orchard's
+  geodetic origin) and its quality (4,); ``route`` — ``route_points`` points of the planned
+  route every 0.5 m ahead of the route point nearest the latest fix, map frame
+  (``2 * route_points``), as a robot is given its map. No ground truth is in the
+  observation (the reward and ``info`` use it).
+- **Action**: a twist ``(v m/s, ω rad/s)``, clipped to the Scout's limits, held for
+  ``action_period_s``.
+- **Reward**: metres of progress along the route, minus ``lateral_weight`` × the true lateral
+  deviation (m) × the step's duration, minus ``collision_penalty`` per collision begun.
+- **Termination**: a collision, or the end of the route; **truncation** at
+  ``sim.max_duration_s``.
+- ``reset(seed=...)`` re-seeds the sensors' noise (the orchard is the scenario's); the same
+  seed gives the same episode. ``render_mode="rgb_array"`` renders a chase camera.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium
+import mujoco
+import numpy as np
+import pymap3d
+from gymnasium import spaces
+
+from nav_stack.messages import GnssFix, ImuSample, LidarScan
+from orchard_sim.config import Scenario, load_scenario
+from orchard_sim.navigation import build_nav_stack
+from orchard_sim.robot.drive import Twist
+from orchard_sim.robot.scout import SCOUT
+from orchard_sim.run import Session, start_pose
+from orchard_sim.scoring.navigation import project_on_path
+from orchard_sim.seeding import child_generators
+from orchard_sim.world import make_layout
+
+DEFAULT_SCENARIO = {
+    "orchard": {"n_rows": 3, "trees_per_row": 8},
+    "route": {"alleys": [0, 1]},
+    "sim": {"max_duration_s": 120.0},
+}
+OBSERVATIONS = ("lidar", "imu", "gnss", "route")
+
+
+class OrchardNavEnv(gymnasium.Env):
+    """The Scout on the scenario's route (see the module docstring).
+
+    Args:
+        scenario: A scenario, a path to one, or None for a 3 × 8 orchard.
+        observation: Which parts the observation has.
+        lidar_bins: Azimuth sectors of the LiDAR part.
+        route_points: Route points in the ``route`` part (every 0.5 m ahead).
+        action_period_s: Time an action is held (a multiple of the control period).
+        lateral_weight: Reward per metre-second of lateral deviation (subtracted).
+        collision_penalty: Reward per collision (subtracted).
+        render_mode: None or ``rgb_array``.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        scenario: Scenario | str | None = None,
+        observation: tuple[str, ...] = ("lidar", "imu", "gnss", "route"),
+        lidar_bins: int = 180,
+        route_points: int = 10,
+        action_period_s: float = 0.1,
+        lateral_weight: float = 1.0,
+        collision_penalty: float = 10.0,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(scenario, str):
+            scenario = load_scenario(scenario)
+        self.scenario = scenario or Scenario.model_validate(DEFAULT_SCENARIO)
+        unknown = [o for o in observation if o not in OBSERVATIONS]
+        if unknown or not observation:
+            raise ValueError(f"observation = {observation!r}: parts must be in {OBSERVATIONS}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
+        self.parts = tuple(observation)
+        self.lidar_bins = lidar_bins
+        self.route_points = route_points
+        self.lateral_weight = lateral_weight
+        self.collision_penalty = collision_penalty
+        self.render_mode = render_mode
+
+        streams = child_generators(self.scenario.seed)
+        self.layout = make_layout(self.scenario.orchard, streams["world"])
+        self.session = Session(self.scenario, self.layout, start_pose(self.layout, self.scenario))
+        nav = build_nav_stack(
+            self.scenario, self.session.sim.model, self.layout, streams["map_survey"]
+        )
+        self.context = nav.context
+        start = self.session.start_xy_yaw
+        self.route = nav.planner.plan(nav.vector_map, start, nav.mission)
+        period = self.session.sim.clock.control_period_s
+        self.steps_per_action = max(1, round(action_period_s / period))
+        self.max_range_m = float(self.scenario.sensors.lidar.max_range_m)
+
+        limits = np.array(
+            [SCOUT.top_speed_mps, self.scenario.robot.max_angular_rate_radps], dtype=np.float32
+        )
+        self.action_space = spaces.Box(-limits, limits, dtype=np.float32)
+        parts: dict[str, spaces.Space] = {}
+        if "lidar" in self.parts:
+            parts["lidar"] = spaces.Box(0.0, self.max_range_m, (lidar_bins,), np.float32)
+        if "imu" in self.parts:
+            parts["imu"] = spaces.Box(-np.inf, np.inf, (6,), np.float32)
+        if "gnss" in self.parts:
+            parts["gnss"] = spaces.Box(-np.inf, np.inf, (4,), np.float32)
+        if "route" in self.parts:
+            parts["route"] = spaces.Box(-np.inf, np.inf, (2 * route_points,), np.float32)
+        self.observation_space = spaces.Dict(parts)
+        self._renderer: mujoco.Renderer | None = None
+        self._camera = mujoco.MjvCamera()
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self._lidar = np.full(self.lidar_bins, self.max_range_m, dtype=np.float32)
+        self._imu = np.zeros(6, dtype=np.float32)
+        self._gnss = np.zeros(4, dtype=np.float32)
+        self._progress_m = 0.0
+        self._route_s_m = 0.0
+
+    # -------------------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Back to the start; ``seed`` seeds the sensors' noise."""
+        super().reset(seed=seed)
+        noise_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self.session.reset(noise_seed)
+        self._reset_state()
+        self._take(self.session.step(Twist(0.0, 0.0)))
+        return self._observation(), self._info(0.0)
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Hold the twist for ``action_period_s``."""
+        action = np.clip(
+            np.asarray(action, dtype=float), self.action_space.low, self.action_space.high
+        )
+        sim = self.session.sim
+        before = sim.collisions
+        for _ in range(self.steps_per_action):
+            self._take(self.session.step(Twist(float(action[0]), float(action[1]))))
+        dt = self.steps_per_action * sim.clock.control_period_s
+        s, lateral = self._route_position(sim.state.position_m[:2])
+        progress = s - self._progress_m
+        self._progress_m = max(self._progress_m, s)
+        new_collisions = sim.collisions - before
+        reward = progress - self.lateral_weight * abs(lateral) * dt
+        reward -= self.collision_penalty * new_collisions
+        at_end = self.route.length_m - s < 0.3
+        terminated = bool(new_collisions > 0 or at_end)
+        truncated = bool(sim.clock.time_s >= self.scenario.sim.max_duration_s and not terminated)
+        return self._observation(), float(reward), terminated, truncated, self._info(lateral)
+
+    def render(self) -> np.ndarray | None:
+        """A chase-camera image (``rgb_array``), or None without a render mode."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.session.sim.model, 240, 320)
+        state = self.session.sim.state
+        cam = self._camera
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = state.position_m
+        cam.distance, cam.elevation = 6.0, -25.0
+        cam.azimuth = np.degrees(state.yaw_rad)
+        self._renderer.update_scene(self.session.sim.data, camera=cam)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        """Release the renderers."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.session.close()
+
+    # -------------------------------------------------------------------------------------
+
+    def _route_position(self, xy: np.ndarray) -> tuple[float, float]:
+        s, lateral, _ = project_on_path(self.route, xy[None])
+        return float(s[0]), float(lateral[0])
+
+    def _take(self, deliveries: list[Any]) -> None:
+        for delivery in deliveries:
+            reading = delivery.reading
+            if isinstance(reading, LidarScan) and "lidar" in self.parts:
+                bins = np.full(self.lidar_bins, self.max_range_m, dtype=np.float32)
+                sector = (
+                    (np.mod(reading.azimuth_rad, 2 * np.pi) / (2 * np.pi) * self.lidar_bins)
+                    .astype(int)
+                    .clip(0, self.lidar_bins - 1)
+                )
+                np.minimum.at(bins, sector, reading.range_m.astype(np.float32))
+                self._lidar = np.minimum(bins, self.max_range_m)
+            elif isinstance(reading, ImuSample):
+                self._imu = np.concatenate(
+                    [reading.specific_force_mps2, reading.angular_velocity_radps]
+                ).astype(np.float32)
+            elif isinstance(reading, GnssFix) and reading.quality > 0:
+                enu = pymap3d.geodetic2enu(
+                    reading.latitude_deg,
+                    reading.longitude_deg,
+                    reading.height_m,
+                    *self.context.geodetic_origin,
+                )
+                self._gnss = np.array([*enu, float(reading.quality)], dtype=np.float32)
+                # Where on the route the fix says the robot is (searching ahead only).
+                ahead = self.route.arc_length_m >= self._route_s_m - 1.0
+                d = np.linalg.norm(self.route.points_xy_m[ahead] - np.asarray(enu[:2]), axis=1)
+                self._route_s_m = float(self.route.arc_length_m[ahead][np.argmin(d)])
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        if "lidar" in self.parts:
+            out["lidar"] = self._lidar.copy()
+        if "imu" in self.parts:
+            out["imu"] = self._imu.copy()
+        if "gnss" in self.parts:
+            out["gnss"] = self._gnss.copy()
+        if "route" in self.parts:
+            ahead = self._route_s_m + 0.5 * np.arange(1, self.route_points + 1)
+            pts = np.column_stack(
+                [
+                    np.interp(ahead, self.route.arc_length_m, self.route.points_xy_m[:, k])
+                    for k in range(2)
+                ]
+            )
+            out["route"] = pts.reshape(-1).astype(np.float32)
+        return out
+
+    def _info(self, lateral_m: float) -> dict[str, Any]:
+        sim = self.session.sim
+        return {
+            "time_s": sim.clock.time_s,
+            "progress_m": self._progress_m,
+            "lateral_m": lateral_m,
+            "collisions": sim.collisions,
+            "route_length_m": self.route.length_m,
+        }
