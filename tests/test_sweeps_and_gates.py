@@ -207,3 +207,49 @@ def test_results_json_per_run_matches_the_table(tmp_path: Path, base: Path) -> N
     metrics = json.loads((tmp_path / "out" / "runs" / outcome.run_id / "metrics.json").read_text())
     (row,) = read_results(tmp_path / "out")
     assert float(row["completion"]) == pytest.approx(metrics["completion"]["value"])
+
+
+def test_ctrl_c_keeps_the_finished_runs(tmp_path: Path, base: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    write(tmp_path, "fast.yaml", BASE.replace("max_duration_s: 4.0", "max_duration_s: 2.0"))
+    # One quick run, then one that takes minutes: interrupt during the second.
+    sweep = write(
+        tmp_path,
+        "s.yaml",
+        "base: fast.yaml\nruns:\n  - {}\n  - {sim.max_duration_s: 600, orchard.trees_per_row: 30,"
+        " route.alleys: [0, 1, 0, 1]}\n",
+    )
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "orchard_sim",
+            "sweep",
+            str(sweep),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (out / "runs" / "000" / "metrics.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)  # the second run is under way
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "finished runs are kept" in stderr
+    assert (out / "runs" / "000" / "metrics.json").exists()
+    runs = sorted(p.name for p in (out / "runs").iterdir())
+    assert runs == ["000"]  # no half-written folder of the interrupted run
+    rows = read_results(out)
+    assert [r["run_id"] for r in rows] == ["000"] and rows[0]["status"] == "ok"

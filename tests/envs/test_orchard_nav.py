@@ -36,7 +36,7 @@ def test_same_seed_same_episode_and_progress_is_rewarded(env) -> None:
         obs, _ = env.reset(seed=seed)
         rewards = []
         for _ in range(30):
-            obs, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0]))
+            obs, reward, terminated, truncated, _ = env.step(np.array([1.0, 0.0]))
             rewards.append(reward)
             assert not terminated and not truncated
         return rewards, obs
