@@ -20,7 +20,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium
 import mujoco
@@ -60,7 +60,7 @@ class OrchardNavEnv(gymnasium.Env):
         render_mode: None or ``rgb_array``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's)
 
     def __init__(
         self,
@@ -104,6 +104,7 @@ class OrchardNavEnv(gymnasium.Env):
         limits = np.array(
             [SCOUT.top_speed_mps, self.scenario.robot.max_angular_rate_radps], dtype=np.float32
         )
+        self._limits = limits
         self.action_space = spaces.Box(-limits, limits, dtype=np.float32)
         parts: dict[str, spaces.Space] = {}
         if "lidar" in self.parts:
@@ -143,9 +144,7 @@ class OrchardNavEnv(gymnasium.Env):
         self, action: np.ndarray
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """Hold the twist for ``action_period_s``."""
-        action = np.clip(
-            np.asarray(action, dtype=float), self.action_space.low, self.action_space.high
-        )
+        action = np.clip(np.asarray(action, dtype=float), -self._limits, self._limits)
         sim = self.session.sim
         before = sim.collisions
         for _ in range(self.steps_per_action):

@@ -146,13 +146,10 @@ def _plan(ax: plt.Axes, run: RunData) -> None:
     if survey.exists():
         with survey.open(newline="") as handle:
             rows = list(csv.DictReader(handle))
-        for kind, style in (
-            ("tree", dict(c="tab:green", s=10)),
-            ("post", dict(c="k", s=6, marker="s")),
-        ):
+        for kind, colour, size, marker in (("tree", "tab:green", 10, "o"), ("post", "k", 6, "s")):
             xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows if r["kind"] == kind])
             if len(xy):
-                ax.scatter(xy[:, 0], xy[:, 1], label=f"{kind}s", **style)
+                ax.scatter(xy[:, 0], xy[:, 1], c=colour, s=size, marker=marker, label=f"{kind}s")
     if run.path is not None:
         ax.plot(*run.path.points_xy_m.T, color="tab:orange", lw=1, ls="--", label="planned path")
 
