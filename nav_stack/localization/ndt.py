@@ -1,0 +1,323 @@
+"""Point-to-distribution NDT registration (Magnusson 2009), vectorised with NumPy.
+
+The map is cut into cubic voxels; each voxel with enough points holds the mean and the
+(regularised) covariance of its points. A scan is scored by the sum over its points of a
+Gaussian-plus-uniform likelihood under the voxels around it (the voxel holding the point and
+its six face neighbours, "DIRECT7"); the pose that maximises it is found by Newton's method on
+the full score Hessian (Magnusson's eq. 6.12-6.13), with a backtracking line search.
+
+No maintained NDT package for Python fits here (see ``../shared/NOTES.md``), so this is ours.
+Poses are (R, t): a point p of the scan maps to R p + t in the map frame. Steps are taken in
+the tangent space: t += dt, R = R exp([dθ]x).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nav_stack.geometry import quat_from_rotvec, quat_to_matrix, skew
+
+_KEY_OFFSET = 1 << 20
+_KEY_BASE = 1 << 21
+_NEIGHBOURS = np.array(
+    [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
+    dtype=np.int64,
+)
+# Second derivatives of exp([θ]x) p at θ = 0: 0.5 ([e_i]x [e_j]x + [e_j]x [e_i]x).
+_E = [skew(np.eye(3)[i]) for i in range(3)]
+_SECOND = np.array([[0.5 * (_E[i] @ _E[j] + _E[j] @ _E[i]) for j in range(3)] for i in range(3)])
+
+
+def _keys(ijk: np.ndarray) -> np.ndarray:
+    shifted = ijk + _KEY_OFFSET
+    return (shifted[..., 0] * _KEY_BASE + shifted[..., 1]) * _KEY_BASE + shifted[..., 2]
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays (np.cross is slower for small rows)."""
+    return np.column_stack(
+        [
+            u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+            u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+            u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
+        ]
+    )
+
+
+def _skew_rows(v: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) cross-product matrices [v]x of each row."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
+    return out
+
+
+def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """One point per occupied voxel: the centroid of the points in it."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    keys = _keys(np.floor(points / voxel_m).astype(np.int64))
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    out = np.zeros((len(counts), 3))
+    for k in range(3):
+        out[:, k] = np.bincount(inverse, weights=points[:, k]) / counts
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class NdtMap:
+    """Voxels of a point-cloud map with their Gaussians.
+
+    Attributes:
+        voxel_m: Edge of a voxel.
+        keys: (V,) sorted voxel keys.
+        mean_m: (V, 3) means.
+        info: (V, 3, 3) inverse covariances.
+        count: (V,) points in each voxel.
+    """
+
+    voxel_m: float
+    keys: np.ndarray
+    mean_m: np.ndarray
+    info: np.ndarray
+    count: np.ndarray
+
+    @classmethod
+    def from_points(cls, points_m: np.ndarray, voxel_m: float = 1.0, min_points: int = 6) -> NdtMap:
+        """Build the voxel Gaussians of a map.
+
+        Covariances are regularised as Magnusson does: eigenvalues below 1 % of the largest
+        are raised to it (a plane or a line keeps a thin, invertible Gaussian).
+
+        Args:
+            points_m: (M, 3) map points.
+            voxel_m: Voxel edge.
+            min_points: Voxels with fewer points are dropped.
+        """
+        if voxel_m <= 0:
+            raise ValueError(f"voxel_m = {voxel_m}: must be > 0")
+        points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
+        unique, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        sums = np.stack([np.bincount(inverse, points_m[:, k], len(unique)) for k in range(3)], 1)
+        outer = np.einsum("ni,nj->nij", points_m, points_m).reshape(-1, 9)
+        second = np.stack([np.bincount(inverse, outer[:, k], len(unique)) for k in range(9)], 1)
+        keep = counts >= min_points
+        n = counts[keep].astype(float)
+        mean = sums[keep] / n[:, None]
+        cov = second[keep].reshape(-1, 3, 3) / n[:, None, None] - np.einsum(
+            "ni,nj->nij", mean, mean
+        )
+        cov *= (n / (n - 1.0))[:, None, None]
+        values, vectors = np.linalg.eigh(cov)
+        values = np.maximum(values, np.maximum(0.01 * values[:, 2:3], 1e-6))
+        info = np.einsum("nij,nj,nkj->nik", vectors, 1.0 / values, vectors)
+        return cls(voxel_m, unique[keep], mean, info, counts[keep])
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def neighbours(self, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (point index, voxel index) of each point with the voxels around it."""
+        ijk = np.floor(points_m / self.voxel_m).astype(np.int64)
+        candidates = _keys(ijk[:, None, :] + _NEIGHBOURS[None])  # (N, 7)
+        pos = np.searchsorted(self.keys, candidates)
+        pos = np.minimum(pos, len(self.keys) - 1)
+        found = self.keys[pos] == candidates
+        point_index = np.broadcast_to(np.arange(len(points_m))[:, None], found.shape)[found]
+        return point_index, pos[found]
+
+
+@dataclass(frozen=True)
+class NdtResult:
+    """The outcome of a registration.
+
+    Attributes:
+        rotation: (3, 3) scan-to-map rotation.
+        translation_m: (3,) scan-to-map translation.
+        score: Likelihood per scan point, summed over the voxels around it: about 1 for a
+            point at a voxel mean, 0 for a point far from every voxel.
+        iterations: Newton iterations taken.
+        converged: Whether the step fell under the tolerance.
+        matched_fraction: Fraction of scan points with at least one voxel around them.
+    """
+
+    rotation: np.ndarray
+    translation_m: np.ndarray
+    score: float
+    iterations: int
+    converged: bool
+    matched_fraction: float
+
+
+class NdtMatcher:
+    """Aligns scans to an :class:`NdtMap` by Newton's method on the NDT score.
+
+    Args:
+        ndt_map: The map.
+        outlier_ratio: Share of points expected not to fit the map (PCL's default 0.55).
+        max_iterations: Newton iterations at most.
+        step_tolerance: Stop when the step is shorter than this (m, and rad).
+        max_step_m: Longest translation step of one iteration.
+        max_step_rad: Largest rotation step of one iteration.
+    """
+
+    def __init__(
+        self,
+        ndt_map: NdtMap,
+        outlier_ratio: float = 0.55,
+        max_iterations: int = 30,
+        step_tolerance: float = 1e-4,
+        max_step_m: float = 0.5,
+        max_step_rad: float = 0.1,
+    ) -> None:
+        if not 0.0 < outlier_ratio < 1.0:
+            raise ValueError(f"outlier_ratio = {outlier_ratio}: must be in (0, 1)")
+        self.map = ndt_map
+        self.max_iterations = max_iterations
+        self.step_tolerance = step_tolerance
+        self.max_step_m = max_step_m
+        self.max_step_rad = max_step_rad
+        # Magnusson's fit of the Gaussian-plus-uniform mixture by one Gaussian (eq. 6.8).
+        v = ndt_map.voxel_m
+        c1 = 10.0 * (1.0 - outlier_ratio)
+        c2 = outlier_ratio / v**3
+        d3 = -np.log(c2)
+        self.d1 = -np.log(c1 + c2) - d3
+        self.d2 = -2.0 * np.log((-np.log(c1 * np.exp(-0.5) + c2) - d3) / self.d1)
+
+    def score_terms(
+        self, points_m: np.ndarray, rotation: np.ndarray, translation_m: np.ndarray, order: int
+    ) -> tuple[float, np.ndarray, np.ndarray, int]:
+        """Objective (to minimise), gradient (6,), Hessian (6, 6), matched points.
+
+        The objective is ``sum d1 exp(-d2/2 q)`` over point-voxel pairs (``d1 < 0``); the
+        derivatives are taken in the tangent space at (rotation, translation). ``order`` 0
+        skips the derivatives; 1 gives Newton's Hessian when it is positive definite and its
+        Gauss-Newton part otherwise; 2 always gives the full Hessian.
+        """
+        x = points_m @ rotation.T + translation_m
+        pi, vi = self.map.neighbours(x)
+        if len(pi) == 0:
+            return 0.0, np.zeros(6), np.zeros((6, 6)), 0
+        d = x[pi] - self.map.mean_m[vi]
+        info = self.map.info[vi]
+        a = np.matmul(d[:, None, :], info)[:, 0, :]  # d^T C
+        q = np.einsum("ni,ni->n", a, d)
+        e = np.exp(-0.5 * self.d2 * q)
+        value = float(self.d1 * e.sum())
+        matched = int(np.count_nonzero(np.bincount(pi, minlength=len(points_m))))
+        if order == 0:
+            return value, np.zeros(6), np.zeros((6, 6)), matched
+        p = points_m[pi]
+        w = -self.d1 * self.d2 * e  # > 0
+        b = a @ rotation  # (R^T C d) as rows: the residual direction in the scan frame
+        # J = [I, -R [p]x]; d^T C J = [a, p x b].
+        aj = np.concatenate([a, _cross(p, b)], axis=1)
+        gradient = w @ aj
+        # J^T C J, with K = -R [p]x.
+        k = -np.matmul(rotation, _skew_rows(p))
+        ck = np.matmul(info, k)
+        wk = w[:, None, None] * k
+        jcj = np.zeros((6, 6))
+        jcj[:3, :3] = np.tensordot(w, info, axes=1)
+        jcj[:3, 3:] = np.tensordot(w, ck, axes=1)
+        jcj[3:, :3] = jcj[:3, 3:].T
+        jcj[3:, 3:] = np.tensordot(wk, ck, axes=([0, 1], [0, 1]))
+        # Second-order term of the rotation: d^T C R S_ij p = -(e_i x b) . (e_j x p), sym.
+        eb, ep = _skew_rows(b), _skew_rows(p)  # row i of [v]x is e_i x v
+        second = -np.tensordot(w[:, None, None] * eb, ep, axes=([0, 2], [0, 2]))
+        curvature = -self.d2 * (aj * w[:, None]).T @ aj
+        curvature[3:, 3:] += 0.5 * (second + second.T)
+        hessian = jcj + curvature
+        if order == 1 and np.linalg.eigvalsh(hessian)[0] <= 0.0:
+            # Far from the optimum the score is not convex: take the positive semi-definite
+            # part (Gauss-Newton's), which always gives a descent direction.
+            hessian = jcj
+        return value, gradient, hessian, matched
+
+    def align(
+        self,
+        points_m: np.ndarray,
+        rotation: np.ndarray,
+        translation_m: np.ndarray,
+        prior_weight: np.ndarray | None = None,
+    ) -> NdtResult:
+        """Register a scan, starting from an initial guess.
+
+        Args:
+            points_m: (N, 3) scan points in the sensor (or body) frame.
+            rotation: (3, 3) initial scan-to-map rotation.
+            translation_m: (3,) initial translation.
+            prior_weight: Optional (6,) weights of a quadratic pull back to the initial guess
+                (translation in 1/m², rotation in 1/rad²), e.g. to hold z, roll and pitch
+                that a trellis map constrains weakly.
+
+        Returns:
+            The aligned pose and how well it fits.
+        """
+        rotation = np.array(rotation, dtype=float)
+        translation = np.array(translation_m, dtype=float)
+        start_r, start_t = rotation.copy(), translation.copy()
+        prior = np.zeros(6) if prior_weight is None else np.asarray(prior_weight, dtype=float)
+
+        def prior_offset(r: np.ndarray, t: np.ndarray) -> np.ndarray:
+            rot = start_r.T @ r
+            angle = np.arccos(np.clip(0.5 * (np.trace(rot) - 1.0), -1.0, 1.0))
+            axis = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+            theta = axis * (0.5 * angle / np.sin(angle)) if angle > 1e-9 else 0.5 * axis
+            return np.concatenate([t - start_t, theta])
+
+        def objective(r: np.ndarray, t: np.ndarray) -> float:
+            off = prior_offset(r, t)
+            return self.score_terms(points_m, r, t, 0)[0] + 0.5 * float(off @ (prior * off))
+
+        converged = False
+        iterations = 0
+        value = objective(rotation, translation)
+        for iteration in range(1, self.max_iterations + 1):
+            iterations = iteration
+            _, gradient, hessian, _ = self.score_terms(points_m, rotation, translation, 1)
+            off = prior_offset(rotation, translation)
+            gradient = gradient + prior * off
+            hessian = hessian + np.diag(prior)
+            if not np.any(hessian):
+                break  # no scan point near any voxel: nothing to align on
+            hessian = hessian + 1e-9 * np.trace(hessian) * np.eye(6)
+            step = -np.linalg.solve(hessian, gradient)
+            # Never more than max_step_m / max_step_rad at once (the model is local).
+            scale = max(
+                np.linalg.norm(step[:3]) / self.max_step_m,
+                np.linalg.norm(step[3:]) / self.max_step_rad,
+                1.0,
+            )
+            step = step / scale
+            alpha, accepted = 1.0, False
+            while alpha > 1e-3:
+                r_new = rotation @ quat_to_matrix(quat_from_rotvec(alpha * step[3:]))
+                t_new = translation + alpha * step[:3]
+                new_value = objective(r_new, t_new)
+                if new_value <= value + 1e-4 * alpha * float(gradient @ step):
+                    accepted = True
+                    break
+                alpha *= 0.5
+            if not accepted:
+                converged = True  # no descent left along Newton's direction: at a minimum
+                break
+            rotation, translation, value = r_new, t_new, new_value
+            if np.linalg.norm(alpha * step) < self.step_tolerance:
+                converged = True
+                break
+        final, _, _, matched = self.score_terms(points_m, rotation, translation, 0)
+        n = max(len(points_m), 1)
+        return NdtResult(
+            rotation,
+            translation,
+            float(final / (self.d1 * n)),
+            iterations,
+            converged,
+            matched / n,
+        )

@@ -1,0 +1,114 @@
+"""NDT registration: analytic derivatives, convergence from a displaced guess, voxel maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nav_stack.geometry import quat_from_euler, quat_from_rotvec, quat_to_matrix
+from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
+
+
+def trellis_cloud(rng: np.random.Generator, ground_z: float = 0.0) -> np.ndarray:
+    """Three rows of trunks, posts and Y-trellis wires, and the ground."""
+    parts = []
+    for row in range(3):
+        y = 6.0 * row
+        for x in np.arange(0.0, 30.0, 3.0):
+            h, a = rng.uniform(0.0, 1.0, 300), rng.uniform(0, 2 * np.pi, 300)
+            parts.append(np.column_stack([x + 0.07 * np.cos(a), y + 0.07 * np.sin(a), h]))
+        for x in np.arange(-1.5, 31.0, 9.0):
+            h, a = rng.uniform(0.0, 3.0, 600), rng.uniform(0, 2 * np.pi, 600)
+            parts.append(np.column_stack([x + 0.05 * np.cos(a), y + 0.05 * np.sin(a), h]))
+        for z in (1.2, 1.8, 2.4):
+            for side in (-1.0, 1.0):
+                xs = rng.uniform(-1.5, 28.5, 1500)
+                offset = side * (z - 0.8) * np.tan(np.radians(30.0))
+                parts.append(
+                    np.column_stack([xs, np.full_like(xs, y + offset), np.full_like(xs, z)])
+                )
+    n = 20000
+    parts.append(
+        np.column_stack(
+            [rng.uniform(-5, 35, n), rng.uniform(-3, 15, n), rng.normal(ground_z, 0.01, n)]
+        )
+    )
+    return np.vstack(parts)
+
+
+def scan_at(cloud, rotation, translation, rng, radius=15.0):
+    near = cloud[np.linalg.norm(cloud[:, :2] - translation[:2], axis=1) < radius]
+    scan = (near - translation) @ rotation + 0.02 * rng.standard_normal(near.shape)
+    return voxel_downsample(scan, 0.5)
+
+
+def test_voxel_gaussians_are_the_points_mean_and_covariance() -> None:
+    rng = np.random.default_rng(0)
+    pts = rng.normal([0.5, 0.5, 0.5], [0.1, 0.05, 0.02], size=(5000, 3))
+    m = NdtMap.from_points(pts, voxel_m=1.0)
+    assert len(m) == 1
+    np.testing.assert_allclose(m.mean_m[0], pts.mean(axis=0), atol=1e-12)
+    cov = np.cov(pts.T)
+    np.testing.assert_allclose(np.linalg.inv(m.info[0]), cov, rtol=0.02, atol=1e-7)
+
+
+def test_gradient_and_hessian_match_finite_differences() -> None:
+    # Ground at mid-voxel: no point crosses a voxel face in the finite differences.
+    rng = np.random.default_rng(1)
+    cloud = trellis_cloud(rng, ground_z=0.5)
+    matcher = NdtMatcher(NdtMap.from_points(cloud, 1.0))
+    rotation = quat_to_matrix(quat_from_euler(0.0, 0.0, 0.3))
+    pts = rng.uniform([5, 2, 0.55], [12, 4, 0.95], size=(300, 3))  # stays inside its voxels
+    t = np.array([0.0, 0.0, 0.0])
+    _, gradient, hessian, _ = matcher.score_terms(pts, rotation, t, 2)
+    eps = 1e-6
+
+    def moved(step):
+        r = rotation @ quat_to_matrix(quat_from_rotvec(step[3:]))
+        return r, t + step[:3]
+
+    numeric_g = np.zeros(6)
+    numeric_h = np.zeros((6, 6))
+    for i in range(6):
+        step = np.zeros(6)
+        step[i] = eps
+        plus, minus = (
+            matcher.score_terms(pts, *moved(step), 2),
+            matcher.score_terms(pts, *moved(-step), 2),
+        )
+        numeric_g[i] = (plus[0] - minus[0]) / (2 * eps)
+        numeric_h[i] = (plus[1] - minus[1]) / (2 * eps)
+    np.testing.assert_allclose(gradient, numeric_g, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(hessian, 0.5 * (numeric_h + numeric_h.T), rtol=1e-3, atol=1e-3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_recovers_the_pose_from_a_40_cm_5_degree_error(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cloud = trellis_cloud(rng)
+    matcher = NdtMatcher(NdtMap.from_points(cloud, 1.0))
+    yaw = rng.uniform(-np.pi, np.pi)
+    rotation = quat_to_matrix(quat_from_euler(0.0, 0.0, yaw))
+    translation = np.array([rng.uniform(8, 20), rng.uniform(2, 10), 0.25])
+    scan = scan_at(cloud, rotation, translation, rng)
+    start_r = quat_to_matrix(quat_from_euler(0.01, -0.01, yaw + np.radians(5.0)))
+    start_t = translation + np.array([0.3, -0.3, 0.05])
+    result = matcher.align(scan, start_r, start_t)
+    assert result.converged
+    assert np.linalg.norm(result.translation_m[:2] - translation[:2]) < 0.02
+    assert abs(result.translation_m[2] - translation[2]) < 0.02
+    heading = np.arctan2(result.rotation[1, 0], result.rotation[0, 0])
+    assert abs(np.degrees(np.angle(np.exp(1j * (heading - yaw))))) < 0.1
+    assert result.score > 0.5 and result.matched_fraction > 0.95
+
+
+def test_a_scan_far_from_the_map_scores_low() -> None:
+    rng = np.random.default_rng(3)
+    cloud = trellis_cloud(rng)
+    matcher = NdtMatcher(NdtMap.from_points(cloud, 1.0))
+    rotation = np.eye(3)
+    scan = scan_at(cloud, rotation, np.array([10.0, 3.0, 0.25]), rng)
+    good = matcher.align(scan, rotation, np.array([10.0, 3.0, 0.25]))
+    lost = matcher.align(scan, rotation, np.array([10.0, 3.0, 6.0]), prior_weight=np.zeros(6))
+    assert good.score > 0.5
+    assert lost.score < 0.5 * good.score
