@@ -112,11 +112,15 @@ def _register_builtins() -> None:
     from nav_stack.control.lqr import LqrController
     from nav_stack.control.pure_pursuit import PurePursuit
     from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
+    from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
     from nav_stack.localization.oracle import OracleLocalizer
     from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
 
     register("localizer", "gnss_ins_ekf", GnssInsEkf)
     register("localizer", "oracle", OracleLocalizer)
+    register("localizer", "ndt", NdtLocalizer)
+    register("localizer", "ndt_only", NdtOnlyLocalizer)
+    register("localizer", "rtk_only", GnssInsEkf)  # the NDT study's RTK arm
     register("planner", "serpentine", SerpentinePlanner)
     register("planner", "point_to_point", PointToPointPlanner)
     register("controller", "pure_pursuit", PurePursuit)

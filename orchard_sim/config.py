@@ -435,6 +435,11 @@ class NavConfig(_Section):
     localizer_params: dict[str, ParamValue] = Field(default_factory=dict)
     planner_params: dict[str, ParamValue] = Field(default_factory=dict)
     controller_params: dict[str, ParamValue] = Field(default_factory=dict)
+    map_path: str | None = Field(
+        None,
+        description="A prior point-cloud map (PCD) for localizers that need one (ndt); when "
+        "absent it is built with the mapping route and cached.",
+    )
     vector_map_path: str | None = Field(
         None,
         description="A vector-map folder (point/node/lane/dtlane CSV) to use instead of the "
@@ -550,7 +555,11 @@ def read_scenario_data(path: str | Path) -> dict[str, Any]:
     data = {} if data is None else data
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: the scenario must be a YAML mapping, not {type(data)}")
-    for section, key in (("orchard", "survey_path"), ("nav", "vector_map_path")):
+    for section, key in (
+        ("orchard", "survey_path"),
+        ("nav", "vector_map_path"),
+        ("nav", "map_path"),
+    ):
         value = (data.get(section) or {}).get(key)
         if isinstance(value, str) and not Path(value).is_absolute():
             data[section][key] = str(path.parent / value)

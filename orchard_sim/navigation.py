@@ -36,6 +36,7 @@ class NavStack:
     localizer: Any
     planner: Any
     controller: Any
+    notes: tuple[str, ...] = ()
 
 
 def nav_context(scenario: Scenario, model: mujoco.MjModel, tag_map: TagMap | None) -> NavContext:
@@ -89,17 +90,36 @@ def build_nav_stack(
     vector_map = vector_map_for(scenario, layout, map_rng)
     nav = scenario.nav
     parts = {}
+    notes: list[str] = []
     for kind in registry.KINDS:
+        params = dict(getattr(nav, f"{kind}_params"))
+        factory = registry.factory(kind, getattr(nav, kind))
+        if getattr(factory, "needs_map", False) and "map_path" not in params:
+            if nav.map_path is not None:
+                params["map_path"] = nav.map_path
+            else:
+                from orchard_sim.mapping import cached_map
+
+                path, built = cached_map(scenario)
+                params["map_path"] = str(path)
+                notes.append(
+                    f"{'built' if built else 'using'} the prior map {path} "
+                    f"({'mapping route driven first' if built else 'cached'})"
+                )
         try:
-            parts[kind] = registry.create(
-                kind, getattr(nav, kind), context, getattr(nav, f"{kind}_params")
-            )
+            parts[kind] = registry.create(kind, getattr(nav, kind), context, params)
         except registry.RegistryError as error:
             raise ScenarioError(f"nav.{kind} = {getattr(nav, kind)!r}: {error}") from None
     route = scenario.route
     mission = Mission(alleys=tuple(route.alleys), goal_xy_m=route.goal_xy_m)
     return NavStack(
-        context, vector_map, mission, parts["localizer"], parts["planner"], parts["controller"]
+        context,
+        vector_map,
+        mission,
+        parts["localizer"],
+        parts["planner"],
+        parts["controller"],
+        tuple(notes),
     )
 
 

@@ -13,8 +13,10 @@ from __future__ import annotations
 import shutil
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path as FilePath
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +51,7 @@ class RunResult:
     path: Path | None
     nav: NavStack
     layout: OrchardLayout
+    notes: tuple[str, ...] = ()
 
 
 class Session:
@@ -122,7 +125,11 @@ def start_pose(layout: OrchardLayout, scenario: Scenario) -> tuple[float, float,
     return float(x), float(y), float(lane.heading_rad[0])
 
 
-def simulate(scenario: Scenario, recorder: NullRecorder | None = None) -> RunResult:
+def simulate(
+    scenario: Scenario,
+    recorder: NullRecorder | None = None,
+    observers: Sequence[Callable[[NavStack], Any]] = (),
+) -> RunResult:
     """Run a scenario in memory: the nav stack drives the robot from sensor messages alone.
 
     Each control period the localizer is handed every message that has arrived (in stamp
@@ -135,6 +142,9 @@ def simulate(scenario: Scenario, recorder: NullRecorder | None = None) -> RunRes
         scenario: The scenario.
         recorder: Where to record the run for viewing (e.g. a
             :class:`~orchard_sim.viz.recorder.RerunRecorder`); nothing is recorded by default.
+        observers: Factories, called with the nav stack once it is built, of objects with
+            ``update(message)`` that are handed every sensor message the localizer gets
+            (e.g. a mapper riding along).
 
     Raises:
         ScenarioError: If the route, the nav components or the vector map are refused.
@@ -143,9 +153,13 @@ def simulate(scenario: Scenario, recorder: NullRecorder | None = None) -> RunRes
     streams = child_generators(scenario.seed)
     layout = make_layout(scenario.orchard, streams["world"])
     start = start_pose(layout, scenario)
+    notes: list[str] = []
     session = Session(scenario, layout, start)
     try:
         nav = build_nav_stack(scenario, session.sim.model, layout, streams["map_survey"])
+        for note in nav.notes:
+            notes.append(note)
+        riders = [make(nav) for make in observers]
     except BaseException:
         session.close()
         raise
@@ -165,6 +179,8 @@ def simulate(scenario: Scenario, recorder: NullRecorder | None = None) -> RunRes
                 tic = time.perf_counter()
                 localizer.update(delivery.reading)
                 update_s.append(time.perf_counter() - tic)
+                for rider in riders:
+                    rider.update(delivery.reading)
                 recorder.reading(
                     sim.clock.time_s, delivery.name, delivery.reading, log.truth[delivery.name][-1]
                 )
@@ -216,7 +232,15 @@ def simulate(scenario: Scenario, recorder: NullRecorder | None = None) -> RunRes
     recorder.metrics(sim.clock.time_s, metrics)
     recorder.close()
     return RunResult(
-        metrics, truth, tuple(sim.warnings()), session.suite.log, track, path, nav, layout
+        metrics,
+        truth,
+        tuple(sim.warnings()),
+        session.suite.log,
+        track,
+        path,
+        nav,
+        layout,
+        tuple(notes),
     )
 
 

@@ -1,0 +1,1 @@
+"""Mapping: point-cloud maps built from the robot's own scans."""

@@ -1,0 +1,147 @@
+"""NDT mapping: scan-to-map registration of successive LiDAR sweeps into a point-cloud map.
+
+The robot does not know its true pose. Mapping starts at the first RTK-fixed estimate of an
+embedded GNSS/INS filter; each sweep is then deskewed, seeded by gyro and wheel odometry,
+registered to the map built so far, and added to it; the NDT voxels are rebuilt from the
+accumulated cloud every ``rebuild_every_m`` of travel.
+
+The scan-to-map chain is locally exact but inherits the heading the filter had at the start
+(from the magnetometer, degrees off), which would turn the whole map about its first pose.
+The map is therefore georeferenced at the end: the rigid motion (yaw and translation) that
+best fits the mapped scan positions to the RTK-fixed positions at the same times (least
+squares, Umeyama without scale) is applied to the whole map, so its frame is the survey frame
+the vector map and the RTK fixes live in.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from nav_stack.geometry import quat_to_matrix
+from nav_stack.localization.deskew import deskew
+from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
+from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
+from nav_stack.localization.ndt_localizer import ScanOdometry, matrix_to_quat
+from nav_stack.messages import ImuSample, LidarScan, NavContext, WheelOdometry
+
+
+class NdtMapper:
+    """Builds a map from the messages of a drive (feed it with :meth:`update`).
+
+    Args:
+        context: The robot's mounts and site.
+        voxel_m: NDT voxel edge for registration.
+        map_voxel_m: The accumulated cloud keeps one point per voxel of this edge.
+        scan_voxel_m: Sweeps are thinned to this for registration.
+        max_range_m: Points farther are not used.
+        rebuild_every_m: The NDT voxels are rebuilt after this much travel.
+    """
+
+    def __init__(
+        self,
+        context: NavContext,
+        voxel_m: float = 1.0,
+        map_voxel_m: float = 0.1,
+        scan_voxel_m: float = 0.5,
+        max_range_m: float = 30.0,
+        rebuild_every_m: float = 1.0,
+    ) -> None:
+        self.context = context
+        self.voxel_m = voxel_m
+        self.map_voxel_m = map_voxel_m
+        self.scan_voxel_m = scan_voxel_m
+        self.max_range_m = max_range_m
+        self.rebuild_every_m = rebuild_every_m
+        self.ekf = GnssInsEkf(context)
+        self.odometry = ScanOdometry()
+        self.initialised = False
+        self.chunks: list[np.ndarray] = []
+        self.poses: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.scores: list[float] = []
+        self.rtk_positions: list[tuple[int, np.ndarray]] = []  # (pose index, RTK position)
+        self._matcher: NdtMatcher | None = None
+        self._built_at: np.ndarray | None = None
+
+    def update(self, message: Any) -> None:
+        """Take one message."""
+        self.ekf.update(message)
+        if isinstance(message, ImuSample):
+            self.odometry.imu_sample(message, self.ekf.bg if self.ekf.aligned else np.zeros(3))
+        elif isinstance(message, WheelOdometry):
+            self.odometry.wheels(message)
+        elif isinstance(message, LidarScan):
+            self._scan(message)
+        if not self.initialised:
+            estimate = self.ekf.estimate()
+            if estimate is not None and estimate.mode == "rtk":
+                self.odometry.set(estimate.position_m, estimate.quat_wxyz, estimate.stamp_s)
+                self.initialised = True
+
+    def _scan(self, scan: LidarScan) -> None:
+        if not self.initialised or len(scan.points_m) < 50:
+            return
+        bias = self.ekf.bg if self.ekf.aligned else None
+        body = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
+        body = body[np.linalg.norm(body[:, :2], axis=1) < self.max_range_m]
+        rotation = quat_to_matrix(self.odometry.quat_wxyz)
+        translation = self.odometry.position_m.copy()
+        if self._matcher is not None:
+            result = self._matcher.align(
+                voxel_downsample(body, self.scan_voxel_m), rotation, translation
+            )
+            self.scores.append(result.score)
+            rotation, translation = result.rotation, result.translation_m
+            self.odometry.set(translation, matrix_to_quat(rotation), scan.stamp_s)
+        end = scan.stamp_s + scan.sweep_duration_s
+        self.poses.append((end, translation.copy(), matrix_to_quat(rotation)))
+        estimate = self.ekf.estimate()
+        if estimate is not None and estimate.mode == "rtk":
+            self.rtk_positions.append((len(self.poses) - 1, estimate.position_m.copy()))
+        self.chunks.append(voxel_downsample(body @ rotation.T + translation, self.map_voxel_m))
+        moved = self._built_at is None or np.linalg.norm(translation - self._built_at) >= (
+            self.rebuild_every_m
+        )
+        if moved:
+            self._rebuild(translation)
+
+    def _rebuild(self, at: np.ndarray) -> None:
+        cloud = self.map_points()
+        self.chunks = [cloud]
+        self._matcher = NdtMatcher(NdtMap.from_points(cloud, self.voxel_m))
+        self._built_at = at.copy()
+
+    def map_points(self) -> np.ndarray:
+        """The map so far in the mapping frame, one point per ``map_voxel_m`` voxel."""
+        if not self.chunks:
+            return np.zeros((0, 3))
+        return voxel_downsample(np.vstack(self.chunks), self.map_voxel_m)
+
+    def georeference(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation (about z) and translation taking the mapping frame to the survey frame.
+
+        Fitted to the RTK-fixed positions over the drive; identity without at least three
+        of them spread over a metre.
+        """
+        if len(self.rtk_positions) < 3:
+            return np.eye(3), np.zeros(3)
+        mapped = np.array([self.poses[i][1] for i, _ in self.rtk_positions])
+        rtk = np.array([p for _, p in self.rtk_positions])
+        if np.ptp(mapped[:, :2], axis=0).max() < 1.0:
+            return np.eye(3), np.zeros(3)
+        a, b = mapped[:, :2] - mapped[:, :2].mean(0), rtk[:, :2] - rtk[:, :2].mean(0)
+        u, _, vt = np.linalg.svd(a.T @ b)
+        r2 = (u @ vt).T
+        if np.linalg.det(r2) < 0:
+            vt[-1] *= -1
+            r2 = (u @ vt).T
+        rotation = np.eye(3)
+        rotation[:2, :2] = r2
+        translation = rtk.mean(0) - mapped.mean(0) @ rotation.T
+        return rotation, translation
+
+    def georeferenced_points(self) -> np.ndarray:
+        """The map in the survey frame (see :meth:`georeference`)."""
+        rotation, translation = self.georeference()
+        return self.map_points() @ rotation.T + translation

@@ -1,0 +1,84 @@
+"""Point clouds as PCD files (v0.7, binary float32 x y z), with a JSON metadata file beside."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class PcdError(ValueError):
+    """A PCD file that cannot be read; the message names the file and the field."""
+
+
+def write_pcd(path: str | Path, points_m: np.ndarray) -> None:
+    """Write (N, 3) points as a binary PCD (atomically)."""
+    path = Path(path)
+    pts = np.ascontiguousarray(np.asarray(points_m, dtype=np.float32).reshape(-1, 3))
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\n"
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+        f"WIDTH {len(pts)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(pts)}\nDATA binary\n"
+    )
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("wb") as handle:
+        handle.write(header.encode("ascii"))
+        handle.write(pts.tobytes())
+    os.replace(tmp, path)
+
+
+def read_pcd(path: str | Path) -> np.ndarray:
+    """Read x, y, z of a PCD file (ascii or binary, float fields x y z first).
+
+    Raises:
+        PcdError: Naming the file and what is wrong.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise PcdError(f"{path}: cannot read: {error.strerror}") from None
+    fields: dict[str, list[str]] = {}
+    offset = 0
+    while True:
+        end = raw.find(b"\n", offset)
+        if end < 0:
+            raise PcdError(f"{path}: no DATA line in the header")
+        line = raw[offset:end].decode("ascii", errors="replace").strip()
+        offset = end + 1
+        if not line or line.startswith("#"):
+            continue
+        key, *values = line.split()
+        fields[key.upper()] = values
+        if key.upper() == "DATA":
+            break
+    names = fields.get("FIELDS", [])
+    if names[:3] != ["x", "y", "z"]:
+        raise PcdError(f"{path}: FIELDS = {' '.join(names)!r}: must start with x y z")
+    try:
+        n = int(fields["POINTS"][0])
+    except (KeyError, ValueError, IndexError):
+        raise PcdError(f"{path}: POINTS missing or not a number") from None
+    data = fields["DATA"][0]
+    if data == "ascii":
+        table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
+        return table[:n, :3].astype(float)
+    if data == "binary":
+        sizes = [int(s) for s in fields.get("SIZE", [])]
+        if any(t != "F" for t in fields.get("TYPE", [])[:3]) or sizes[:3] != [4, 4, 4]:
+            raise PcdError(f"{path}: x y z must be float32 (TYPE F, SIZE 4)")
+        stride = sum(sizes)
+        body = np.frombuffer(raw, dtype=np.uint8, count=n * stride, offset=offset)
+        return body.reshape(n, stride)[:, :12].copy().view(np.float32).astype(float)
+    raise PcdError(f"{path}: DATA = {data!r}: only ascii and binary are read")
+
+
+def write_metadata(path: str | Path, metadata: dict[str, Any]) -> None:
+    """Write a map's metadata as JSON (atomically)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
