@@ -159,8 +159,32 @@ def run(
     for name, metric in result.metrics.items():
         table.add_row(name, f"{metric.value:.3f}", metric.unit)
     console.print(table)
+    for note in result.notes:
+        console.print(escape(note))
     for warning in result.warnings:
         console.print(f"[yellow]MuJoCo warning: {warning}[/yellow]")
+
+
+@app.command("map")
+def map_(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Map folder (replaced if present).")],
+    seed: SeedOption = None,
+    set_: SetOption = None,
+) -> None:
+    """Drive the scenario's route and build an NDT map; write raw.pcd, trellis.pcd, metrics."""
+    from orchard_sim.mapping import build_map
+
+    overrides = _overrides(set_)
+    cfg = _guard(lambda: load_scenario(scenario, seed=seed, overrides=overrides))
+    result = _guard(lambda: build_map(cfg, out))
+    table = Table(title=f"map of {cfg.name} (seed {cfg.seed}) -> {out}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for name, metric in result.metrics.items():
+        table.add_row(name, f"{metric.value:.4g}", metric.unit)
+    console.print(table)
 
 
 def _make_recorder(path: Path | None, spawn: bool, name: str) -> NullRecorder | None:
@@ -290,11 +314,15 @@ def report(
     folder: Annotated[
         Path, typer.Argument(help="A sweep's or a run's results folder.", show_default=False)
     ],
+    reference: Annotated[
+        Path | None,
+        typer.Option("--reference", help="A study's figures (YAML) to put the results beside."),
+    ] = None,
 ) -> None:
     """Write report.md and PNG plots (trajectories, errors, box plots, GNSS) into FOLDER."""
     from orchard_sim.viz.report import write_report
 
-    path = _guard(lambda: write_report(folder))
+    path = _guard(lambda: write_report(folder, reference))
     console.print(f"wrote {path}")
 
 

@@ -34,7 +34,7 @@ from nav_stack.mapping.trellis import TrellisFilter, ground_height, trellis_map
 from nav_stack.planning.vector_map import VectorMap
 from orchard_sim.config import Scenario
 from orchard_sim.scoring.metrics import Metric
-from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.layout import OrchardLayout, PlantedOrchard
 
 MAP_FILES = ("raw.pcd", "trellis.pcd", "metadata.json", "map_metrics.json")
 
@@ -137,11 +137,12 @@ def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
 
 
 def reference_points(
-    trellis_m: np.ndarray, ground_m: np.ndarray, low_m: float = 0.3, high_m: float = 0.9
+    trellis_m: np.ndarray, ground_m: np.ndarray, low_m: float = 0.3, high_m: float = 0.55
 ) -> np.ndarray:
     """Trunk and post centres found in a trellis map: clusters of points below the canopy.
 
-    ``ground_m`` is a cloud that shows the ground (the raw map): heights are above it.
+    ``ground_m`` is a cloud that shows the ground (the raw map): heights are above it. The
+    band stops at 0.55 m: leaf clusters on leaders that fork at 0.8 m hang down to ~0.6 m.
     """
     height = trellis_m[:, 2] - ground_height(trellis_m, 2.0, ground_m)
     band = trellis_m[(height >= low_m) & (height <= high_m)]
@@ -208,7 +209,7 @@ def map_metrics(
     return out
 
 
-def _pairs_along(planted) -> list[tuple[int, int]]:  # type: ignore[no-untyped-def]
+def _pairs_along(planted: PlantedOrchard) -> list[tuple[int, int]]:
     pairs = []
     for row in np.unique(planted.tree_row):
         idx = np.flatnonzero(planted.tree_row == row)
@@ -219,7 +220,7 @@ def _pairs_along(planted) -> list[tuple[int, int]]:  # type: ignore[no-untyped-d
     return pairs
 
 
-def _pairs_across(planted) -> list[tuple[int, int]]:  # type: ignore[no-untyped-def]
+def _pairs_across(planted: PlantedOrchard) -> list[tuple[int, int]]:
     key = {
         (int(r), int(i)): k
         for k, (r, i) in enumerate(zip(planted.tree_row, planted.tree_index, strict=True))

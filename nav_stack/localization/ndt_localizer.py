@@ -48,8 +48,8 @@ def matrix_to_quat(rotation: np.ndarray) -> np.ndarray:
     else:
         s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    return q / np.linalg.norm(q) * (1.0 if q[0] >= 0 else -1.0)
+    quat = np.array(q, dtype=float)
+    return quat / np.linalg.norm(quat) * (1.0 if quat[0] >= 0 else -1.0)
 
 
 class ScanOdometry:
@@ -62,6 +62,7 @@ class ScanOdometry:
         self.stamp_s = -np.inf
         self._last_wheels: WheelOdometry | None = None
         self.imu: deque[ImuSample] = deque(maxlen=60)
+        self.history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=200)
 
     def set(self, position_m: np.ndarray, quat_wxyz: np.ndarray, stamp_s: float) -> None:
         """Put the pose (after a match or an initialisation)."""
@@ -82,6 +83,27 @@ class ScanOdometry:
             self.quat_wxyz = quat_multiply(self.quat_wxyz, quat_from_rotvec(rate * dt))
             self.quat_wxyz /= np.linalg.norm(self.quat_wxyz)
         self.stamp_s = sample.stamp_s
+        self.history.append((self.stamp_s, self.position_m.copy(), self.quat_wxyz.copy()))
+
+    def pose_at(self, stamp_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The carried pose at ``stamp_s`` (the latest at or before it; now if none)."""
+        for stamp, position, quat in reversed(self.history):
+            if stamp <= stamp_s + 1e-9:
+                return position, quat
+        return self.position_m, self.quat_wxyz
+
+    def correct(self, stamp_s: float, rotation: np.ndarray, translation_m: np.ndarray) -> None:
+        """Put the pose at ``stamp_s`` to (rotation, translation), keeping the motion since.
+
+        A match gives the pose at the end of its sweep; the pose now moves by the same
+        correction, so the odometry carried from the sweep's end to now is kept.
+        """
+        then_p, then_q = self.pose_at(stamp_s)
+        then_r = quat_to_matrix(then_q)
+        now_r = quat_to_matrix(self.quat_wxyz)
+        self.position_m = translation_m + rotation @ (then_r.T @ (self.position_m - then_p))
+        self.quat_wxyz = matrix_to_quat(rotation @ then_r.T @ now_r)
+        self.history.clear()
 
     def wheels(self, message: WheelOdometry) -> None:
         """The mean wheel speed since the previous encoder message."""
@@ -184,8 +206,9 @@ class NdtLocalizer:
         points = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
         points = points[np.linalg.norm(points[:, :2], axis=1) < self.max_range_m]
         points = voxel_downsample(points, self.scan_voxel_m)
-        guess_r = quat_to_matrix(self.odometry.quat_wxyz)
-        guess_t = self.odometry.position_m.copy()
+        end = scan.stamp_s + scan.sweep_duration_s
+        guess_t, guess_q = self.odometry.pose_at(end)
+        guess_r = quat_to_matrix(guess_q)
         weight = self.z_roll_pitch_weight * len(points)
         prior = np.array([0.0, 0.0, weight, weight, weight, 0.0]) if weight > 0 else None
         result = self.matcher.align(points, guess_r, guess_t, prior)
@@ -198,7 +221,7 @@ class NdtLocalizer:
             return
         self.matches += 1
         self.matched = True
-        self.odometry.set(result.translation_m, matrix_to_quat(result.rotation), scan.stamp_s)
+        self.odometry.correct(end, result.rotation, result.translation_m)
 
     def estimate(self) -> PoseEstimate | None:
         """The NDT pose (carried by odometry since the last sweep), or the fallback's."""
@@ -235,10 +258,32 @@ class NdtLocalizer:
 
 
 class NdtOnlyLocalizer(NdtLocalizer):
-    """NDT initialised once from RTK, never rescued (the study's "NDT" arm)."""
+    """NDT initialised once from RTK, never rescued (the study's "NDT" arm).
+
+    Parameters as :class:`NdtLocalizer`, without ``rescue_with_rtk``.
+    """
 
     name = "ndt_only"
 
-    def __init__(self, context: NavContext, map_path: str | None = None, **params: Any) -> None:
-        params["rescue_with_rtk"] = False
-        super().__init__(context, map_path, **params)
+    def __init__(
+        self,
+        context: NavContext,
+        map_path: str | None = None,
+        voxel_m: float = 1.0,
+        scan_voxel_m: float = 0.6,
+        max_range_m: float = 40.0,
+        min_score: float = 0.15,
+        max_correction_m: float = 1.0,
+        z_roll_pitch_weight: float = 0.0,
+    ) -> None:
+        super().__init__(
+            context,
+            map_path,
+            voxel_m,
+            scan_voxel_m,
+            max_range_m,
+            min_score,
+            max_correction_m,
+            False,
+            z_roll_pitch_weight,
+        )

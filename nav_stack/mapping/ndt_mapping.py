@@ -5,12 +5,15 @@ embedded GNSS/INS filter; each sweep is then deskewed, seeded by gyro and wheel 
 registered to the map built so far, and added to it; the NDT voxels are rebuilt from the
 accumulated cloud every ``rebuild_every_m`` of travel.
 
-The scan-to-map chain is locally exact but inherits the heading the filter had at the start
-(from the magnetometer, degrees off), which would turn the whole map about its first pose.
-The map is therefore georeferenced at the end: the rigid motion (yaw and translation) that
-best fits the mapped scan positions to the RTK-fixed positions at the same times (least
-squares, Umeyama without scale) is applied to the whole map, so its frame is the survey frame
-the vector map and the RTK fixes live in.
+The scan-to-map chain is locally exact but drifts where the orchard gives LiDAR little to hold
+on to: rows look alike every tree spacing, so matches slide along the alleys (measured: ~1 %
+of the distance), and the chain inherits the heading the filter had at the start (from the
+magnetometer, degrees off). The map is therefore georeferenced at the end, as GNSS factors
+do in a LIO-SAM graph: first the rigid motion (yaw and translation) that best fits the mapped
+scan positions to the RTK-fixed positions at the same times (least squares, Umeyama without
+scale), then a smooth correction of each scan's position by the remaining residuals to RTK
+(Gaussian-weighted over ``smoothing_s`` in time), and the map is rebuilt from the scans at
+their corrected poses. Its frame is then the survey frame of the vector map and the fixes.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class NdtMapper:
         scan_voxel_m: Sweeps are thinned to this for registration.
         max_range_m: Points farther are not used.
         rebuild_every_m: The NDT voxels are rebuilt after this much travel.
+        smoothing_s: Time scale of the RTK correction of the scan positions.
     """
 
     def __init__(
@@ -47,6 +51,7 @@ class NdtMapper:
         scan_voxel_m: float = 0.5,
         max_range_m: float = 30.0,
         rebuild_every_m: float = 1.0,
+        smoothing_s: float = 3.0,
     ) -> None:
         self.context = context
         self.voxel_m = voxel_m
@@ -54,6 +59,8 @@ class NdtMapper:
         self.scan_voxel_m = scan_voxel_m
         self.max_range_m = max_range_m
         self.rebuild_every_m = rebuild_every_m
+        self.smoothing_s = smoothing_s
+        self.scan_points: list[np.ndarray] = []  # each sweep in base_link, thinned
         self.ekf = GnssInsEkf(context)
         self.odometry = ScanOdometry()
         self.initialised = False
@@ -85,21 +92,23 @@ class NdtMapper:
         bias = self.ekf.bg if self.ekf.aligned else None
         body = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
         body = body[np.linalg.norm(body[:, :2], axis=1) < self.max_range_m]
-        rotation = quat_to_matrix(self.odometry.quat_wxyz)
-        translation = self.odometry.position_m.copy()
+        end = scan.stamp_s + scan.sweep_duration_s
+        translation, quat = self.odometry.pose_at(end)
+        rotation = quat_to_matrix(quat)
         if self._matcher is not None:
             result = self._matcher.align(
                 voxel_downsample(body, self.scan_voxel_m), rotation, translation
             )
             self.scores.append(result.score)
             rotation, translation = result.rotation, result.translation_m
-            self.odometry.set(translation, matrix_to_quat(rotation), scan.stamp_s)
-        end = scan.stamp_s + scan.sweep_duration_s
+            self.odometry.correct(end, rotation, translation)
         self.poses.append((end, translation.copy(), matrix_to_quat(rotation)))
         estimate = self.ekf.estimate()
         if estimate is not None and estimate.mode == "rtk":
             self.rtk_positions.append((len(self.poses) - 1, estimate.position_m.copy()))
-        self.chunks.append(voxel_downsample(body @ rotation.T + translation, self.map_voxel_m))
+        thinned = voxel_downsample(body, self.map_voxel_m)
+        self.scan_points.append(thinned)
+        self.chunks.append(thinned @ rotation.T + translation)
         moved = self._built_at is None or np.linalg.norm(translation - self._built_at) >= (
             self.rebuild_every_m
         )
@@ -141,7 +150,28 @@ class NdtMapper:
         translation = rtk.mean(0) - mapped.mean(0) @ rotation.T
         return rotation, translation
 
+    def corrected_poses(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Each sweep's pose in the survey frame: the rigid fit, then the RTK correction."""
+        fit_r, fit_t = self.georeference()
+        poses = [(fit_r @ quat_to_matrix(q), fit_r @ p + fit_t) for _, p, q in self.poses]
+        if len(self.rtk_positions) < 3:
+            return poses
+        times = np.array([t for t, _, _ in self.poses])
+        index = np.array([i for i, _ in self.rtk_positions])
+        residual = np.array([rtk - poses[i][1] for i, rtk in self.rtk_positions])
+        # Gaussian-weighted mean of the residuals around each sweep's time.
+        weights = np.exp(-0.5 * ((times[:, None] - times[index][None, :]) / self.smoothing_s) ** 2)
+        total = weights.sum(axis=1)
+        correction = (weights @ residual) / np.maximum(total, 1e-12)[:, None]
+        correction[total < 1e-6] = 0.0
+        return [(r, t + c) for (r, t), c in zip(poses, correction, strict=True)]
+
     def georeferenced_points(self) -> np.ndarray:
-        """The map in the survey frame (see :meth:`georeference`)."""
-        rotation, translation = self.georeference()
-        return self.map_points() @ rotation.T + translation
+        """The map in the survey frame, rebuilt from the sweeps at their corrected poses."""
+        if not self.scan_points:
+            return np.zeros((0, 3))
+        clouds = [
+            points @ r.T + t
+            for points, (r, t) in zip(self.scan_points, self.corrected_poses(), strict=True)
+        ]
+        return voxel_downsample(np.vstack(clouds), self.map_voxel_m)

@@ -340,6 +340,7 @@ def navigation_metrics(
     else:
         out.update(_stats("tracking_lateral", np.zeros(0), "m", "tracking error (no path)"))
     out.update(localization_metrics(truth, estimate, path))
+    out.update(fixed_point_metrics(truth, estimate, path))
     out.update(accuracy_metrics(truth, estimate, path))
     out["completion"] = Metric(completion(truth, path), "fraction", "fraction of the path driven")
     out["min_clearance"] = Metric(
@@ -350,3 +351,60 @@ def navigation_metrics(
     out.update(mode_fractions(modes))
     out.update(timing_metrics(update_durations_s))
     return out
+
+
+FIXED_POINTS = 14
+"""Stations of the fixed-point test (the NDT study used 14 reference points)."""
+
+
+def fixed_point_metrics(
+    truth: GroundTruth, estimate: EstimateTrack, path: Path | None, stations: int = FIXED_POINTS
+) -> dict[str, Metric]:
+    """The NDT study's fixed-point test, taken on the move.
+
+    ``stations`` points are spread evenly over the alleys of the path (not the U-turns); at
+    the moment the true position passes each one, the estimate's lateral error (path frame)
+    and heading error are read. The study parked the robot on surveyed points; reading them
+    while passing at the run's speed is the simulated equivalent.
+    """
+    names = ("lateral_mean", "lateral_sd", "lateral_max", "heading_mean", "heading_sd")
+    nan = {
+        f"loc_fixed_points_{n}": Metric(float("nan"), "m" if "lateral" in n else "deg", "")
+        for n in names
+    }
+    if path is None or len(estimate) < 2 or len(truth) < 2:
+        return nan
+    straight = path.arc_length_m[~path.in_turn]
+    if len(straight) < stations:
+        return nan
+    picks = straight[np.linspace(0, len(straight) - 1, stations + 2).astype(int)[1:-1]]
+    s_true, _, _ = project_on_path(path, truth.position_m[:, :2])
+    progress = np.maximum.accumulate(s_true)
+    lateral, heading = [], []
+    yaw_true = truth.yaw_rad()
+    for station in picks:
+        k = int(np.searchsorted(progress, station))
+        if k >= len(truth):
+            continue
+        t = truth.time_s[k]
+        j = int(np.clip(np.searchsorted(estimate.time_s, t), 0, len(estimate) - 1))
+        est_xy = np.array(
+            [np.interp(t, estimate.time_s, estimate.position_m[:, i]) for i in range(2)]
+        )
+        _, lat_est, _ = project_on_path(path, est_xy[None])
+        _, lat_true, _ = project_on_path(path, truth.position_m[k : k + 1, :2])
+        lateral.append(abs(float(lat_est[0] - lat_true[0])))
+        heading.append(abs(float(np.degrees(wrap_angle(estimate.yaw_rad()[j] - yaw_true[k])))))
+    if not lateral:
+        return nan
+    lat, head = np.array(lateral), np.array(heading)
+    what = f"at {len(lat)} fixed points along the alleys"
+    return {
+        "loc_fixed_points_lateral_mean": Metric(float(lat.mean()), "m", f"|lateral error| {what}"),
+        "loc_fixed_points_lateral_sd": Metric(float(lat.std()), "m", "SD of the same"),
+        "loc_fixed_points_lateral_max": Metric(float(lat.max()), "m", "max of the same"),
+        "loc_fixed_points_heading_mean": Metric(
+            float(head.mean()), "deg", f"|heading error| {what}"
+        ),
+        "loc_fixed_points_heading_sd": Metric(float(head.std()), "deg", "SD of the same"),
+    }

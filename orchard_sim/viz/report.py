@@ -154,8 +154,12 @@ def _plan(ax: plt.Axes, run: RunData) -> None:
         ax.plot(*run.path.points_xy_m.T, color="tab:orange", lw=1, ls="--", label="planned path")
 
 
-def write_report(folder: str | Path) -> Path:
+def write_report(folder: str | Path, reference: str | Path | None = None) -> Path:
     """Write the plots and ``report.md`` into ``folder``; returns the report's path.
+
+    ``reference`` is a YAML file of a study's figures (see
+    ``scenarios/papers/ndt_trellis/study.yaml``): the report then puts the simulated means
+    beside them, grid point by grid point.
 
     Raises:
         ReportError: If the folder is neither a sweep's nor a run's.
@@ -267,6 +271,8 @@ def write_report(folder: str | Path) -> Path:
     report = folder / "report.md"
     lines = [f"# {title}", ""]
     lines += _aggregate_table(folder, runs)
+    if reference is not None:
+        lines += ["", *_reference_table(Path(reference), runs)]
     lines += [
         "",
         "## Plots",
@@ -313,6 +319,50 @@ def _aggregate_table(folder: Path, runs: dict[str, list[RunData]]) -> list[str]:
                 f"{v.mean():.2f} ± {v.std(ddof=1) if len(v) > 1 else 0:.2f}" if len(v) else "—"
             )
         lines.append(f"| {label} | {len(members)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _reference_table(path: Path, runs: dict[str, list[RunData]]) -> list[str]:
+    """Simulated mean ± SD beside a study's figure, per matching grid point."""
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ReportError(f"{path}: cannot read the reference: {error}") from None
+    if not isinstance(spec, dict) or not isinstance(spec.get("rows"), list):
+        raise ReportError(f"{path}: rows: must be a list of {{metric, grid, study, op, bound}}")
+    lines = [
+        f"## Beside the study: {spec.get('title', path.stem)}",
+        "",
+        "| metric | grid point | study | simulated (mean ± SD over seeds) | agrees |",
+        "|---|---|---|---|---|",
+    ]
+    for i, row in enumerate(spec["rows"]):
+        if not isinstance(row, dict) or "metric" not in row:
+            raise ReportError(f"{path}: rows[{i}]: must be a mapping with a metric")
+        for label, members in runs.items():
+            if str(row.get("grid", "")) not in label:
+                continue
+            values = []
+            for run in members:
+                metrics = json.loads((run.folder / "metrics.json").read_text())
+                if row["metric"] in metrics:
+                    values.append(float(metrics[row["metric"]]["value"]))
+            v = np.array(values, dtype=float)
+            v = v[np.isfinite(v)]
+            if not len(v):
+                continue
+            mean, sd = float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+            bound, op = row.get("bound"), row.get("op", "")
+            if op == "<" and bound is not None:
+                agrees = "yes" if mean < bound else "no"
+            elif op == "~" and bound is not None:
+                agrees = "within 50 %" if abs(mean - bound) <= 0.5 * abs(bound) else "no"
+            else:
+                agrees = ""
+            lines.append(
+                f"| {row['metric']} | {label} | {row.get('study', '')} | "
+                f"{mean:.4g} ± {sd:.2g} | {agrees} |"
+            )
     return lines
 
 

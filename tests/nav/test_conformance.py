@@ -6,11 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from nav_stack import registry
 from nav_stack.conformance import ConformanceError, check_controller, check_localizer
 from nav_stack.geometry import quat_from_euler
 from nav_stack.interfaces import Controller, Localizer
+from nav_stack.mapping.pcd import write_pcd
 from nav_stack.messages import Mission, PoseEstimate
 from nav_stack.planning.planners import SerpentinePlanner
 from orchard_sim.config import Scenario
@@ -18,12 +20,17 @@ from orchard_sim.navigation import ground_truth_message, nav_context
 from orchard_sim.robot.drive import Twist
 from orchard_sim.run import Session, start_pose
 from orchard_sim.world import make_layout
+from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.mesh import static_mesh
 from tests.nav.test_vector_map_and_planners import context, straight_alleys
 
 
 @pytest.fixture(scope="module")
-def recorded():
-    """Messages of 2 s standing and 4 s driving (with a turn), truth poses interleaved."""
+def recorded(tmp_path_factory):
+    """Messages of 2 s standing and 4 s driving (with a turn), truth poses interleaved.
+
+    Also a prior map for localizers that need one: points on the orchard's solid geometry.
+    """
     scenario = Scenario.model_validate(
         {"seed": 3, "orchard": {"n_rows": 3, "trees_per_row": 6}, "route": {"alleys": [0]}}
     )
@@ -39,13 +46,25 @@ def recorded():
     finally:
         session.close()
     messages.sort(key=lambda m: m.stamp_s)
-    return ctx, messages
+    scene = static_mesh(layout)
+    solid = scene.face_category != int(GeomCategory.GROUND)
+    mesh = trimesh.Trimesh(scene.mesh.vertices, scene.mesh.faces[solid], process=False)
+    points, _ = trimesh.sample.sample_surface(mesh, 100_000, seed=0)
+    map_path = tmp_path_factory.mktemp("map") / "map.pcd"
+    write_pcd(map_path, points)
+    return ctx, messages, str(map_path)
+
+
+def localizer_params(name: str, map_path: str) -> dict:
+    needs_map = getattr(registry.factory("localizer", name), "needs_map", False)
+    return {"map_path": map_path} if needs_map else {}
 
 
 @pytest.mark.parametrize("name", registry.names("localizer"))
 def test_every_localizer_conforms(name: str, recorded) -> None:
-    ctx, messages = recorded
-    check_localizer(lambda: registry.create("localizer", name, ctx), messages)
+    ctx, messages, map_path = recorded
+    params = localizer_params(name, map_path)
+    check_localizer(lambda: registry.create("localizer", name, ctx, params), messages)
 
 
 def along_path_estimates(path) -> list[PoseEstimate]:
@@ -84,7 +103,7 @@ def test_every_planner_is_deterministic_and_plans_on_the_map(name: str) -> None:
 
 
 def test_the_checker_catches_a_localizer_that_reads_the_future(recorded) -> None:
-    ctx, messages = recorded
+    ctx, messages, _ = recorded
 
     class Clairvoyant(registry.factory("localizer", "oracle")):  # type: ignore[misc]
         def estimate(self):
@@ -115,7 +134,7 @@ def test_the_readme_plug_in_example_conforms(recorded) -> None:
     block = text.split("# my_nav/dead_wheels.py\n", 1)[1].split("```", 1)[0]
     namespace: dict = {}
     exec(compile(block, "README.md", "exec"), namespace)
-    ctx, messages = recorded
+    ctx, messages, _ = recorded
     check_localizer(lambda: namespace["WheelsOnly"](ctx), messages)
 
 

@@ -54,3 +54,13 @@ def test_rotation_helpers_match_scipy(seed: int) -> None:
         atol=1e-12,
     )
     assert float(wrap_angle(3 * np.pi)) == pytest.approx(-np.pi)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_matrix_to_quat_inverts_quat_to_matrix(seed: int) -> None:
+    from nav_stack.localization.ndt_localizer import matrix_to_quat
+
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=4)
+    q = q / np.linalg.norm(q) * np.sign(q[0])
+    np.testing.assert_allclose(matrix_to_quat(quat_to_matrix(q)), q, atol=1e-12)

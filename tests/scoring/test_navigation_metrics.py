@@ -117,3 +117,15 @@ def test_distance_duration_completion_modes_and_timing() -> None:
     timing = timing_metrics(np.array([0.001, 0.002, 0.003]))
     assert timing["localizer_update_p50"].value == pytest.approx(2.0)
     assert timing["localizer_update_p50"].unit == "ms"
+
+
+def test_fixed_points_read_the_error_at_14_stations() -> None:
+    from orchard_sim.scoring.navigation import fixed_point_metrics
+
+    truth = truth_along_x(seconds=30.0)
+    est = estimate_of(truth, np.array([0.0, 0.04, 0.0]), np.radians(0.5))
+    m = fixed_point_metrics(truth, est, straight_path(28.0))
+    assert m["loc_fixed_points_lateral_mean"].value == pytest.approx(0.04, abs=1e-6)
+    assert m["loc_fixed_points_lateral_sd"].value == pytest.approx(0.0, abs=1e-6)
+    assert m["loc_fixed_points_heading_mean"].value == pytest.approx(0.5, abs=1e-6)
+    assert "14 fixed points" in m["loc_fixed_points_lateral_mean"].description

@@ -1,0 +1,93 @@
+"""Deskewing a sweep with the IMU, the trellis filter chain, PCD files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nav_stack.localization.deskew import deskew
+from nav_stack.mapping.pcd import PcdError, read_pcd, write_pcd
+from nav_stack.mapping.trellis import TrellisFilter, ground_height, row_band, trellis_map
+from nav_stack.messages import Extrinsics, ImuSample, LidarScan
+
+
+def test_deskew_undoes_a_turn_during_the_sweep() -> None:
+    # A wall 5 m ahead (x = 5), scanned over 0.1 s while the robot turns at 1 rad/s and
+    # drives at 1 m/s: each column is taken in the sensor frame of its own firing time.
+    rate, speed, sweep = 1.0, 1.0, 0.1
+    offsets = np.linspace(0.0, sweep, 200)
+    y_wall = np.linspace(-2.0, 2.0, 200)
+    pts = []
+    for dt, y in zip(offsets, y_wall, strict=True):
+        back = dt - sweep  # time relative to the end
+        yaw, x0 = rate * back, speed * back  # body pose at firing, in the end frame
+        c, s = np.cos(yaw), np.sin(yaw)
+        rel = np.array([5.0 - x0, y])
+        pts.append([c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1], 0.0])
+    scan = LidarScan(
+        0.0,
+        sweep,
+        np.array(pts),
+        np.linalg.norm(pts, axis=1),
+        np.zeros(200, dtype=int),
+        np.zeros(200),
+        offsets,
+        Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+    )
+    imu = [
+        ImuSample(t, np.array([0, 0, 9.81]), np.array([0, 0, rate]), np.zeros(3))
+        for t in offsets[::20]
+    ]
+    raw_spread = np.ptp(scan.points_m[:, 0])
+    fixed = deskew(scan, imu, speed)
+    assert raw_spread > 0.25  # the distortion is real: 10 cm of travel and 5.7° of turn
+    np.testing.assert_allclose(fixed[:, 0], 5.0, atol=2e-3)
+    np.testing.assert_allclose(fixed[:, 1], y_wall, atol=2e-3)
+
+
+def test_trellis_filter_keeps_the_rows_and_drops_ground_and_alley_clutter() -> None:
+    rng = np.random.default_rng(0)
+    ground = np.column_stack(
+        [rng.uniform(0, 20, 20000), rng.uniform(-3, 9, 20000), rng.normal(0.1, 0.01, 20000)]
+    )
+    posts = np.vstack(
+        [
+            np.column_stack([np.full(300, x), np.full(300, y), rng.uniform(0.1, 3.0, 300)])
+            + rng.normal(0, 0.02, (300, 3))
+            for x in (2.0, 11.0)
+            for y in (0.0, 6.0)
+        ]
+    )
+    alley_bush = np.column_stack(
+        [rng.normal(10, 0.3, 500), rng.normal(3.0, 0.3, 500), rng.uniform(0.5, 1.5, 500)]
+    )
+    rows = [np.array([[0.0, 0.0], [20.0, 0.0]]), np.array([[0.0, 6.0], [20.0, 6.0]])]
+    kept = trellis_map(np.vstack([ground, posts, alley_bush]), rows, TrellisFilter())
+    assert len(kept) > 0.5 * len(voxel_count(posts))
+    assert np.all(np.abs(kept[:, 1] - np.round(kept[:, 1] / 6.0) * 6.0) < 0.9)  # no alley
+    assert kept[:, 2].min() > 0.1 + 0.3 - 0.05  # no ground
+    np.testing.assert_allclose(ground_height(posts, 2.0, ground), 0.1, atol=0.05)
+    assert len(row_band(alley_bush, rows, 0.9)) == 0
+
+
+def voxel_count(points: np.ndarray) -> np.ndarray:
+    from nav_stack.localization.ndt import voxel_downsample
+
+    return voxel_downsample(points, 0.1)
+
+
+def test_pcd_round_trip_and_bad_files(tmp_path: Path) -> None:
+    pts = np.random.default_rng(0).normal(size=(1000, 3))
+    write_pcd(tmp_path / "a.pcd", pts)
+    np.testing.assert_allclose(read_pcd(tmp_path / "a.pcd"), pts, atol=1e-6)
+    (tmp_path / "b.pcd").write_text(
+        "VERSION 0.7\nFIELDS x y z\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 6\n"
+    )
+    np.testing.assert_allclose(read_pcd(tmp_path / "b.pcd"), [[1, 2, 3], [4, 5, 6]])
+    (tmp_path / "c.pcd").write_text("VERSION 0.7\nFIELDS intensity\nPOINTS 1\nDATA ascii\n1\n")
+    with pytest.raises(PcdError, match="FIELDS = 'intensity'"):
+        read_pcd(tmp_path / "c.pcd")
+    with pytest.raises(PcdError, match="cannot read"):
+        read_pcd(tmp_path / "missing.pcd")

@@ -1,0 +1,110 @@
+"""NDT mapping and RTK-initialised NDT localisation in the closed loop, under a dense canopy."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from orchard_sim.config import Scenario
+from orchard_sim.mapping import cached_map
+from orchard_sim.run import simulate
+
+ORCHARD = {
+    "n_rows": 3,
+    "trees_per_row": 8,
+    "missing_tree_probability": 0.0,
+    "canopy": {"clusters_per_m": 5.0, "cluster_radius_m": 0.4, "porosity": 0.15},
+    "tree": {"height_m": 3.5},
+}
+SEEDS = (0, 1)
+
+
+def scenario(seed: int, localizer: str) -> Scenario:
+    return Scenario.model_validate(
+        {
+            "seed": seed,
+            "orchard": ORCHARD,
+            "route": {"alleys": [0]},
+            "nav": {"localizer": localizer},
+            "sim": {"max_duration_s": 80.0},
+        }
+    )
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("maps")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("ORCHARD_SIM_CACHE", str(cache))
+    try:
+        out = {}
+        for seed in SEEDS:
+            ndt = simulate(scenario(seed, "ndt"))
+            again = simulate(scenario(seed, "ndt_only"))
+            rtk = simulate(scenario(seed, "rtk_only"))
+            out[seed] = (ndt, again, rtk)
+        yield out, cache
+    finally:
+        mp.undo()
+
+
+def test_the_first_run_maps_the_orchard_and_the_next_uses_the_cached_map(runs) -> None:
+    for ndt, again, _ in runs[0].values():
+        assert any("built the prior map" in n for n in ndt.notes)
+        assert any("using the prior map" in n and "cached" in n for n in again.notes)
+
+
+def test_ndt_holds_the_study_band_under_dense_canopy(runs) -> None:
+    for ndt, again, _ in runs[0].values():
+        for result in (ndt, again):
+            m = result.metrics
+            assert m["completion"].value == pytest.approx(1.0)
+            assert m["collisions"].value == 0
+            assert m["loc_lateral_mean"].value < 0.05  # the study: < 5 cm
+            assert m["loc_lateral_sd"].value < 0.02  # SD < 2 cm
+            assert m["loc_heading_mean"].value < 1.0  # < 1 degree
+            assert m["loc_mode_lidar_fraction"].value > 0.9
+
+
+def test_under_canopy_ndt_is_steadier_than_rtk_alone(runs) -> None:
+    for ndt, _, rtk in runs[0].values():
+        assert rtk.metrics["gnss_fix_fraction"].value < 0.6  # the canopy does block the sky
+        assert ndt.metrics["loc_lateral_sd"].value < rtk.metrics["loc_lateral_sd"].value
+        assert ndt.metrics["loc_heading_mean"].value < rtk.metrics["loc_heading_mean"].value
+
+
+def test_map_accuracy_is_scored_as_the_study_did(runs, monkeypatch) -> None:
+    _, cache = runs
+    monkeypatch.setenv("ORCHARD_SIM_CACHE", str(cache))
+    for seed in SEEDS:
+        path, built = cached_map(scenario(seed, "ndt"))
+        assert not built  # made by the first run of the seed
+        folder = path.parent
+        assert sorted(p.name for p in folder.iterdir()) == [
+            "map_metrics.json",
+            "metadata.json",
+            "raw.pcd",
+            "trellis.pcd",
+        ]
+        m = {
+            k: v["value"] for k, v in json.loads((folder / "map_metrics.json").read_text()).items()
+        }
+        assert m["map_points"] < json.loads((folder / "metadata.json").read_text())["raw_points"]
+        assert m["map_trunks_matched_fraction"] > 0.9
+        for name in ("along", "across"):
+            assert m[f"map_{name}_pairs"] >= 7
+            assert m[f"map_{name}_error_mean"] < 0.11  # the study: <= 11 cm
+        assert m["map_rmse"] < 0.1
+        assert np.isfinite(m["mapping_score_mean"])
+
+
+def test_a_missing_map_path_is_refused() -> None:
+    from nav_stack.messages import Extrinsics, NavContext
+    from nav_stack.registry import RegistryError, create
+
+    mount = Extrinsics(np.zeros(3), np.array([1.0, 0, 0, 0]))
+    context = NavContext((34.3, 108.07, 450.0), np.zeros(3), mount, mount)
+    with pytest.raises(RegistryError, match="map_path"):
+        create("localizer", "ndt", context)
