@@ -37,7 +37,8 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 gates: $(STAMP)
-	$(VENV)/bin/orchard-sim gate scenarios/ci/ --out results/gates --junit results/gates/junit.xml
+	ORCHARD_SIM_CACHE=results/map-cache $(VENV)/bin/orchard-sim gate scenarios/ci/ \
+	  --out results/gates --junit results/gates/junit.xml
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

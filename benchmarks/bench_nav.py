@@ -90,5 +90,42 @@ def main() -> None:
     )
 
 
+def bench_ndt() -> None:
+    """NDT: mapping the demo orchard, then the cost of one scan match on its trellis map."""
+    from nav_stack.localization.deskew import scan_in_body
+    from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
+    from nav_stack.mapping.pcd import read_pcd
+    from orchard_sim.mapping import cached_map
+
+    scenario = load_scenario("scenarios/demo.yaml")
+    t = time.perf_counter()
+    path, built = cached_map(scenario)
+    print(f"demo trellis map: {'built' if built else 'cached'} in {time.perf_counter() - t:.1f} s")
+    matcher = NdtMatcher(NdtMap.from_points(read_pcd(path), 1.0))
+    result = simulate(
+        scenario.model_copy(
+            update={"sim": scenario.sim.model_copy(update={"max_duration_s": 20.0})}
+        )
+    )
+    truth = result.truth
+    times, iterations = [], []
+    for scan in result.sensor_log.readings["lidar"][20::10]:
+        end = scan.stamp_s + scan.sweep_duration_s
+        k = min(int(np.searchsorted(truth.time_s, end)), len(truth) - 1)
+        from nav_stack.geometry import quat_to_matrix
+
+        r = quat_to_matrix(truth.quat_wxyz[k])
+        points = voxel_downsample(scan_in_body(scan), 0.6)
+        t = time.perf_counter()
+        out = matcher.align(points, r, truth.position_m[k] + np.array([0.1, -0.1, 0.0]))
+        times.append(time.perf_counter() - t)
+        iterations.append(out.iterations)
+    print(
+        f"NDT match from 14 cm off ({len(points)} points, 1 m voxels): median "
+        f"{np.median(times) * 1e3:.0f} ms, {np.median(iterations):.0f} iterations"
+    )
+
+
 if __name__ == "__main__":
     main()
+    bench_ndt()

@@ -265,9 +265,23 @@ def cache_dir() -> Path:
 
 
 def cached_map(scenario: Scenario) -> tuple[Path, bool]:
-    """The trellis map of the scenario's orchard, built now if not cached; (path, built)."""
+    """The trellis map of the scenario's orchard, built now if not cached; (path, built).
+
+    Safe when several processes of a sweep want the same map at once: each builds into its
+    own folder and renames it into place; the first rename wins and the others use it.
+    """
     folder = cache_dir() / map_hash(scenario)
-    if not all((folder / f).exists() for f in MAP_FILES):
-        build_map(scenario, folder)
-        return folder / "trellis.pcd", True
-    return folder / "trellis.pcd", False
+    if all((folder / f).exists() for f in MAP_FILES):
+        return folder / "trellis.pcd", False
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    mine = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent)) / "map"
+    try:
+        build_map(scenario, mine)
+        try:
+            mine.rename(folder)
+        except OSError:
+            if not all((folder / f).exists() for f in MAP_FILES):
+                raise
+    finally:
+        shutil.rmtree(mine.parent, ignore_errors=True)
+    return folder / "trellis.pcd", True

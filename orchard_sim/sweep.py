@@ -409,9 +409,17 @@ def write_tables(sweep: Sweep, outcomes: list[RunOutcome], out: Path) -> None:
     except ImportError:
         pass
     else:
-        table = (
-            pa.Table.from_pylist([{k: r.get(k) for k in columns} for r in rows]) if rows else None
-        )
+        # Override columns can mix types across runs (a value here, absent there): Parquet
+        # wants one type per column, so they are stored as text (null where absent).
+        overrides = set(sweep.paths) - {"seed"}
+
+        def cell(key: str, value: Any) -> Any:
+            if key in overrides:
+                return None if value == "" else str(value)
+            return value
+
+        records = [{k: cell(k, r.get(k)) for k in columns} for r in rows]
+        table = pa.Table.from_pylist(records) if rows else None
         if table is not None:
             tmp = out / ".results.parquet.tmp"
             pq.write_table(table, tmp)

@@ -97,7 +97,10 @@ def test_sweep_runs_every_point_records_a_crash_and_aggregates_over_seeds(
     assert agg[0]["runs"] == "2" and agg[0]["ok"] == "2" and agg[1]["ok"] == "0"
     values = [float(r["distance_driven_m"]) for r in rows if r["status"] == "ok"]
     assert float(agg[0]["distance_driven_m_mean"]) == pytest.approx(sum(values) / 2, rel=1e-6)
-    assert (tmp_path / "out" / "results.parquet").exists()
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "out" / "results.parquet")
+    assert table.num_rows == 4 and "distance_driven_m" in table.column_names
     # Only finished runs have folders; none is half-written.
     finished = sorted(p.name for p in (tmp_path / "out" / "runs").iterdir())
     assert finished == sorted(r["run_id"] for r in rows if r["status"] == "ok")
