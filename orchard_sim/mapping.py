@@ -63,14 +63,20 @@ def row_lines(vector_map: VectorMap) -> list[np.ndarray]:
     return lines
 
 
+MAPPING_SPEED_MPS = 1.0
+"""The mapping route is driven at this speed, whatever the speed of the runs that use the map
+(the study mapped once and ran its speed test on that map)."""
+
+
 def mapping_scenario(scenario: Scenario) -> Scenario:
-    """The scenario as driven for mapping: on the GNSS/INS stack, LiDAR on."""
+    """The scenario as driven for mapping: on the GNSS/INS stack, LiDAR on, mapping speed."""
     nav = scenario.nav.model_copy(
         update={"localizer": "gnss_ins_ekf", "localizer_params": {}, "map_path": None}
     )
     lidar = scenario.sensors.lidar.model_copy(update={"enabled": True})
     sensors = scenario.sensors.model_copy(update={"lidar": lidar})
-    return scenario.model_copy(update={"nav": nav, "sensors": sensors})
+    robot = scenario.robot.model_copy(update={"speed_mps": MAPPING_SPEED_MPS})
+    return scenario.model_copy(update={"nav": nav, "sensors": sensors, "robot": robot})
 
 
 def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
@@ -245,10 +251,10 @@ def _distance_to_truth(points_m: np.ndarray, layout: OrchardLayout) -> float:
 
 
 def map_hash(scenario: Scenario) -> str:
-    """What the map depends on: the orchard, the robot, the LiDAR, the route and the seed."""
+    """What the map depends on: orchard, robot (at the mapping speed), LiDAR, route, seed."""
     key = {
         "orchard": scenario.orchard.model_dump(mode="json"),
-        "robot": scenario.robot.model_dump(mode="json"),
+        "robot": mapping_scenario(scenario).robot.model_dump(mode="json"),
         "lidar": scenario.sensors.lidar.model_dump(mode="json"),
         "route": scenario.route.model_dump(mode="json"),
         "seed": scenario.seed,

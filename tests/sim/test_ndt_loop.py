@@ -108,3 +108,16 @@ def test_a_missing_map_path_is_refused() -> None:
     context = NavContext((34.3, 108.07, 450.0), np.zeros(3), mount, mount)
     with pytest.raises(RegistryError, match="map_path"):
         create("localizer", "ndt", context)
+
+
+def test_the_map_cache_key_ignores_the_run_speed_but_not_the_orchard() -> None:
+    from orchard_sim.mapping import map_hash
+
+    base = scenario(0, "ndt")
+    slow = base.model_copy(update={"robot": base.robot.model_copy(update={"speed_mps": 0.5})})
+    other_seed = scenario(1, "ndt")
+    denser = base.model_copy(
+        update={"orchard": base.orchard.model_copy(update={"trees_per_row": 9})}
+    )
+    assert map_hash(base) == map_hash(slow)
+    assert len({map_hash(base), map_hash(other_seed), map_hash(denser)}) == 3
