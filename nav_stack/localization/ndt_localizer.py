@@ -117,7 +117,47 @@ class ScanOdometry:
             self.speed_mps = float(np.mean(travel)) / (message.stamp_s - previous.stamp_s)
 
 
-class NdtLocalizer:
+class RtkAnchoredScans:
+    """What the NDT localizer and the NDT mapper share.
+
+    An embedded GNSS/INS filter anchors them to the survey frame, odometry carries the pose
+    between sweeps, and sweeps go to ``_scan``. Subclasses set ``self.ekf``,
+    ``self.odometry`` and ``self.initialised``.
+    """
+
+    ekf: GnssInsEkf
+    odometry: ScanOdometry
+    initialised: bool
+
+    def update(self, message: Any) -> None:
+        """Feed the GNSS/INS filter; propagate; handle LiDAR sweeps; start from RTK."""
+        self.ekf.update(message)
+        if isinstance(message, ImuSample):
+            self.odometry.imu_sample(message, self.ekf.bg if self.ekf.aligned else np.zeros(3))
+        elif isinstance(message, WheelOdometry):
+            self.odometry.wheels(message)
+        elif isinstance(message, LidarScan):
+            self._scan(message)
+        if not self.initialised:
+            self._try_initialise()
+
+    def _rtk_start(self) -> bool:
+        """Put the odometry on the filter's estimate if it is RTK-fixed; True if it was."""
+        estimate = self.ekf.estimate()
+        if estimate is None or estimate.mode != "rtk":
+            return False
+        self.odometry.set(estimate.position_m, estimate.quat_wxyz, estimate.stamp_s)
+        self.initialised = True
+        return True
+
+    def _try_initialise(self) -> None:
+        self._rtk_start()
+
+    def _scan(self, scan: LidarScan) -> None:
+        raise NotImplementedError
+
+
+class NdtLocalizer(RtkAnchoredScans):
     """RTK-initialised NDT localisation on a prior map (see the module docstring).
 
     Args:
@@ -174,26 +214,11 @@ class NdtLocalizer:
         self.failures = 0
         self.reinitialisations = 0
 
-    def update(self, message: Any) -> None:
-        """Feed the GNSS/INS filter; propagate; match LiDAR sweeps."""
-        self.ekf.update(message)
-        if isinstance(message, ImuSample):
-            self.odometry.imu_sample(message, self.ekf.bg if self.ekf.aligned else np.zeros(3))
-        elif isinstance(message, WheelOdometry):
-            self.odometry.wheels(message)
-        elif isinstance(message, LidarScan):
-            self._scan(message)
-        if not self.initialised:
-            self._try_initialise()
-
     def _try_initialise(self) -> None:
         if not (self.rescue_with_rtk or not self.ever_initialised):
             return
-        estimate = self.ekf.estimate()
-        if estimate is None or estimate.mode != "rtk":
+        if not self._rtk_start():
             return
-        self.odometry.set(estimate.position_m, estimate.quat_wxyz, estimate.stamp_s)
-        self.initialised = True
         self.matched = False
         if self.ever_initialised:
             self.reinitialisations += 1

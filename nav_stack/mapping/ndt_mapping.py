@@ -18,20 +18,18 @@ their corrected poses. Its frame is then the survey frame of the vector map and 
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from nav_stack.geometry import quat_to_matrix
 from nav_stack.localization.deskew import deskew
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
-from nav_stack.localization.ndt_localizer import ScanOdometry, matrix_to_quat
-from nav_stack.messages import ImuSample, LidarScan, NavContext, WheelOdometry
+from nav_stack.localization.ndt_localizer import RtkAnchoredScans, ScanOdometry, matrix_to_quat
+from nav_stack.messages import LidarScan, NavContext
 
 
-class NdtMapper:
-    """Builds a map from the messages of a drive (feed it with :meth:`update`).
+class NdtMapper(RtkAnchoredScans):
+    """Builds a map from the messages of a drive (feed it with ``update(message)``).
 
     Args:
         context: The robot's mounts and site.
@@ -70,21 +68,6 @@ class NdtMapper:
         self.rtk_positions: list[tuple[int, np.ndarray]] = []  # (pose index, RTK position)
         self._matcher: NdtMatcher | None = None
         self._built_at: np.ndarray | None = None
-
-    def update(self, message: Any) -> None:
-        """Take one message."""
-        self.ekf.update(message)
-        if isinstance(message, ImuSample):
-            self.odometry.imu_sample(message, self.ekf.bg if self.ekf.aligned else np.zeros(3))
-        elif isinstance(message, WheelOdometry):
-            self.odometry.wheels(message)
-        elif isinstance(message, LidarScan):
-            self._scan(message)
-        if not self.initialised:
-            estimate = self.ekf.estimate()
-            if estimate is not None and estimate.mode == "rtk":
-                self.odometry.set(estimate.position_m, estimate.quat_wxyz, estimate.stamp_s)
-                self.initialised = True
 
     def _scan(self, scan: LidarScan) -> None:
         if not self.initialised or len(scan.points_m) < 50:
