@@ -323,7 +323,11 @@ def _aggregate_table(folder: Path, runs: dict[str, list[RunData]]) -> list[str]:
 
 
 def _reference_table(path: Path, runs: dict[str, list[RunData]]) -> list[str]:
-    """Simulated mean ± SD beside a study's figure, per matching grid point."""
+    """Simulated mean ± SD beside a study's figure, per matching grid point.
+
+    A row's ``grid`` names the grid points it applies to by their ``name=value`` parts (all
+    must be in the point's label; empty for every point), or a list of such alternatives.
+    """
     try:
         spec = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as error:
@@ -339,8 +343,11 @@ def _reference_table(path: Path, runs: dict[str, list[RunData]]) -> list[str]:
     for i, row in enumerate(spec["rows"]):
         if not isinstance(row, dict) or "metric" not in row:
             raise ReportError(f"{path}: rows[{i}]: must be a mapping with a metric")
+        wanted = row.get("grid", "")
+        alternatives = wanted if isinstance(wanted, list) else [wanted]
         for label, members in runs.items():
-            if str(row.get("grid", "")) not in label:
+            parts = set(label.split(", "))
+            if not any(set(filter(None, str(a).split(", "))) <= parts for a in alternatives):
                 continue
             values = []
             for run in members:

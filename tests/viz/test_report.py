@@ -55,3 +55,19 @@ def test_run_report_and_bad_folder(sweep_dir: Path, tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert "neither a sweep" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_reference_puts_the_study_beside_the_runs(sweep_dir: Path, tmp_path: Path) -> None:
+    reference = tmp_path / "study.yaml"
+    reference.write_text(
+        "title: a study\nrows:\n"
+        "  - {metric: completion, grid: 'localizer=oracle', study: 'all done', op: '<', bound: 2}\n"
+        "  - {metric: collisions, grid: '', study: 'none', op: '<', bound: 0}\n"
+    )
+    result = runner.invoke(app, ["report", str(sweep_dir), "--reference", str(reference)])
+    assert result.exit_code == 0, result.output
+    text = (sweep_dir / "report.md").read_text()
+    assert "## Beside the study: a study" in text
+    assert "| completion | localizer=oracle | all done |" in text and "| yes |" in text
+    assert "| completion | localizer=gnss_ins_ekf |" not in text  # not named in the row
+    assert text.count("| collisions | localizer=") == 2 and "| no |" in text  # 0 < 0 is false
