@@ -350,9 +350,9 @@ def run_sweep(
         if progress is not None:
             progress(outcome, len(outcomes), total)
 
-    for outcome in list(outcomes.values()):
-        if progress is not None:
-            progress(outcome, list(outcomes).index(outcome.run_id) + 1, total)
+    if progress is not None:
+        for count, outcome in enumerate(list(outcomes.values()), start=1):
+            progress(outcome, count, total)
     try:
         executor.run(todo, out / "runs", sweep.timeout_s, on_done)
     finally:

@@ -153,6 +153,12 @@ class RtkAnchoredScans:
     def _try_initialise(self) -> None:
         self._rtk_start()
 
+    def _body_points(self, scan: LidarScan, max_range_m: float) -> np.ndarray:
+        """The sweep deskewed to its end in base_link, within ``max_range_m`` horizontally."""
+        bias = self.ekf.bg if self.ekf.aligned else None
+        body = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
+        return body[np.linalg.norm(body[:, :2], axis=1) < max_range_m]
+
     def _scan(self, scan: LidarScan) -> None:
         raise NotImplementedError
 
@@ -227,10 +233,7 @@ class NdtLocalizer(RtkAnchoredScans):
     def _scan(self, scan: LidarScan) -> None:
         if not self.initialised or len(scan.points_m) < 50:
             return
-        bias = self.ekf.bg if self.ekf.aligned else None
-        points = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
-        points = points[np.linalg.norm(points[:, :2], axis=1) < self.max_range_m]
-        points = voxel_downsample(points, self.scan_voxel_m)
+        points = voxel_downsample(self._body_points(scan, self.max_range_m), self.scan_voxel_m)
         end = scan.stamp_s + scan.sweep_duration_s
         guess_t, guess_q = self.odometry.pose_at(end)
         guess_r = quat_to_matrix(guess_q)

@@ -21,7 +21,6 @@ from __future__ import annotations
 import numpy as np
 
 from nav_stack.geometry import quat_to_matrix
-from nav_stack.localization.deskew import deskew
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.ndt_localizer import RtkAnchoredScans, ScanOdometry, matrix_to_quat
@@ -72,9 +71,7 @@ class NdtMapper(RtkAnchoredScans):
     def _scan(self, scan: LidarScan) -> None:
         if not self.initialised or len(scan.points_m) < 50:
             return
-        bias = self.ekf.bg if self.ekf.aligned else None
-        body = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
-        body = body[np.linalg.norm(body[:, :2], axis=1) < self.max_range_m]
+        body = self._body_points(scan, self.max_range_m)
         end = scan.stamp_s + scan.sweep_duration_s
         translation, quat = self.odometry.pose_at(end)
         rotation = quat_to_matrix(quat)

@@ -378,25 +378,20 @@ def fixed_point_metrics(
     if len(straight) < stations:
         return nan
     picks = straight[np.linspace(0, len(straight) - 1, stations + 2).astype(int)[1:-1]]
-    s_true, _, _ = project_on_path(path, truth.position_m[:, :2])
+    s_true, lat_true, _ = project_on_path(path, truth.position_m[:, :2])
     progress = np.maximum.accumulate(s_true)
-    lateral, heading = [], []
-    yaw_true = truth.yaw_rad()
-    for station in picks:
-        k = int(np.searchsorted(progress, station))
-        if k >= len(truth):
-            continue
-        t = truth.time_s[k]
-        j = int(np.clip(np.searchsorted(estimate.time_s, t), 0, len(estimate) - 1))
-        est_xy = np.array(
-            [np.interp(t, estimate.time_s, estimate.position_m[:, i]) for i in range(2)]
-        )
-        _, lat_est, _ = project_on_path(path, est_xy[None])
-        _, lat_true, _ = project_on_path(path, truth.position_m[k : k + 1, :2])
-        lateral.append(abs(float(lat_est[0] - lat_true[0])))
-        heading.append(abs(float(np.degrees(wrap_angle(estimate.yaw_rad()[j] - yaw_true[k])))))
-    if not lateral:
+    k = np.searchsorted(progress, picks)
+    k = k[k < len(truth)]  # stations the robot reached
+    if not len(k):
         return nan
+    t = truth.time_s[k]
+    j = np.clip(np.searchsorted(estimate.time_s, t), 0, len(estimate) - 1)
+    est_xy = np.column_stack(
+        [np.interp(t, estimate.time_s, estimate.position_m[:, i]) for i in range(2)]
+    )
+    _, lat_est, _ = project_on_path(path, est_xy)
+    lateral = np.abs(lat_est - lat_true[k])
+    heading = np.abs(np.degrees(wrap_angle(estimate.yaw_rad()[j] - truth.yaw_rad()[k])))
     lat, head = np.array(lateral), np.array(heading)
     what = f"at {len(lat)} fixed points along the alleys"
     return {
