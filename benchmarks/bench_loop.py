@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from orchard_sim.config import Scenario
-from orchard_sim.run import simulate
+from orchard_sim.harness.run import simulate
 from orchard_sim.sensors.base import SensorContext
 from orchard_sim.sensors.camera import Camera
 from orchard_sim.world.build import build_model

@@ -17,8 +17,8 @@ import numpy as np
 from nav_stack import registry
 from nav_stack.messages import Mission, PoseEstimate
 from orchard_sim.config import Scenario, load_scenario
-from orchard_sim.run import simulate
-from orchard_sim.seeding import child_generators
+from orchard_sim.harness.run import simulate
+from orchard_sim.seeding import world_rng
 from orchard_sim.world import make_layout
 from orchard_sim.world.survey import surveyed_vector_map
 
@@ -76,7 +76,7 @@ def main() -> None:
         print(f"{name:>12} command: p50 {np.median(samples) * 1e6:6.1f} us")
 
     big = Scenario.model_validate({"orchard": {"n_rows": 10, "trees_per_row": 40}})
-    layout = make_layout(big.orchard, child_generators(0)["world"])
+    layout = make_layout(big.orchard, world_rng(0))
     t = time.perf_counter()
     vmap = surveyed_vector_map(layout, 0.02, np.random.default_rng(0))
     built = time.perf_counter() - t
@@ -95,7 +95,7 @@ def bench_ndt() -> None:
     from nav_stack.localization.deskew import scan_in_body
     from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
     from nav_stack.mapping.pcd import read_pcd
-    from orchard_sim.mapping import cached_map
+    from orchard_sim.harness.prior_map import cached_map
 
     scenario = load_scenario("scenarios/demo.yaml")
     t = time.perf_counter()

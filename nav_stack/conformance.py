@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from nav_stack.messages import GroundTruthPose, PoseEstimate, TwistCommand
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 
 
 class ConformanceError(AssertionError):
@@ -96,7 +96,7 @@ def check_localizer(make: Callable[[], Any], messages: Sequence[Any], seed: int 
 
 
 def check_controller(
-    make: Callable[[], Any], path: Path, estimates: Sequence[PoseEstimate]
+    make: Callable[[], Any], path: PlannedPath, estimates: Sequence[PoseEstimate]
 ) -> None:
     """Check a controller along a path with a sequence of estimates.
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 from nav_stack.messages import Mission, NavContext, PoseEstimate, TwistCommand
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
 
 
@@ -53,7 +53,7 @@ class Planner(Protocol):
 
     def plan(
         self, vector_map: VectorMap, start_xy_yaw: tuple[float, float, float], mission: Mission
-    ) -> Path:
+    ) -> PlannedPath:
         """The path for ``mission`` from the robot's (estimated) start pose."""
 
 
@@ -63,7 +63,7 @@ class Controller(Protocol):
 
     name: str
 
-    def reset(self, path: Path) -> None:
+    def reset(self, path: PlannedPath) -> None:
         """Start following ``path`` from its beginning."""
 
     def command(self, estimate: PoseEstimate | None, stamp_s: float) -> TwistCommand:

@@ -14,6 +14,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from nav_stack.geometry import yaw_of
+
 
 @dataclass(frozen=True)
 class Extrinsics:
@@ -164,6 +166,15 @@ class WheelOdometry:
     wheel_radius_m: float
     track_m: float
 
+    @property
+    def metres_per_tick(self) -> float:
+        """Distance a wheel rolls per count (nominal radius)."""
+        return 2.0 * np.pi * self.wheel_radius_m / self.ticks_per_revolution
+
+    def travel_m_since(self, previous: WheelOdometry) -> np.ndarray:
+        """Distance (4,) each wheel rolled since ``previous``, in metres (forward positive)."""
+        return (np.asarray(self.ticks) - np.asarray(previous.ticks)) * self.metres_per_tick
+
 
 @dataclass(frozen=True)
 class TagMap:
@@ -209,8 +220,7 @@ class PoseEstimate:
     @property
     def yaw_rad(self) -> float:
         """Heading of the body x axis, counter-clockwise from east."""
-        w, x, y, z = self.quat_wxyz
-        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        return yaw_of(self.quat_wxyz)
 
 
 @dataclass(frozen=True)

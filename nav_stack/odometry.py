@@ -32,8 +32,7 @@ def integrate_wheel_odometry(
     x, y, yaw = start_xy_yaw
     out = [(messages[0].stamp_s, x, y, yaw)] if messages else []
     for previous, current in itertools.pairwise(messages):
-        metres_per_tick = 2.0 * np.pi * current.wheel_radius_m / current.ticks_per_revolution
-        travel = (current.ticks - previous.ticks) * metres_per_tick
+        travel = current.travel_m_since(previous)
         left, right = 0.5 * (travel[0] + travel[2]), 0.5 * (travel[1] + travel[3])
         track = current.track_m if track_m is None else track_m
         distance, turn = 0.5 * (left + right), (right - left) / track

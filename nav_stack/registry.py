@@ -13,7 +13,13 @@ from collections.abc import Callable
 from importlib.metadata import entry_points
 from typing import Any
 
+from nav_stack.control.lqr import LqrController
+from nav_stack.control.pure_pursuit import PurePursuit
+from nav_stack.localization.gnss_ins_ekf import GnssInsEkf, RtkOnlyLocalizer
+from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
+from nav_stack.localization.oracle import OracleLocalizer
 from nav_stack.messages import NavContext
+from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
 
 KINDS = ("localizer", "planner", "controller")
 ENTRY_POINT_GROUPS = {kind: f"orchard_sim.{kind}s" for kind in KINDS}
@@ -109,18 +115,11 @@ def create(kind: str, name: str, context: NavContext, params: dict[str, Any] | N
 
 
 def _register_builtins() -> None:
-    from nav_stack.control.lqr import LqrController
-    from nav_stack.control.pure_pursuit import PurePursuit
-    from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
-    from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
-    from nav_stack.localization.oracle import OracleLocalizer
-    from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
-
     register("localizer", "gnss_ins_ekf", GnssInsEkf)
     register("localizer", "oracle", OracleLocalizer)
     register("localizer", "ndt", NdtLocalizer)
     register("localizer", "ndt_only", NdtOnlyLocalizer)
-    register("localizer", "rtk_only", GnssInsEkf)  # the NDT study's RTK arm
+    register("localizer", "rtk_only", RtkOnlyLocalizer)
     register("planner", "serpentine", SerpentinePlanner)
     register("planner", "point_to_point", PointToPointPlanner)
     register("controller", "pure_pursuit", PurePursuit)

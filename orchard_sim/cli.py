@@ -2,6 +2,11 @@
 
 Bad input (a scenario or survey that does not validate, an output path that cannot be
 written) prints one line naming the file, field and value to stderr and exits with status 2.
+
+Each command imports the harness it runs inside its function: importing all of them (the
+simulator, the sweep and report machinery, matplotlib) takes ~1.2 s more than ``--help`` and
+a refused input need (measured: 2.6 s against 1.4 s). No import cycle is dodged this way; the
+test of the import graph allows function-level imports in this module only.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ SetOption = Annotated[
 
 
 def _overrides(assignments: list[str] | None) -> dict[str, object]:
-    from orchard_sim.overrides import check_path, parse_assignment
+    from orchard_sim.harness.overrides import check_path, parse_assignment
 
     out: dict[str, object] = {}
     for text in assignments or []:
@@ -93,7 +98,7 @@ def world(
     seed: SeedOption = None,
 ) -> None:
     """Build the scenario's orchard and describe it; optionally export it."""
-    from orchard_sim.seeding import child_generators
+    from orchard_sim.seeding import world_rng
     from orchard_sim.world import make_layout
     from orchard_sim.world.build import build_spec
     from orchard_sim.world.build import export_mjcf as write_mjcf
@@ -103,7 +108,7 @@ def world(
         if path is not None:
             _check_writable(path, what)
     cfg = _guard(lambda: load_scenario(scenario, seed=seed))
-    layout = _guard(lambda: make_layout(cfg.orchard, child_generators(cfg.seed)["world"]))
+    layout = _guard(lambda: make_layout(cfg.orchard, world_rng(cfg.seed)))
     spec = build_spec(layout, cfg.robot, physics_step_s=cfg.sim.physics_step_s)
     model = spec.compile()
 
@@ -144,10 +149,11 @@ def run(
     ] = False,
 ) -> None:
     """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
-    from orchard_sim.run import run_scenario
+    from orchard_sim.harness.overrides import load_with_overrides
+    from orchard_sim.harness.run import run_scenario
 
     overrides = _overrides(set_)
-    cfg = _guard(lambda: load_scenario(scenario, seed=seed, overrides=overrides))
+    cfg = _guard(lambda: load_with_overrides(scenario, seed=seed, overrides=overrides))
     if rerun is not None:
         _check_writable(rerun, "--rerun")
     recorder = _make_recorder(rerun, rerun_spawn, cfg.name)
@@ -173,10 +179,11 @@ def map_(
     set_: SetOption = None,
 ) -> None:
     """Drive the scenario's route and build an NDT map; write raw.pcd, trellis.pcd, metrics."""
-    from orchard_sim.mapping import build_map
+    from orchard_sim.harness.overrides import load_with_overrides
+    from orchard_sim.harness.prior_map import build_map
 
     overrides = _overrides(set_)
-    cfg = _guard(lambda: load_scenario(scenario, seed=seed, overrides=overrides))
+    cfg = _guard(lambda: load_with_overrides(scenario, seed=seed, overrides=overrides))
     result = _guard(lambda: build_map(cfg, out))
     table = Table(title=f"map of {cfg.name} (seed {cfg.seed}) -> {out}")
     table.add_column("metric")
@@ -211,7 +218,7 @@ def sweep(
     resume: Annotated[bool, typer.Option("--resume", help="Skip runs already finished.")] = False,
 ) -> None:
     """Run a scenario sweep in parallel; write runs/, results.csv and aggregate.csv."""
-    from orchard_sim import sweep as sweeps
+    from orchard_sim.harness import sweep as sweeps
 
     if executor not in ("local", "ray"):
         _fail(f"--executor {executor!r}: must be local or ray")
@@ -259,7 +266,7 @@ def sweep(
     if interrupted:
         print(f"interrupted: finished runs are kept in {out}", file=sys.stderr)
         raise typer.Exit(code=130)
-    ok = sum(o.status in (sweeps.STATUS_OK, sweeps.STATUS_SKIPPED) for o in outcomes)
+    ok = sum(o.status in (sweeps.STATUS_OK, sweeps.STATUS_RESUMED) for o in outcomes)
     console.print(
         f"{spec.name}: {ok}/{len(spec.runs)} runs ok, {failed} failed -> {out / 'results.csv'}"
     )
@@ -281,8 +288,8 @@ def gate(
     ] = None,
 ) -> None:
     """Run accuracy gates; exit 0 if all criteria pass, 1 if any fails, 2 on a bad gate file."""
-    from orchard_sim import gate as gates
-    from orchard_sim.sweep import default_workers
+    from orchard_sim.harness import gate as gates
+    from orchard_sim.harness.sweep import default_workers
 
     try:  # every gate file is validated before anything runs
         for gate_file in gates.gate_files(paths):

@@ -31,6 +31,7 @@ from pydantic import (
     field_validator,
 )
 
+from nav_stack import registry
 from orchard_sim.sim.clock import steps_per_period
 
 PositiveFloat = Annotated[float, Field(gt=0.0)]
@@ -452,8 +453,6 @@ class NavConfig(_Section):
     @field_validator("localizer", "planner", "controller")
     @classmethod
     def _registered(cls, value: str, info: Any) -> str:
-        from nav_stack import registry
-
         try:
             registry.factory(info.field_name, value)
         except registry.RegistryError as error:
@@ -463,8 +462,6 @@ class NavConfig(_Section):
     @field_validator("localizer_params", "planner_params", "controller_params")
     @classmethod
     def _known_params(cls, value: dict[str, ParamValue], info: Any) -> dict[str, ParamValue]:
-        from nav_stack import registry
-
         kind = info.field_name.removesuffix("_params")
         name = info.data.get(kind)
         if name is not None:
@@ -566,16 +563,12 @@ def read_scenario_data(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_scenario(
-    path: str | Path, seed: int | None = None, overrides: dict[str, Any] | None = None
-) -> Scenario:
+def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
     """Read and validate a scenario YAML file.
 
     Args:
         path: The scenario file.
         seed: If given, replaces the scenario's seed.
-        overrides: Dotted path -> value, applied before validation (see
-            :mod:`orchard_sim.overrides`).
 
     Returns:
         The validated scenario. Relative ``orchard.survey_path`` and ``nav.vector_map_path``
@@ -587,10 +580,6 @@ def load_scenario(
     data = read_scenario_data(path)
     if seed is not None:
         data["seed"] = seed
-    if overrides:
-        from orchard_sim.overrides import apply_overrides
-
-        return apply_overrides(data, overrides, source=str(path))
     return scenario_from_dict(data, source=str(path))
 
 

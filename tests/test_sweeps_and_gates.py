@@ -11,9 +11,16 @@ import pytest
 from typer.testing import CliRunner
 
 from orchard_sim.cli import app
-from orchard_sim.config import ScenarioError, load_scenario
-from orchard_sim.gate import GateError, load_gate
-from orchard_sim.sweep import LocalExecutor, RayExecutor, load_sweep, read_results, run_sweep
+from orchard_sim.config import ScenarioError
+from orchard_sim.harness.gate import GateError, load_gate
+from orchard_sim.harness.overrides import load_with_overrides
+from orchard_sim.harness.sweep import (
+    LocalExecutor,
+    RayExecutor,
+    load_sweep,
+    read_results,
+    run_sweep,
+)
 
 runner = CliRunner()
 
@@ -46,14 +53,16 @@ def base(tmp_path: Path) -> Path:
 
 
 def test_overrides_apply_by_dotted_path_and_bad_paths_are_named(base: Path) -> None:
-    scenario = load_scenario(base, overrides={"robot.speed_mps": 0.5, "nav.localizer": "oracle"})
+    scenario = load_with_overrides(
+        base, overrides={"robot.speed_mps": 0.5, "nav.localizer": "oracle"}
+    )
     assert scenario.robot.speed_mps == 0.5
-    scenario = load_scenario(base, overrides={"nav.controller_params.lookahead_m": 3.0})
+    scenario = load_with_overrides(base, overrides={"nav.controller_params.lookahead_m": 3.0})
     assert scenario.nav.controller_params == {"lookahead_m": 3.0}
     with pytest.raises(ScenarioError, match=r"robot has no field 'sped_mps'"):
-        load_scenario(base, overrides={"robot.sped_mps": 1.0})
+        load_with_overrides(base, overrides={"robot.sped_mps": 1.0})
     with pytest.raises(ScenarioError, match=r"robot.speed_mps = 9"):
-        load_scenario(base, overrides={"robot.speed_mps": 9})
+        load_with_overrides(base, overrides={"robot.speed_mps": 9})
 
 
 def test_cli_set_overrides_and_refuses_a_bad_path(tmp_path: Path, base: Path) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from nav_stack.messages import NavContext, PoseEstimate, TwistCommand
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 
 SEARCH_WINDOW_M = 6.0
 """The closest path point is looked for this far ahead of the last one (never behind), so the
@@ -33,7 +33,7 @@ class PathFollower:
             raise ValueError(f"goal_tolerance_m = {goal_tolerance_m}: must be > 0")
         self.context = context
         self.goal_tolerance_m = goal_tolerance_m
-        self.path: Path | None = None
+        self.path: PlannedPath | None = None
         self._index = 0
         self._finished = False
 
@@ -42,7 +42,7 @@ class PathFollower:
         """True once the end of the path is reached."""
         return self._finished
 
-    def reset(self, path: Path) -> None:
+    def reset(self, path: PlannedPath) -> None:
         """Start following ``path`` from its beginning."""
         self.path = path
         self._index = 0
@@ -75,7 +75,7 @@ class PathFollower:
         return TwistCommand(stamp_s, float(linear), float(angular))
 
     def steer(
-        self, path: Path, index: int, xy_m: np.ndarray, yaw_rad: float, speed_mps: float
+        self, path: PlannedPath, index: int, xy_m: np.ndarray, yaw_rad: float, speed_mps: float
     ) -> tuple[float, float]:
         """Linear and angular velocity at path point ``index``; implemented by subclasses."""
         raise NotImplementedError

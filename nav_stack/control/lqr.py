@@ -15,7 +15,7 @@ from nav_stack.control.follower import PathFollower
 from nav_stack.geometry import wrap_angle
 from nav_stack.messages import NavContext
 from nav_stack.params import require_positive
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 
 
 class LqrController(PathFollower):
@@ -68,7 +68,7 @@ class LqrController(PathFollower):
         return self._gains[key]
 
     def steer(
-        self, path: Path, index: int, xy_m: np.ndarray, yaw_rad: float, speed_mps: float
+        self, path: PlannedPath, index: int, xy_m: np.ndarray, yaw_rad: float, speed_mps: float
     ) -> tuple[float, float]:
         """Speed and yaw rate from the errors at the reference point."""
         target_s = path.arc_length_m[index] + self.preview_m

@@ -8,7 +8,7 @@ from nav_stack.control.follower import PathFollower
 from nav_stack.geometry import wrap_angle
 from nav_stack.messages import NavContext
 from nav_stack.params import require_positive
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 
 
 class PurePursuit(PathFollower):
@@ -81,7 +81,7 @@ class PurePursuit(PathFollower):
         )
 
     def steer(
-        self, path: Path, index: int, xy_m: np.ndarray, yaw_rad: float, speed_mps: float
+        self, path: PlannedPath, index: int, xy_m: np.ndarray, yaw_rad: float, speed_mps: float
     ) -> tuple[float, float]:
         """Speed and yaw rate towards the look-ahead point."""
         lookahead = self.lookahead_at(speed_mps)

@@ -32,9 +32,9 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-import pymap3d
 
 from nav_stack.geometry import (
+    geodetic_to_enu,
     quat_from_euler,
     quat_from_rotvec,
     quat_multiply,
@@ -292,8 +292,7 @@ class GnssInsEkf:
         if previous is None:
             return
         dt = message.stamp_s - previous.stamp_s
-        metres_per_tick = 2.0 * np.pi * message.wheel_radius_m / message.ticks_per_revolution
-        travel = (np.asarray(message.ticks) - np.asarray(previous.ticks)) * metres_per_tick
+        travel = message.travel_m_since(previous)
         speed = float(np.mean(travel)) / dt
         # A wheel at rest can tick back and forth by a count; standstill is under 2 cm/s.
         self._moving = bool(np.max(np.abs(travel)) / dt > STANDSTILL_SPEED_MPS)
@@ -314,11 +313,8 @@ class GnssInsEkf:
     def _on_gnss(self, fix: GnssFix) -> None:
         if fix.quality == FixQuality.NONE:
             return
-        origin = self.context.geodetic_origin
-        enu = np.array(
-            pymap3d.geodetic2enu(
-                fix.latitude_deg, fix.longitude_deg, fix.height_m, *origin, deg=True
-            )
+        enu = geodetic_to_enu(
+            fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
         )
         sigma = np.maximum(np.asarray(fix.sigma_enu_m, dtype=float), self.gnss_sigma_floor_m)
         if not (np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma))):
@@ -372,3 +368,13 @@ class GnssInsEkf:
         self.ba = self.ba + dx[_BA]
         self.bg = self.bg + dx[_BG]
         return True
+
+
+class RtkOnlyLocalizer(GnssInsEkf):
+    """The NDT study's RTK arm: the GNSS/INS filter, under that study's name.
+
+    The same filter and parameters as :class:`GnssInsEkf`; registered as ``rtk_only`` so that
+    a sweep's rows and a localizer's messages say which arm of the study they are.
+    """
+
+    name = "rtk_only"

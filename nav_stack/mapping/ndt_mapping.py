@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from nav_stack.geometry import quat_to_matrix
+from nav_stack.geometry import matrix_to_quat, quat_to_matrix
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
-from nav_stack.localization.ndt_localizer import RtkAnchoredScans, ScanOdometry, matrix_to_quat
+from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
 from nav_stack.messages import LidarScan, NavContext
 
 

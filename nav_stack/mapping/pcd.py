@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from nav_stack.atomic_io import atomic_file
 
 
 class PcdError(ValueError):
@@ -23,11 +24,9 @@ def write_pcd(path: str | Path, points_m: np.ndarray) -> None:
         "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
         f"WIDTH {len(pts)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(pts)}\nDATA binary\n"
     )
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("wb") as handle:
+    with atomic_file(path) as tmp, tmp.open("wb") as handle:
         handle.write(header.encode("ascii"))
         handle.write(pts.tobytes())
-    os.replace(tmp, path)
 
 
 def read_pcd(path: str | Path) -> np.ndarray:
@@ -79,6 +78,5 @@ def read_pcd(path: str | Path) -> np.ndarray:
 def write_metadata(path: str | Path, metadata: dict[str, Any]) -> None:
     """Write a map's metadata as JSON (atomically)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")

@@ -14,7 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from nav_stack.geometry import project_on_polyline
 from nav_stack.localization.ndt import voxel_downsample
+from nav_stack.planning.vector_map import VectorMap
 
 
 @dataclass(frozen=True)
@@ -84,15 +86,8 @@ def row_band(
 ) -> np.ndarray:
     """Keep the points within ``half_width_m`` of any row line (polylines in x, y)."""
     keep = np.zeros(len(points_m), dtype=bool)
-    xy = points_m[:, :2]
     for line in row_lines_xy:
-        a, b = line[:-1], line[1:]
-        ab = b - a
-        length2 = np.maximum(np.einsum("sk,sk->s", ab, ab), 1e-12)
-        for s in range(len(a)):
-            t = np.clip(((xy - a[s]) @ ab[s]) / length2[s], 0.0, 1.0)
-            d = np.linalg.norm(xy - (a[s] + t[:, None] * ab[s]), axis=1)
-            keep |= d <= half_width_m
+        keep |= project_on_polyline(points_m[:, :2], line).distance_m <= half_width_m
     return points_m[keep]
 
 
@@ -107,3 +102,17 @@ def trellis_map(
         points, params.outlier_neighbours, params.outlier_std_ratio
     )
     return row_band(points, row_lines_xy, params.row_half_width_m)
+
+
+def row_lines(vector_map: VectorMap) -> list[np.ndarray]:
+    """The tree rows' lines as the map gives them: each alley's centre-line ± its half width."""
+    lines = []
+    for alley in range(vector_map.n_alleys):
+        lanes = vector_map.alley_lanes(alley, True)
+        xy, _ = vector_map.lane_polyline(lanes)
+        heading = np.append(vector_map.dt_dir_rad[lanes], vector_map.dt_dir_rad[lanes[-1]])
+        left = np.column_stack([-np.sin(heading), np.cos(heading)])
+        lw = np.append(vector_map.dt_lw_m[lanes], vector_map.dt_lw_m[lanes[-1]])
+        rw = np.append(vector_map.dt_rw_m[lanes], vector_map.dt_rw_m[lanes[-1]])
+        lines += [xy + lw[:, None] * left, xy - rw[:, None] * left]
+    return lines

@@ -11,7 +11,7 @@ PATH_SPACING_M = 0.1
 
 
 @dataclass(frozen=True, eq=False)
-class Path:
+class PlannedPath:
     """A planned path in the map frame.
 
     Attributes:
@@ -69,7 +69,7 @@ class Path:
         cruise_speed_mps: float,
         turn_speed_mps: float,
         max_decel_mps2: float,
-    ) -> Path:
+    ) -> PlannedPath:
         """Resample a polyline and give it a speed profile.
 
         The speed is ``cruise_speed_mps`` on alleys and ``turn_speed_mps`` on turns, lowered

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from nav_stack.messages import Mission, NavContext
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
 
 BRAKING_FRACTION = 0.5
@@ -36,7 +36,7 @@ class SerpentinePlanner(_Planner):
 
     def plan(
         self, vector_map: VectorMap, start_xy_yaw: tuple[float, float, float], mission: Mission
-    ) -> Path:
+    ) -> PlannedPath:
         """The coverage path of ``mission.alleys``.
 
         Raises:
@@ -78,7 +78,7 @@ class PointToPointPlanner(_Planner):
 
     def plan(
         self, vector_map: VectorMap, start_xy_yaw: tuple[float, float, float], mission: Mission
-    ) -> Path:
+    ) -> PlannedPath:
         """The path to the goal.
 
         Raises:
@@ -109,9 +109,9 @@ class PointToPointPlanner(_Planner):
         return _path_of(vector_map, best, self.context)
 
 
-def _path_of(vector_map: VectorMap, lanes: list[int], context: NavContext) -> Path:
+def _path_of(vector_map: VectorMap, lanes: list[int], context: NavContext) -> PlannedPath:
     xy, in_turn = vector_map.lane_polyline(lanes)
-    return Path.from_polyline(
+    return PlannedPath.from_polyline(
         xy,
         in_turn,
         min(context.cruise_speed_mps, context.max_speed_mps),

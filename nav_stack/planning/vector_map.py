@@ -31,6 +31,8 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
+from nav_stack.atomic_io import atomic_file
+
 MAX_TURN_RADIUS_M = 3.0
 """U-turns use half the distance between the alleys as radius, at most this."""
 
@@ -259,12 +261,10 @@ class VectorMap:
             ),
         }
         for name, (columns, rows) in tables.items():
-            tmp = folder / f".{name}.tmp"
-            with tmp.open("w", newline="") as handle:
+            with atomic_file(folder / name) as tmp, tmp.open("w", newline="") as handle:
                 writer = csv.writer(handle)
                 writer.writerow(columns)
                 writer.writerows(rows)
-            os.replace(tmp, folder / name)
 
     @classmethod
     def load(cls, folder: str | os.PathLike[str]) -> VectorMap:

@@ -25,17 +25,17 @@ from typing import Any
 import gymnasium
 import mujoco
 import numpy as np
-import pymap3d
 from gymnasium import spaces
 
+from nav_stack.geometry import geodetic_to_enu
 from nav_stack.messages import GnssFix, ImuSample, LidarScan
 from orchard_sim.config import Scenario, load_scenario
-from orchard_sim.navigation import build_nav_stack
+from orchard_sim.harness.nav_setup import build_nav_stack
+from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import Twist
 from orchard_sim.robot.scout import SCOUT
-from orchard_sim.run import Session, start_pose
 from orchard_sim.scoring.navigation import project_on_path
-from orchard_sim.seeding import child_generators
+from orchard_sim.seeding import survey_rng, world_rng
 from orchard_sim.world import make_layout
 
 DEFAULT_SCENARIO = {
@@ -88,11 +88,10 @@ class OrchardNavEnv(gymnasium.Env):
         self.collision_penalty = collision_penalty
         self.render_mode = render_mode
 
-        streams = child_generators(self.scenario.seed)
-        self.layout = make_layout(self.scenario.orchard, streams["world"])
+        self.layout = make_layout(self.scenario.orchard, world_rng(self.scenario.seed))
         self.session = Session(self.scenario, self.layout, start_pose(self.layout, self.scenario))
         nav = build_nav_stack(
-            self.scenario, self.session.sim.model, self.layout, streams["map_survey"]
+            self.scenario, self.session.sim.model, self.layout, survey_rng(self.scenario.seed)
         )
         self.context = nav.context
         start = self.session.start_xy_yaw
@@ -206,11 +205,11 @@ class OrchardNavEnv(gymnasium.Env):
                     [reading.specific_force_mps2, reading.angular_velocity_radps]
                 ).astype(np.float32)
             elif isinstance(reading, GnssFix) and reading.quality > 0:
-                enu = pymap3d.geodetic2enu(
+                enu = geodetic_to_enu(
                     reading.latitude_deg,
                     reading.longitude_deg,
                     reading.height_m,
-                    *self.context.geodetic_origin,
+                    self.context.geodetic_origin,
                 )
                 self._gnss = np.array([*enu, float(reading.quality)], dtype=np.float32)
                 # Where on the route the fix says the robot is (searching ahead only).

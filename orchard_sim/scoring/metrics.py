@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from nav_stack.atomic_io import atomic_file
 from nav_stack.messages import FixQuality
 from orchard_sim.sensors.suite import SensorLog
 from orchard_sim.sim.truth import GroundTruth
@@ -77,9 +77,6 @@ def sensor_metrics(log: SensorLog) -> dict[str, Metric]:
             out[f"gnss_{name}_fraction"] = Metric(
                 float(np.mean(quality == q)), "fraction", f"GNSS fixes in state {name}"
             )
-        out["gnss_fix_fraction"] = Metric(
-            out["gnss_fixed_fraction"].value, "fraction", "GNSS availability: RTK-fixed share"
-        )
         errors = np.array([t.error_enu_m for t in log.truth["gnss"]])
         fixed = quality == FixQuality.RTK_FIXED
         if fixed.any():
@@ -105,10 +102,9 @@ def sensor_metrics(log: SensorLog) -> dict[str, Metric]:
 def write_metrics(metrics: dict[str, Metric], path: str | Path) -> None:
     """Write ``{name: {"value", "unit", "description"}}`` as JSON (atomically)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    payload = {
-        name: {"value": m.value, "unit": m.unit, "description": m.description}
-        for name, m in metrics.items()
-    }
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        payload = {
+            name: {"value": m.value, "unit": m.unit, "description": m.description}
+            for name, m in metrics.items()
+        }
+        tmp.write_text(json.dumps(payload, indent=2) + "\n")

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nav_stack.geometry import wrap_angle
-from nav_stack.planning.path import Path
+from nav_stack.geometry import project_on_polyline, quat_yaw_rad, wrap_angle
+from nav_stack.planning.path import PlannedPath
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.scoring.metrics import Metric
 from orchard_sim.sim.truth import GroundTruth
@@ -51,40 +51,20 @@ class EstimateTrack:
 
     def yaw_rad(self) -> np.ndarray:
         """Estimated heading (unwrapped)."""
-        w, x, y, z = self.quat_wxyz.T
-        return np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        return np.unwrap(quat_yaw_rad(self.quat_wxyz))
 
 
-def project_on_path(path: Path, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def project_on_path(
+    path: PlannedPath, xy_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest point of the path polyline to each query point.
 
     Returns:
         Arc length of the closest point (N,), signed lateral offset of the query to the left
         of the path (N,), and the path's unit tangent there (N, 2).
     """
-    pts = path.points_xy_m
-    nearest = cKDTree(pts).query(xy_m)[1]
-    best_s = np.zeros(len(xy_m))
-    best_d = np.full(len(xy_m), np.inf)
-    best_lat = np.zeros(len(xy_m))
-    best_t = np.zeros((len(xy_m), 2))
-    for offset in (-1, 0):  # the segments before and after the nearest vertex
-        a_idx = np.clip(nearest + offset, 0, len(pts) - 2)
-        a, b = pts[a_idx], pts[a_idx + 1]
-        ab = b - a
-        length = np.maximum(np.linalg.norm(ab, axis=1), 1e-12)
-        tangent = ab / length[:, None]
-        rel = xy_m - a
-        t = np.clip(np.einsum("nk,nk->n", rel, tangent), 0.0, length)
-        closest = a + t[:, None] * tangent
-        d = np.linalg.norm(xy_m - closest, axis=1)
-        lateral = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
-        better = d < best_d
-        best_d[better] = d[better]
-        best_s[better] = path.arc_length_m[a_idx][better] + t[better]
-        best_lat[better] = lateral[better]
-        best_t[better] = tangent[better]
-    return best_s, best_lat, best_t
+    projection = project_on_polyline(xy_m, path.points_xy_m, path.arc_length_m)
+    return projection.arc_length_m, projection.lateral_m, projection.tangent
 
 
 def _stats(prefix: str, values: np.ndarray, unit: str, what: str) -> dict[str, Metric]:
@@ -102,7 +82,7 @@ def _stats(prefix: str, values: np.ndarray, unit: str, what: str) -> dict[str, M
     }
 
 
-def tracking_metrics(truth: GroundTruth, path: Path) -> dict[str, Metric]:
+def tracking_metrics(truth: GroundTruth, path: PlannedPath) -> dict[str, Metric]:
     """The true position's lateral deviation from the planned path, while moving.
 
     Reported over the whole path, over straight alleys and over headland turns.
@@ -131,7 +111,7 @@ def _truth_at(truth: GroundTruth, time_s: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def localization_metrics(
-    truth: GroundTruth, estimate: EstimateTrack, path: Path | None
+    truth: GroundTruth, estimate: EstimateTrack, path: PlannedPath | None
 ) -> dict[str, Metric]:
     """Estimate against truth: ATE, path-frame errors, heading error, RPE per 10 m.
 
@@ -203,7 +183,7 @@ def _rpe(
 
 
 def accuracy_metrics(
-    truth: GroundTruth, estimate: EstimateTrack, path: Path | None
+    truth: GroundTruth, estimate: EstimateTrack, path: PlannedPath | None
 ) -> dict[str, Metric]:
     """The INS study's distance and duration accuracy, in percent (100 = exact).
 
@@ -239,7 +219,7 @@ def accuracy_metrics(
     return out
 
 
-def completion(truth: GroundTruth, path: Path | None, tolerance_m: float = 1.0) -> float:
+def completion(truth: GroundTruth, path: PlannedPath | None, tolerance_m: float = 1.0) -> float:
     """Fraction of the path's length the robot reached (within ``tolerance_m`` of it)."""
     if path is None or len(truth) == 0:
         return 0.0
@@ -319,7 +299,7 @@ def timing_metrics(update_durations_s: np.ndarray) -> dict[str, Metric]:
 def navigation_metrics(
     truth: GroundTruth,
     estimate: EstimateTrack,
-    path: Path | None,
+    path: PlannedPath | None,
     layout: OrchardLayout,
     modes: np.ndarray,
     update_durations_s: np.ndarray,
@@ -358,7 +338,10 @@ FIXED_POINTS = 14
 
 
 def fixed_point_metrics(
-    truth: GroundTruth, estimate: EstimateTrack, path: Path | None, stations: int = FIXED_POINTS
+    truth: GroundTruth,
+    estimate: EstimateTrack,
+    path: PlannedPath | None,
+    stations: int = FIXED_POINTS,
 ) -> dict[str, Metric]:
     """The NDT study's fixed-point test, taken on the move.
 

@@ -6,40 +6,16 @@ true state through :class:`SensorContext` and returns a message of ``nav_stack.m
 
 from __future__ import annotations
 
-import zlib
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
+from nav_stack.geometry import quat_to_matrix, unit_quat
 from orchard_sim.robot.scout import ROBOT_PREFIX
 
 HISTORY_S = 0.25
 """How far back the context keeps the robot's pose (longer than a LiDAR sweep)."""
-
-
-def sensor_rng(seed: int, name: str) -> np.random.Generator:
-    """The random generator of sensor ``name`` in a run with ``seed``.
-
-    Derived from the seed and a stable hash of the name, so each sensor's noise depends on
-    nothing but the seed and its name: adding or removing a sensor never changes another's.
-    """
-    key = (1, zlib.crc32(name.encode()))
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
-
-
-def quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) given as (w, x, y, z)."""
-    q = quat_wxyz / np.linalg.norm(quat_wxyz, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
 
 
 class PoseHistory:
@@ -77,14 +53,16 @@ class PoseHistory:
         t, pos, quat = self.time_s[order], self.position_m[order], self.quat_wxyz[order]
         times_s = np.atleast_1d(np.asarray(times_s, dtype=float))
         if count == 1:
-            return np.repeat(pos, len(times_s), 0), np.repeat(quat_to_matrix(quat), len(times_s), 0)
+            return np.repeat(pos, len(times_s), 0), np.repeat(
+                quat_to_matrix(unit_quat(quat)), len(times_s), 0
+            )
         hi = np.clip(np.searchsorted(t, times_s), 1, count - 1)
         lo = hi - 1
         w = np.clip((times_s - t[lo]) / (t[hi] - t[lo]), 0.0, 1.0)[:, None]
         p = (1 - w) * pos[lo] + w * pos[hi]
         q_hi = quat[hi] * np.sign(np.sum(quat[lo] * quat[hi], axis=1, keepdims=True))
         q = (1 - w) * quat[lo] + w * q_hi
-        return p, quat_to_matrix(q)
+        return p, quat_to_matrix(unit_quat(q))
 
 
 class SensorContext:
@@ -165,7 +143,7 @@ class SensorContext:
         """Position (3,) and rotation (3, 3) of a robot site in the base_link frame."""
         if site_name not in self._site_offsets:
             site = self.model.site(f"{ROBOT_PREFIX}{site_name}")
-            self._site_offsets[site_name] = (site.pos.copy(), quat_to_matrix(site.quat.copy()))
+            self._site_offsets[site_name] = (site.pos.copy(), quat_to_matrix(unit_quat(site.quat)))
         return self._site_offsets[site_name]
 
     def site_poses(self, site_name: str, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,10 +14,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from nav_stack.geometry import matrix_to_quat, quat_to_matrix, unit_quat
 from nav_stack.messages import CameraFrame, CameraIntrinsics, Extrinsics
 from orchard_sim.config import CameraConfig
 from orchard_sim.robot.scout import ROBOT_PREFIX
-from orchard_sim.sensors.base import SensorBase, SensorContext, quat_to_matrix
+from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.world.build import geom_categories
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import OrchardLayout
@@ -33,12 +34,6 @@ def intrinsics_for(cfg: CameraConfig) -> CameraIntrinsics:
     return CameraIntrinsics(
         cfg.width_px, cfg.height_px, fy, fy, 0.5 * (cfg.width_px - 1), 0.5 * (cfg.height_px - 1)
     )
-
-
-def _matrix_to_quat_wxyz(rotation: np.ndarray) -> np.ndarray:
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, rotation.ravel())
-    return quat
 
 
 class Camera(SensorBase):
@@ -81,8 +76,8 @@ class Camera(SensorBase):
             [layout.tags.normal_xy, np.zeros(len(layout.tags.tag_id))]
         )
         body_pos = model.cam_pos[self.camera_id]
-        body_rot = quat_to_matrix(model.cam_quat[self.camera_id].copy()) @ MUJOCO_TO_OPTICAL
-        self.extrinsics = Extrinsics(body_pos.copy(), _matrix_to_quat_wxyz(body_rot))
+        body_rot = quat_to_matrix(unit_quat(model.cam_quat[self.camera_id])) @ MUJOCO_TO_OPTICAL
+        self.extrinsics = Extrinsics(body_pos.copy(), matrix_to_quat(body_rot))
         self.rendered = 0
         self.skipped = 0
 

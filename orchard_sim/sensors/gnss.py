@@ -25,8 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
 
+from nav_stack.geometry import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu
 from nav_stack.messages import FixQuality, GnssFix
 from orchard_sim.config import CanopyConfig, GnssConfig
 from orchard_sim.sensors.base import SensorBase, SensorContext
@@ -213,15 +213,7 @@ class Gnss(SensorBase):
             wander = self._wander.step(0.8 * sigma, self.dt_s, rng)
             error = wander + 0.6 * sigma * rng.standard_normal(3) + multipath
         self.last_error_enu_m = error
-        east, north, up = antenna + error
-        lat, lon, height = pymap3d.enu2geodetic(
-            east,
-            north,
-            up,
-            cfg.origin_latitude_deg,
-            cfg.origin_longitude_deg,
-            cfg.origin_height_m,
-        )
+        lat, lon, height = enu_to_geodetic(antenna + error, site_origin(cfg))
         return GnssFix(
             state.stamp_s, float(lat), float(lon), float(height), quality, view.usable, sigma
         )
@@ -229,12 +221,9 @@ class Gnss(SensorBase):
 
 def fix_to_enu(fix: GnssFix, cfg: GnssConfig) -> np.ndarray:
     """Convert a fix back to the orchard's ENU frame (for scoring and tests)."""
-    e, n, u = pymap3d.geodetic2enu(
-        fix.latitude_deg,
-        fix.longitude_deg,
-        fix.height_m,
-        cfg.origin_latitude_deg,
-        cfg.origin_longitude_deg,
-        cfg.origin_height_m,
-    )
-    return np.array([e, n, u])
+    return geodetic_to_enu(fix.latitude_deg, fix.longitude_deg, fix.height_m, site_origin(cfg))
+
+
+def site_origin(cfg: GnssConfig) -> GeodeticOrigin:
+    """The orchard's geodetic origin (latitude, longitude in degrees, height in metres)."""
+    return (cfg.origin_latitude_deg, cfg.origin_longitude_deg, cfg.origin_height_m)

@@ -19,6 +19,7 @@ import numpy as np
 
 from nav_stack.messages import ImuSample
 from orchard_sim.config import ImuConfig
+from orchard_sim.seeding import unit_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.noise import (
     GaussianNoise,
@@ -42,7 +43,7 @@ class ImuUnitErrors:
 
 def unit_errors(cfg: ImuConfig) -> ImuUnitErrors:
     """Scale factors and fixed errors of the unit ``cfg.unit_seed``."""
-    rng = np.random.default_rng(np.random.SeedSequence(cfg.unit_seed, spawn_key=(2,)))
+    rng = unit_rng(cfg.unit_seed)
     return ImuUnitErrors(
         accel_scale=1.0 + cfg.accel_scale_sd * rng.standard_normal(3),
         accel_fixed_error_mps2=cfg.accel_fixed_error_sd * rng.standard_normal(3),

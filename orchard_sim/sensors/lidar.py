@@ -76,8 +76,11 @@ _HDL32 = tuple(
 PRESETS: dict[str, ChannelPattern] = {
     # Velodyne VLP-16: 16 lasers, -15..+15 deg in 2 deg steps, interleaved, 2.304 us apart.
     "vlp16": ChannelPattern("Velodyne VLP-16", _VLP16, 2.304e-6),
-    # Leishen C16: the same pattern as the VLP-16 (the reference NDT study's sensor).
-    "c16": ChannelPattern("Leishen C16", _VLP16, 2.304e-6),
+    # Leishen (LSLiDAR) C16, the NDT study's sensor: the VLP-16's interleaved elevations, but
+    # its 16 lasers fire evenly over the 55.296 us firing cycle, 3.456 us apart (the vendor's
+    # C16 decoder: a 110.592 us block of two firings, laser k at k/16 of a firing), where the
+    # VLP-16 fires all 16 within 36.864 us and then recharges.
+    "c16": ChannelPattern("Leishen C16", _VLP16, 55.296e-6 / 16),
     # Velodyne HDL-32E: 32 lasers, -30.67..+10.67 deg, interleaved, 1.152 us apart.
     "hdl32": ChannelPattern("Velodyne HDL-32E", _HDL32, 1.152e-6),
 }

@@ -18,7 +18,7 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
-from orchard_sim.sensors.base import quat_to_matrix
+from nav_stack.geometry import quat_to_matrix, unit_quat
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import StaticMesh
 
@@ -96,7 +96,7 @@ class SceneRaycaster:
         self.face_primitive = scene.face_primitive.astype(np.int32)
         prims = scene.primitives
         self._ellipsoid_centre = prims.pos_m
-        self._ellipsoid_rotation = quat_to_matrix(prims.quat_wxyz)
+        self._ellipsoid_rotation = quat_to_matrix(unit_quat(prims.quat_wxyz))
         self._ellipsoid_radii = np.maximum(prims.size, 1e-9)
         # Build the BVH now, not at the first scan.
         self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))

@@ -12,7 +12,9 @@ import mujoco
 from nav_stack.messages import Extrinsics
 from orchard_sim.config import Scenario
 from orchard_sim.robot.scout import ROBOT_PREFIX
-from orchard_sim.sensors.base import Sensor, SensorContext, sensor_rng
+from orchard_sim.seeding import sensor_rng
+from orchard_sim.sensors.base import Sensor, SensorContext
+from orchard_sim.sensors.camera import Camera
 from orchard_sim.sensors.gnss import Gnss
 from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import Lidar
@@ -78,8 +80,6 @@ class SensorSuite:
         if cfg.wheel_odometry.enabled:
             self.sensors.append(WheelEncoders.for_model(cfg.wheel_odometry, model))
         if cfg.camera.enabled:
-            from orchard_sim.sensors.camera import Camera
-
             self.sensors.append(Camera(cfg.camera, model, data, layout))
         self.rngs = {s.name: sensor_rng(scenario.seed, s.name) for s in self.sensors}
         self.log = SensorLog()

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from nav_stack.geometry import yaw_of
 from orchard_sim.robot.drive import SkidSteerDrive, Twist
 from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, WHEEL_NAMES
 from orchard_sim.sim.clock import SimClock
@@ -31,8 +32,7 @@ class RobotState:
     @property
     def yaw_rad(self) -> float:
         """Heading of the body x axis."""
-        w, x, y, z = self.quat_wxyz
-        return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        return yaw_of(self.quat_wxyz)
 
 
 class Simulation:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from nav_stack.atomic_io import atomic_file
+from nav_stack.geometry import quat_yaw_rad
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,8 +38,7 @@ class GroundTruth:
 
     def yaw_rad(self) -> np.ndarray:
         """Heading of the robot's x axis in the world, radians (unwrapped)."""
-        w, x, y, z = self.quat_wxyz.T
-        return np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        return np.unwrap(quat_yaw_rad(self.quat_wxyz))
 
     def distance_m(self) -> float:
         """Horizontal distance travelled."""
@@ -50,9 +51,8 @@ class GroundTruth:
     def save_npz(self, path: str | Path) -> None:
         """Write every field to a NumPy archive."""
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez(tmp, **{name: getattr(self, name) for name in self.__dataclass_fields__})
-        os.replace(tmp, path)
+        with atomic_file(path) as tmp:
+            np.savez(tmp, **{name: getattr(self, name) for name in self.__dataclass_fields__})
 
     @classmethod
     def load_npz(cls, path: str | Path) -> GroundTruth:
@@ -81,9 +81,8 @@ def write_tum(
 
 def _write_atomic(path: str | Path, table: np.ndarray, fmt: str) -> None:
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    np.savetxt(tmp, table, fmt=fmt)
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        np.savetxt(tmp, table, fmt=fmt)
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

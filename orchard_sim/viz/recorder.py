@@ -21,12 +21,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pymap3d
 
+from nav_stack.geometry import geodetic_to_enu
 from nav_stack.messages import CameraFrame, FixQuality, GnssFix, LidarScan, PoseEstimate
-from nav_stack.planning.path import Path as NavPath
+from nav_stack.perception.apriltag import AprilTagDetector
+from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
 from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.mesh import static_mesh
 
 CATEGORY_RGB = {
     -1: (120, 120, 120),
@@ -55,7 +57,7 @@ class NullRecorder:
     def start(self, layout: Any, vector_map: VectorMap, geodetic_origin: tuple) -> None:
         """The static scene."""
 
-    def planned(self, time_s: float, path: NavPath) -> None:
+    def planned(self, time_s: float, path: PlannedPath) -> None:
         """The planned path."""
 
     def reading(self, time_s: float, name: str, reading: Any, truth: Any) -> None:
@@ -110,8 +112,6 @@ class RerunRecorder(NullRecorder):
 
     def start(self, layout: Any, vector_map: VectorMap, geodetic_origin: tuple) -> None:
         """Log the orchard mesh and the vector map as static entities."""
-        from orchard_sim.world.mesh import static_mesh
-
         rr = self.rr
         self._origin = geodetic_origin
         self._tag_size_m = layout.config.tags.size_m
@@ -148,7 +148,7 @@ class RerunRecorder(NullRecorder):
                 static=True,
             )
 
-    def planned(self, time_s: float, path: NavPath) -> None:
+    def planned(self, time_s: float, path: PlannedPath) -> None:
         """Log the planned path."""
         self._time(time_s)
         xyz = np.column_stack([path.points_xy_m, np.full(len(path.points_xy_m), 0.05)])
@@ -178,8 +178,8 @@ class RerunRecorder(NullRecorder):
                 rr.Points3D(reading.points_m, colors=colors, radii=0.02),
             )
         elif isinstance(reading, GnssFix) and reading.quality != FixQuality.NONE:
-            enu = pymap3d.geodetic2enu(
-                reading.latitude_deg, reading.longitude_deg, reading.height_m, *self._origin
+            enu = geodetic_to_enu(
+                reading.latitude_deg, reading.longitude_deg, reading.height_m, self._origin
             )
             self.rec.log(
                 "world/gnss",
@@ -189,8 +189,6 @@ class RerunRecorder(NullRecorder):
             )
         elif isinstance(reading, CameraFrame):
             if self._detector is None:
-                from nav_stack.perception.apriltag import AprilTagDetector
-
                 self._detector = AprilTagDetector(self._tag_size_m)
             self.rec.log("camera/image", rr.Image(reading.image_rgb))
             detections = self._detector.detect(reading)

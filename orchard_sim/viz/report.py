@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,11 +24,11 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
-import pymap3d
 import yaml
 
-from nav_stack.geometry import wrap_angle
-from nav_stack.planning.path import Path as NavPath
+from nav_stack.atomic_io import atomic_file
+from nav_stack.geometry import geodetic_to_enu, quat_yaw_rad, wrap_angle
+from nav_stack.planning.path import PlannedPath
 from orchard_sim.config import ScenarioError
 from orchard_sim.scoring.navigation import project_on_path
 from orchard_sim.sim.truth import GroundTruth, read_tum
@@ -44,7 +43,7 @@ TABLE_METRICS = (
     ("loc_ate_rmse", "m", 100.0, "cm"),
     ("distance_accuracy", "%", 1.0, "%"),
     ("completion", "fraction", 100.0, "%"),
-    ("gnss_fix_fraction", "fraction", 100.0, "%"),
+    ("gnss_fixed_fraction", "fraction", 100.0, "%"),
     ("collisions", "count", 1.0, ""),
     ("rtf", "x", 1.0, "x"),
 )
@@ -71,15 +70,15 @@ class RunData:
     est_time_s: np.ndarray
     est_position_m: np.ndarray
     est_yaw_rad: np.ndarray
-    path: NavPath | None
+    path: PlannedPath | None
     config: dict
 
 
-def _load_path(path_csv: Path) -> NavPath | None:
+def _load_path(path_csv: Path) -> PlannedPath | None:
     if not path_csv.exists():
         return None
     table = np.atleast_2d(np.loadtxt(path_csv, delimiter=",", skiprows=1))
-    return NavPath(
+    return PlannedPath(
         points_xy_m=table[:, 1:3],
         heading_rad=table[:, 3],
         curvature_per_m=table[:, 4],
@@ -96,8 +95,7 @@ def load_run(folder: Path, label: str) -> RunData:
         t, xyz, quat = read_tum(folder / "estimate.tum")
     else:
         t, xyz, quat = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 4))
-    w, x, y, z = quat.T if len(quat) else (np.zeros(0),) * 4
-    yaw = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    yaw = np.unwrap(quat_yaw_rad(quat.reshape(-1, 4)))
     config = yaml.safe_load((folder / "config.yaml").read_text())
     return RunData(label, folder, truth, t, xyz, yaw, _load_path(folder / "path.csv"), config)
 
@@ -247,22 +245,26 @@ def write_report(folder: str | Path, reference: str | Path | None = None) -> Pat
     if gnss.exists():
         table = np.atleast_2d(np.loadtxt(gnss, delimiter=",", skiprows=1))
         origin = first.config["sensors"]["gnss"]
-        e, n, _ = pymap3d.geodetic2enu(
+        fix_enu = geodetic_to_enu(
             table[:, 1],
             table[:, 2],
             table[:, 3],
-            origin["origin_latitude_deg"],
-            origin["origin_longitude_deg"],
-            origin["origin_height_m"],
+            (
+                origin["origin_latitude_deg"],
+                origin["origin_longitude_deg"],
+                origin["origin_height_m"],
+            ),
         )
         # Fixes of no quality carry no position: put them at the true antenna (truth side).
         none = table[:, 4] == 0
-        e = np.where(none, e - table[:, 9], e)
-        n = np.where(none, n - table[:, 10], n)
+        east = np.where(none, fix_enu[:, 0] - table[:, 9], fix_enu[:, 0])
+        north = np.where(none, fix_enu[:, 1] - table[:, 10], fix_enu[:, 1])
         for quality, (colour, name) in FIX_COLOURS.items():
             mask = table[:, 4] == quality
             if mask.any():
-                ax.scatter(e[mask], n[mask], s=8, c=colour, label=f"{name} ({mask.mean():.0%})")
+                ax.scatter(
+                    east[mask], north[mask], s=8, c=colour, label=f"{name} ({mask.mean():.0%})"
+                )
     ax.set_aspect("equal")
     ax.set_title(f"GNSS fix state along the route ({first.label})")
     ax.legend(fontsize=7)
@@ -291,9 +293,8 @@ def write_report(folder: str | Path, reference: str | Path | None = None) -> Pat
         lines += ["## Runs that did not finish", ""]
         lines += [f"- `{r['run_id']}`: {r['status']}: {r['error']}" for r in failed]
         lines.append("")
-    tmp = report.with_name(".report.md.tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, report)
+    with atomic_file(report) as tmp:
+        tmp.write_text("\n".join(lines))
     return report
 
 
@@ -375,7 +376,6 @@ def _reference_table(path: Path, runs: dict[str, list[RunData]]) -> list[str]:
 
 def _save(fig: plt.Figure, path: Path) -> None:
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)

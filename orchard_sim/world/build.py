@@ -8,13 +8,13 @@ collisions; trunks, posts, arms, brackets and obstacles collide with the robot.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import mujoco
 import numpy as np
 
+from nav_stack.atomic_io import atomic_file
 from orchard_sim.config import RobotConfig
 from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, robot_xml_path
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory, Primitives, static_primitives
@@ -293,6 +293,5 @@ def export_mjcf(model_spec: mujoco.MjSpec, path: str | Path) -> None:
         texture.nchannel = 3
     spec.texturedir = ""
     spec.modelfiledir = str(path.parent.resolve())  # resolves the relative texture paths
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(spec.to_xml())
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        tmp.write_text(spec.to_xml())

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import savgol_filter
 
+from nav_stack.geometry import polyline_arc_length, project_on_polyline
 from orchard_sim.config import OrchardConfig
 from orchard_sim.world.terrain import Terrain, generate_terrain
 
@@ -284,14 +285,9 @@ def generate_layout(cfg: OrchardConfig, rng: np.random.Generator) -> OrchardLayo
 # ---------------------------------------------------------------------------------------------
 
 
-def _polyline_arc_length(points: np.ndarray) -> np.ndarray:
-    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(steps)])
-
-
 def _resample(points: np.ndarray, fractions: np.ndarray) -> np.ndarray:
     """Points at the given fractions (0..1) of a polyline's length."""
-    arc = _polyline_arc_length(points)
+    arc = polyline_arc_length(points)
     target = fractions * arc[-1]
     return np.stack([np.interp(target, arc, points[:, k]) for k in range(2)], axis=-1)
 
@@ -313,13 +309,8 @@ def _heading_along(line: np.ndarray, xy: np.ndarray, half_window_m: float = 1.0)
     continuous along the line (a post standing on a vertex gets the bisector of its two
     spans, and does not flip between them under a micrometre's change).
     """
-    arc = _polyline_arc_length(line)
-    a, ab = line[:-1], np.diff(line, axis=0)
-    t = np.einsum("nsk,sk->ns", xy[:, None] - a[None], ab) / np.einsum("sk,sk->s", ab, ab)
-    t = np.clip(t, 0.0, 1.0)
-    closest = a[None] + t[..., None] * ab[None]
-    nearest = np.argmin(np.linalg.norm(xy[:, None] - closest, axis=2), axis=1)
-    s = arc[nearest] + t[np.arange(len(xy)), nearest] * np.diff(arc)[nearest]
+    arc = polyline_arc_length(line)
+    s = project_on_polyline(xy, line).arc_length_m
     lo = np.clip(s - half_window_m, 0.0, arc[-1])
     hi = np.clip(s + half_window_m, 0.0, arc[-1])
     p_lo = np.column_stack([np.interp(lo, arc, line[:, k]) for k in range(2)])
@@ -330,20 +321,15 @@ def _heading_along(line: np.ndarray, xy: np.ndarray, half_window_m: float = 1.0)
 
 def _closest_on_polyline(points: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Closest point of a polyline to each query point, and whether it lies past an end."""
-    a, ab = line[:-1], np.diff(line, axis=0)
-    t = np.einsum("nsk,sk->ns", points[:, None] - a[None], ab) / np.einsum("sk,sk->s", ab, ab)
-    t_clamped = np.clip(t, 0.0, 1.0)
-    closest = a[None] + t_clamped[..., None] * ab[None]
-    nearest = np.argmin(np.linalg.norm(points[:, None] - closest, axis=2), axis=1)
-    rows = np.arange(len(points))
+    projection = project_on_polyline(points, line)
+    nearest, t_near = projection.segment, projection.fraction
     # Beyond an end by more than 1 cm; the tolerance keeps rows whose ends line up (the usual
     # case) from flipping in and out under micrometre changes, e.g. a survey round trip.
-    seg_length = np.linalg.norm(ab, axis=1)[nearest]
-    t_near = t[rows, nearest]
+    seg_length = np.linalg.norm(line[nearest + 1] - line[nearest], axis=1)
     past_end = ((nearest == 0) & (t_near * seg_length < -END_TOLERANCE_M)) | (
-        (nearest == len(ab) - 1) & ((t_near - 1.0) * seg_length > END_TOLERANCE_M)
+        (nearest == len(line) - 2) & ((t_near - 1.0) * seg_length > END_TOLERANCE_M)
     )
-    return closest[rows, nearest], past_end
+    return projection.closest_xy_m, past_end
 
 
 def make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
@@ -355,7 +341,7 @@ def make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
     """
     mids = []
     for line, other in ((left, right), (right, left)):
-        length = _polyline_arc_length(line)[-1]
+        length = polyline_arc_length(line)[-1]
         samples = _resample(line, np.linspace(0.0, 1.0, int(np.ceil(length / 0.25)) + 1))
         closest, past_end = _closest_on_polyline(samples, other)
         mids.append(0.5 * (samples + closest)[~past_end])
@@ -364,10 +350,10 @@ def make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
     forward /= np.linalg.norm(forward)
     union = np.concatenate(mids)
     union = union[np.argsort(union @ forward)]
-    length = _polyline_arc_length(union)[-1]
+    length = polyline_arc_length(union)[-1]
     n = max(3, int(np.ceil(length / LANE_SAMPLE_SPACING_M)) + 1)
     points = _resample(union, np.linspace(0.0, 1.0, n))
-    arc = _polyline_arc_length(points)
+    arc = polyline_arc_length(points)
     d = np.gradient(points, arc, axis=0)
     raw_heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     # Row lines are chords between posts, so heading is smoothed (and curvature taken as its

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from nav_stack.geometry import quat_to_matrix
 from orchard_sim.world.geometry import (
     BOX,
     CAPSULE,
@@ -57,18 +58,6 @@ class StaticMesh:
     face_element: np.ndarray
     face_primitive: np.ndarray
     primitives: Primitives
-
-
-def _quat_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = quat_wxyz.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
 
 
 def _unit_cylinder(sections: int) -> trimesh.Trimesh:
@@ -108,7 +97,7 @@ def _primitive_triangles(prims: Primitives) -> tuple[np.ndarray, np.ndarray, np.
     sphere = _unit_sphere(SPHERE_SUBDIVISIONS)
     small_sphere = _unit_sphere(CAP_SUBDIVISIONS)
     box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
-    rot = _quat_to_matrix(prims.quat_wxyz)
+    rot = quat_to_matrix(prims.quat_wxyz)
     size = prims.size
     vertices, faces, owner = [], [], []
     n_vertices = 0

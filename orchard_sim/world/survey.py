@@ -22,11 +22,11 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from nav_stack.atomic_io import atomic_file
 from nav_stack.messages import TagMap
 from nav_stack.planning.vector_map import VectorMap
 from orchard_sim.config import OrchardConfig
@@ -54,8 +54,7 @@ def export_survey(layout: OrchardLayout, path: str | Path) -> None:
     """
     planted = layout.planted
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as handle:
+    with atomic_file(path) as tmp, tmp.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(COLUMNS)
         for i in range(len(planted.tree_row)):
@@ -89,7 +88,6 @@ def export_survey(layout: OrchardLayout, path: str | Path) -> None:
                         "",
                     ]
                 )
-    os.replace(tmp, path)
 
 
 def _number(path: Path, line: int, field: str, text: str, *, integer: bool = False) -> float:

@@ -16,9 +16,9 @@ from nav_stack.mapping.pcd import write_pcd
 from nav_stack.messages import Mission, PoseEstimate
 from nav_stack.planning.planners import SerpentinePlanner
 from orchard_sim.config import Scenario
-from orchard_sim.navigation import ground_truth_message, nav_context
+from orchard_sim.harness.nav_setup import ground_truth_message, nav_context
+from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import Twist
-from orchard_sim.run import Session, start_pose
 from orchard_sim.world import make_layout
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import static_mesh

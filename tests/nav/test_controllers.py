@@ -9,12 +9,12 @@ from nav_stack.control.lqr import LqrController
 from nav_stack.control.pure_pursuit import PurePursuit
 from nav_stack.geometry import quat_from_euler
 from nav_stack.messages import Mission, PoseEstimate
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.planners import SerpentinePlanner
 from tests.nav.test_vector_map_and_planners import context, straight_alleys
 
 
-def drive(controller, path: Path, start: tuple[float, float, float], seconds: float):
+def drive(controller, path: PlannedPath, start: tuple[float, float, float], seconds: float):
     """Unicycle at 50 Hz, first-order lag of 0.1 s on both velocities."""
     x, y, yaw = start
     v = w = 0.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nav_stack.geometry import quat_from_euler
-from nav_stack.planning.path import Path
+from nav_stack.planning.path import PlannedPath
 from orchard_sim.scoring.navigation import (
     EstimateTrack,
     accuracy_metrics,
@@ -19,9 +19,9 @@ from orchard_sim.scoring.navigation import (
 from orchard_sim.sim.truth import GroundTruth
 
 
-def straight_path(length_m: float = 30.0) -> Path:
+def straight_path(length_m: float = 30.0) -> PlannedPath:
     xy = np.column_stack([np.linspace(0, length_m, 61), np.zeros(61)])
-    return Path.from_polyline(xy, np.zeros(61, dtype=bool), 1.0, 0.5, 0.5)
+    return PlannedPath.from_polyline(xy, np.zeros(61, dtype=bool), 1.0, 0.5, 0.5)
 
 
 def truth_along_x(

@@ -48,8 +48,8 @@ def drive_open_loop(sensors: dict, commands: list[tuple[float, float, float]]):
         The sensor suite (with its log) and the ground truth.
     """
     from orchard_sim.config import Scenario
+    from orchard_sim.harness.session import Session
     from orchard_sim.robot.drive import Twist
-    from orchard_sim.run import Session
     from orchard_sim.world.layout import generate_layout
 
     section = {name: {"enabled": False} for name in ("lidar", "gnss", "imu", "wheel_odometry")}

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nav_stack.geometry import quat_to_matrix
 from orchard_sim.config import ImuConfig
-from orchard_sim.sensors.base import quat_to_matrix
 from orchard_sim.sensors.imu import ImuErrorModel
 from orchard_sim.sensors.imu_calibration import GRAVITY_MPS2, six_position_calibration
 from orchard_sim.sensors.noise import NoiseChain, RandomWalkBias, WhiteNoise, allan_deviation

@@ -8,7 +8,7 @@ import trimesh
 
 from nav_stack.messages import Extrinsics
 from orchard_sim.config import CanopyConfig, LidarConfig, Scenario
-from orchard_sim.run import simulate
+from orchard_sim.harness.run import simulate
 from orchard_sim.sensors.lidar import PRESETS, Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.world.geometry import GeomCategory
@@ -139,3 +139,11 @@ def test_the_robot_never_sees_itself_in_a_full_run() -> None:
         inside = (p[:, 0] > -0.7) & (p[:, 0] < 0.3) & (np.abs(p[:, 1]) < 0.4) & (p[:, 2] < 0.0)
         assert not inside.any()
         assert scan.range_m.min() >= 0.3
+
+
+def test_c16_fires_its_lasers_evenly_over_the_firing_cycle_unlike_the_vlp16() -> None:
+    c16, vlp16 = PRESETS["c16"], PRESETS["vlp16"]
+    assert c16.elevation_deg == vlp16.elevation_deg  # the same interleaved order
+    assert c16.firing_interval_s * 16 == pytest.approx(55.296e-6, rel=1e-12)
+    assert vlp16.firing_interval_s == pytest.approx(2.304e-6, rel=1e-12)
+    assert list(c16.ring[:4]) == [0, 8, 1, 9]  # -15, +1, -13, +3 degrees

@@ -10,7 +10,7 @@ import pytest
 
 from nav_stack.odometry import integrate_wheel_odometry
 from orchard_sim.config import Scenario
-from orchard_sim.run import simulate
+from orchard_sim.harness.run import simulate
 from tests.sensors.stubs import drive_open_loop
 
 REPO = Path(__file__).resolve().parents[2]

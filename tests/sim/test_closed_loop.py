@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orchard_sim.config import Scenario
-from orchard_sim.run import simulate
+from orchard_sim.harness.run import simulate
 
 ORCHARD = {"n_rows": 3, "trees_per_row": 8, "missing_tree_probability": 0.0}
 NO_LIDAR = {"lidar": {"enabled": False}}
@@ -72,7 +72,7 @@ def test_under_dense_canopy_the_ekf_leaves_rtk_and_its_error_grows(ekf_runs) -> 
     for open_m, dense_m in zip(ekf_runs["open"], ekf_runs["dense"], strict=True):
         assert dense_m["loc_mode_rtk_fraction"].value < open_m["loc_mode_rtk_fraction"].value - 0.2
         assert dense_m["loc_ate_rmse"].value > open_m["loc_ate_rmse"].value
-        assert dense_m["gnss_fix_fraction"].value < open_m["gnss_fix_fraction"].value
+        assert dense_m["gnss_fixed_fraction"].value < open_m["gnss_fixed_fraction"].value
     mean = {k: np.mean([m["loc_ate_rmse"].value for m in v]) for k, v in ekf_runs.items()}
     assert mean["dense"] > 2.0 * mean["open"]
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from orchard_sim.config import RobotConfig, Scenario
+from orchard_sim.harness.run import simulate
 from orchard_sim.robot.drive import SkidSteerDrive, Twist
-from orchard_sim.run import simulate
 from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.scheduler import Scheduler

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from orchard_sim.config import Scenario
-from orchard_sim.mapping import cached_map
-from orchard_sim.run import simulate
+from orchard_sim.harness.prior_map import cached_map
+from orchard_sim.harness.run import simulate
 
 ORCHARD = {
     "n_rows": 3,
@@ -70,7 +70,7 @@ def test_ndt_holds_the_study_band_under_dense_canopy(runs) -> None:
 
 def test_under_canopy_ndt_is_steadier_than_rtk_alone(runs) -> None:
     for ndt, _, rtk in runs[0].values():
-        assert rtk.metrics["gnss_fix_fraction"].value < 0.6  # the canopy does block the sky
+        assert rtk.metrics["gnss_fixed_fraction"].value < 0.6  # the canopy does block the sky
         assert ndt.metrics["loc_lateral_sd"].value < rtk.metrics["loc_lateral_sd"].value
         assert ndt.metrics["loc_heading_mean"].value < rtk.metrics["loc_heading_mean"].value
 
@@ -111,7 +111,7 @@ def test_a_missing_map_path_is_refused() -> None:
 
 
 def test_the_map_cache_key_ignores_the_run_speed_but_not_the_orchard() -> None:
-    from orchard_sim.mapping import map_hash
+    from orchard_sim.harness.prior_map import map_hash
 
     base = scenario(0, "ndt")
     slow = base.model_copy(update={"robot": base.robot.model_copy(update={"speed_mps": 0.5})})

@@ -9,12 +9,13 @@ Values are parsed as YAML (``1.5`` is a number, ``[0, 1]`` a list, ``oracle`` a 
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 from typing import Any
 
 import yaml
 from pydantic import BaseModel
 
-from orchard_sim.config import Scenario, ScenarioError, scenario_from_dict
+from orchard_sim.config import Scenario, ScenarioError, read_scenario_data, scenario_from_dict
 
 FREE_FORM = ("localizer_params", "planner_params", "controller_params")
 """Mappings whose keys are the components' own parameters, not schema fields."""
@@ -94,3 +95,20 @@ def apply_overrides(
 
 def _describe(overrides: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in overrides.items())
+
+
+def load_with_overrides(
+    path: str | Path, seed: int | None = None, overrides: dict[str, Any] | None = None
+) -> Scenario:
+    """Read a scenario file, replace its seed if given, apply ``overrides``; validate.
+
+    Relative paths in the file are resolved as by :func:`orchard_sim.config.load_scenario`.
+
+    Raises:
+        ScenarioError: If the file is missing, is not YAML, an override names no field, or
+            the result does not validate.
+    """
+    data = read_scenario_data(path)
+    if seed is not None:
+        data["seed"] = seed
+    return apply_overrides(data, overrides or {}, source=str(path))

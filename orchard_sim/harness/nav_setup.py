@@ -1,10 +1,11 @@
-"""The bridge from a scenario to its navigation stack: what the robot is given, and the parts.
+"""From a scenario to its navigation stack: what the robot is given, and the parts.
 
 The robot is given its own calibration (sensor mounts, limits), the site's geodetic origin and
 magnetic field, the surveyed tag map and the vector map built from the surveyed posts (or one
 read from ``nav.vector_map_path``). Nothing here hands it ground truth: that goes only to a
 localizer that declares ``uses_ground_truth`` (the oracle), through
-:func:`ground_truth_message`, in the run loop.
+:func:`ground_truth_message`, in the run loop. A prior map is built (or found) by
+:mod:`orchard_sim.harness.prior_map` before the stack is built, and handed in.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from nav_stack.messages import GroundTruthPose, Mission, NavContext, TagMap
 from nav_stack.planning.vector_map import VectorMap, VectorMapError
 from orchard_sim.config import Scenario, ScenarioError
 from orchard_sim.robot.scout import SCOUT
+from orchard_sim.sensors.gnss import site_origin
 from orchard_sim.sensors.suite import site_extrinsics
 from orchard_sim.sim.loop import RobotState
 from orchard_sim.world.layout import OrchardLayout
@@ -36,14 +38,13 @@ class NavStack:
     localizer: Any
     planner: Any
     controller: Any
-    notes: tuple[str, ...] = ()
 
 
 def nav_context(scenario: Scenario, model: mujoco.MjModel, tag_map: TagMap | None) -> NavContext:
     """What the robot knows of itself and its site (from its calibration and the scenario)."""
-    gnss, robot = scenario.sensors.gnss, scenario.robot
+    robot = scenario.robot
     return NavContext(
-        geodetic_origin=(gnss.origin_latitude_deg, gnss.origin_longitude_deg, gnss.origin_height_m),
+        geodetic_origin=site_origin(scenario.sensors.gnss),
         magnetic_field_enu_t=np.array(scenario.sensors.imu.magnetic_field_enu_t),
         gnss_antenna=site_extrinsics(model, "gnss_antenna"),
         imu=site_extrinsics(model, "imu"),
@@ -73,16 +74,41 @@ def vector_map_for(
         raise ScenarioError(f"nav.vector_map_path: {error}") from None
 
 
+def needs_prior_map(scenario: Scenario) -> bool:
+    """Whether a component the scenario names declares ``needs_map`` and is given no map.
+
+    A map is given by ``nav.map_path`` or by a ``map_path`` in the component's parameters.
+    """
+    nav = scenario.nav
+    if nav.map_path is not None:
+        return False
+    return any(
+        getattr(registry.factory(kind, getattr(nav, kind)), "needs_map", False)
+        and "map_path" not in getattr(nav, f"{kind}_params")
+        for kind in registry.KINDS
+    )
+
+
 def build_nav_stack(
     scenario: Scenario,
     model: mujoco.MjModel,
     layout: OrchardLayout,
     survey_rng: np.random.Generator,
+    prior_map_path: str | None = None,
 ) -> NavStack:
     """Build the components the scenario names, with the maps the robot is given.
 
+    Args:
+        scenario: The scenario.
+        model: The compiled orchard (the robot's mounts are read from it as calibration).
+        layout: The orchard, for its surveyed posts and tags.
+        survey_rng: The survey-error stream.
+        prior_map_path: The prior map for a component that ``needs_map``, when the scenario
+            names none (``nav.map_path``).
+
     Raises:
-        ScenarioError: Naming the ``nav`` field whose component or parameter is refused.
+        ScenarioError: Naming the ``nav`` field whose component or parameter is refused, or
+            when a component needs a prior map and none is given.
     """
     tag_rng, map_rng = survey_rng.spawn(2)
     tag_map = surveyed_tag_map(layout, tag_rng) if len(layout.tags.tag_id) else None
@@ -90,22 +116,17 @@ def build_nav_stack(
     vector_map = vector_map_for(scenario, layout, map_rng)
     nav = scenario.nav
     parts = {}
-    notes: list[str] = []
     for kind in registry.KINDS:
         params = dict(getattr(nav, f"{kind}_params"))
         factory = registry.factory(kind, getattr(nav, kind))
         if getattr(factory, "needs_map", False) and "map_path" not in params:
-            if nav.map_path is not None:
-                params["map_path"] = nav.map_path
-            else:
-                from orchard_sim.mapping import cached_map
-
-                path, built = cached_map(scenario)
-                params["map_path"] = str(path)
-                notes.append(
-                    f"{'built' if built else 'using'} the prior map {path} "
-                    f"({'mapping route driven first' if built else 'cached'})"
+            map_path = nav.map_path or prior_map_path
+            if map_path is None:
+                raise ScenarioError(
+                    f"nav.{kind} = {getattr(nav, kind)!r} needs a prior map: set nav.map_path "
+                    "or run it through orchard_sim.harness.run, which builds one"
                 )
+            params["map_path"] = map_path
         try:
             parts[kind] = registry.create(kind, getattr(nav, kind), context, params)
         except registry.RegistryError as error:
@@ -119,7 +140,6 @@ def build_nav_stack(
         parts["localizer"],
         parts["planner"],
         parts["controller"],
-        tuple(notes),
     )
 
 

@@ -30,11 +30,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nav_stack.atomic_io import atomic_file
 from orchard_sim.config import ScenarioError
-from orchard_sim.scoring import is_metric_name
-from orchard_sim.sweep import (
+from orchard_sim.harness.sweep import (
     STATUS_OK,
-    STATUS_SKIPPED,
+    STATUS_RESUMED,
     LocalExecutor,
     RunOutcome,
     Sweep,
@@ -42,6 +42,7 @@ from orchard_sim.sweep import (
     run_sweep,
     sweep_from_mapping,
 )
+from orchard_sim.scoring import is_metric_name
 
 OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}
 OVER: dict[str, Any] = {
@@ -195,7 +196,7 @@ def evaluate(gate: Gate, outcomes: list[RunOutcome], seconds: float) -> list[Cas
         points.setdefault(label, []).append(outcome)
     results = []
     for label, members in points.items():
-        bad = [m for m in members if m.status not in (STATUS_OK, STATUS_SKIPPED)]
+        bad = [m for m in members if m.status not in (STATUS_OK, STATUS_RESUMED)]
         for criterion in gate.criteria:
             if bad:
                 message = f"{len(bad)} of {len(members)} runs did not finish: {bad[0].error}"
@@ -275,6 +276,5 @@ def write_junit(results: list[CaseResult], path: Path) -> None:
     root.set("tests", str(len(results)))
     root.set("failures", str(sum(not r.passed for r in results)))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
-    tmp.replace(path)
+    with atomic_file(path) as tmp:
+        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)

@@ -12,7 +12,7 @@ A sweep file::
     timeout_s: 900                 # per run
 
 Every override path and value is validated (the scenario of every run is built) before
-anything runs. Each run writes ``runs/<id>/`` atomically (see :mod:`orchard_sim.run`);
+anything runs. Each run writes ``runs/<id>/`` atomically (see :mod:`orchard_sim.harness.run`);
 ``--resume`` skips runs whose folder is complete. A run that raises, crashes its process or
 times out is recorded with its error and does not stop the others. The table of all runs is
 ``results.csv`` (and ``results.parquet`` where pyarrow is installed), with one row per run:
@@ -39,10 +39,12 @@ from typing import Any
 import numpy as np
 import yaml
 
-from orchard_sim.config import ScenarioError, read_scenario_data
-from orchard_sim.overrides import apply_overrides
+from nav_stack.atomic_io import atomic_file
+from orchard_sim.config import Scenario, ScenarioError, read_scenario_data
+from orchard_sim.harness.overrides import apply_overrides
+from orchard_sim.harness.run import run_scenario
 
-STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_SKIPPED = "ok", "failed", "timeout", "resumed"
+STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_RESUMED = "ok", "failed", "timeout", "resumed"
 SWEEP_KEYS = {"base", "grid", "runs", "timeout_s", "name"}
 
 
@@ -151,9 +153,6 @@ def sweep_from_mapping(spec: Any, path: Path) -> Sweep:
 
 def execute_run(run_dir: str, scenario: dict[str, Any]) -> dict[str, float]:
     """Run one scenario into ``run_dir`` and return its metric values."""
-    from orchard_sim.config import Scenario
-    from orchard_sim.run import run_scenario
-
     result = run_scenario(Scenario.model_validate(scenario), run_dir)
     return {name: float(m.value) for name, m in result.metrics.items()}
 
@@ -340,7 +339,7 @@ def run_sweep(
     for spec in sweep.runs:
         done = completed_metrics(out / "runs" / spec.run_id) if resume else None
         if done is not None:
-            outcomes[spec.run_id] = RunOutcome(spec.run_id, STATUS_SKIPPED, "", done)
+            outcomes[spec.run_id] = RunOutcome(spec.run_id, STATUS_RESUMED, "", done)
         else:
             todo.append(spec)
     total = len(sweep.runs)
@@ -400,9 +399,8 @@ def write_tables(sweep: Sweep, outcomes: list[RunOutcome], out: Path) -> None:
     """Write ``results.csv`` (+ ``.parquet``) and ``aggregate.csv`` atomically."""
     columns, metric_names, rows = _table_rows(sweep, outcomes)
     _write_csv(out / "results.csv", columns, rows)
-    tmp = out / ".sweep.json.tmp"
-    tmp.write_text(json.dumps({"name": sweep.name, "override_paths": list(sweep.paths)}) + "\n")
-    os.replace(tmp, out / "sweep.json")
+    with atomic_file(out / "sweep.json") as tmp:
+        tmp.write_text(json.dumps({"name": sweep.name, "override_paths": list(sweep.paths)}) + "\n")
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -421,9 +419,8 @@ def write_tables(sweep: Sweep, outcomes: list[RunOutcome], out: Path) -> None:
         records = [{k: cell(k, r.get(k)) for k in columns} for r in rows]
         table = pa.Table.from_pylist(records) if rows else None
         if table is not None:
-            tmp = out / ".results.parquet.tmp"
-            pq.write_table(table, tmp)
-            os.replace(tmp, out / "results.parquet")
+            with atomic_file(out / "results.parquet") as tmp:
+                pq.write_table(table, tmp)
     group_paths = [p for p in sweep.paths if p != "seed"]
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for row in rows:
@@ -433,7 +430,7 @@ def write_tables(sweep: Sweep, outcomes: list[RunOutcome], out: Path) -> None:
         agg_columns += [f"{name}_mean", f"{name}_sd", f"{name}_min", f"{name}_max"]
     agg_rows = []
     for key, members in groups.items():
-        ok = [m for m in members if m["status"] in (STATUS_OK, STATUS_SKIPPED)]
+        ok = [m for m in members if m["status"] in (STATUS_OK, STATUS_RESUMED)]
         row = dict(zip(group_paths, key, strict=True))
         row["runs"], row["ok"] = len(members), len(ok)
         for name in metric_names:
@@ -456,15 +453,13 @@ def write_tables(sweep: Sweep, outcomes: list[RunOutcome], out: Path) -> None:
 
 
 def _write_csv(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as handle:
+    with atomic_file(path) as tmp, tmp.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         for row in rows:
             writer.writerow(
                 {k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in row.items()}
             )
-    os.replace(tmp, path)
 
 
 def read_results(out_dir: str | Path) -> list[dict[str, str]]:

@@ -1,0 +1,129 @@
+"""What the NDT localizer and the NDT mapper share: scans anchored to the survey frame by RTK.
+
+An embedded :class:`~nav_stack.localization.gnss_ins_ekf.GnssInsEkf` turns RTK fixes into a
+map-frame pose to start from; :class:`ScanOdometry` carries the pose between LiDAR sweeps
+with the gyro and the wheels; each sweep is deskewed to its end in base_link and handed to
+the subclass's ``_scan``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from nav_stack.geometry import matrix_to_quat, quat_from_rotvec, quat_multiply, quat_to_matrix
+from nav_stack.localization.deskew import deskew
+from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
+from nav_stack.messages import ImuSample, LidarScan, WheelOdometry
+
+
+class ScanOdometry:
+    """The pose carried between scans by the gyro and the wheels' forward speed."""
+
+    def __init__(self) -> None:
+        self.position_m = np.zeros(3)
+        self.quat_wxyz = np.array([1.0, 0.0, 0.0, 0.0])
+        self.speed_mps = 0.0
+        self.stamp_s = -np.inf
+        self._last_wheels: WheelOdometry | None = None
+        self.imu: deque[ImuSample] = deque(maxlen=60)
+        self.history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=200)
+
+    def set(self, position_m: np.ndarray, quat_wxyz: np.ndarray, stamp_s: float) -> None:
+        """Put the pose (after a match or an initialisation)."""
+        self.position_m = np.array(position_m, dtype=float)
+        self.quat_wxyz = np.array(quat_wxyz, dtype=float)
+        self.stamp_s = max(self.stamp_s, stamp_s)
+
+    def imu_sample(self, sample: ImuSample, gyro_bias_radps: np.ndarray) -> None:
+        """Rotate by the gyro and move by the wheel speed over the sample's interval."""
+        if sample.stamp_s <= self.stamp_s and np.isfinite(self.stamp_s):
+            return
+        self.imu.append(sample)
+        if np.isfinite(self.stamp_s):
+            dt = min(sample.stamp_s - self.stamp_s, 0.1)
+            rate = np.asarray(sample.angular_velocity_radps) - gyro_bias_radps
+            rotation = quat_to_matrix(self.quat_wxyz)
+            self.position_m = self.position_m + rotation @ np.array([self.speed_mps * dt, 0, 0])
+            self.quat_wxyz = quat_multiply(self.quat_wxyz, quat_from_rotvec(rate * dt))
+            self.quat_wxyz /= np.linalg.norm(self.quat_wxyz)
+        self.stamp_s = sample.stamp_s
+        self.history.append((self.stamp_s, self.position_m.copy(), self.quat_wxyz.copy()))
+
+    def pose_at(self, stamp_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The carried pose at ``stamp_s`` (the latest at or before it; now if none)."""
+        for stamp, position, quat in reversed(self.history):
+            if stamp <= stamp_s + 1e-9:
+                return position, quat
+        return self.position_m, self.quat_wxyz
+
+    def correct(self, stamp_s: float, rotation: np.ndarray, translation_m: np.ndarray) -> None:
+        """Put the pose at ``stamp_s`` to (rotation, translation), keeping the motion since.
+
+        A match gives the pose at the end of its sweep; the pose now moves by the same
+        correction, so the odometry carried from the sweep's end to now is kept.
+        """
+        then_p, then_q = self.pose_at(stamp_s)
+        then_r = quat_to_matrix(then_q)
+        now_r = quat_to_matrix(self.quat_wxyz)
+        self.position_m = translation_m + rotation @ (then_r.T @ (self.position_m - then_p))
+        self.quat_wxyz = matrix_to_quat(rotation @ then_r.T @ now_r)
+        self.history.clear()
+
+    def wheels(self, message: WheelOdometry) -> None:
+        """The mean wheel speed since the previous encoder message."""
+        previous = self._last_wheels
+        if previous is not None and message.stamp_s <= previous.stamp_s:
+            return
+        self._last_wheels = message
+        if previous is not None:
+            travel = message.travel_m_since(previous)
+            self.speed_mps = float(np.mean(travel)) / (message.stamp_s - previous.stamp_s)
+
+
+class RtkAnchoredScans:
+    """What the NDT localizer and the NDT mapper share.
+
+    An embedded GNSS/INS filter anchors them to the survey frame, odometry carries the pose
+    between sweeps, and sweeps go to ``_scan``. Subclasses set ``self.ekf``,
+    ``self.odometry`` and ``self.initialised``.
+    """
+
+    ekf: GnssInsEkf
+    odometry: ScanOdometry
+    initialised: bool
+
+    def update(self, message: Any) -> None:
+        """Feed the GNSS/INS filter; propagate; handle LiDAR sweeps; start from RTK."""
+        self.ekf.update(message)
+        if isinstance(message, ImuSample):
+            self.odometry.imu_sample(message, self.ekf.bg if self.ekf.aligned else np.zeros(3))
+        elif isinstance(message, WheelOdometry):
+            self.odometry.wheels(message)
+        elif isinstance(message, LidarScan):
+            self._scan(message)
+        if not self.initialised:
+            self._try_initialise()
+
+    def _rtk_start(self) -> bool:
+        """Put the odometry on the filter's estimate if it is RTK-fixed; True if it was."""
+        estimate = self.ekf.estimate()
+        if estimate is None or estimate.mode != "rtk":
+            return False
+        self.odometry.set(estimate.position_m, estimate.quat_wxyz, estimate.stamp_s)
+        self.initialised = True
+        return True
+
+    def _try_initialise(self) -> None:
+        self._rtk_start()
+
+    def _body_points(self, scan: LidarScan, max_range_m: float) -> np.ndarray:
+        """The sweep deskewed to its end in base_link, within ``max_range_m`` horizontally."""
+        bias = self.ekf.bg if self.ekf.aligned else None
+        body = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
+        return body[np.linalg.norm(body[:, :2], axis=1) < max_range_m]
+
+    def _scan(self, scan: LidarScan) -> None:
+        raise NotImplementedError

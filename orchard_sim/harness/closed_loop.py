@@ -1,0 +1,166 @@
+"""The closed loop: the nav stack drives the robot from sensor messages alone.
+
+Everything a run needs is built before the loop starts (the orchard, the simulation, the nav
+stack with its maps); the loop hands messages to the localizer, plans once the robot knows
+where it is, and turns estimates into twists. :mod:`orchard_sim.harness.run` puts a prior map
+in front of it and writes the results.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nav_stack.planning.path import PlannedPath
+from orchard_sim.config import Scenario, ScenarioError
+from orchard_sim.harness.nav_setup import NavStack, build_nav_stack, ground_truth_message
+from orchard_sim.harness.session import Session, start_pose
+from orchard_sim.robot.drive import Twist
+from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics
+from orchard_sim.scoring.navigation import EstimateTrack, navigation_metrics
+from orchard_sim.seeding import survey_rng, world_rng
+from orchard_sim.sensors.suite import SensorLog
+from orchard_sim.sim.scheduler import Delivery
+from orchard_sim.sim.truth import GroundTruth
+from orchard_sim.viz.recorder import NullRecorder
+from orchard_sim.world import make_layout
+from orchard_sim.world.layout import OrchardLayout
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run produced."""
+
+    metrics: dict[str, Metric]
+    truth: GroundTruth
+    warnings: tuple[str, ...]
+    sensor_log: SensorLog
+    estimate: EstimateTrack
+    path: PlannedPath | None
+    nav: NavStack
+    layout: OrchardLayout
+    notes: tuple[str, ...] = ()
+    """What the harness did for the run that its user should hear (e.g. a map built)."""
+
+
+def drive_closed_loop(
+    scenario: Scenario,
+    prior_map_path: str | None = None,
+    recorder: NullRecorder | None = None,
+    observers: Sequence[Callable[[NavStack], Any]] = (),
+) -> RunResult:
+    """Run a scenario in memory: the nav stack drives the robot from sensor messages alone.
+
+    Each control period the localizer is handed every message that has arrived (in stamp
+    order; each call timed), then asked for its estimate; once it has one that is not
+    ``lost``, the planner plans the mission from it; the controller turns estimate and path
+    into the twist for the next period. The run ends when the controller has finished the
+    path or at ``sim.max_duration_s``.
+
+    Args:
+        scenario: The scenario.
+        prior_map_path: The prior map for a localizer that needs one (see
+            :func:`orchard_sim.harness.prior_map.prior_map_for`).
+        recorder: Where to record the run for viewing (e.g. a
+            :class:`~orchard_sim.viz.recorder.RerunRecorder`); nothing is recorded by default.
+        observers: Factories, called with the nav stack once it is built, of objects with
+            ``update(message)`` that are handed every sensor message the localizer gets
+            (e.g. a mapper riding along).
+
+    Raises:
+        ScenarioError: If the route, the nav components or the vector map are refused.
+    """
+    recorder = recorder or NullRecorder()
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    start = start_pose(layout, scenario)
+    session = Session(scenario, layout, start)
+    try:
+        nav = build_nav_stack(
+            scenario, session.sim.model, layout, survey_rng(scenario.seed), prior_map_path
+        )
+        riders = [make(nav) for make in observers]
+    except BaseException:
+        session.close()
+        raise
+    sim, localizer, controller = session.sim, nav.localizer, nav.controller
+    recorder.start(layout, nav.vector_map, nav.context.geodetic_origin)
+    log = session.suite.log
+    feed_truth = bool(getattr(localizer, "uses_ground_truth", False))
+    path: PlannedPath | None = None
+    update_s: list[float] = []
+    est_rows: list[tuple[float, np.ndarray, np.ndarray, str]] = []
+    modes: list[str] = []
+    deliveries: list[Delivery] = []
+    wall_start = time.perf_counter()
+    try:
+        while sim.clock.time_s < scenario.sim.max_duration_s:
+            for delivery in deliveries:
+                tic = time.perf_counter()
+                localizer.update(delivery.reading)
+                update_s.append(time.perf_counter() - tic)
+                for rider in riders:
+                    rider.update(delivery.reading)
+                recorder.reading(
+                    sim.clock.time_s, delivery.name, delivery.reading, log.truth[delivery.name][-1]
+                )
+            if feed_truth:
+                localizer.update(ground_truth_message(sim.state))
+            estimate = localizer.estimate()
+            modes.append(localizer.mode)
+            recorder.poses(sim.clock.time_s, sim.state, estimate)
+            if estimate is not None:
+                est_rows.append(
+                    (estimate.stamp_s, estimate.position_m, estimate.quat_wxyz, estimate.mode)
+                )
+            if path is None and estimate is not None and estimate.mode != "lost":
+                xy = estimate.position_m[:2]
+                try:
+                    path = nav.planner.plan(
+                        nav.vector_map, (float(xy[0]), float(xy[1]), estimate.yaw_rad), nav.mission
+                    )
+                except ValueError as error:
+                    raise ScenarioError(
+                        f"nav.planner = {scenario.nav.planner!r}: {error}"
+                    ) from None
+                controller.reset(path)
+                recorder.planned(sim.clock.time_s, path)
+            if path is not None and controller.finished:
+                break
+            command = controller.command(estimate, sim.clock.time_s) if path is not None else None
+            twist = Twist(command.linear_mps, command.angular_radps) if command else Twist(0.0, 0.0)
+            deliveries = session.step(twist)
+    finally:
+        session.close()
+    wall = time.perf_counter() - wall_start
+
+    truth = sim.truth()
+    track = EstimateTrack(
+        np.array([r[0] for r in est_rows]),
+        np.array([r[1] for r in est_rows]).reshape(-1, 3),
+        np.array([r[2] for r in est_rows]).reshape(-1, 4),
+        np.array([r[3] for r in est_rows], dtype=object),
+    )
+    finished = path is not None and controller.finished
+    metrics = run_metrics(
+        truth, sim.collisions, wall, path.length_m if path is not None else 0.0, finished
+    )
+    metrics.update(sensor_metrics(session.suite.log))
+    metrics.update(
+        navigation_metrics(truth, track, path, layout, np.array(modes), np.array(update_s))
+    )
+    recorder.metrics(sim.clock.time_s, metrics)
+    recorder.close()
+    return RunResult(
+        metrics,
+        truth,
+        tuple(sim.warnings()),
+        session.suite.log,
+        track,
+        path,
+        nav,
+        layout,
+    )

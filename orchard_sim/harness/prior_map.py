@@ -1,0 +1,166 @@
+"""Prior maps: drive the mapping route, NDT-map it, keep the trellis, score the map.
+
+``orchard-sim map SCENARIO --out maps/NAME`` and :func:`build_map` drive the scenario's route
+(down the alleys, U-turns at the ends) with the GNSS/INS stack, while an
+:class:`~nav_stack.mapping.ndt_mapping.NdtMapper` rides along on the same messages. The
+folder gets ``raw.pcd`` (the NDT map), ``trellis.pcd`` (the trellis reference map, what
+localisation uses), ``metadata.json`` and ``map_metrics.json`` (the map's accuracy, scored
+as the study did, against the truth: :mod:`orchard_sim.scoring.map_accuracy`).
+
+A run whose localizer needs a prior map and names none gets one from :func:`prior_map_for`
+before its nav stack is built: built once per orchard (a hash of the orchard, robot, LiDAR,
+route and seed) under ``$ORCHARD_SIM_CACHE`` (default ``~/.cache/orchard-sim/maps``), so a
+sweep maps once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nav_stack.atomic_io import atomic_folder
+from nav_stack.mapping.ndt_mapping import NdtMapper
+from nav_stack.mapping.pcd import write_metadata, write_pcd
+from nav_stack.mapping.trellis import TrellisFilter, row_lines, trellis_map
+from orchard_sim.config import Scenario
+from orchard_sim.harness.closed_loop import drive_closed_loop
+from orchard_sim.harness.nav_setup import NavStack, needs_prior_map
+from orchard_sim.scoring.map_accuracy import map_metrics
+from orchard_sim.scoring.metrics import Metric, write_metrics
+from orchard_sim.sensors.gnss import site_origin
+
+MAP_FILES = ("raw.pcd", "trellis.pcd", "metadata.json", "map_metrics.json")
+
+
+@dataclass(frozen=True)
+class MapResult:
+    """What a mapping run produced."""
+
+    folder: Path
+    raw_points: int
+    trellis_points: int
+    metrics: dict[str, Metric]
+
+
+MAPPING_SPEED_MPS = 1.0
+"""The mapping route is driven at this speed, whatever the speed of the runs that use the map
+(the study mapped once and ran its speed test on that map)."""
+
+
+def mapping_scenario(scenario: Scenario) -> Scenario:
+    """The scenario as driven for mapping: on the GNSS/INS stack, LiDAR on, mapping speed."""
+    nav = scenario.nav.model_copy(
+        update={"localizer": "gnss_ins_ekf", "localizer_params": {}, "map_path": None}
+    )
+    lidar = scenario.sensors.lidar.model_copy(update={"enabled": True})
+    sensors = scenario.sensors.model_copy(update={"lidar": lidar})
+    robot = scenario.robot.model_copy(update={"speed_mps": MAPPING_SPEED_MPS})
+    return scenario.model_copy(update={"nav": nav, "sensors": sensors, "robot": robot})
+
+
+def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
+    """Drive the mapping route, build raw and trellis maps, score them; write ``out_dir``."""
+    drive = mapping_scenario(scenario)
+    holder: dict[str, NdtMapper] = {}
+
+    def make_mapper(nav: NavStack) -> NdtMapper:
+        holder["mapper"] = NdtMapper(nav.context)
+        return holder["mapper"]
+
+    result = drive_closed_loop(drive, observers=[make_mapper])
+    layout = result.layout
+    mapper = holder["mapper"]
+    raw = mapper.georeferenced_points()
+    trellis = trellis_map(raw, row_lines(result.nav.vector_map), TrellisFilter())
+    metrics = map_metrics(trellis, raw, layout)
+    metrics["mapping_score_mean"] = Metric(
+        float(np.mean(mapper.scores)) if mapper.scores else float("nan"),
+        "",
+        "mean NDT score of the scan-to-map matches while mapping",
+    )
+    out = Path(out_dir)
+    with atomic_folder(out) as staging:
+        write_pcd(staging / "raw.pcd", raw)
+        write_pcd(staging / "trellis.pcd", trellis)
+        write_metadata(
+            staging / "metadata.json",
+            {
+                "scenario": scenario.name,
+                "seed": scenario.seed,
+                "frame": "survey ENU (the map frame of the vector map)",
+                "geodetic_origin": list(site_origin(drive.sensors.gnss)),
+                "map_voxel_m": mapper.map_voxel_m,
+                "ndt_voxel_m": mapper.voxel_m,
+                "raw_points": len(raw),
+                "trellis_points": len(trellis),
+                "scans": len(mapper.poses),
+                "hash": map_hash(scenario),
+            },
+        )
+        write_metrics(metrics, staging / "map_metrics.json")
+    return MapResult(out, len(raw), len(trellis), metrics)
+
+
+def map_hash(scenario: Scenario) -> str:
+    """What the map depends on: orchard, robot (at the mapping speed), LiDAR, route, seed."""
+    key = {
+        "orchard": scenario.orchard.model_dump(mode="json"),
+        "robot": mapping_scenario(scenario).robot.model_dump(mode="json"),
+        "lidar": scenario.sensors.lidar.model_dump(mode="json"),
+        "route": scenario.route.model_dump(mode="json"),
+        "seed": scenario.seed,
+        "version": 2,  # 2: the C16's own firing times
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where built maps are kept."""
+    return Path(
+        os.environ.get("ORCHARD_SIM_CACHE", Path.home() / ".cache" / "orchard-sim" / "maps")
+    )
+
+
+def cached_map(scenario: Scenario) -> tuple[Path, bool]:
+    """The trellis map of the scenario's orchard, built now if not cached; (path, built).
+
+    Safe when several processes of a sweep want the same map at once: each builds into its
+    own folder and renames it into place; the first rename wins and the others use it.
+    """
+    folder = cache_dir() / map_hash(scenario)
+    if all((folder / f).exists() for f in MAP_FILES):
+        return folder / "trellis.pcd", False
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    mine = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent)) / "map"
+    try:
+        build_map(scenario, mine)
+        try:
+            mine.rename(folder)
+        except OSError:
+            if not all((folder / f).exists() for f in MAP_FILES):
+                raise
+    finally:
+        shutil.rmtree(mine.parent, ignore_errors=True)
+    return folder / "trellis.pcd", True
+
+
+def prior_map_for(scenario: Scenario) -> tuple[str | None, str | None]:
+    """The prior map a run of ``scenario`` needs, built first if it is not cached.
+
+    Returns:
+        The map's path (None when no component needs one, or the scenario names its own) and
+        a note for the user saying whether it was built or found in the cache.
+    """
+    if not needs_prior_map(scenario):
+        return None, None
+    path, built = cached_map(scenario)
+    how = "built" if built else "using"
+    why = "mapping route driven first" if built else "cached"
+    return str(path), f"{how} the prior map {path} ({why})"

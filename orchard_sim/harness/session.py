@@ -1,0 +1,86 @@
+"""The simulation and the sensors of a scenario, wired together and reset.
+
+A run, the Gymnasium environment and the conformance tests all step a :class:`Session`.
+"""
+
+from __future__ import annotations
+
+from orchard_sim.config import Scenario, ScenarioError
+from orchard_sim.robot.drive import SkidSteerDrive, Twist
+from orchard_sim.sensors.suite import SensorSuite
+from orchard_sim.sim.clock import SimClock
+from orchard_sim.sim.loop import Simulation
+from orchard_sim.sim.scheduler import Delivery, Scheduler
+from orchard_sim.world.build import build_model
+from orchard_sim.world.layout import OrchardLayout
+
+
+class Session:
+    """The simulation and the sensors of a scenario, wired together and reset.
+
+    Args:
+        scenario: The scenario.
+        layout: Its orchard.
+        start_xy_yaw: Where the robot starts (world x, y in metres, yaw in radians).
+    """
+
+    def __init__(
+        self, scenario: Scenario, layout: OrchardLayout, start_xy_yaw: tuple[float, float, float]
+    ) -> None:
+        camera = scenario.sensors.camera
+        model = build_model(
+            layout,
+            scenario.robot,
+            start_xy_yaw,
+            scenario.sim.physics_step_s,
+            camera.render_profile,
+            (camera.width_px, camera.height_px),
+        )
+        clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
+        self.scheduler = Scheduler(clock.physics_step_s)
+        self.sim = Simulation(
+            model,
+            clock,
+            SkidSteerDrive(scenario.robot, clock.control_period_s),
+            layout.terrain,
+            self.scheduler,
+        )
+        self.suite = SensorSuite(scenario, model, self.sim.data, layout)
+        self.suite.attach(self.scheduler)
+        self.sim.on_physics_step = self.suite.context.record
+        self.start_xy_yaw = start_xy_yaw
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Back to t = 0 at the start pose, the sensors powered on with ``seed``'s noise."""
+        self.sim.reset(self.start_xy_yaw)
+        self.suite.reset(seed)
+
+    def step(self, command: Twist) -> list[Delivery]:
+        """One control period; readings that arrived are kept in the sensor log and returned."""
+        self.sim.step(command)
+        deliveries = self.scheduler.ready(self.sim.clock.time_s)
+        for delivery in deliveries:
+            self.suite.record(delivery.name, delivery.reading)
+        return deliveries
+
+    def close(self) -> None:
+        """Release the sensors' resources (the camera's renderer)."""
+        self.suite.close()
+
+
+def start_pose(layout: OrchardLayout, scenario: Scenario) -> tuple[float, float, float]:
+    """Where the robot stands at t = 0: the start of the mission's first alley (true lane).
+
+    Raises:
+        ScenarioError: If the route names an alley the orchard does not have.
+    """
+    for alley in scenario.route.alleys:
+        if alley >= len(layout.lanes):
+            raise ScenarioError(
+                f"route.alleys = {list(scenario.route.alleys)}: alley {alley} does not exist "
+                f"(the orchard has alleys 0..{len(layout.lanes) - 1})"
+            )
+    lane = layout.lanes[scenario.route.alleys[0]]
+    x, y = lane.points_xy_m[0]
+    return float(x), float(y), float(lane.heading_rad[0])
