@@ -532,6 +532,24 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
         raise ScenarioError(_format_validation_error(source, error)) from None
 
 
+def read_yaml_file(path: Path, what: str) -> Any:
+    """Parse a YAML file (a scenario, sweep or gate: ``what``, for the message).
+
+    Raises:
+        ScenarioError: One line naming the file, and the line of a YAML syntax error.
+    """
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ScenarioError(f"{path}: cannot read the {what}: {error.strerror}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ScenarioError(f"{path}: not valid YAML{where}") from None
+
+
 def read_scenario_data(path: str | Path) -> dict[str, Any]:
     """Read a scenario YAML file as a mapping, relative paths in it resolved against its folder.
 
@@ -539,16 +557,7 @@ def read_scenario_data(path: str | Path) -> dict[str, Any]:
         ScenarioError: If the file is missing, is not YAML or is not a mapping.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise ScenarioError(f"{path}: cannot read the scenario: {error.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ScenarioError(f"{path}: not valid YAML{where}") from None
+    data = read_yaml_file(path, "scenario")
     data = {} if data is None else data
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: the scenario must be a YAML mapping, not {type(data)}")

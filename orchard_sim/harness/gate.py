@@ -28,10 +28,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from nav_stack.atomic_io import atomic_file
-from orchard_sim.config import ScenarioError
+from orchard_sim.config import ScenarioError, read_yaml_file
 from orchard_sim.harness.sweep import (
     STATUS_OK,
     STATUS_RESUMED,
@@ -103,11 +102,9 @@ def load_gate(path: str | Path) -> Gate:
     """
     path = Path(path)
     try:
-        spec = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise GateError(f"{path}: cannot read the gate: {error.strerror}") from None
-    except yaml.YAMLError:
-        raise GateError(f"{path}: not valid YAML") from None
+        spec = read_yaml_file(path, "gate")
+    except ScenarioError as error:
+        raise GateError(str(error)) from None
     if not isinstance(spec, dict):
         raise GateError(f"{path}: a gate must be a YAML mapping")
     unknown = sorted(set(spec) - GATE_KEYS)

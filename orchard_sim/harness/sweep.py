@@ -37,10 +37,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from nav_stack.atomic_io import atomic_file
-from orchard_sim.config import Scenario, ScenarioError, read_scenario_data
+from orchard_sim.config import Scenario, ScenarioError, read_scenario_data, read_yaml_file
 from orchard_sim.harness.overrides import apply_overrides
 from orchard_sim.harness.run import run_scenario
 
@@ -92,13 +91,7 @@ def load_sweep(path: str | Path) -> Sweep:
             scenario refuses.
     """
     path = Path(path)
-    try:
-        spec = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise ScenarioError(f"{path}: cannot read the sweep: {error.strerror}") from None
-    except yaml.YAMLError:
-        raise ScenarioError(f"{path}: not valid YAML") from None
-    return sweep_from_mapping(spec, path)
+    return sweep_from_mapping(read_yaml_file(path, "sweep"), path)
 
 
 def sweep_from_mapping(spec: Any, path: Path) -> Sweep:
