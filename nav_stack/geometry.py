@@ -159,9 +159,9 @@ def enu_to_geodetic(enu_m: npt.ArrayLike, origin: GeodeticOrigin) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def polyline_arc_length(points_xy_m: np.ndarray) -> np.ndarray:
-    """Distance (N,) along a polyline (N, 2) from its first vertex."""
-    steps = np.linalg.norm(np.diff(points_xy_m, axis=0), axis=1)
+def polyline_arc_length(points_m: np.ndarray) -> np.ndarray:
+    """Distance (N,) along a polyline (N, D) from its first vertex."""
+    steps = np.linalg.norm(np.diff(points_m, axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
@@ -193,7 +193,6 @@ def project_on_polyline(
     points_xy_m: np.ndarray,
     line_xy_m: np.ndarray,
     arc_length_m: np.ndarray | None = None,
-    tree: cKDTree | None = None,
 ) -> PolylineProjection:
     """Closest point of a polyline (M >= 2, 2) to each query point (N, 2).
 
@@ -209,13 +208,11 @@ def project_on_polyline(
             a zero tangent).
         arc_length_m: The stations of the vertices (M,), when the polyline has its own (a
             planned path's); by default the distance along it.
-        tree: A ``cKDTree`` of ``line_xy_m``, to reuse across calls.
     """
     points = np.asarray(points_xy_m, dtype=float).reshape(-1, 2)
     line = np.asarray(line_xy_m, dtype=float)
     n_segments = len(line) - 1
-    tree = cKDTree(line) if tree is None else tree
-    _, nearest = tree.query(points, k=min(2, len(line)))
+    _, nearest = cKDTree(line).query(points, k=min(2, len(line)))
     nearest = np.asarray(nearest).reshape(len(points), -1)
     # The segments before and after each of the nearest vertices, in ascending order.
     candidates = np.sort(

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nav_stack.geometry import polyline_arc_length
+
 PATH_SPACING_M = 0.1
 """Paths are resampled to about this spacing."""
 
@@ -84,9 +86,7 @@ class PlannedPath:
         """
         keep = np.concatenate([[True], np.linalg.norm(np.diff(points_xy_m, axis=0), axis=1) > 1e-9])
         points_xy_m, in_turn = points_xy_m[keep], np.asarray(in_turn)[keep]
-        arc = np.concatenate(
-            [[0.0], np.cumsum(np.linalg.norm(np.diff(points_xy_m, axis=0), axis=1))]
-        )
+        arc = polyline_arc_length(points_xy_m)
         n = max(2, int(np.ceil(arc[-1] / PATH_SPACING_M)) + 1)
         s = np.linspace(0.0, arc[-1], n)
         xy = np.column_stack([np.interp(s, arc, points_xy_m[:, k]) for k in range(2)])

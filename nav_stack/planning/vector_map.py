@@ -27,11 +27,12 @@ import heapq
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path as FilePath
+from pathlib import Path
 
 import numpy as np
 
 from nav_stack.atomic_io import atomic_file
+from nav_stack.geometry import polyline_arc_length
 
 MAX_TURN_RADIUS_M = 3.0
 """U-turns use half the distance between the alleys as radius, at most this."""
@@ -182,7 +183,7 @@ class VectorMap:
             nodes = [builder.node(p) for p in line]
             ends.append((nodes[0], nodes[-1]))
             heading = _headings(line[:, :2])
-            arc = _arc(line[:, :2])
+            arc = polyline_arc_length(line[:, :2])
             for k in range(len(nodes) - 1):
                 builder.lane(
                     nodes[k], nodes[k + 1], arc[k], heading[k], kappa[k], half, half, alley
@@ -217,7 +218,7 @@ class VectorMap:
 
     def save(self, folder: str | os.PathLike[str]) -> None:
         """Write ``point.csv``, ``node.csv``, ``lane.csv``, ``dtlane.csv`` into ``folder``."""
-        folder = FilePath(folder)
+        folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         n_lanes = self.n_lanes
         lane_ids = np.arange(1, n_lanes + 1)
@@ -273,13 +274,13 @@ class VectorMap:
         Raises:
             VectorMapError: Naming the file, line, field and value of the first problem.
         """
-        folder = FilePath(folder)
+        folder = Path(folder)
         points = _read_table(folder / "point.csv", POINT_COLUMNS)
         nodes = _read_table(folder / "node.csv", NODE_COLUMNS)
         lanes = _read_table(folder / "lane.csv", LANE_COLUMNS)
         dtlanes = _read_table(folder / "dtlane.csv", DTLANE_COLUMNS)
 
-        def ids(table: list[dict[str, str]], path: FilePath, key: str) -> None:
+        def ids(table: list[dict[str, str]], path: Path, key: str) -> None:
             for line, row in enumerate(table, start=2):
                 if int(_num(path, line, key, row[key])) != line - 1:
                     raise VectorMapError(
@@ -298,7 +299,7 @@ class VectorMap:
             ]
         ).reshape(-1, 3)
 
-        def ref(path: FilePath, line: int, key: str, text: str, limit: int, zero: bool) -> int:
+        def ref(path: Path, line: int, key: str, text: str, limit: int, zero: bool) -> int:
             value = int(_num(path, line, key, text))
             if not (0 if zero else 1) <= value <= limit:
                 raise VectorMapError(
@@ -395,10 +396,6 @@ def _straight(a: np.ndarray, b: np.ndarray, spacing_m: float = 0.5) -> np.ndarra
     return a + t[:, None] * (b - a)
 
 
-def _arc(xy: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
-
-
 def _headings(xy: np.ndarray) -> np.ndarray:
     """Heading of the segment leaving each point (the last point repeats the last segment)."""
     d = np.diff(xy, axis=0)
@@ -469,7 +466,7 @@ class _Builder:
         nodes += [self.node(np.array([*p, h])) for p, h in zip(turn[1:-1], z[1:-1], strict=True)]
         nodes.append(target_node)
         xy = np.array([self.xy(n) for n in nodes])
-        heading, arc = _headings(xy), _arc(xy)
+        heading, arc = _headings(xy), polyline_arc_length(xy)
         kappa = np.gradient(np.unwrap(heading), arc)
         free = MAX_TURN_RADIUS_M
         for k in range(len(nodes) - 1):
@@ -501,7 +498,7 @@ class _Builder:
         )
 
 
-def _read_table(path: FilePath, columns: tuple[str, ...]) -> list[dict[str, str]]:
+def _read_table(path: Path, columns: tuple[str, ...]) -> list[dict[str, str]]:
     try:
         with path.open(newline="") as handle:
             reader = csv.DictReader(handle)
@@ -514,7 +511,7 @@ def _read_table(path: FilePath, columns: tuple[str, ...]) -> list[dict[str, str]
         raise VectorMapError(f"{path}: cannot read: {error.strerror}") from None
 
 
-def _num(path: FilePath, line: int, field: str, text: str | None) -> float:
+def _num(path: Path, line: int, field: str, text: str | None) -> float:
     try:
         value = float(text)  # type: ignore[arg-type]
     except (TypeError, ValueError):

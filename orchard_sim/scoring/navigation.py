@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nav_stack.geometry import project_on_polyline, quat_yaw_rad, wrap_angle
+from nav_stack.geometry import polyline_arc_length, project_on_polyline, quat_yaw_rad, wrap_angle
 from nav_stack.planning.path import PlannedPath
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.scoring.metrics import Metric
@@ -168,7 +168,7 @@ def localization_metrics(
 def _rpe(
     true_xy: np.ndarray, true_yaw: np.ndarray, est_xy: np.ndarray, est_yaw: np.ndarray
 ) -> float:
-    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(true_xy, axis=0), axis=1))])
+    travelled = polyline_arc_length(true_xy)
     if travelled[-1] < RPE_DISTANCE_M:
         return float("nan")
     starts = np.flatnonzero(travelled <= travelled[-1] - RPE_DISTANCE_M)

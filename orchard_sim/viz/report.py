@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 
 from nav_stack.atomic_io import atomic_file
-from nav_stack.geometry import geodetic_to_enu, quat_yaw_rad, wrap_angle
+from nav_stack.geometry import geodetic_to_enu, polyline_arc_length, quat_yaw_rad, wrap_angle
 from nav_stack.planning.path import PlannedPath
 from orchard_sim.config import ScenarioError
 from orchard_sim.scoring.navigation import project_on_path
@@ -130,8 +130,7 @@ def _errors(run: RunData) -> dict[str, np.ndarray]:
             tangent = np.column_stack([np.cos(yaw), np.sin(yaw)])
         out["loc_lateral_m"] = tangent[:, 0] * err[:, 1] - tangent[:, 1] * err[:, 0]
         out["heading_deg"] = np.degrees(wrap_angle(run.est_yaw_rad - yaw))
-        steps = np.linalg.norm(np.diff(position, axis=0), axis=1)
-        out["distance_m"] = np.concatenate([[0.0], np.cumsum(steps)])
+        out["distance_m"] = polyline_arc_length(position)
     if run.path is not None:
         speed = np.linalg.norm(truth.linear_velocity_mps[:, :2], axis=1)
         _, lateral, _ = project_on_path(run.path, truth.position_m[speed > 0.05, :2])
