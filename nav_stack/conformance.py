@@ -58,7 +58,7 @@ def _run_localizer(localizer: Any, messages: Sequence[Any]) -> list[tuple[Any, .
 
 
 def check_localizer(make: Callable[[], Any], messages: Sequence[Any], seed: int = 0) -> None:
-    """Check a localizer on a recorded stream of messages in stamp order.
+    """Check a localizer on a recorded stream of messages in arrival order.
 
     Rules: it never answers an estimate newer than the newest message; a reset returns it to
     its state after construction; two instances give identical estimates; reordered and
@@ -67,7 +67,9 @@ def check_localizer(make: Callable[[], Any], messages: Sequence[Any], seed: int 
     Args:
         make: Builds a fresh localizer.
         messages: Sensor messages (and :class:`GroundTruthPose` for localizers that use it)
-            in stamp order, including stretches with and without motion.
+            in the order the simulator delivers them (arrival order: a LiDAR sweep after the
+            IMU samples of its sweep, see :mod:`nav_stack.interfaces`), including stretches
+            with and without motion.
         seed: Seed for the reordering and dropping.
 
     Raises:

@@ -5,8 +5,15 @@ registry (:mod:`nav_stack.registry`) builds them by name, and the conformance he
 (:mod:`nav_stack.conformance`) check that one honours its contract.
 
 Data flow each control period: the simulator (or a robot driver) hands the localizer every
-sensor message that has arrived, in stamp order; asks it for its estimate; hands the estimate
-to the controller, which follows the path the planner made from the vector map.
+sensor message that has arrived, in the order they arrived; asks it for its estimate; hands
+the estimate to the controller, which follows the path the planner made from the vector map.
+
+Stamps and arrival: a message's ``stamp_s`` is the robot-clock time of what it measured (a
+LiDAR sweep's *start*, a fix's epoch), and it arrives ``latency`` later (a sweep: at its end,
+plus latency). Messages arrive in arrival order, so a message can be older than one handed
+over before it, by at most its sensor's latency plus, for a sweep, its duration (100 ms at
+10 Hz); messages of one sensor arrive in their stamp order. Stamps carry the clock errors of
+the robot's drivers (a few ms) under field realism.
 """
 
 from __future__ import annotations
@@ -22,8 +29,9 @@ from nav_stack.planning.vector_map import VectorMap
 class Localizer(Protocol):
     """Estimates the robot's pose from sensor messages.
 
-    A localizer consumes messages in stamp order (it may ignore kinds it does not use, and
-    must not crash on a message older than one it has seen or on gaps), answers its latest
+    A localizer consumes messages in arrival order (see the module docstring: it may ignore
+    kinds it does not use, and must not crash on a message older than one it has seen or on
+    gaps), answers its latest
     estimate, and says what the estimate rests on in :attr:`mode`. How long each
     :meth:`update` takes is measured by the caller.
     """

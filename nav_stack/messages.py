@@ -96,7 +96,9 @@ class LidarScan:
         ring: (N,) laser index, 0 = lowest beam.
         azimuth_rad: (N,) azimuth of the firing, counter-clockwise from the sensor's x axis.
         time_offset_s: (N,) firing time after ``stamp_s``.
-        extrinsics: Pose of the LiDAR on the robot.
+        extrinsics: Pose of the LiDAR on the robot (its calibration).
+        intensity: (N,) uint8 calibrated reflectivity (0-255, as Velodyne drivers give it),
+            or None when the sensor model gives none.
     """
 
     stamp_s: float
@@ -107,6 +109,7 @@ class LidarScan:
     azimuth_rad: np.ndarray
     time_offset_s: np.ndarray
     extrinsics: Extrinsics
+    intensity: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
 from pydantic import (
@@ -411,6 +411,246 @@ class SensorsConfig(_Section):
     wheel_odometry: WheelOdometryConfig = WheelOdometryConfig()
 
 
+class _ErrorSource(_Section):
+    enabled: bool | None = Field(
+        None,
+        description="Switch this error source on or off; unset follows realism.profile "
+        "(field: on, ideal: off).",
+    )
+
+
+class ExtrinsicErrorConfig(_ErrorSource):
+    """The robot's calibration of its sensor mounts (LiDAR, IMU, GNSS antenna, camera).
+
+    The true mounts are the model's sites; the robot believes them off by a drawn offset of
+    the order a careful hand calibration leaves (LiDAR-IMU and camera-LiDAR calibration
+    residuals of about 1 cm and a few tenths of a degree, e.g. Kalibr and LI-Init reports).
+    """
+
+    translation_sd_m: NonNegativeFloat = Field(0.01, description="SD per axis of the offset.")
+    rotation_sd_deg: NonNegativeFloat = Field(0.3, description="SD per axis of the rotation.")
+
+
+class WheelErrorConfig(_ErrorSource):
+    """What the encoders' distance rests on: the believed rolling radius, and lost counts.
+
+    A loaded pneumatic tyre rolls on a radius below its nominal one (J. Y. Wong, Theory of
+    Ground Vehicles, ch. 1: 2-5 % for car tyres; the Scout's stiffer 330 mm wheels under
+    15 kg each, about 1 %); wear and pressure add a unit-to-unit spread.
+    """
+
+    load_deflection: Annotated[float, Field(ge=0.0, le=0.1)] = Field(
+        0.01,
+        description="Relative shortening of the rolling radius under load (the robot "
+        "believes the spec sheet's radius).",
+    )
+    radius_sd: Annotated[float, Field(ge=0.0, le=0.1)] = Field(
+        0.005, description="Relative SD of a tyre's radius around nominal (wear, pressure)."
+    )
+    missed_count_probability: Annotated[float, Field(ge=0.0, le=0.1)] = Field(
+        1e-4, description="Probability that an encoder count is lost (electrical noise)."
+    )
+
+
+class ImuErrorSourceConfig(_ErrorSource):
+    """The IMU as the TDK ICM-20948 datasheet (DS-000189 v1.3) gives it, and its calibration.
+
+    The unit's raw offsets are the datasheet's board-level tolerances (zero-g +-50 mg,
+    zero-rate +-5 dps, taken as 2 SD); the robot's driver removes what its calibration found
+    (accelerometer: the six-position fit; gyroscope: a standstill average), so what reaches
+    the nav stack is the calibration residual, the cross-axis sensitivity (+-2 %) the
+    six-position fit cannot see, the drift with temperature as the unit warms up (zero-g
+    +-0.80 mg/degC, zero-rate +-0.05 dps/degC), 16-bit quantisation and saturation at the
+    configured full scale. The magnetometer keeps a residual of its hard- and soft-iron
+    calibration, and the robot believes a field-model value for the site (the WMM's stated
+    uncertainty: declination 0.4 deg, inclination 0.2 deg, intensity 1 %), not the field the
+    simulation uses.
+    """
+
+    accel_zero_g_sd_mps2: NonNegativeFloat = Field(0.245, description="Board-level zero-g SD.")
+    gyro_zero_rate_sd_radps: NonNegativeFloat = Field(0.0436, description="Zero-rate SD.")
+    accel_cross_axis_sd: NonNegativeFloat = Field(0.01, description="Cross-axis sensitivity SD.")
+    gyro_cross_axis_sd: NonNegativeFloat = Field(0.01, description="Cross-axis sensitivity SD.")
+    accel_tempco_sd_mps2_per_k: NonNegativeFloat = Field(
+        0.0039, description="SD of the zero-g drift with temperature."
+    )
+    gyro_tempco_sd_radps_per_k: NonNegativeFloat = Field(
+        4.4e-4, description="SD of the zero-rate drift with temperature."
+    )
+    warm_up_k: NonNegativeFloat = Field(
+        8.0, description="Temperature rise of the unit from power-on (electronics warm-up)."
+    )
+    warm_up_time_constant_s: PositiveFloat = Field(600.0, description="Warm-up time constant.")
+    accel_full_scale_g: Literal[2, 4, 8, 16] = 4
+    gyro_full_scale_dps: Literal[250, 500, 1000, 2000] = 500
+    gyro_calibration_s: PositiveFloat = Field(
+        10.0, description="Standstill averaged by the gyroscope's offset calibration."
+    )
+    mag_hard_iron_residual_t: NonNegativeFloat = Field(
+        1.0e-6, description="SD per axis of the hard-iron offset left after calibration."
+    )
+    mag_soft_iron_residual: NonNegativeFloat = Field(
+        0.01, description="SD of each element of the soft-iron matrix left after calibration."
+    )
+    site_declination_error_deg: NonNegativeFloat = Field(
+        0.4, description="SD of the field model's declination error at the site."
+    )
+    site_inclination_error_deg: NonNegativeFloat = Field(
+        0.2, description="SD of the field model's inclination error at the site."
+    )
+    site_intensity_error: NonNegativeFloat = Field(
+        0.01, description="Relative SD of the field model's intensity error at the site."
+    )
+
+
+class GnssErrorSourceConfig(_ErrorSource):
+    """An RTK receiver as the field shows one (defaults: u-blox ZED-F9P datasheet, UBX-17051259).
+
+    Leaves attenuate each satellite's signal by what they block (a cluster of porosity p lets
+    p of the power through: -10 log10 p dB), so a satellite is clear (carrier phase usable for
+    fixing) above ``fix_cn0_dbhz`` and usable above ``track_cn0_dbhz``. The fixed solution's
+    error is mostly time-correlated (multipath and residual atmosphere decay over minutes),
+    the receiver reports an SD smaller than its true error, it needs ``time_to_first_fix_s``
+    and ``rtk_convergence_s`` after power-on, the correction link drops out now and then, and
+    the satellites move across the sky during the run.
+    """
+
+    zenith_cn0_dbhz: PositiveFloat = Field(48.0, description="C/N0 of a satellite at zenith.")
+    horizon_cn0_dbhz: PositiveFloat = Field(38.0, description="C/N0 at the elevation mask.")
+    fix_cn0_dbhz: PositiveFloat = Field(
+        35.0, description="C/N0 above which a satellite counts as clear for RTK."
+    )
+    track_cn0_dbhz: PositiveFloat = Field(
+        25.0, description="C/N0 above which a satellite is tracked at all."
+    )
+    fixed_correlation_time_s: PositiveFloat = Field(
+        120.0, description="Correlation time of the fixed solution's error (Gauss-Markov)."
+    )
+    fixed_correlated_fraction: Probability = Field(
+        0.8, description="Share of the fixed solution's error variance that is correlated."
+    )
+    reported_sigma_ratio: PositiveFloat = Field(
+        0.5, description="Reported SD / true SD: receivers are optimistic."
+    )
+    time_to_first_fix_s: NonNegativeFloat = Field(
+        2.0, description="Power-on to the first fix (ZED-F9P hot start: 2 s)."
+    )
+    rtk_convergence_s: NonNegativeFloat = Field(
+        10.0, description="First fix to RTK fixed (ZED-F9P: < 10 s), float meanwhile."
+    )
+    link_outage_rate_per_s: NonNegativeFloat = Field(
+        1.0 / 300.0, description="Rate of correction-link outages (radio behind the rows)."
+    )
+    link_outage_mean_s: PositiveFloat = Field(15.0, description="Mean length of an outage.")
+    correction_timeout_s: NonNegativeFloat = Field(
+        10.0, description="Age of corrections after which the receiver falls back to single."
+    )
+    sky_rate_deg_per_min: NonNegativeFloat = Field(
+        0.5, description="How fast satellites move across the sky (GNSS orbits: ~0.5 deg/min)."
+    )
+
+
+class ClockError(_Section):
+    """One sensor's time stamps against the robot's clock."""
+
+    offset_sd_s: NonNegativeFloat = Field(0.0, description="SD of the constant offset.")
+    jitter_sd_s: NonNegativeFloat = Field(0.0, description="SD of the per-message jitter.")
+
+
+class ClockErrorConfig(_ErrorSource):
+    """Per-sensor time offsets and jitter of the stamps against the robot's clock.
+
+    Drivers stamp on arrival, not at the instant measured (no PTP / PPS synchronisation): a few
+    ms, as temporal calibrations such as Kalibr's find on robots like this one. A message's
+    stamp is earlier than the instant it measured by the offset plus the jitter.
+    """
+
+    imu: ClockError = ClockError(offset_sd_s=0.0005, jitter_sd_s=0.0001)
+    lidar: ClockError = ClockError(offset_sd_s=0.002, jitter_sd_s=0.0005)
+    gnss: ClockError = ClockError(offset_sd_s=0.005, jitter_sd_s=0.002)
+    wheel_odometry: ClockError = ClockError(offset_sd_s=0.002, jitter_sd_s=0.001)
+    camera: ClockError = ClockError(offset_sd_s=0.005, jitter_sd_s=0.002)
+
+
+class LidarErrorSourceConfig(_ErrorSource):
+    """A LiDAR as its factory calibration and the world leave it.
+
+    Each laser's true elevation and range zero differ from the calibration the driver uses
+    (Velodyne's per-laser corrections; the VLP-16 manual gives +-3 cm range accuracy); noise
+    grows with range; a return needs enough power (reflectivity x cos(incidence) / range^2
+    against the power of a 10 % target at the rated 100 m), which also gives the intensity;
+    and the canopy is spatially coherent: whether a ray passes a leaf cluster is a property of
+    the spot it enters (cells of ``canopy_cell_m``), the same in every sweep.
+    """
+
+    elevation_sd_deg: NonNegativeFloat = Field(0.05, description="Per-laser elevation error.")
+    range_offset_sd_m: NonNegativeFloat = Field(0.01, description="Per-laser range-zero error.")
+    range_noise_per_m: NonNegativeFloat = Field(
+        2.0e-4, description="Extra range-noise SD per metre of range."
+    )
+    rated_range_m: PositiveFloat = Field(100.0, description="Range of a 10 % target.")
+    canopy_cell_m: PositiveFloat = Field(
+        0.08, description="Size of the gaps and leaves a ray meets in a cluster."
+    )
+
+
+class MappingDayConfig(_ErrorSource):
+    """The mapping drive is another day: its own sky, turn-on biases and noise draws.
+
+    The orchard and the robot's units are the same.
+    """
+
+
+class RealismConfig(_Section):
+    """How much of the field the simulation shows; each error source can be switched alone.
+
+    The robot knows only its spec sheets and its calibration; the sources below are the ways
+    the true units and the world differ from them.
+
+    ``profile: field`` turns every source on (the scenarios shipped in ``scenarios/`` use it);
+    ``ideal`` turns them off (for debugging and unit tests: the same numbers as before field
+    realism existed). A source's ``enabled`` overrides the profile.
+    """
+
+    profile: Literal["ideal", "field"] = "ideal"
+    day: Annotated[int, Field(ge=0)] = Field(
+        0,
+        description="Which day of the robot's work the run is: sensor noise, sky and turn-on "
+        "biases differ between days (the mapping drive is day 1 under mapping_day).",
+    )
+    robot_serial: Annotated[int, Field(ge=0)] | None = Field(
+        None,
+        description="Which robot: fixes its calibration errors across runs; unset draws them "
+        "from the run's seed.",
+    )
+    extrinsics: ExtrinsicErrorConfig = ExtrinsicErrorConfig()
+    wheels: WheelErrorConfig = WheelErrorConfig()
+    imu: ImuErrorSourceConfig = ImuErrorSourceConfig()
+    gnss: GnssErrorSourceConfig = GnssErrorSourceConfig()
+    clocks: ClockErrorConfig = ClockErrorConfig()
+    lidar: LidarErrorSourceConfig = LidarErrorSourceConfig()
+    mapping_day: MappingDayConfig = MappingDayConfig()
+
+    SOURCES: ClassVar[tuple[str, ...]] = (
+        "extrinsics",
+        "wheels",
+        "imu",
+        "gnss",
+        "clocks",
+        "lidar",
+        "mapping_day",
+    )
+
+    def on(self, source: str) -> bool:
+        """Whether ``source`` (one of :attr:`SOURCES`) is simulated."""
+        enabled = getattr(self, source).enabled
+        return self.profile == "field" if enabled is None else bool(enabled)
+
+    def active(self, source: str) -> Any:
+        """The source's section when it is on, else None."""
+        return getattr(self, source) if self.on(source) else None
+
+
 class RouteConfig(_Section):
     """The mission: which alleys to cover, or a point to drive to."""
 
@@ -483,6 +723,7 @@ class Scenario(_Section):
     sensors: SensorsConfig = SensorsConfig()
     route: RouteConfig = RouteConfig()
     nav: NavConfig = NavConfig()
+    realism: RealismConfig = RealismConfig()
 
     @field_validator("route")
     @classmethod

@@ -15,7 +15,15 @@ key                entropy                what it draws
                                           calibration finds); not the run's seed, so
                                           one unit keeps its errors across runs
 ``(3,)``           the run's seed         the surveyor's errors (tag map, posts)
+``(4, crc32(p))``  the robot's serial     field realism: what is fixed for one robot,
+                                          purpose ``p`` (its calibration errors, each
+                                          laser's offsets, its tyres, its IMU's
+                                          datasheet-tolerance errors); the serial is
+                                          ``realism.robot_serial``, else the run's seed
 =================  =====================  ==========================================
+
+A later day of the same run (the mapping drive under field realism, ``day=1``) takes sensor
+noise from ``(1, crc32(n), day)``: another sky, other turn-on biases, other draws.
 
 ``(0,)``, ``(1,)`` and ``(3,)`` are the first, second and fourth children of
 ``SeedSequence(seed).spawn``; ``(2,)`` of the run's seed is not used.
@@ -31,6 +39,7 @@ WORLD_KEY = (0,)
 SENSOR_NOISE_KEY = 1
 UNIT_KEY = (2,)
 SURVEY_KEY = (3,)
+ROBOT_KEY = 4
 
 
 def _stream(entropy: int, key: tuple[int, ...]) -> np.random.Generator:
@@ -47,13 +56,19 @@ def survey_rng(seed: int) -> np.random.Generator:
     return _stream(seed, SURVEY_KEY)
 
 
-def sensor_rng(seed: int, name: str) -> np.random.Generator:
-    """Sensor ``name``'s noise stream in a run with ``seed``.
+def sensor_rng(seed: int, name: str, day: int = 0) -> np.random.Generator:
+    """Sensor ``name``'s noise stream in a run with ``seed`` (on ``day``, 0 = the run's own).
 
     Keyed by a stable hash of the name, so each sensor's noise depends on nothing but the seed
     and its name: adding or removing a sensor never changes another's.
     """
-    return _stream(seed, (SENSOR_NOISE_KEY, zlib.crc32(name.encode())))
+    key: tuple[int, ...] = (SENSOR_NOISE_KEY, zlib.crc32(name.encode()))
+    return _stream(seed, key if day == 0 else (*key, day))
+
+
+def robot_rng(serial: int, purpose: str) -> np.random.Generator:
+    """The stream of what is fixed for one robot (serial ``serial``), for ``purpose``."""
+    return _stream(serial, (ROBOT_KEY, zlib.crc32(purpose.encode())))
 
 
 def unit_rng(unit_seed: int) -> np.random.Generator:

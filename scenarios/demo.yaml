@@ -23,3 +23,6 @@ nav:
   localizer: gnss_ins_ekf
   planner: serpentine
   controller: pure_pursuit
+# Field realism: the robot knows only its spec sheets and calibration (see README, Realism).
+realism:
+  profile: field

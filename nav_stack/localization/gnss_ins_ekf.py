@@ -83,6 +83,9 @@ class GnssInsEkf:
         max_consecutive_rejections: After this many rejected fixes in a row, the next is taken.
         lost_sigma_m: Horizontal position sigma beyond which the filter reports ``lost``.
         alignment_s: Standstill time used for the initial alignment.
+        rtk_wait_s: How long after the first fix the filter waits for an RTK-fixed one to
+            align on (an operator waits for the fixed light before driving off); after it, any
+            fix will do.
         gravity_mps2: Local gravity.
     """
 
@@ -106,6 +109,7 @@ class GnssInsEkf:
         max_consecutive_rejections: int = 10,
         lost_sigma_m: float = 1.0,
         alignment_s: float = 1.0,
+        rtk_wait_s: float = 60.0,
         gravity_mps2: float = 9.81,
     ) -> None:
         require_positive(
@@ -134,6 +138,7 @@ class GnssInsEkf:
         self.max_consecutive_rejections = max_consecutive_rejections
         self.lost_sigma_m = lost_sigma_m
         self.alignment_s = alignment_s
+        self.rtk_wait_s = rtk_wait_s
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
         self.lever_arm_m = np.asarray(context.gnss_antenna.translation_m, dtype=float)
         self.field_enu = np.asarray(context.magnetic_field_enu_t, dtype=float)
@@ -160,6 +165,7 @@ class GnssInsEkf:
         self._last_fix_accepted_s = -np.inf
         self._last_fix_quality = FixQuality.NONE
         self._rejections = 0
+        self._first_fix_s: float | None = None
         self.accepted_fixes = 0
         self.rejected_fixes = 0
 
@@ -320,7 +326,11 @@ class GnssInsEkf:
         if not (np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma))):
             return
         if not self.aligned:
-            self._align(enu, sigma)
+            if self._first_fix_s is None:
+                self._first_fix_s = fix.stamp_s
+            waiting = fix.stamp_s - self._first_fix_s < self.rtk_wait_s
+            if fix.quality == FixQuality.RTK_FIXED or not waiting:
+                self._align(enu, sigma)
             return
         age = self.stamp_s - fix.stamp_s
         if age < -0.05 or age > 1.0:

@@ -26,6 +26,10 @@ from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
 from nav_stack.messages import LidarScan, NavContext
 
+MAPPER_VERSION = 1
+"""Bump when a change to the mapper (or what it calls) changes the maps it builds: cached
+maps are keyed by it."""
+
 
 class NdtMapper(RtkAnchoredScans):
     """Builds a map from the messages of a drive (feed it with ``update(message)``).

@@ -55,11 +55,11 @@ def drive_closed_loop(
 ) -> RunResult:
     """Run a scenario in memory: the nav stack drives the robot from sensor messages alone.
 
-    Each control period the localizer is handed every message that has arrived (in stamp
-    order; each call timed), then asked for its estimate; once it has one that is not
-    ``lost``, the planner plans the mission from it; the controller turns estimate and path
-    into the twist for the next period. The run ends when the controller has finished the
-    path or at ``sim.max_duration_s``.
+    Each control period the localizer is handed every message that has arrived (in arrival
+    order, :mod:`nav_stack.interfaces`; each call timed), then asked for its estimate; once
+    it has one that is not ``lost``, the planner plans the mission from it; the controller
+    turns estimate and path into the twist for the next period. The run ends when the
+    controller has finished the path or at ``sim.max_duration_s``.
 
     Args:
         scenario: The scenario.

@@ -21,6 +21,7 @@ from nav_stack.messages import GroundTruthPose, Mission, NavContext, TagMap
 from nav_stack.planning.vector_map import VectorMap, VectorMapError
 from orchard_sim.config import Scenario, ScenarioError
 from orchard_sim.robot.scout import SCOUT
+from orchard_sim.sensors.calibration import robot_calibration
 from orchard_sim.sensors.gnss import site_origin
 from orchard_sim.sensors.suite import site_extrinsics
 from orchard_sim.sim.loop import RobotState
@@ -41,13 +42,19 @@ class NavStack:
 
 
 def nav_context(scenario: Scenario, model: mujoco.MjModel, tag_map: TagMap | None) -> NavContext:
-    """What the robot knows of itself and its site (from its calibration and the scenario)."""
+    """What the robot knows of itself and its site: its calibration file and the mission.
+
+    The mounts and the site's magnetic field are the belief side of
+    :func:`~orchard_sim.sensors.calibration.robot_calibration` (equal to the world under ideal
+    realism, off by a calibration's residual under field realism).
+    """
     robot = scenario.robot
+    calibration = robot_calibration(scenario)
     return NavContext(
         geodetic_origin=site_origin(scenario.sensors.gnss),
-        magnetic_field_enu_t=np.array(scenario.sensors.imu.magnetic_field_enu_t),
-        gnss_antenna=site_extrinsics(model, "gnss_antenna"),
-        imu=site_extrinsics(model, "imu"),
+        magnetic_field_enu_t=np.array(calibration.magnetic_field_enu_t),
+        gnss_antenna=calibration.believed("gnss_antenna", site_extrinsics(model, "gnss_antenna")),
+        imu=calibration.believed("imu", site_extrinsics(model, "imu")),
         cruise_speed_mps=robot.speed_mps,
         turn_speed_mps=robot.turn_speed_mps,
         max_speed_mps=SCOUT.top_speed_mps,

@@ -8,8 +8,9 @@ localisation uses), ``metadata.json`` and ``map_metrics.json`` (the map's accura
 as the study did, against the truth: :mod:`orchard_sim.scoring.map_accuracy`).
 
 A run whose localizer needs a prior map and names none gets one from :func:`prior_map_for`
-before its nav stack is built: built once per orchard (a hash of the orchard, robot, LiDAR,
-route and seed) under ``$ORCHARD_SIM_CACHE`` (default ``~/.cache/orchard-sim/maps``), so a
+before its nav stack is built: built once per mapping drive (a hash of everything the drive
+and the mapper depend on: :func:`map_hash`) under ``$ORCHARD_SIM_CACHE`` (default
+``~/.cache/orchard-sim/maps``), so a
 sweep maps once.
 """
 
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from nav_stack.atomic_io import atomic_folder
-from nav_stack.mapping.ndt_mapping import NdtMapper
+from nav_stack.mapping.ndt_mapping import MAPPER_VERSION, NdtMapper
 from nav_stack.mapping.pcd import write_metadata, write_pcd
 from nav_stack.mapping.trellis import TrellisFilter, row_lines, trellis_map
 from orchard_sim.config import Scenario
@@ -55,14 +56,23 @@ MAPPING_SPEED_MPS = 1.0
 
 
 def mapping_scenario(scenario: Scenario) -> Scenario:
-    """The scenario as driven for mapping: on the GNSS/INS stack, LiDAR on, mapping speed."""
+    """The scenario as driven for mapping: on the GNSS/INS stack, LiDAR on, mapping speed.
+
+    Under ``realism.mapping_day`` the drive is the next day of the robot's work: its own sky,
+    turn-on biases and noise, in the same orchard with the same robot.
+    """
     nav = scenario.nav.model_copy(
         update={"localizer": "gnss_ins_ekf", "localizer_params": {}, "map_path": None}
     )
     lidar = scenario.sensors.lidar.model_copy(update={"enabled": True})
     sensors = scenario.sensors.model_copy(update={"lidar": lidar})
     robot = scenario.robot.model_copy(update={"speed_mps": MAPPING_SPEED_MPS})
-    return scenario.model_copy(update={"nav": nav, "sensors": sensors, "robot": robot})
+    realism = scenario.realism
+    if realism.on("mapping_day"):
+        realism = realism.model_copy(update={"day": realism.day + 1})
+    return scenario.model_copy(
+        update={"nav": nav, "sensors": sensors, "robot": robot, "realism": realism}
+    )
 
 
 def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
@@ -109,14 +119,18 @@ def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
 
 
 def map_hash(scenario: Scenario) -> str:
-    """What the map depends on: orchard, robot (at the mapping speed), LiDAR, route, seed."""
+    """What the map depends on: the whole mapping drive and the mapper's code version.
+
+    Every field of :func:`mapping_scenario` but the name (orchard, robot at the mapping
+    speed, every sensor, realism, route, the planner and controller that drive it, the seed)
+    and :data:`~nav_stack.mapping.ndt_mapping.MAPPER_VERSION`.
+    """
+    drive = mapping_scenario(scenario).model_dump(mode="json")
+    drive.pop("name")
     key = {
-        "orchard": scenario.orchard.model_dump(mode="json"),
-        "robot": mapping_scenario(scenario).robot.model_dump(mode="json"),
-        "lidar": scenario.sensors.lidar.model_dump(mode="json"),
-        "route": scenario.route.model_dump(mode="json"),
-        "seed": scenario.seed,
-        "version": 2,  # 2: the C16's own firing times
+        "drive": drive,
+        "mapper": MAPPER_VERSION,
+        "version": 3,  # 3: the whole mapping drive; 2: the C16's own firing times
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 

@@ -2,22 +2,29 @@
 
 ``config.yaml`` (the resolved scenario), ``truth.tum`` / ``truth.npz`` (ground truth),
 ``estimate.tum``, ``path.csv``, the ``vector_map/`` the robot was given, ``orchard.csv`` (the
-true layout as a survey table, for plots), ``metrics.json`` and the sensor logs
-(``gnss.csv``, ``imu.npz``, ``wheel_odometry.npz``). The folder is staged and moved into
-place whole, so a folder that exists is complete and a failed run never touches an earlier one.
+true layout as a survey table, for plots), ``metrics.json``, the sensor logs (``gnss.csv``,
+``imu.npz``, ``wheel_odometry.npz``), ``calibration.yaml`` (what the robot believed about its
+mounts, wheels and site field: all the nav stack was given of itself) and
+``calibration_truth.yaml`` (how far each belief was from the simulated world). The folder is
+staged and moved into place whole, so a folder that exists is complete and a failed run never
+touches an earlier one.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 from nav_stack.atomic_io import atomic_folder
+from nav_stack.messages import Extrinsics
 from nav_stack.planning.path import PlannedPath
 from orchard_sim.config import Scenario, scenario_to_yaml
 from orchard_sim.harness.closed_loop import RunResult
 from orchard_sim.scoring.metrics import write_metrics
+from orchard_sim.sensors.calibration import robot_calibration
 from orchard_sim.sensors.suite import SensorLog
 from orchard_sim.sim.truth import write_tum
 from orchard_sim.world.survey import export_survey
@@ -37,6 +44,36 @@ def write_results(scenario: Scenario, result: RunResult, out_dir: str | Path) ->
         export_survey(result.layout, staging / "orchard.csv")
         write_metrics(result.metrics, staging / "metrics.json")
         write_sensor_logs(result.sensor_log, staging)
+        write_calibration(scenario, result, staging)
+
+
+def _extrinsics_dict(extrinsics: Extrinsics) -> dict[str, list[float]]:
+    return {
+        "translation_m": [float(v) for v in extrinsics.translation_m],
+        "quat_wxyz": [float(v) for v in extrinsics.quat_wxyz],
+    }
+
+
+def write_calibration(scenario: Scenario, result: RunResult, folder: Path) -> None:
+    """``calibration.yaml`` (the belief side the nav stack had) and ``calibration_truth.yaml``."""
+    calibration = robot_calibration(scenario)
+    context = result.nav.context
+    believed: dict[str, Any] = {
+        "realism": scenario.realism.profile,
+        "extrinsics": {
+            "gnss_antenna": _extrinsics_dict(context.gnss_antenna),
+            "imu": _extrinsics_dict(context.imu),
+        },
+        **calibration.as_dict(),
+    }
+    for name in ("lidar", "camera"):
+        readings = result.sensor_log.readings.get(name)
+        if readings:
+            believed["extrinsics"][name] = _extrinsics_dict(readings[0].extrinsics)
+    (folder / "calibration.yaml").write_text(yaml.safe_dump(believed, sort_keys=False))
+    (folder / "calibration_truth.yaml").write_text(
+        yaml.safe_dump(calibration.truth_dict(), sort_keys=False)
+    )
 
 
 def write_sensor_logs(log: SensorLog, folder: Path) -> None:

@@ -99,7 +99,34 @@ def tracking_metrics(truth: GroundTruth, path: PlannedPath) -> dict[str, Metric]
     out = _stats("tracking_lateral", error, "m", "|lateral deviation| of the truth from the path")
     out.update(_stats("tracking_lateral_straight", error[~turn], "m", "tracking error on alleys"))
     out.update(_stats("tracking_lateral_turn", error[turn], "m", "tracking error on U-turns"))
+    heading = path_heading_error_deg(truth, path, moving)
+    out.update(
+        _stats(
+            "tracking_heading",
+            heading[~turn] if len(heading) else heading,
+            "deg",
+            "|true heading - the path's direction| on the alleys (the NDT study's heading "
+            "measure: the robot's heading against the planned path)",
+        )
+    )
     return out
+
+
+def path_heading_error_deg(
+    truth: GroundTruth, path: PlannedPath, rows: np.ndarray | slice = slice(None)
+) -> np.ndarray:
+    """|True heading - the planned path's direction at the closest path point|, degrees.
+
+    What the NDT study calls the heading deviation: the robot's (IMU) heading against the
+    path it should follow, which includes how the controller steers, not only what the
+    localizer believes. Taken at the truth rows ``rows``.
+    """
+    xy = truth.position_m[rows, :2]
+    if not len(xy):
+        return np.zeros(0)
+    _, _, tangent = project_on_path(path, xy)
+    direction = np.arctan2(tangent[:, 1], tangent[:, 0])
+    return np.degrees(np.abs(wrap_angle(truth.yaw_rad()[rows] - direction)))
 
 
 def _truth_at(truth: GroundTruth, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -108,6 +135,57 @@ def _truth_at(truth: GroundTruth, time_s: np.ndarray) -> tuple[np.ndarray, np.nd
         [np.interp(time_s, truth.time_s, truth.position_m[:, k]) for k in range(3)]
     )
     return position, np.interp(time_s, truth.time_s, truth.yaw_rad())
+
+
+EVO_MAX_DIFF_S = 0.01
+"""evo's default ``--t_max_diff`` for associating poses by stamp."""
+
+
+def matching_indices(
+    stamps_short: np.ndarray, stamps_long: np.ndarray, max_diff_s: float = EVO_MAX_DIFF_S
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose association as evo's ``sync.matching_time_indices`` does it (sorted stamps).
+
+    For each stamp of ``stamps_short``, the nearest stamp of ``stamps_long`` (the later one
+    only if strictly nearer) if it is within ``max_diff_s``; returns both index arrays.
+    """
+    short = np.asarray(stamps_short, dtype=float)
+    long = np.asarray(stamps_long, dtype=float)
+    inside = (short >= long[0] - max_diff_s) & (short <= long[-1] + max_diff_s)
+    idx_short = np.flatnonzero(inside)
+    s = short[idx_short]
+    upper = np.minimum(np.searchsorted(long, s, side="right"), len(long) - 1)
+    diff_ub = long[upper] - s
+    diff_lb = np.where(upper > 0, s - long[np.maximum(upper - 1, 0)], np.inf)
+    take_ub = (diff_ub <= max_diff_s) & (diff_ub < diff_lb)
+    take_lb = ~take_ub & (diff_lb <= max_diff_s)
+    chosen = np.where(take_ub, upper, upper - 1)
+    keep = take_ub | take_lb
+    return idx_short[keep], chosen[keep]
+
+
+def ape_translation_rmse(
+    reference_time_s: np.ndarray,
+    reference_xyz_m: np.ndarray,
+    estimate_time_s: np.ndarray,
+    estimate_xyz_m: np.ndarray,
+    max_diff_s: float = EVO_MAX_DIFF_S,
+) -> float:
+    """RMS of the 3D translation error as ``evo_ape tum REF EST`` gives it (no alignment).
+
+    evo associates the trajectory with fewer poses to the other by nearest stamp
+    (:func:`matching_indices`); NaN when no pose matches.
+    """
+    if len(reference_time_s) == 0 or len(estimate_time_s) == 0:
+        return float("nan")
+    if len(reference_time_s) > len(estimate_time_s):
+        i_est, i_ref = matching_indices(estimate_time_s, reference_time_s, max_diff_s)
+    else:
+        i_ref, i_est = matching_indices(reference_time_s, estimate_time_s, max_diff_s)
+    if not len(i_ref):
+        return float("nan")
+    error = np.asarray(estimate_xyz_m)[i_est] - np.asarray(reference_xyz_m)[i_ref]
+    return float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
 
 
 def localization_metrics(
@@ -124,6 +202,7 @@ def localization_metrics(
             name: Metric(nan, unit, "no estimate")
             for name, unit in (
                 ("loc_ate_rmse", "m"),
+                ("loc_ate_horizontal_rmse", "m"),
                 ("loc_lateral_mean", "m"),
                 ("loc_lateral_sd", "m"),
                 ("loc_heading_mean", "deg"),
@@ -142,9 +221,18 @@ def localization_metrics(
     heading = np.degrees(np.abs(wrap_angle(estimate.yaw_rad() - yaw)))
     out = {
         "loc_ate_rmse": Metric(
+            ape_translation_rmse(
+                truth.time_s, truth.position_m, estimate.time_s, estimate.position_m
+            ),
+            "m",
+            "3D position error, RMS, without alignment: evo's APE (translation part) of "
+            "estimate.tum against truth.tum, poses associated by nearest stamp within 10 ms",
+        ),
+        "loc_ate_horizontal_rmse": Metric(
             float(np.sqrt(np.mean(np.sum(horizontal**2, axis=1)))),
             "m",
-            "horizontal position error, RMS (no alignment: the survey frame)",
+            "horizontal position error, RMS (no alignment: the survey frame), truth "
+            "interpolated at the estimates' stamps",
         ),
         "loc_vertical_rmse": Metric(
             float(np.sqrt(np.mean(error[:, 2] ** 2))), "m", "vertical position error, RMS"
@@ -355,6 +443,12 @@ def fixed_point_metrics(
         f"loc_fixed_points_{n}": Metric(float("nan"), "m" if "lateral" in n else "deg", "")
         for n in names
     }
+    nan.update(
+        {
+            f"tracking_fixed_points_heading_{n}": Metric(float("nan"), "deg", "")
+            for n in ("mean", "sd")
+        }
+    )
     if path is None or len(estimate) < 2 or len(truth) < 2:
         return nan
     straight = path.arc_length_m[~path.in_turn]
@@ -376,8 +470,15 @@ def fixed_point_metrics(
     lateral = np.abs(lat_est - lat_true[k])
     heading = np.abs(np.degrees(wrap_angle(estimate.yaw_rad()[j] - truth.yaw_rad()[k])))
     lat, head = np.array(lateral), np.array(heading)
+    to_path = path_heading_error_deg(truth, path, k)
     what = f"at {len(lat)} fixed points along the alleys"
     return {
+        "tracking_fixed_points_heading_mean": Metric(
+            float(to_path.mean()),
+            "deg",
+            f"|true heading - the path's direction| {what} (the NDT study's heading measure)",
+        ),
+        "tracking_fixed_points_heading_sd": Metric(float(to_path.std()), "deg", "SD of the same"),
         "loc_fixed_points_lateral_mean": Metric(float(lat.mean()), "m", f"|lateral error| {what}"),
         "loc_fixed_points_lateral_sd": Metric(float(lat.std()), "m", "SD of the same"),
         "loc_fixed_points_lateral_max": Metric(float(lat.max()), "m", "max of the same"),

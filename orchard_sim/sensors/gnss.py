@@ -18,6 +18,17 @@ fixes near trees (a wrong integer ambiguity: an offset of decimetres held for se
 receiver still reports a fix). The output is what a receiver gives: latitude, longitude,
 ellipsoidal height (WGS-84, via pymap3d from the orchard's geodetic origin), quality, the
 satellites used and the SDs it reports.
+
+Under field realism (``realism.gnss``, :class:`~orchard_sim.config.GnssErrorSourceConfig`)
+the receiver is the one a field shows: each satellite's C/N0 falls with elevation and with
+what the leaves block (a cluster of porosity p passes p of the power, so the clear count
+changes with porosity); rays are cast through every leaf, and a satellite is clear above the
+fixing threshold, attenuated above the tracking one, else blocked. The fixed solution's error
+is mostly a Gauss-Markov process with a correlation time of minutes, the reported SD is a
+fraction of the true one, the receiver needs a time to first fix and to RTK convergence after
+power-on, the correction link drops out (after ``correction_timeout_s`` of an outage the
+receiver falls back to a single solution and must fix again), and the satellites move across
+the sky.
 """
 
 from __future__ import annotations
@@ -28,10 +39,10 @@ import numpy as np
 
 from nav_stack.geometry import GeodeticOrigin, enu_to_geodetic, geodetic_to_enu
 from nav_stack.messages import FixQuality, GnssFix
-from orchard_sim.config import CanopyConfig, GnssConfig
+from orchard_sim.config import CanopyConfig, GnssConfig, GnssErrorSourceConfig
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.noise import GaussMarkov
-from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.sensors.raycast import MAX_LEAF_LAYERS, SceneRaycaster
 
 SKY_RANGE_M = 150.0
 """Rays towards satellites are cast this far: beyond it nothing of the orchard stands."""
@@ -56,6 +67,18 @@ class Sky:
                 np.sin(self.elevation_rad),
             ]
         )
+
+
+def moved_sky(sky: Sky, rate_rad_per_s: float, heading_rad: np.ndarray, time_s: float) -> Sky:
+    """The sky ``time_s`` after ``sky``.
+
+    Each satellite moves at ``rate_rad_per_s`` along its own direction ``heading_rad`` on the
+    dome (0 = rising straight up, pi / 2 = eastwards).
+    """
+    travel = rate_rad_per_s * time_s
+    elevation = np.clip(sky.elevation_rad + travel * np.cos(heading_rad), -np.pi / 2, np.pi / 2)
+    azimuth = sky.azimuth_rad + travel * np.sin(heading_rad) / np.maximum(np.cos(elevation), 0.05)
+    return Sky(azimuth % (2.0 * np.pi), elevation)
 
 
 def draw_sky(cfg: GnssConfig, rng: np.random.Generator) -> Sky:
@@ -101,12 +124,20 @@ class Gnss(SensorBase):
         cfg: GNSS section of the scenario.
         canopy: Canopy section (its porosity attenuates signals).
         raycaster: The orchard's ray caster.
+        field: The field error sources (``realism.gnss``), or None for the ideal receiver.
     """
 
     name = "gnss"
 
-    def __init__(self, cfg: GnssConfig, canopy: CanopyConfig, raycaster: SceneRaycaster) -> None:
+    def __init__(
+        self,
+        cfg: GnssConfig,
+        canopy: CanopyConfig,
+        raycaster: SceneRaycaster,
+        field: GnssErrorSourceConfig | None = None,
+    ) -> None:
         self.cfg = cfg
+        self.field = field
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.porosity = canopy.porosity
@@ -115,14 +146,24 @@ class Gnss(SensorBase):
         self.sky = Sky(np.zeros(0), np.zeros(0))
         self._multipath = GaussMarkov(cfg.multipath_time_constant_s)
         self._wander = GaussMarkov(FLOAT_WANDER_TIME_CONSTANT_S)
+        self._correlated = GaussMarkov(field.fixed_correlation_time_s if field else 1.0)
+        self._sky_heading_rad = np.zeros(0)
         self.last_view: SkyView | None = None
         self.last_error_enu_m = np.zeros(3)
+        self.last_true_sigma_m = np.zeros(3)
 
     def reset(self, rng: np.random.Generator) -> None:
-        """Power-on: a new sky, a converged fix if conditions allow."""
+        """Power-on: a new sky, a converged fix if conditions allow (ideal) or none yet."""
         self.sky = draw_sky(self.cfg, rng)
         self._multipath.reset()
         self._wander.reset()
+        self._correlated.reset()
+        self._outage_left_s = 0.0
+        self._correction_age_s = 0.0
+        if self.field is not None:
+            self._sky_heading_rad = rng.uniform(0.0, 2.0 * np.pi, len(self.sky.azimuth_rad))
+            # The correlated error starts from its stationary distribution.
+            self._correlated.value = rng.standard_normal(3)
         self._fixed = True
         self._good_for_s = 0.0
         self._needed_s = 0.0
@@ -135,24 +176,89 @@ class Gnss(SensorBase):
         view = self.last_view or SkyView(0, 0, 0)
         return GnssTruth(self.last_error_enu_m.copy(), view)
 
-    def look(self, antenna_m: np.ndarray, rng: np.random.Generator) -> SkyView:
+    def sky_at(self, time_s: float) -> Sky:
+        """The satellites above the elevation mask at ``time_s`` (moving under field realism)."""
+        if self.field is None or self.field.sky_rate_deg_per_min == 0.0:
+            return self.sky
+        rate = np.radians(self.field.sky_rate_deg_per_min) / 60.0
+        sky = moved_sky(self.sky, rate, self._sky_heading_rad, time_s)
+        up = sky.elevation_rad >= np.radians(self.cfg.elevation_mask_deg)
+        return Sky(sky.azimuth_rad[up], sky.elevation_rad[up])
+
+    def look(self, antenna_m: np.ndarray, rng: np.random.Generator, time_s: float = 0.0) -> SkyView:
         """Cast rays from the antenna to every satellite."""
-        n = len(self.sky.azimuth_rad)
+        sky = self.sky_at(time_s)
+        n = len(sky.azimuth_rad)
         if n == 0:
             return SkyView(0, 0, 0)
+        if self.field is not None:
+            return self._look_by_signal(antenna_m, sky, rng)
         hits = self.raycaster.cast(
-            np.tile(antenna_m, (n, 1)), self.sky.directions_enu(), SKY_RANGE_M, self.porosity, rng
+            np.tile(antenna_m, (n, 1)), sky.directions_enu(), SKY_RANGE_M, self.porosity, rng
         )
         blocked = int(hits.hit.sum())
         attenuated = int((~hits.hit & (hits.leaf_layers > 0)).sum())
         return SkyView(n - blocked - attenuated, attenuated, blocked)
+
+    def carrier_to_noise_dbhz(self, sky: Sky, leaf_layers: np.ndarray) -> np.ndarray:
+        """C/N0 of each satellite: higher towards zenith, minus what the leaves block."""
+        assert self.field is not None
+        f = self.field
+        sin_mask = np.sin(np.radians(self.cfg.elevation_mask_deg))
+        up = np.clip((np.sin(sky.elevation_rad) - sin_mask) / (1.0 - sin_mask), 0.0, 1.0)
+        open_sky = f.horizon_cn0_dbhz + (f.zenith_cn0_dbhz - f.horizon_cn0_dbhz) * up
+        with np.errstate(divide="ignore"):
+            per_layer_db = -10.0 * np.log10(self.porosity) if self.porosity < 1.0 else 0.0
+        return open_sky - np.where(leaf_layers > 0, leaf_layers * per_layer_db, 0.0)
+
+    def _look_by_signal(self, antenna_m: np.ndarray, sky: Sky, rng: np.random.Generator) -> SkyView:
+        assert self.field is not None
+        n = len(sky.azimuth_rad)
+        # Through every leaf (porosity 1) to count the clusters each signal crosses.
+        hits = self.raycaster.cast(
+            np.tile(antenna_m, (n, 1)), sky.directions_enu(), SKY_RANGE_M, 1.0, rng
+        )
+        solid = hits.hit & (hits.leaf_layers < MAX_LEAF_LAYERS)
+        cn0 = self.carrier_to_noise_dbhz(sky, hits.leaf_layers.astype(float))
+        clear = ~solid & (cn0 >= self.field.fix_cn0_dbhz)
+        tracked = ~solid & (cn0 >= self.field.track_cn0_dbhz)
+        return SkyView(int(clear.sum()), int((tracked & ~clear).sum()), int((~tracked).sum()))
 
     def _lose_fix(self, rng: np.random.Generator) -> None:
         self._fixed = False
         self._good_for_s = 0.0
         self._needed_s = self.cfg.time_to_fix_s * rng.uniform(0.5, 1.5)
 
-    def _quality(self, view: SkyView, rng: np.random.Generator) -> FixQuality:
+    def _link_up(self, rng: np.random.Generator) -> bool:
+        """Advance the correction link by one epoch; False once corrections are too old."""
+        assert self.field is not None
+        f = self.field
+        if self._outage_left_s > 0.0:
+            self._outage_left_s -= self.dt_s
+            self._correction_age_s += self.dt_s
+        else:
+            self._correction_age_s = 0.0
+            if rng.random() < f.link_outage_rate_per_s * self.dt_s:
+                self._outage_left_s = rng.exponential(f.link_outage_mean_s)
+        return self._correction_age_s <= f.correction_timeout_s
+
+    def _quality(self, view: SkyView, rng: np.random.Generator, time_s: float = 0.0) -> FixQuality:
+        quality = self._unlimited_quality(view, rng)
+        if self.field is None:
+            return quality
+        f = self.field
+        link_up = self._link_up(rng)
+        if time_s < f.time_to_first_fix_s:
+            return FixQuality.NONE
+        if not link_up:  # no corrections: a standalone solution, and the fix must be found again
+            if self._fixed:
+                self._lose_fix(rng)
+            return FixQuality.SINGLE if quality != FixQuality.NONE else quality
+        if time_s < f.time_to_first_fix_s + f.rtk_convergence_s and quality == FixQuality.RTK_FIXED:
+            return FixQuality.RTK_FLOAT  # ambiguities still converging after power-on
+        return quality
+
+    def _unlimited_quality(self, view: SkyView, rng: np.random.Generator) -> FixQuality:
         cfg = self.cfg
         crowding = view.blocked_fraction / 0.5
         slip = rng.random() < cfg.fix_loss_rate_per_s * crowding**2 * self.dt_s
@@ -176,11 +282,12 @@ class Gnss(SensorBase):
         cfg = self.cfg
         antenna, _ = state.site_poses("gnss_antenna", np.array([state.stamp_s]))
         antenna = antenna[0]
-        view = self.look(antenna, rng)
+        view = self.look(antenna, rng, state.stamp_s)
         self.last_view = view
-        quality = self._quality(view, rng)
+        quality = self._quality(view, rng, state.stamp_s)
         crowding = view.blocked_fraction / 0.5
         multipath = self._multipath.step(cfg.multipath_sigma_m * crowding, self.dt_s, rng)
+        correlated = None if self.field is None else self._correlated.step(1.0, self.dt_s, rng)
 
         if quality == FixQuality.RTK_FIXED:
             h, v = cfg.fixed_sigma_m
@@ -193,7 +300,14 @@ class Gnss(SensorBase):
                 self._wrong_offset = np.array([*rng.normal(0.0, cfg.wrong_fix_offset_m, 2), 0.0])
             wrong = self._wrong_offset if self._wrong_left_s > 0.0 else np.zeros(3)
             self._wrong_left_s -= self.dt_s
-            error = sigma * rng.standard_normal(3) + multipath + wrong
+            if self.field is None or correlated is None:
+                noise = sigma * rng.standard_normal(3)
+            else:
+                share = self.field.fixed_correlated_fraction
+                noise = sigma * (
+                    np.sqrt(share) * correlated + np.sqrt(1.0 - share) * rng.standard_normal(3)
+                )
+            error = noise + multipath + wrong
         else:
             self._wrong_left_s = 0.0
             if quality == FixQuality.NONE:
@@ -213,9 +327,11 @@ class Gnss(SensorBase):
             wander = self._wander.step(0.8 * sigma, self.dt_s, rng)
             error = wander + 0.6 * sigma * rng.standard_normal(3) + multipath
         self.last_error_enu_m = error
+        self.last_true_sigma_m = sigma
+        reported = sigma if self.field is None else sigma * self.field.reported_sigma_ratio
         lat, lon, height = enu_to_geodetic(antenna + error, site_origin(cfg))
         return GnssFix(
-            state.stamp_s, float(lat), float(lon), float(height), quality, view.usable, sigma
+            state.stamp_s, float(lat), float(lon), float(height), quality, view.usable, reported
         )
 
 

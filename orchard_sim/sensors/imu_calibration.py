@@ -11,18 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from orchard_sim.config import ImuConfig
-from orchard_sim.sensors.imu import ImuErrorModel
-
-GRAVITY_MPS2 = 9.81
-"""Gravity of the simulation (MuJoCo's default, which the orchard model keeps)."""
-
-SIX_POSITIONS = np.array(
-    [[0, 0, 1], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]], dtype=float
+from orchard_sim.sensors.imu import (
+    GRAVITY_MPS2,
+    SIX_POSITIONS,
+    ImuErrorModel,
+    fit_scale_and_offset,
 )
-"""Direction of 'up' in the IMU frame for each of the six positions."""
 
 
 @dataclass(frozen=True)
@@ -60,19 +56,6 @@ def record_six_positions(
         samples = [model.corrupt(truth, zero, field, dt, rng)[0] for _ in range(n)]
         means.append(np.mean(samples, axis=0))
     return np.array(means), model
-
-
-def fit_scale_and_offset(
-    mean_readings: np.ndarray, g_mps2: float = GRAVITY_MPS2
-) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares on |(f - b) / a| = g over the positions; returns (a, b)."""
-
-    def residual(params: np.ndarray) -> np.ndarray:
-        a, b = params[:3], params[3:]
-        return np.linalg.norm((mean_readings - b) / a, axis=1) - g_mps2
-
-    fit = least_squares(residual, np.concatenate([np.ones(3), np.zeros(3)]), method="lm")
-    return fit.x[:3], fit.x[3:]
 
 
 def six_position_calibration(

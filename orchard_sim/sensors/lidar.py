@@ -5,6 +5,12 @@ and the time between two lasers' firings. One revolution has ``columns`` firings
 lasers; a point's time is ``column * column_period + laser * firing_interval``. The sensor
 pose is interpolated from the robot's recorded poses at the middle of each group of columns,
 so a moving robot produces the distorted sweep a real one does.
+
+Under field realism (``realism.lidar``) each laser's true elevation and range zero differ
+from the calibration its driver uses (the points are computed with the nominal ones), the
+range noise grows with range, a return must carry enough power (reflectivity times the
+cosine of the incidence over the range squared, against a 10 % target at the rated range),
+which also gives each point's intensity, and the canopy is spatially coherent.
 """
 
 from __future__ import annotations
@@ -14,10 +20,27 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_stack.messages import Extrinsics, LidarScan
-from orchard_sim.config import CanopyConfig, LidarConfig
+from orchard_sim.config import CanopyConfig, LidarConfig, LidarErrorSourceConfig
+from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.noise import GaussianNoise
-from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.sensors.raycast import RayHits, SceneRaycaster
+from orchard_sim.world.geometry import GeomCategory
+
+REFLECTIVITY_905NM: dict[int, float] = {
+    GeomCategory.GROUND: 0.25,  # dry soil and short grass
+    GeomCategory.TREE: 0.35,  # bark
+    GeomCategory.CANOPY: 0.45,  # leaves are bright in the near infrared
+    GeomCategory.POST: 0.40,  # concrete or galvanised steel
+    GeomCategory.WIRE: 0.50,  # galvanised wire
+    GeomCategory.TAG: 0.50,
+    GeomCategory.OBSTACLE: 0.30,
+}
+"""Diffuse reflectivity at 905 nm by what a ray hit (typical values for these materials)."""
+
+DETECTION_SOFTNESS_DB = 1.5
+"""Width of the detection threshold: a return 1.5 dB below it is kept about a quarter of the
+time (receiver noise)."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +124,10 @@ class Lidar(SensorBase):
         cfg: LiDAR section of the scenario.
         canopy: Canopy section (its porosity).
         raycaster: The orchard's ray caster.
-        extrinsics: Pose of the ``lidar`` site in base_link.
+        extrinsics: Pose of the LiDAR in base_link as the robot believes it (its calibration);
+            rays are cast from the true ``lidar`` site.
+        field: The field error sources (``realism.lidar``), or None for the ideal sensor.
+        serial: The robot's serial, which fixes each laser's calibration errors.
     """
 
     name = "lidar"
@@ -112,8 +138,11 @@ class Lidar(SensorBase):
         canopy: CanopyConfig,
         raycaster: SceneRaycaster,
         extrinsics: Extrinsics,
+        field: LidarErrorSourceConfig | None = None,
+        serial: int = 0,
     ) -> None:
         self.cfg = cfg
+        self.field = field
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.porosity = canopy.porosity
@@ -128,25 +157,29 @@ class Lidar(SensorBase):
         column = np.repeat(np.arange(n_cols), n_lasers)
         laser = np.tile(np.arange(n_lasers), n_cols)
         elevation = np.radians(np.asarray(self.pattern.elevation_deg))[laser]
+        self.laser = laser
+        self.range_offset_m = np.zeros(n_lasers)
+        true_elevation = elevation
+        if field is not None:
+            unit = robot_rng(serial, "lidar lasers")
+            error = np.radians(field.elevation_sd_deg) * unit.standard_normal(n_lasers)
+            self.range_offset_m = field.range_offset_sd_m * unit.standard_normal(n_lasers)
+            true_elevation = elevation + error[laser]
         self.azimuth_rad = 2.0 * np.pi * column / n_cols
         self.ring = self.pattern.ring[laser]
         column_period_s = self.sweep_s / n_cols
         self.time_offset_s = column * column_period_s + laser * self.pattern.firing_interval_s
-        self.directions = np.column_stack(
-            [
-                np.cos(elevation) * np.cos(self.azimuth_rad),
-                np.cos(elevation) * np.sin(self.azimuth_rad),
-                np.sin(elevation),
-            ]
-        )
+        self.directions = _directions(elevation, self.azimuth_rad)
+        """What the driver believes each firing's direction is (the points are made with it)."""
+        cast = _directions(true_elevation, self.azimuth_rad)
         # Rays are column-major, so a group of columns is a contiguous block of rays.
         self.n_groups = cfg.pose_groups
         self.rays_per_group = n_lasers * n_cols // self.n_groups
         columns_per_group = n_cols // self.n_groups
         self.group_time_s = (np.arange(self.n_groups) + 0.5) * columns_per_group * column_period_s
-        self._directions_grouped = self.directions.reshape(
-            self.n_groups, self.rays_per_group, 3
-        ).astype(np.float32)
+        self._directions_grouped = cast.reshape(self.n_groups, self.rays_per_group, 3).astype(
+            np.float32
+        )
 
     def reset(self, rng: np.random.Generator) -> None:
         """Nothing to draw at power-on."""
@@ -170,11 +203,24 @@ class Lidar(SensorBase):
         origins_g, rotations_g = state.site_poses("lidar", start + self.group_time_s)
         origins = np.repeat(origins_g.astype(np.float32), self.rays_per_group, axis=0)
         world_dirs = (self._directions_grouped @ rotations_g.transpose(0, 2, 1)).reshape(-1, 3)
-        hits = self.raycaster.cast(origins, world_dirs, self.cfg.max_range_m, self.porosity, rng)
+        field = self.field
+        hits = self.raycaster.cast(
+            origins,
+            world_dirs,
+            self.cfg.max_range_m,
+            self.porosity,
+            rng,
+            canopy_cell_m=None if field is None else field.canopy_cell_m,
+        )
 
-        measured = self._range_noise.apply(hits.distance_m, 0.0, rng)
+        intensity = None
+        if field is None:
+            measured = self._range_noise.apply(hits.distance_m, 0.0, rng)
+            returned = hits.hit
+        else:
+            measured, returned, intensity = self._field_returns(hits, world_dirs, rng)
         keep = (
-            hits.hit
+            returned
             & (measured >= self.cfg.min_range_m)
             & (measured <= self.cfg.max_range_m)
             & (rng.random(len(measured)) >= self.cfg.dropout_probability)
@@ -189,5 +235,53 @@ class Lidar(SensorBase):
             azimuth_rad=self.azimuth_rad[keep],
             time_offset_s=self.time_offset_s[keep],
             extrinsics=self.extrinsics,
+            intensity=None if intensity is None else intensity[keep],
         )
         return scan, LidarLabels(*hits.labels(keep))
+
+    def _field_returns(
+        self, hits: RayHits, world_dirs: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured range, whether a return is detected, and its intensity (field sensor)."""
+        assert self.field is not None
+        field = self.field
+        n = len(hits.distance_m)
+        hit = hits.hit
+        distance = np.where(hit, hits.distance_m, 0.0)
+        sigma = self.cfg.range_noise_m + field.range_noise_per_m * distance
+        measured = np.where(
+            hit,
+            hits.distance_m + self.range_offset_m[self.laser] + sigma * rng.standard_normal(n),
+            np.inf,
+        )
+        face = np.where(hit, hits.face, 0)
+        cos_incidence = np.abs(
+            np.einsum("ij,ij->i", self.raycaster.face_normal[face], world_dirs.astype(float))
+        )
+        category = hits.face_category[face]
+        reflectivity = np.zeros(n)
+        for kind, value in REFLECTIVITY_905NM.items():
+            reflectivity[category == kind] = value
+        # Received power against a 10 % target at normal incidence at the rated range, in dB.
+        with np.errstate(divide="ignore"):
+            margin_db = 10.0 * np.log10(
+                reflectivity
+                * cos_incidence
+                * (field.rated_range_m / np.maximum(distance, 0.1)) ** 2
+                / 0.1
+            )
+        detect = 1.0 / (1.0 + np.exp(-np.clip(margin_db, -50, 50) / DETECTION_SOFTNESS_DB))
+        returned = hit & (rng.random(n) < detect)
+        intensity = np.clip(np.round(255.0 * reflectivity * cos_incidence), 0, 255)
+        return measured, returned, intensity.astype(np.uint8)
+
+
+def _directions(elevation_rad: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:
+    """Unit vectors (N, 3) in the sensor frame of firings at these elevations and azimuths."""
+    return np.column_stack(
+        [
+            np.cos(elevation_rad) * np.cos(azimuth_rad),
+            np.cos(elevation_rad) * np.sin(azimuth_rad),
+            np.sin(elevation_rad),
+        ]
+    )

@@ -7,7 +7,10 @@ made (0.3-4 s for 100-1600 trees), never lazily at the first scan.
 
 Leaves are porous: a ray that enters a leaf cluster passes through it with probability
 ``porosity`` and goes on from where it leaves the cluster (the exit of the analytic ellipsoid,
-so a cluster costs one more cast, not two); leaving a cluster never stops a ray.
+so a cluster costs one more cast, not two); leaving a cluster never stops a ray. By default
+the pass is drawn afresh for every ray; with ``canopy_cell_m`` it is a property of the spot
+where the ray enters the cluster (a hash of that cell of space and the cluster), so the gaps
+in the leaves stay where they are from one sweep to the next, as a real canopy's do.
 """
 
 from __future__ import annotations
@@ -77,6 +80,33 @@ class RayHits:
         return self.labels()[1]
 
 
+def coherent_pass(
+    points_m: np.ndarray, cluster: np.ndarray, cell_m: float, porosity: float, salt: int = 0
+) -> np.ndarray:
+    """Whether a ray entering leaf ``cluster`` at ``points_m`` passes, fixed per cell of space.
+
+    Cells are ``cell_m`` wide within each cluster; a share ``porosity`` of them pass.
+
+    The cell and the cluster are hashed (SplitMix64's finaliser) to a uniform number in
+    [0, 1): no state, so the same spot answers the same in every sweep and every process.
+    """
+    cells = np.floor(np.asarray(points_m, dtype=float) / cell_m).astype(np.int64)
+    with np.errstate(over="ignore"):
+        key = (
+            cells[:, 0].astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+            ^ cells[:, 1].astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+            ^ cells[:, 2].astype(np.uint64) * np.uint64(0x165667B19E3779F9)
+            ^ (np.asarray(cluster).astype(np.uint64) + np.uint64(salt))
+            * np.uint64(0xD6E8FEB86659FD93)
+        )
+        key ^= key >> np.uint64(30)
+        key *= np.uint64(0xBF58476D1CE4E5B9)
+        key ^= key >> np.uint64(27)
+        key *= np.uint64(0x94D049BB133111EB)
+        key ^= key >> np.uint64(31)
+    return (key >> np.uint64(11)).astype(float) / float(1 << 53) < porosity
+
+
 class SceneRaycaster:
     """Casts rays against a :class:`StaticMesh` (the robot is not in it: it never sees itself).
 
@@ -128,6 +158,7 @@ class SceneRaycaster:
         max_range_m: float,
         porosity: float = 0.0,
         rng: np.random.Generator | None = None,
+        canopy_cell_m: float | None = None,
     ) -> RayHits:
         """Cast rays from ``origins_m`` (N, 3) along unit ``directions`` (N, 3).
 
@@ -136,7 +167,9 @@ class SceneRaycaster:
             directions: Unit directions.
             max_range_m: Nothing beyond this is hit.
             porosity: Probability of passing through each leaf cluster entered.
-            rng: Needed when ``porosity`` > 0.
+            rng: Needed when ``porosity`` > 0 and the canopy is not coherent.
+            canopy_cell_m: When given, whether a ray passes a cluster is fixed per cell of
+                this size where it enters (:func:`coherent_pass`) instead of drawn.
 
         Returns:
             The first solid hit, or the leaf that stopped the ray.
@@ -158,7 +191,12 @@ class SceneRaycaster:
             entering = np.einsum("ij,ij->i", self.face_normal[prim], dirs[active]) < 0.0
             layers[active[entering]] += 1
             passes = ~entering
-            if porosity > 0.0:
+            if porosity > 0.0 and canopy_cell_m is not None:
+                at = origins[active] + dirs[active] * distance[active, None]
+                passes |= entering & coherent_pass(
+                    at, self.face_primitive[prim], canopy_cell_m, porosity
+                )
+            elif porosity > 0.0:
                 assert rng is not None, "porous casting needs a random generator"
                 passes |= entering & (rng.random(len(active)) < porosity)
             passes &= layers[active] < MAX_LEAF_LAYERS

@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
+import numpy as np
 
 from nav_stack.messages import Extrinsics
 from orchard_sim.config import Scenario
 from orchard_sim.robot.scout import ROBOT_PREFIX
-from orchard_sim.seeding import sensor_rng
+from orchard_sim.seeding import robot_rng, sensor_rng
 from orchard_sim.sensors.base import Sensor, SensorContext
+from orchard_sim.sensors.calibration import RobotCalibration, robot_calibration, robot_serial
 from orchard_sim.sensors.camera import Camera
 from orchard_sim.sensors.gnss import Gnss
 from orchard_sim.sensors.imu import Imu
@@ -26,7 +29,7 @@ from orchard_sim.world.mesh import static_mesh
 
 
 def site_extrinsics(model: mujoco.MjModel, site_name: str) -> Extrinsics:
-    """The calibrated pose of a robot site in base_link (what the robot's URDF would say)."""
+    """The true pose of a robot site in base_link (the world side of a mount)."""
     site = model.site(f"{ROBOT_PREFIX}{site_name}")
     return Extrinsics(site.pos.copy(), site.quat.copy())
 
@@ -59,7 +62,10 @@ class SensorSuite:
         raycaster: SceneRaycaster | None = None,
     ) -> None:
         cfg = scenario.sensors
+        realism = scenario.realism
         self.scenario = scenario
+        self.calibration: RobotCalibration = robot_calibration(scenario)
+        serial = robot_serial(scenario)
         self.context = SensorContext(model, data, scenario.sim.physics_step_s)
         needs_rays = cfg.lidar.enabled or cfg.gnss.enabled
         if raycaster is None and needs_rays:
@@ -69,19 +75,41 @@ class SensorSuite:
         canopy = scenario.orchard.canopy
         if cfg.lidar.enabled:
             assert raycaster is not None
+            believed = self.calibration.believed("lidar", site_extrinsics(model, "lidar"))
             self.sensors.append(
-                Lidar(cfg.lidar, canopy, raycaster, site_extrinsics(model, "lidar"))
+                Lidar(cfg.lidar, canopy, raycaster, believed, realism.active("lidar"), serial)
             )
         if cfg.imu.enabled:
-            self.sensors.append(Imu(cfg.imu))
+            self.sensors.append(Imu(cfg.imu, realism.active("imu"), serial))
         if cfg.gnss.enabled:
             assert raycaster is not None
-            self.sensors.append(Gnss(cfg.gnss, canopy, raycaster))
+            self.sensors.append(Gnss(cfg.gnss, canopy, raycaster, realism.active("gnss")))
         if cfg.wheel_odometry.enabled:
-            self.sensors.append(WheelEncoders.for_model(cfg.wheel_odometry, model))
+            wheels = realism.active("wheels")
+            self.sensors.append(
+                WheelEncoders.for_model(
+                    cfg.wheel_odometry,
+                    model,
+                    self.calibration.wheel_radius_m,
+                    0.0 if wheels is None else wheels.missed_count_probability,
+                )
+            )
         if cfg.camera.enabled:
-            self.sensors.append(Camera(cfg.camera, model, data, layout))
-        self.rngs = {s.name: sensor_rng(scenario.seed, s.name) for s in self.sensors}
+            camera = Camera(cfg.camera, model, data, layout)
+            camera.extrinsics = self.calibration.believed("camera", camera.extrinsics)
+            self.sensors.append(camera)
+        self.day = realism.day
+        # Clock errors: a fixed offset per sensor (the robot's drivers), jitter per message.
+        clocks = realism.active("clocks")
+        self._clock_offset_s: dict[str, float] = {}
+        self._clock_jitter_s: dict[str, float] = {}
+        if clocks is not None:
+            rng = robot_rng(serial, "clock offsets")
+            for sensor in self.sensors:
+                error = getattr(clocks, sensor.name)
+                self._clock_offset_s[sensor.name] = abs(error.offset_sd_s * rng.normal())
+                self._clock_jitter_s[sensor.name] = error.jitter_sd_s
+        self.rngs = self._streams(scenario.seed)
         self.log = SensorLog()
         self._truth_of: dict[int, Any] = {}
 
@@ -90,13 +118,30 @@ class SensorSuite:
         for sensor in self.sensors:
             scheduler.add(sensor.name, sensor.rate_hz, self._sampler(sensor), sensor.latency_s)
 
+    def _streams(self, seed: int) -> dict[str, np.random.Generator]:
+        streams = {s.name: sensor_rng(seed, s.name, self.day) for s in self.sensors}
+        for name in self._clock_offset_s:
+            streams[f"{name} clock"] = sensor_rng(seed, f"{name} clock", self.day)
+        return streams
+
     def _sampler(self, sensor: Sensor) -> Callable[[float], Any]:
+        name = sensor.name
+
         def sample(stamp_s: float) -> Any:
             self.context.stamp_s = stamp_s
-            reading = sensor.measure(self.context, self.rngs[sensor.name])
-            if reading is not None:
-                # Truth travels beside the reading, keyed by identity, never inside it.
-                self._truth_of[id(reading)] = sensor.truth()
+            reading = sensor.measure(self.context, self.rngs[name])
+            if reading is None:
+                return None
+            truth = sensor.truth()
+            if name in self._clock_offset_s:
+                # The driver stamps late by its offset and jitter: the stamp says earlier than
+                # the instant measured, never later than the reading's delivery.
+                jitter = abs(self._clock_jitter_s[name] * self.rngs[f"{name} clock"].normal())
+                reading = dataclasses.replace(
+                    reading, stamp_s=reading.stamp_s - self._clock_offset_s[name] - jitter
+                )
+            # Truth travels beside the reading, keyed by identity, never inside it.
+            self._truth_of[id(reading)] = truth
             return reading
 
         return sample
@@ -108,7 +153,7 @@ class SensorSuite:
             seed: Seed of the sensors' noise; the scenario's seed when None.
         """
         seed = self.scenario.seed if seed is None else seed
-        self.rngs = {s.name: sensor_rng(seed, s.name) for s in self.sensors}
+        self.rngs = self._streams(seed)
         for sensor in self.sensors:
             sensor.reset(self.rngs[sensor.name])
         self.context.reset(0.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +28,21 @@ from tests.nav.test_vector_map_and_planners import context, straight_alleys
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """Messages of 2 s standing and 4 s driving (with a turn), truth poses interleaved.
-
-    Also a prior map for localizers that need one: points on the orchard's solid geometry.
+    """Messages of 2 s standing and 4 s driving (with a turn), truth poses interleaved, in
+    the order the simulator delivers them, under field realism (late stamps, a sweep after
+    the IMU samples of its sweep). Also a prior map for localizers that need one: points on
+    the orchard's solid geometry.
     """
     scenario = Scenario.model_validate(
-        {"seed": 3, "orchard": {"n_rows": 3, "trees_per_row": 6}, "route": {"alleys": [0]}}
+        {
+            "seed": 3,
+            "orchard": {"n_rows": 3, "trees_per_row": 6},
+            "route": {"alleys": [0]},
+            "realism": {
+                "profile": "field",
+                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
+            },
+        }
     )
     layout = make_layout(scenario.orchard, np.random.default_rng(0))
     session = Session(scenario, layout, start_pose(layout, scenario))
@@ -45,7 +55,7 @@ def recorded(tmp_path_factory):
         ctx = nav_context(scenario, session.sim.model, None)
     finally:
         session.close()
-    messages.sort(key=lambda m: m.stamp_s)
+    assert any(b.stamp_s < a.stamp_s for a, b in itertools.pairwise(messages))
     scene = static_mesh(layout)
     solid = scene.face_category != int(GeomCategory.GROUND)
     mesh = trimesh.Trimesh(scene.mesh.vertices, scene.mesh.faces[solid], process=False)

@@ -86,7 +86,11 @@ def test_shifted_time_base_is_scored_at_the_estimate_stamps() -> None:
     truth = truth_along_x()
     # Stamps 7 ms after the truth samples; the estimate is exact at its own stamps.
     m = localization_metrics(truth, estimate_of(truth, np.zeros(3), dt=0.007), straight_path())
-    assert m["loc_ate_rmse"].value == pytest.approx(0.0, abs=1e-9)
+    assert m["loc_ate_horizontal_rmse"].value == pytest.approx(0.0, abs=1e-9)
+    # evo's APE associates each estimate with the nearest truth pose instead (within 10 ms).
+    step = float(np.median(np.diff(truth.time_s)))
+    nearest_lag = min(0.007 % step, step - 0.007 % step)
+    assert m["loc_ate_rmse"].value == pytest.approx(nearest_lag * 1.0, rel=0.05)
     # An estimate that is really the pose 0.1 s earlier lags 10 cm at 1 m/s.
     late = estimate_of(truth, np.zeros(3))
     lagging = EstimateTrack(late.time_s + 0.1, late.position_m, late.quat_wxyz, late.mode)

@@ -17,3 +17,6 @@ route:
   alleys: [0]
 sim:
   max_duration_s: 80.0
+# Field realism: the robot knows only its spec sheets and calibration (see README, Realism).
+realism:
+  profile: field

@@ -16,3 +16,6 @@ sensors:
     enabled: false
 sim:
   max_duration_s: 120.0
+# Field realism: the robot knows only its spec sheets and calibration (see README, Realism).
+realism:
+  profile: field

@@ -29,3 +29,6 @@ nav:
   controller: pure_pursuit
 sim:
   max_duration_s: 400.0
+# Field realism: the robot knows only its spec sheets and calibration (see README, Realism).
+realism:
+  profile: field

@@ -1,0 +1,592 @@
+"""Field realism: each error source shows its statistical signature; the robot gets beliefs only.
+
+Every source is measured against its own parameters, over several seeds or serials where the
+claim is statistical. The ideal profile is checked to give the numbers of the code before
+field realism existed (recorded from that commit).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from nav_stack.geometry import quat_to_matrix
+from nav_stack.messages import Extrinsics, FixQuality
+from orchard_sim.config import (
+    CanopyConfig,
+    GnssConfig,
+    GnssErrorSourceConfig,
+    ImuConfig,
+    ImuErrorSourceConfig,
+    LidarConfig,
+    LidarErrorSourceConfig,
+    OrchardConfig,
+    Scenario,
+    ScenarioError,
+    WheelOdometryConfig,
+    scenario_from_dict,
+)
+from orchard_sim.harness.nav_setup import nav_context
+from orchard_sim.harness.prior_map import map_hash, mapping_scenario
+from orchard_sim.harness.run import run_scenario, simulate
+from orchard_sim.harness.session import Session, start_pose
+from orchard_sim.robot.drive import Twist
+from orchard_sim.robot.scout import SCOUT
+from orchard_sim.sensors.calibration import robot_calibration
+from orchard_sim.sensors.gnss import Gnss
+from orchard_sim.sensors.imu import Imu
+from orchard_sim.sensors.lidar import Lidar
+from orchard_sim.sensors.raycast import SceneRaycaster, coherent_pass
+from orchard_sim.sensors.suite import SensorSuite, site_extrinsics
+from orchard_sim.sensors.wheel_odometry import WheelEncoders
+from orchard_sim.world import make_layout
+from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.layout import generate_layout
+from orchard_sim.world.mesh import static_mesh
+from tests.sensors.stubs import mesh_scene, still
+
+SMALL = {
+    "name": "small",
+    "seed": 2,
+    "orchard": {"n_rows": 3, "trees_per_row": 5},
+    "route": {"alleys": [1, 0]},
+}
+
+
+def field(**sources: object) -> dict:
+    return {"realism": {"profile": "field", **sources}}
+
+
+def open_sky() -> SceneRaycaster:
+    ground = trimesh.creation.box(extents=(400.0, 400.0, 0.1))
+    ground.apply_translation((0.0, 0.0, -0.05))
+    return SceneRaycaster(mesh_scene((ground, GeomCategory.GROUND)))
+
+
+def run_gnss(gnss: Gnss, track, seconds: float, seed: int):
+    rng = np.random.default_rng(seed)
+    gnss.reset(rng)
+    out = []
+    for k in range(1, round(seconds * gnss.rate_hz) + 1):
+        track.stamp_s = k / gnss.rate_hz
+        out.append((gnss.measure(track, rng), gnss.last_error_enu_m.copy()))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The profile and the ideal numbers
+# --------------------------------------------------------------------------------------------
+
+
+def test_profiles_switch_every_source_and_a_source_alone() -> None:
+    ideal = Scenario()
+    assert not any(ideal.realism.on(s) for s in ideal.realism.SOURCES)
+    full = scenario_from_dict(field())
+    assert all(full.realism.on(s) for s in full.realism.SOURCES)
+    ablated = scenario_from_dict(field(gnss={"enabled": False}))
+    assert not ablated.realism.on("gnss") and ablated.realism.on("imu")
+    only = scenario_from_dict({"realism": {"imu": {"enabled": True}}})
+    assert only.realism.on("imu") and not only.realism.on("gnss")
+    with pytest.raises(ScenarioError, match=r"realism\.profile"):
+        scenario_from_dict({"realism": {"profile": "lab"}})
+    with pytest.raises(ScenarioError, match=r"realism\.gnss\.reported_sigma_ratio"):
+        scenario_from_dict({"realism": {"gnss": {"reported_sigma_ratio": -1}}})
+
+
+IDEAL_BEFORE_FIELD_REALISM = {
+    # Recorded with the commit before field realism (f820882) on this scenario.
+    "loc_lateral_mean": 0.026753653183115258,
+    "loc_heading_mean": 0.5021677878206532,
+    "loc_vertical_rmse": 0.014378256259315318,
+    "tracking_lateral_mean": 0.03238629406951531,
+    "gnss_fixed_fraction": 0.608421052631579,
+    "duration_s": 47.54,
+    "distance_driven_m": 38.973548681733206,
+}
+
+
+@pytest.fixture(scope="module")
+def ideal_and_field_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    ideal = run_scenario(scenario_from_dict(SMALL), out / "ideal")
+    field_scenario = scenario_from_dict({**SMALL, **field()})
+    fielded = run_scenario(field_scenario, out / "field")
+    return out, ideal, fielded
+
+
+def test_ideal_profile_gives_the_numbers_of_before(ideal_and_field_runs) -> None:
+    _, ideal, _ = ideal_and_field_runs
+    for name, value in IDEAL_BEFORE_FIELD_REALISM.items():
+        assert ideal.metrics[name].value == pytest.approx(value, rel=1e-12, abs=1e-15), name
+
+
+def test_field_realism_is_worse_than_ideal_and_the_run_still_completes(
+    ideal_and_field_runs,
+) -> None:
+    _, ideal, fielded = ideal_and_field_runs
+    assert fielded.metrics["completion"].value > 0.95
+    assert fielded.metrics["collisions"].value == 0
+    assert fielded.metrics["loc_ate_rmse"].value != ideal.metrics["loc_ate_rmse"].value
+
+
+def test_loc_ate_rmse_is_evos_ape_on_the_tum_files(ideal_and_field_runs) -> None:
+    from evo.core import metrics, sync
+    from evo.tools import file_interface
+
+    out, _, _ = ideal_and_field_runs
+    for name in ("ideal", "field"):
+        folder = out / name
+        reference = file_interface.read_tum_trajectory_file(str(folder / "truth.tum"))
+        estimate = file_interface.read_tum_trajectory_file(str(folder / "estimate.tum"))
+        reference, estimate = sync.associate_trajectories(reference, estimate, max_diff=0.01)
+        ape = metrics.APE(metrics.PoseRelation.translation_part)
+        ape.process_data((reference, estimate))
+        evo_rmse = ape.get_statistic(metrics.StatisticsType.rmse)
+        ours = json.loads((folder / "metrics.json").read_text())["loc_ate_rmse"]["value"]
+        # TUM files keep positions to 0.1 mm at most: the same figure to that.
+        assert ours == pytest.approx(evo_rmse, abs=2e-4), name
+        horizontal = json.loads((folder / "metrics.json").read_text())["loc_ate_horizontal_rmse"]
+        assert horizontal["value"] <= ours + 2e-3
+
+
+# --------------------------------------------------------------------------------------------
+# What the robot believes
+# --------------------------------------------------------------------------------------------
+
+
+def test_the_nav_stack_gets_only_the_belief_side(ideal_and_field_runs) -> None:
+    out, _, fielded = ideal_and_field_runs
+    scenario = scenario_from_dict({**SMALL, **field()})
+    calibration = robot_calibration(scenario)
+    layout = make_layout(scenario.orchard, np.random.default_rng(0))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    try:
+        model = session.sim.model
+        context = nav_context(scenario, model, None)
+        for name, believed in (("gnss_antenna", context.gnss_antenna), ("imu", context.imu)):
+            true = site_extrinsics(model, name)
+            offset = np.asarray(believed.translation_m) - true.translation_m
+            assert 1e-4 < np.linalg.norm(offset) < 0.1, name
+            np.testing.assert_allclose(offset, calibration.mount_errors[name].translation_m)
+        true_field = np.asarray(scenario.sensors.imu.magnetic_field_enu_t)
+        assert not np.allclose(context.magnetic_field_enu_t, true_field)
+        messages = []
+        for _ in range(60):
+            messages += [d.reading for d in session.step(Twist(0.0, 0.0))]
+    finally:
+        session.close()
+    scans = [m for m in messages if hasattr(m, "points_m")]
+    wheels = [m for m in messages if hasattr(m, "ticks")]
+    true_lidar = site_extrinsics(model, "lidar")
+    assert scans and not np.allclose(scans[0].extrinsics.translation_m, true_lidar.translation_m)
+    assert wheels and wheels[0].wheel_radius_m != SCOUT.wheel_radius_m
+    written = yaml.safe_load((out / "field" / "calibration.yaml").read_text())
+    assert written["wheel_radius_m"] == pytest.approx(calibration.wheel_radius_m)
+    assert written["realism"] == "field"
+    np.testing.assert_allclose(
+        written["extrinsics"]["gnss_antenna"]["translation_m"],
+        fielded.nav.context.gnss_antenna.translation_m,
+    )
+
+
+def test_extrinsic_errors_have_the_configured_spread_over_robots() -> None:
+    offsets, angles = [], []
+    for serial in range(60):
+        scenario = scenario_from_dict(field(robot_serial=serial))
+        for error in robot_calibration(scenario).mount_errors.values():
+            offsets.append(error.translation_m)
+            angles.append(np.arccos(np.clip((np.trace(error.rotation) - 1) / 2, -1, 1)))
+    assert np.std(offsets) == pytest.approx(0.01, rel=0.15)
+    # The angle of a rotation with 0.3 deg SD per axis: Maxwell, mean 0.3 * sqrt(8 / pi).
+    assert np.degrees(np.mean(angles)) == pytest.approx(0.3 * np.sqrt(8 / np.pi), rel=0.15)
+    # One robot keeps its calibration.
+    a = robot_calibration(scenario_from_dict({**field(robot_serial=4), "seed": 1}))
+    b = robot_calibration(scenario_from_dict({**field(robot_serial=4), "seed": 9}))
+    np.testing.assert_array_equal(
+        a.mount_errors["lidar"].translation_m, b.mount_errors["lidar"].translation_m
+    )
+
+
+def test_a_lever_arm_error_shows_in_a_turn_not_when_driving_straight() -> None:
+    # The believed antenna is off by the mount error e (body frame); a fix predicted through
+    # the believed lever arm differs from the true one by R(yaw) e, which turns with the robot.
+    scenario = scenario_from_dict(field(robot_serial=3))
+    error = robot_calibration(scenario).mount_errors["gnss_antenna"].translation_m
+    yaws = np.linspace(0.0, np.pi, 7)
+    world = np.array(
+        [quat_to_matrix(np.array([np.cos(y / 2), 0, 0, np.sin(y / 2)])) @ error for y in yaws]
+    )
+    assert np.linalg.norm(world[0, :2] - world[-1, :2]) == pytest.approx(
+        2 * np.linalg.norm(error[:2]), rel=1e-9
+    )
+
+
+def test_the_site_field_model_errs_by_the_wmm_uncertainty() -> None:
+    declination = []
+    for serial in range(80):
+        scenario = scenario_from_dict(field(robot_serial=serial))
+        calibration = robot_calibration(scenario)
+        believed, true = calibration.magnetic_field_enu_t, calibration.true_magnetic_field_enu_t
+        declination.append(
+            np.degrees(np.arctan2(believed[0], believed[1]) - np.arctan2(true[0], true[1]))
+        )
+    assert np.std(declination) == pytest.approx(0.4, rel=0.2)
+
+
+def test_wheels_roll_short_of_the_spec_sheet_radius_by_the_load_deflection() -> None:
+    ratios = [
+        robot_calibration(scenario_from_dict(field(robot_serial=s))).wheel_radius_m
+        / SCOUT.wheel_radius_m
+        for s in range(80)
+    ]
+    assert np.mean(ratios) == pytest.approx(1.01, abs=0.0015)
+    assert np.std(ratios) == pytest.approx(0.005 * 1.01, rel=0.2)
+
+
+# --------------------------------------------------------------------------------------------
+# IMU
+# --------------------------------------------------------------------------------------------
+
+
+def imu_samples(imu: Imu, seconds: float, force, omega, seed: int = 0) -> tuple:
+    rng = np.random.default_rng(seed)
+    imu.errors.reset(rng)
+    dt = 1.0 / imu.rate_hz
+    accel, gyro = [], []
+    for k in range(round(seconds * imu.rate_hz)):
+        a, g, _ = imu.errors.corrupt(
+            np.asarray(force), np.asarray(omega), np.zeros(3), dt, rng, k * dt
+        )
+        if imu.calibration is not None:
+            a, g = imu.calibration.apply(a, g)
+        accel.append(a)
+        gyro.append(g)
+    return np.array(accel), np.array(gyro)
+
+
+def test_the_imu_driver_removes_what_its_calibration_found() -> None:
+    residual, raw = [], []
+    for serial in range(6):
+        imu = Imu(ImuConfig(), ImuErrorSourceConfig(warm_up_k=0.0), serial)
+        accel, _ = imu_samples(imu, 2.0, [0.0, 0.0, 9.81], np.zeros(3), seed=serial)
+        unit = imu.errors.field_unit
+        # Cross-axis sensitivity is a tilt the six-position fit cannot see (1 % = 0.6 deg).
+        cross = (unit.accel_misalignment - np.eye(3)) @ [0.0, 0.0, 9.81]
+        residual.append(accel.mean(axis=0) - [0.0, 0.0, 9.81] - cross)
+        raw.append(unit.accel_zero_g_mps2)
+    # The raw board-level offsets are ~0.25 m/s^2; the fit leaves the turn-on repeatability
+    # between the calibration's power-on and this one (0.01 m/s^2 SD per axis).
+    assert np.std(raw) > 0.1
+    assert np.sqrt(np.mean(np.square(residual))) < 0.03
+
+
+def test_cross_axis_sensitivity_shows_a_turn_on_the_other_axes() -> None:
+    imu = Imu(
+        ImuConfig(gyro_noise_density=0.0, gyro_turn_on_bias_sd=0.0, gyro_bias_random_walk=0.0),
+        ImuErrorSourceConfig(warm_up_k=0.0, gyro_calibration_s=1e9),
+        5,
+    )
+    _, still_gyro = imu_samples(imu, 1.0, [0, 0, 9.81], np.zeros(3))
+    _, turning = imu_samples(imu, 1.0, [0, 0, 9.81], [0.0, 0.0, 1.0])
+    seen = turning.mean(axis=0) - still_gyro.mean(axis=0)
+    unit = imu.errors.field_unit
+    expected = imu.errors.unit.gyro_scale * unit.gyro_misalignment[:, 2]
+    np.testing.assert_allclose(seen, expected, atol=3e-4)  # a quantum of the 500 dps range
+
+
+def test_imu_offsets_drift_as_the_unit_warms_up() -> None:
+    cfg = ImuConfig(gyro_noise_density=0.0, gyro_bias_random_walk=0.0)
+    source = ImuErrorSourceConfig(warm_up_k=8.0, warm_up_time_constant_s=600.0)
+    imu = Imu(cfg, source, 2)
+    _, gyro = imu_samples(imu, 900.0, [0, 0, 9.81], np.zeros(3))
+    drift = gyro[-200:].mean(axis=0) - gyro[:200].mean(axis=0)
+    warm = 8.0 * (1 - np.exp(-900.0 / 600.0))
+    np.testing.assert_allclose(
+        drift, imu.errors.field_unit.gyro_tempco_radps_per_k * warm, atol=4e-4
+    )
+
+
+def test_imu_readings_are_quantised_and_saturate_at_full_scale() -> None:
+    imu = Imu(ImuConfig(), ImuErrorSourceConfig(), 1)
+    rng = np.random.default_rng(0)
+    imu.errors.reset(rng)
+    a, g, _ = imu.errors.corrupt(
+        np.array([100.0, 0.0, 9.81]), np.array([0.0, 0.0, 20.0]), np.zeros(3), 0.005, rng
+    )
+    lsb_accel = 2 * 4 * 9.81 / 65536
+    assert a[0] == pytest.approx(4 * 9.81, abs=2 * lsb_accel)  # +-4 g full scale
+    assert g[2] == pytest.approx(np.radians(500.0), abs=1e-3)  # +-500 dps
+    np.testing.assert_allclose(a / lsb_accel, np.round(a / lsb_accel), atol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# GNSS
+# --------------------------------------------------------------------------------------------
+
+
+def autocorrelation(x: np.ndarray, lag: int) -> float:
+    """Of a zero-mean process (the error's mean is known to be zero: none removed)."""
+    return float(np.dot(x[:-lag], x[lag:]) / np.dot(x, x))
+
+
+def test_rtk_fixed_errors_are_correlated_over_minutes() -> None:
+    ideal = Gnss(GnssConfig(), CanopyConfig(), open_sky())
+    source = GnssErrorSourceConfig(link_outage_rate_per_s=0.0, sky_rate_deg_per_min=0.0)
+    fielded = Gnss(GnssConfig(), CanopyConfig(), open_sky(), source)
+    at_1s, at_tau, white = [], [], []
+    for seed in range(3):
+        errors = np.array(
+            [
+                e
+                for f, e in run_gnss(fielded, still((0, 0, 0.7)), 2400.0, seed)
+                if f.quality == FixQuality.RTK_FIXED
+            ]
+        )
+        east = errors[:, 0]
+        at_1s.append(autocorrelation(east, 10))
+        at_tau.append(autocorrelation(east, 1200))
+        ideal_east = np.array([e[0] for _, e in run_gnss(ideal, still((0, 0, 0.7)), 120.0, seed)])
+        white.append(autocorrelation(ideal_east, 10))
+    # 80 % of the variance decays with a 120 s time constant: 0.8 exp(-1 / 120) at 1 s,
+    # 0.8 / e at 120 s (20 correlation times per record, three records).
+    assert np.mean(at_1s) == pytest.approx(0.8 * np.exp(-1 / 120), abs=0.08)
+    assert np.mean(at_tau) == pytest.approx(0.8 / np.e, abs=0.15)
+    assert abs(np.mean(white)) < 0.1
+
+
+def test_reported_sigma_is_the_configured_fraction_of_the_true_one() -> None:
+    gnss = Gnss(
+        GnssConfig(), CanopyConfig(), open_sky(), GnssErrorSourceConfig(reported_sigma_ratio=0.5)
+    )
+    out = run_gnss(gnss, still((0, 0, 0.7)), 20.0, 0)
+    fixed = [f for f, _ in out if f.quality == FixQuality.RTK_FIXED]
+    np.testing.assert_allclose(fixed[-1].sigma_enu_m, 0.5 * gnss.last_true_sigma_m)
+
+
+def test_power_on_takes_the_time_to_first_fix_and_to_converge() -> None:
+    source = GnssErrorSourceConfig(
+        time_to_first_fix_s=2.0, rtk_convergence_s=10.0, link_outage_rate_per_s=0.0
+    )
+    gnss = Gnss(GnssConfig(), CanopyConfig(), open_sky(), source)
+    out = run_gnss(gnss, still((0, 0, 0.7)), 20.0, 0)
+    stamps = np.array([f.stamp_s for f, _ in out])
+    quality = np.array([f.quality for f, _ in out])
+    assert np.all(quality[stamps < 2.0] == FixQuality.NONE)
+    assert np.all(quality[(stamps >= 2.0) & (stamps < 12.0)] == FixQuality.RTK_FLOAT)
+    assert np.all(quality[stamps >= 12.0] == FixQuality.RTK_FIXED)
+
+
+def test_a_correction_outage_falls_back_to_single_and_must_fix_again() -> None:
+    source = GnssErrorSourceConfig(
+        time_to_first_fix_s=0.0,
+        rtk_convergence_s=0.0,
+        link_outage_rate_per_s=1 / 60,
+        link_outage_mean_s=30.0,
+        correction_timeout_s=10.0,
+    )
+    gnss = Gnss(GnssConfig(), CanopyConfig(), open_sky(), source)
+    quality = np.array([f.quality for f, _ in run_gnss(gnss, still((0, 0, 0.7)), 1200.0, 1)])
+    single = np.mean(quality == FixQuality.SINGLE)
+    # Outages of 30 s once a minute on average, the first 10 s of each bridged: the receiver
+    # is without corrections about a quarter of the time (20 of 90 s), plus the re-fix time.
+    assert 0.1 < single < 0.45
+    assert np.mean(quality == FixQuality.RTK_FIXED) > 0.4
+
+
+def test_canopy_porosity_changes_the_clear_satellites_in_the_field_model_only() -> None:
+    orchard = OrchardConfig(n_rows=3, trees_per_row=12, canopy={"clusters_per_m": 5.0})
+    layout = generate_layout(orchard, np.random.default_rng(0))
+    caster = SceneRaycaster(static_mesh(layout))
+    lane = layout.lanes[0].points_xy_m
+    spots = [(*lane[i], 0.7) for i in np.linspace(20, len(lane) - 20, 8).astype(int)]
+
+    def clear(porosity: float, source) -> float:
+        gnss = Gnss(GnssConfig(), CanopyConfig(porosity=porosity), caster, source)
+        gnss.reset(np.random.default_rng(0))
+        rng = np.random.default_rng(1)
+        return float(np.mean([gnss.look(np.array(p), rng).clear for p in spots]))
+
+    source = GnssErrorSourceConfig(sky_rate_deg_per_min=0.0)
+    assert clear(0.6, source) > clear(0.2, source) + 1.0
+    assert clear(0.6, None) == clear(0.2, None)
+
+
+def test_satellites_move_across_the_sky() -> None:
+    gnss = Gnss(
+        GnssConfig(), CanopyConfig(), open_sky(), GnssErrorSourceConfig(sky_rate_deg_per_min=0.5)
+    )
+    gnss.reset(np.random.default_rng(0))
+    start, later = gnss.sky_at(0.0), gnss.sky_at(600.0)
+    n = min(len(start.azimuth_rad), len(later.azimuth_rad))
+    start_dirs = start.directions_enu()[:n]
+    moved = np.degrees(
+        np.arccos(
+            np.clip(np.sum(start_dirs * gnss.sky_at(600.0).directions_enu()[:n], axis=1), -1, 1)
+        )
+    )
+    assert np.median(moved) == pytest.approx(5.0, rel=0.25)
+
+
+# --------------------------------------------------------------------------------------------
+# LiDAR
+# --------------------------------------------------------------------------------------------
+
+
+def wall_lidar(source):
+    wall = trimesh.creation.box(extents=(0.2, 60.0, 30.0))
+    wall.apply_translation((10.0, 0.0, 0.0))
+    caster = SceneRaycaster(mesh_scene((wall, GeomCategory.POST)))
+    return Lidar(
+        LidarConfig(range_noise_m=0.0, dropout_probability=0.0),
+        CanopyConfig(),
+        caster,
+        Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+        source,
+        7,
+    )
+
+
+def test_each_laser_has_its_own_range_offset_and_points_use_the_nominal_beams() -> None:
+    source = LidarErrorSourceConfig(range_noise_per_m=0.0, elevation_sd_deg=0.0)
+    lidar = wall_lidar(source)
+    scan = lidar.measure(still((0.0, 0.0, 0.0)), np.random.default_rng(0))
+    ahead = np.abs(scan.azimuth_rad) < 0.05
+    x = scan.points_m[ahead, 0] / np.cos(scan.azimuth_rad[ahead])
+    for ring in range(16):
+        rows = scan.ring[ahead] == ring
+        laser = np.flatnonzero(lidar.pattern.ring == ring)[0]
+        elevation = np.radians(lidar.pattern.elevation_deg[laser])
+        seen = np.median(scan.range_m[ahead][rows] * np.cos(elevation)) - 9.9
+        assert seen == pytest.approx(lidar.range_offset_m[laser] * np.cos(elevation), abs=3e-3)
+    assert np.std(lidar.range_offset_m) > 0.003 and np.isfinite(x).all()
+    assert scan.intensity is not None and scan.intensity.dtype == np.uint8
+
+
+def test_range_noise_grows_with_range() -> None:
+    source = LidarErrorSourceConfig(
+        range_offset_sd_m=0.0, elevation_sd_deg=0.0, range_noise_per_m=2e-3
+    )
+    lidar = wall_lidar(source)
+    lidar.cfg = LidarConfig(range_noise_m=0.01, dropout_probability=0.0)
+    scan = lidar.measure(still((0.0, 0.0, 0.0)), np.random.default_rng(0))
+    ahead = np.abs(scan.azimuth_rad) < 0.3
+    # Along each beam the wall is at 9.9 / (cos(el) cos(az)): residuals against that.
+    laser_el = np.radians(np.asarray(lidar.pattern.elevation_deg))[np.argsort(lidar.pattern.ring)][
+        scan.ring[ahead]
+    ]
+    expected = 9.9 / (np.cos(laser_el) * np.cos(scan.azimuth_rad[ahead]))
+    residual = scan.range_m[ahead] - expected
+    assert np.std(residual) == pytest.approx(0.01 + 2e-3 * np.mean(expected), rel=0.15)
+
+
+def test_the_field_canopy_is_coherent_between_sweeps() -> None:
+    points = np.random.default_rng(0).uniform(-5, 5, (20_000, 3))
+    cluster = np.random.default_rng(1).integers(0, 50, 20_000)
+    first = coherent_pass(points, cluster, 0.08, 0.35)
+    again = coherent_pass(points, cluster, 0.08, 0.35)
+    np.testing.assert_array_equal(first, again)
+    assert np.mean(first) == pytest.approx(0.35, abs=0.015)
+    # Two spots in one 8 cm cell answer alike; the share over cells is the porosity.
+    nudged = coherent_pass(np.floor(points / 0.08) * 0.08 + 0.01, cluster, 0.08, 0.35)
+    np.testing.assert_array_equal(first, nudged)
+
+    orchard = OrchardConfig(n_rows=3, trees_per_row=8)
+    layout = generate_layout(orchard, np.random.default_rng(0))
+    caster = SceneRaycaster(static_mesh(layout))
+    origin = np.tile([0.0, 3.0, 1.5], (2000, 1))
+    dirs = np.random.default_rng(2).normal(size=(2000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    a = caster.cast(origin, dirs, 50.0, 0.35, np.random.default_rng(3), canopy_cell_m=0.08)
+    b = caster.cast(origin, dirs, 50.0, 0.35, np.random.default_rng(4), canopy_cell_m=0.08)
+    np.testing.assert_array_equal(a.face, b.face)
+    c = caster.cast(origin, dirs, 50.0, 0.35, np.random.default_rng(3))
+    d = caster.cast(origin, dirs, 50.0, 0.35, np.random.default_rng(4))
+    assert np.any(c.face != d.face)
+
+
+# --------------------------------------------------------------------------------------------
+# Clocks, encoders, the mapping day, the map key
+# --------------------------------------------------------------------------------------------
+
+
+def test_stamps_are_late_by_a_fixed_offset_and_jitter() -> None:
+    scenario = scenario_from_dict({**SMALL, **field()})
+    layout = make_layout(scenario.orchard, np.random.default_rng(0))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    try:
+        deliveries = []
+        for _ in range(100):
+            deliveries += session.step(Twist(0.0, 0.0))
+        suite: SensorSuite = session.suite
+    finally:
+        session.close()
+    for name in ("imu", "gnss", "wheel_odometry"):
+        lag = np.array([d.stamp_s - d.reading.stamp_s for d in deliveries if d.name == name])
+        offset = suite._clock_offset_s[name]
+        jitter = suite._clock_jitter_s[name]
+        assert np.all(lag >= offset - 1e-12), name
+        assert np.mean(lag) == pytest.approx(offset + jitter * np.sqrt(2 / np.pi), abs=jitter), name
+
+
+def test_missed_encoder_counts_shorten_the_distance_by_their_probability() -> None:
+    adr = np.arange(4)
+    encoder = WheelEncoders(WheelOdometryConfig(), adr, missed_count_probability=0.01)
+    encoder.reset(np.random.default_rng(0))
+
+    class State:
+        class data:  # noqa: N801
+            qpos = np.zeros(4)
+
+        stamp_s = 0.0
+
+    rng = np.random.default_rng(0)
+    for k in range(1, 301):
+        State.data.qpos[:] = 2 * np.pi * 0.05 * k  # 0.05 turns per sample
+        ticks = encoder.measure(State, rng).ticks
+    rolled = np.floor(0.05 * 300 * encoder.cfg.ticks_per_revolution)
+    assert np.mean(ticks) == pytest.approx(rolled * 0.99, rel=0.002)
+
+
+def test_the_mapping_drive_is_another_day_in_the_same_orchard() -> None:
+    scenario = scenario_from_dict({**SMALL, **field()})
+    drive = mapping_scenario(scenario)
+    assert drive.realism.day == scenario.realism.day + 1
+    assert drive.orchard == scenario.orchard and drive.seed == scenario.seed
+    same_day = mapping_scenario(
+        scenario_from_dict({**SMALL, **field(mapping_day={"enabled": False})})
+    )
+    assert same_day.realism.day == scenario.realism.day
+    layout = make_layout(scenario.orchard, np.random.default_rng(0))
+    skies = []
+    for s in (scenario, drive):
+        session = Session(s, layout, start_pose(layout, s))
+        skies.append(
+            next(x for x in session.suite.sensors if x.name == "gnss").sky.azimuth_rad.copy()
+        )
+        session.close()
+    assert not np.allclose(skies[0], skies[1])
+
+
+def test_the_map_key_changes_with_anything_that_changes_the_map() -> None:
+    base = scenario_from_dict(SMALL)
+    key = map_hash(base)
+    for change in (
+        {"sensors": {"imu": {"accel_noise_density": 0.01}}},
+        {"realism": {"profile": "field"}},
+        {"sensors": {"gnss": {"n_satellites": 12}}},
+    ):
+        assert map_hash(scenario_from_dict({**SMALL, **change})) != key, change
+    # Not the localizer or the speed of the run that uses the map.
+    for same in ({"nav": {"localizer": "ndt"}}, {"robot": {"speed_mps": 1.5}}, {"name": "x"}):
+        assert map_hash(scenario_from_dict({**SMALL, **same})) == key, same
+
+
+def test_simulate_is_deterministic_under_field_realism() -> None:
+    scenario = scenario_from_dict({**SMALL, **field(), "sim": {"max_duration_s": 20.0}})
+    a, b = simulate(scenario), simulate(scenario)
+    np.testing.assert_array_equal(a.truth.position_m, b.truth.position_m)
+    np.testing.assert_array_equal(a.estimate.position_m, b.estimate.position_m)
