@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 # Debian packages for headless MuJoCo rendering (EGL on Mesa); installed only when missing.
 SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: install system-deps demo test lint gates format bench clean
+.PHONY: install system-deps demo test lint gates format bench ndt-study clean
 
 install: $(STAMP)
 
@@ -54,6 +54,21 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_lidar.py
 	$(PY) benchmarks/bench_loop.py
 	$(PY) benchmarks/bench_nav.py
+
+# The NDT study re-run under field realism (scenarios/papers/ndt_trellis/REPORT.md): three
+# sweeps, their reports, and the small tables the report quotes, copied beside it. About
+# 75 minutes on 2 cores; --resume keeps finished runs.
+NDT := scenarios/papers/ndt_trellis
+ndt-study: $(STAMP)
+	@mkdir -p $(NDT)/tables
+	for s in comparison speed ablation; do \
+	  ORCHARD_SIM_CACHE=results/map-cache $(VENV)/bin/orchard-sim sweep $(NDT)/$$s.yaml \
+	    --out results/ndt_field_$$s --resume || exit 1; \
+	  $(VENV)/bin/orchard-sim report results/ndt_field_$$s --reference $(NDT)/study.yaml || exit 1; \
+	  cp results/ndt_field_$$s/aggregate.csv $(NDT)/tables/$$s.csv; \
+	  ORCHARD_SIM_CACHE=results/map-cache $(PY) -m orchard_sim.viz.map_table $(NDT)/$$s.yaml \
+	    $(NDT)/tables/$${s}_maps.csv || exit 1; \
+	done
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

@@ -3,6 +3,8 @@
 - One 1280x720 frame in the fast render profile: >= 10 frames/s on one core.
 - The whole loop (physics, scripted driver, LiDAR 10 Hz, IMU 200 Hz, GNSS 10 Hz, wheel
   encoders 50 Hz) without the camera: RTF >= 5; with the camera at 10 Hz: RTF >= 1.5.
+- Field realism costs at most 15 % of the whole-loop RTF (issue 10): the ideal and field
+  profiles on the same run, interleaved in one process, the ratio of their median RTFs.
 
     .venv/bin/python benchmarks/bench_loop.py
 """
@@ -53,13 +55,14 @@ def render_rate(profile: str) -> tuple[float, int]:
     return 1.0 / float(np.median(times[2:])), model.ngeom
 
 
-def loop_rtf(camera: bool) -> tuple[float, dict]:
+def loop_rtf(camera: bool, realism: str = "ideal") -> tuple[float, dict]:
     scenario = Scenario.model_validate(
         {
             "orchard": ORCHARD,
             "route": {"alleys": [4]},
             "sim": {"max_duration_s": 20.0},
             "sensors": {"camera": {"enabled": camera}},
+            "realism": {"profile": realism},
         }
     )
     result = simulate(scenario)
@@ -81,6 +84,17 @@ def main() -> None:
             f"[bar >= {bar}: {'ok' if rtf >= bar else 'MISSED'}] (20 s simulated, "
             f"{wall:.1f} s wall incl. build{extra})"
         )
+    rtfs: dict[str, list[float]] = {"ideal": [], "field": []}
+    for _ in range(3):
+        for profile in rtfs:
+            rtfs[profile].append(loop_rtf(False, profile)[0])
+    ideal, field = (float(np.median(rtfs[p])) for p in ("ideal", "field"))
+    cost = 1.0 - field / ideal
+    print(
+        f"whole loop, 400 trees, realism ideal RTF {ideal:4.2f}, field RTF {field:4.2f}: "
+        f"field costs {100 * cost:.1f} % [bar <= 15 %: {'ok' if cost <= 0.15 else 'MISSED'}] "
+        f"(medians of 3 interleaved runs each)"
+    )
 
 
 if __name__ == "__main__":

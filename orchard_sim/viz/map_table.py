@@ -1,0 +1,62 @@
+"""The accuracy of the prior maps a sweep's runs used, as one CSV row per map.
+
+A sweep's runs find their maps in the map cache by :func:`~orchard_sim.harness.prior_map.map_hash`;
+this module looks each run's map up the same way and writes its ``map_metrics.json`` as a
+row beside the run's overrides (a map shared by several runs is written once)::
+
+    python -m orchard_sim.viz.map_table SWEEP.yaml OUT.csv   # $ORCHARD_SIM_CACHE as for the sweep
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from nav_stack.atomic_io import atomic_file
+from orchard_sim.config import scenario_from_dict
+from orchard_sim.harness.nav_setup import needs_prior_map
+from orchard_sim.harness.prior_map import cache_dir, map_hash
+from orchard_sim.harness.sweep import load_sweep
+
+
+def map_rows(sweep_path: str | Path) -> list[dict[str, Any]]:
+    """One row per cached map the sweep's runs use: the map's hash, overrides, metrics."""
+    sweep = load_sweep(sweep_path)
+    rows: dict[str, dict[str, Any]] = {}
+    for run in sweep.runs:
+        scenario = scenario_from_dict(run.scenario, run.run_id)
+        if not needs_prior_map(scenario):
+            continue
+        key = map_hash(scenario)
+        metrics_path = cache_dir() / key / "map_metrics.json"
+        if key in rows or not metrics_path.exists():
+            continue
+        metrics = json.loads(metrics_path.read_text())
+        overrides = {k: v for k, v in run.overrides.items() if not k.startswith("nav.")}
+        row: dict[str, Any] = {"map": key, **overrides}
+        row.update({name: entry["value"] for name, entry in metrics.items()})
+        rows[key] = row
+    return list(rows.values())
+
+
+def write_map_table(sweep_path: str | Path, out_csv: str | Path) -> int:
+    """Write :func:`map_rows` as CSV (atomically); returns the number of maps."""
+    rows = map_rows(sweep_path)
+    columns: list[str] = []
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    with atomic_file(Path(out_csv)) as tmp, tmp.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in row.items()})
+    return len(rows)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit("usage: python -m orchard_sim.viz.map_table SWEEP.yaml OUT.csv")
+    print(f"{write_map_table(sys.argv[1], sys.argv[2])} maps -> {sys.argv[2]}")
