@@ -114,7 +114,11 @@ class LidarScan:
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics in pixels (OpenCV convention: pixel centres at integers)."""
+    """Pinhole intrinsics in pixels (OpenCV convention: pixel centres at integers).
+
+    ``distortion`` is OpenCV's (k1, k2, p1, p2, k3) Brown-Conrady lens model; all zero for an
+    ideal pinhole.
+    """
 
     width_px: int
     height_px: int
@@ -122,6 +126,7 @@ class CameraIntrinsics:
     fy_px: float
     cx_px: float
     cy_px: float
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def matrix(self) -> np.ndarray:
         """The 3 x 3 camera matrix K."""
@@ -140,7 +145,7 @@ class CameraFrame:
     Attributes:
         stamp_s: Exposure time.
         image_rgb: (H, W, 3) uint8.
-        intrinsics: Pinhole model, no distortion.
+        intrinsics: The robot's calibration of the camera (pinhole and lens distortion).
         extrinsics: Pose of the optical frame on the robot.
     """
 

@@ -594,6 +594,50 @@ class LidarErrorSourceConfig(_ErrorSource):
     )
 
 
+class CameraErrorSourceConfig(_ErrorSource):
+    """A real camera: its lens, its sensor, its exposure, and when it takes a frame.
+
+    The lens distorts by Brown-Conrady coefficients of the order a calibration finds for a
+    60-degree machine-vision lens (barrel distortion, k1 about -0.1; OpenCV's calibration
+    sample finds -0.29 for a wider one), and the robot's calibration knows them with a small
+    focal-length error; the sensor adds read and shot noise (a consumer CMOS: 2 DN read noise,
+    about 8 DN at mid-grey); a frame integrates over its exposure, so turning blurs it; every
+    frame is rendered (the camera cannot know where tags are) at the instant it is stamped.
+    """
+
+    distortion: tuple[float, float, float, float, float] = Field(
+        (-0.12, 0.02, 0.0005, -0.0003, 0.0),
+        description="True lens distortion (k1, k2, p1, p2, k3), OpenCV's order.",
+    )
+    focal_error_sd: NonNegativeFloat = Field(
+        0.002, description="Relative SD of the focal lengths the robot's calibration gives."
+    )
+    read_noise_dn: NonNegativeFloat = Field(2.0, description="Read-noise SD, digital numbers.")
+    shot_noise_dn2_per_dn: NonNegativeFloat = Field(
+        0.25, description="Shot-noise variance per DN of signal."
+    )
+    exposure_s: NonNegativeFloat = Field(
+        0.004, description="Exposure time (daylight auto exposure): rotation blurs within it."
+    )
+
+
+class OrchardChangeConfig(_ErrorSource):
+    """How the orchard changed between the mapping drive and the run (the run's orchard).
+
+    A tree removed (disease, storm: of the order of 1 % of a block a season), leaf clusters
+    pruned or fallen, and the rest grown (a season's growth): the prior map shows the orchard
+    as it was.
+    """
+
+    removed_tree_fraction: Probability = Field(0.01, description="Trees gone since mapping.")
+    pruned_cluster_fraction: Probability = Field(
+        0.1, description="Leaf clusters gone since mapping (pruning, leaf fall)."
+    )
+    foliage_growth: Annotated[float, Field(ge=-0.5, le=1.0)] = Field(
+        0.1, description="Relative growth of the remaining clusters' radii since mapping."
+    )
+
+
 class MappingDayConfig(_ErrorSource):
     """The mapping drive is another day: its own sky, turn-on biases and noise draws.
 
@@ -629,7 +673,9 @@ class RealismConfig(_Section):
     gnss: GnssErrorSourceConfig = GnssErrorSourceConfig()
     clocks: ClockErrorConfig = ClockErrorConfig()
     lidar: LidarErrorSourceConfig = LidarErrorSourceConfig()
+    camera: CameraErrorSourceConfig = CameraErrorSourceConfig()
     mapping_day: MappingDayConfig = MappingDayConfig()
+    orchard_changes: OrchardChangeConfig = OrchardChangeConfig()
 
     SOURCES: ClassVar[tuple[str, ...]] = (
         "extrinsics",
@@ -638,7 +684,9 @@ class RealismConfig(_Section):
         "gnss",
         "clocks",
         "lidar",
+        "camera",
         "mapping_day",
+        "orchard_changes",
     )
 
     def on(self, source: str) -> bool:

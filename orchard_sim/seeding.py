@@ -15,6 +15,8 @@ key                entropy                what it draws
                                           calibration finds); not the run's seed, so
                                           one unit keeps its errors across runs
 ``(3,)``           the run's seed         the surveyor's errors (tag map, posts)
+``(5,)``           the run's seed         how the orchard changed since it was mapped
+                                          (``realism.orchard_changes``)
 ``(4, crc32(p))``  the robot's serial     field realism: what is fixed for one robot,
                                           purpose ``p`` (its calibration errors, each
                                           laser's offsets, its tyres, its IMU's
@@ -40,6 +42,7 @@ SENSOR_NOISE_KEY = 1
 UNIT_KEY = (2,)
 SURVEY_KEY = (3,)
 ROBOT_KEY = 4
+CHANGES_KEY = (5,)
 
 
 def _stream(entropy: int, key: tuple[int, ...]) -> np.random.Generator:
@@ -64,6 +67,11 @@ def sensor_rng(seed: int, name: str, day: int = 0) -> np.random.Generator:
     """
     key: tuple[int, ...] = (SENSOR_NOISE_KEY, zlib.crc32(name.encode()))
     return _stream(seed, key if day == 0 else (*key, day))
+
+
+def orchard_change_rng(seed: int) -> np.random.Generator:
+    """The stream of how the orchard of a run with ``seed`` changed since it was mapped."""
+    return _stream(seed, CHANGES_KEY)
 
 
 def robot_rng(serial: int, purpose: str) -> np.random.Generator:

@@ -7,16 +7,20 @@ field realism existed (recorded from that commit).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
+import cv2
 import numpy as np
 import pytest
 import trimesh
 import yaml
 
 from nav_stack.geometry import quat_to_matrix
-from nav_stack.messages import Extrinsics, FixQuality
+from nav_stack.messages import CameraIntrinsics, Extrinsics, FixQuality
 from orchard_sim.config import (
+    CameraConfig,
+    CameraErrorSourceConfig,
     CanopyConfig,
     GnssConfig,
     GnssErrorSourceConfig,
@@ -37,6 +41,7 @@ from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import Twist
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.sensors.calibration import robot_calibration
+from orchard_sim.sensors.camera import field_image, intrinsics_for, lens_maps
 from orchard_sim.sensors.gnss import Gnss
 from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import Lidar
@@ -44,6 +49,8 @@ from orchard_sim.sensors.raycast import SceneRaycaster, coherent_pass
 from orchard_sim.sensors.suite import SensorSuite, site_extrinsics
 from orchard_sim.sensors.wheel_odometry import WheelEncoders
 from orchard_sim.world import make_layout
+from orchard_sim.world.build import build_model
+from orchard_sim.world.changes import changed_layout
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import generate_layout
 from orchard_sim.world.mesh import static_mesh
@@ -590,3 +597,116 @@ def test_simulate_is_deterministic_under_field_realism() -> None:
     a, b = simulate(scenario), simulate(scenario)
     np.testing.assert_array_equal(a.truth.position_m, b.truth.position_m)
     np.testing.assert_array_equal(a.estimate.position_m, b.estimate.position_m)
+
+
+# --------------------------------------------------------------------------------------------
+# Camera
+# --------------------------------------------------------------------------------------------
+
+
+def field_camera_intrinsics() -> CameraIntrinsics:
+    ideal = intrinsics_for(CameraConfig())
+    return dataclasses.replace(ideal, distortion=CameraErrorSourceConfig().distortion)
+
+
+def test_the_lens_bends_a_straight_edge_as_its_model_says() -> None:
+    intrinsics = field_camera_intrinsics()
+    maps = lens_maps(intrinsics)
+    image = np.zeros((intrinsics.height_px, intrinsics.width_px, 3), np.uint8)
+    image[:, 100:104] = 255  # a straight vertical bar in the pinhole image, near the edge
+    quiet = CameraErrorSourceConfig(read_noise_dn=0.0, shot_noise_dn2_per_dn=0.0)
+    out = field_image(image, maps, intrinsics.fx_px, 0.0, quiet, np.random.default_rng(0))
+    rows = np.arange(20, intrinsics.height_px - 20, 20).astype(float)
+    # Where the lens model puts points of the bar's centre line (x = 101.5) in the image.
+    k = intrinsics.matrix()
+    rays = cv2.undistortPoints(
+        np.column_stack([np.full(len(rows), 101.5), rows]).reshape(-1, 1, 2), k, None
+    ).reshape(-1, 2)
+    predicted, _ = cv2.projectPoints(
+        np.column_stack([rays, np.ones(len(rows))]),
+        np.zeros(3),
+        np.zeros(3),
+        k,
+        np.asarray(intrinsics.distortion),
+    )
+    predicted = predicted.reshape(-1, 2)
+    inside = (predicted[:, 1] >= 0) & (predicted[:, 1] <= intrinsics.height_px - 1)
+    columns = np.arange(image.shape[1])
+    seen = np.array(
+        [
+            np.average(columns, weights=out[round(y), :, 0].astype(float) + 1e-9)
+            for y in predicted[inside, 1]
+        ]
+    )
+    assert np.ptp(predicted[inside, 0]) > 5.0  # barrel distortion bends it by several px
+    np.testing.assert_allclose(seen, predicted[inside, 0], atol=0.6)
+
+
+def test_camera_noise_and_motion_blur_follow_their_parameters() -> None:
+    intrinsics = field_camera_intrinsics()
+    identity = lens_maps(dataclasses.replace(intrinsics, distortion=(0.0,) * 5))
+    grey = np.full((intrinsics.height_px, intrinsics.width_px, 3), 128, np.uint8)
+    source = CameraErrorSourceConfig()
+    noisy = field_image(grey, identity, intrinsics.fx_px, 0.0, source, np.random.default_rng(0))
+    assert np.std(noisy.astype(float)) == pytest.approx(np.sqrt(2.0**2 + 0.25 * 128), rel=0.05)
+    edge = np.zeros_like(grey)
+    edge[:, 640:] = 255
+    quiet = CameraErrorSourceConfig(read_noise_dn=0.0, shot_noise_dn2_per_dn=0.0, exposure_s=0.01)
+    blurred = field_image(edge, identity, intrinsics.fx_px, 1.0, quiet, np.random.default_rng(0))
+    ramp = np.count_nonzero((blurred[360, :, 0] > 10) & (blurred[360, :, 0] < 245))
+    # 1 rad/s over 10 ms sweeps fx * 0.01 = 6 px: the edge becomes a ramp of that length.
+    assert ramp == pytest.approx(intrinsics.fx_px * 0.01, abs=1.5)
+
+
+def test_the_field_camera_renders_every_frame_at_its_stamp() -> None:
+    scenario = scenario_from_dict(
+        {
+            **SMALL,
+            **field(),
+            "sensors": {"camera": {"enabled": True, "width_px": 320, "height_px": 180}},
+        }
+    )
+    layout = make_layout(scenario.orchard, np.random.default_rng(0))
+    session = Session(scenario, layout, (-20.0, -20.0, 0.0))  # far from every tag
+    try:
+        frames = []
+        for _ in range(50):
+            frames += [d for d in session.step(Twist(0.0, 0.0)) if d.name == "camera"]
+    finally:
+        session.close()
+    assert len(frames) == 10  # 1 s at 10 Hz, though no tag is in view
+    lag = np.array([d.reading.stamp_s - d.stamp_s for d in frames])
+    # Rendered at the first physics step at or after the ideal time, stamped then (clock
+    # offsets aside, which make a stamp earlier).
+    assert np.all(lag <= 0.002 + 1e-9)
+    believed = frames[0].reading.intrinsics
+    assert believed.distortion == CameraErrorSourceConfig().distortion
+    assert believed.fx_px != intrinsics_for(scenario.sensors.camera).fx_px
+
+
+def test_the_orchard_changes_between_mapping_and_the_run() -> None:
+    scenario = scenario_from_dict(
+        {
+            **SMALL,
+            "orchard": {"n_rows": 6, "trees_per_row": 40},
+            **field(orchard_changes={"removed_tree_fraction": 0.05}),
+        }
+    )
+    before = make_layout(scenario.orchard, np.random.default_rng(0))
+    changes = scenario.realism.orchard_changes
+    after = changed_layout(before, changes, np.random.default_rng(1))
+    assert before.n_trees - after.n_trees == pytest.approx(0.05 * before.n_trees, abs=6)
+    assert len(after.tree_base_xyz_m) == after.n_trees
+    kept_clusters = len(after.canopy.tree) / len(before.canopy.tree)
+    assert kept_clusters == pytest.approx(0.95 * 0.9, abs=0.03)
+    assert after.canopy.tree.max() < after.n_trees
+    assert np.median(after.canopy.radii_m) == pytest.approx(
+        1.1 * np.median(before.canopy.radii_m), rel=0.05
+    )
+    np.testing.assert_array_equal(after.post_base_xyz_m, before.post_base_xyz_m)
+    # The mapping drive sees the orchard as it was.
+    assert not mapping_scenario(scenario).realism.on("orchard_changes")
+    assert (
+        build_model(after, scenario.robot, (0.0, 0.0, 0.0)).ngeom
+        < build_model(before, scenario.robot, (0.0, 0.0, 0.0)).ngeom
+    )

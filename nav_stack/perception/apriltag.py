@@ -65,11 +65,17 @@ class AprilTagDetector:
             ):
                 found.setdefault(int(tag_id), tag_corners)
         camera_matrix = frame.intrinsics.matrix()
+        distortion = np.asarray(frame.intrinsics.distortion, dtype=float)
+        distortion = distortion if np.any(distortion) else None
         out = []
         for found_id, tag_corners in sorted(found.items()):
             image_points = tag_corners.reshape(4, 2).astype(float)
             ok, rvec, tvec = cv2.solvePnP(
-                self._object, image_points, camera_matrix, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+                self._object,
+                image_points,
+                camera_matrix,
+                distortion,
+                flags=cv2.SOLVEPNP_IPPE_SQUARE,
             )
             if not ok:
                 continue

@@ -22,12 +22,13 @@ from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import Twist
 from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics
 from orchard_sim.scoring.navigation import EstimateTrack, navigation_metrics
-from orchard_sim.seeding import survey_rng, world_rng
+from orchard_sim.seeding import orchard_change_rng, survey_rng, world_rng
 from orchard_sim.sensors.suite import SensorLog
 from orchard_sim.sim.scheduler import Delivery
 from orchard_sim.sim.truth import GroundTruth
 from orchard_sim.viz.recorder import NullRecorder
 from orchard_sim.world import make_layout
+from orchard_sim.world.changes import changed_layout
 from orchard_sim.world.layout import OrchardLayout
 
 
@@ -76,6 +77,9 @@ def drive_closed_loop(
     """
     recorder = recorder or NullRecorder()
     layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    changes = scenario.realism.active("orchard_changes")
+    if changes is not None:  # the orchard now, not as its prior map shows it
+        layout = changed_layout(layout, changes, orchard_change_rng(scenario.seed))
     start = start_pose(layout, scenario)
     session = Session(scenario, layout, start)
     try:

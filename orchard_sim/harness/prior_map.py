@@ -59,7 +59,8 @@ def mapping_scenario(scenario: Scenario) -> Scenario:
     """The scenario as driven for mapping: on the GNSS/INS stack, LiDAR on, mapping speed.
 
     Under ``realism.mapping_day`` the drive is the next day of the robot's work: its own sky,
-    turn-on biases and noise, in the same orchard with the same robot.
+    turn-on biases and noise, in the same orchard with the same robot. The orchard is mapped
+    as it was before ``realism.orchard_changes``.
     """
     nav = scenario.nav.model_copy(
         update={"localizer": "gnss_ins_ekf", "localizer_params": {}, "map_path": None}
@@ -70,6 +71,9 @@ def mapping_scenario(scenario: Scenario) -> Scenario:
     realism = scenario.realism
     if realism.on("mapping_day"):
         realism = realism.model_copy(update={"day": realism.day + 1})
+    if realism.on("orchard_changes"):
+        unchanged = realism.orchard_changes.model_copy(update={"enabled": False})
+        realism = realism.model_copy(update={"orchard_changes": unchanged})
     return scenario.model_copy(
         update={"nav": nav, "sensors": sensors, "robot": robot, "realism": realism}
     )

@@ -7,17 +7,29 @@ them). Frames in which no tag can be decoded are not rendered at all: no tag in 
 view, facing the camera, within ``tag_detection_range_m`` and spanning ``min_tag_pixels``
 across once foreshortened. The sensor then returns no frame, which for a tag-based navigation
 stack is the same as a frame without usable tags.
+
+Under field realism (``realism.camera``) every frame is rendered (a real camera cannot know
+where the tags are), at the physics instant it is stamped with, and then made what a real
+camera gives: the rendered pinhole image is resampled through the lens's Brown-Conrady
+distortion (``cv2.remap`` on maps built once), blurred along the image's horizontal motion
+while the robot turns within the exposure, and given read and shot noise. The frame carries
+the intrinsics the robot believes (its calibration: the distortion, focal lengths off by a
+small calibration error).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
+import cv2
 import mujoco
 import numpy as np
 
 from nav_stack.geometry import matrix_to_quat, quat_to_matrix, unit_quat
 from nav_stack.messages import CameraFrame, CameraIntrinsics, Extrinsics
-from orchard_sim.config import CameraConfig
+from orchard_sim.config import CameraConfig, CameraErrorSourceConfig
 from orchard_sim.robot.scout import ROBOT_PREFIX
+from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.world.build import geom_categories
 from orchard_sim.world.geometry import GeomCategory
@@ -44,14 +56,23 @@ class Camera(SensorBase):
         model: The compiled orchard (its offscreen buffer must hold the resolution).
         data: The simulation's data.
         layout: The orchard (tag poses, to skip frames without tags).
+        field: The field error sources (``realism.camera``), or None for the ideal camera.
+        serial: The robot's serial (fixes its calibration error).
     """
 
     name = "camera"
 
     def __init__(
-        self, cfg: CameraConfig, model: mujoco.MjModel, data: mujoco.MjData, layout: OrchardLayout
+        self,
+        cfg: CameraConfig,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        layout: OrchardLayout,
+        field: CameraErrorSourceConfig | None = None,
+        serial: int = 0,
     ) -> None:
         self.cfg = cfg
+        self.field = field
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.model = model
@@ -80,6 +101,19 @@ class Camera(SensorBase):
         self.extrinsics = Extrinsics(body_pos.copy(), matrix_to_quat(body_rot))
         self.rendered = 0
         self.skipped = 0
+        self._root_dof = int(model.joint(f"{ROBOT_PREFIX}root").dofadr[0])
+        self.true_intrinsics = self.intrinsics
+        if field is not None:
+            self.true_intrinsics = dataclasses.replace(
+                self.intrinsics, distortion=tuple(field.distortion)
+            )
+            scale = 1.0 + field.focal_error_sd * robot_rng(serial, "camera").standard_normal(2)
+            self.intrinsics = dataclasses.replace(
+                self.true_intrinsics,
+                fx_px=float(self.true_intrinsics.fx_px * scale[0]),
+                fy_px=float(self.true_intrinsics.fy_px * scale[1]),
+            )
+            self._lens_maps = lens_maps(self.true_intrinsics)
 
     def reset(self, rng: np.random.Generator) -> None:
         """Nothing random at power-on."""
@@ -126,9 +160,13 @@ class Camera(SensorBase):
         return np.flatnonzero(facing & visible)
 
     def measure(self, state: SensorContext, rng: np.random.Generator) -> CameraFrame | None:
-        """The image at ``state.stamp_s``, or None when no tag can be in view."""
+        """The image at ``state.stamp_s``, or None when no tag can be in view (ideal camera)."""
         position, rotation = self._camera_pose(state)
-        if len(self._tag_centre) and len(self.tags_in_view(position, rotation)) == 0:
+        if (
+            self.field is None
+            and len(self._tag_centre)
+            and len(self.tags_in_view(position, rotation)) == 0
+        ):
             self.skipped += 1
             return None
         if self.cfg.render_profile == "fast":
@@ -141,4 +179,63 @@ class Camera(SensorBase):
         if self.cfg.render_profile == "fast":
             self.model.geom_rgba[self._static, 3] = self._alpha
         self.rendered += 1
-        return CameraFrame(state.stamp_s, image.copy(), self.intrinsics, self.extrinsics)
+        if self.field is None:
+            return CameraFrame(state.stamp_s, image.copy(), self.intrinsics, self.extrinsics)
+        yaw_rate = float(state.data.qvel[self._root_dof + 5])  # body z of the free joint
+        image = self.field_image(image, yaw_rate, rng)
+        # The frame shows the physics state now: that instant is its stamp.
+        return CameraFrame(state.time_s, image, self.intrinsics, self.extrinsics)
+
+    def field_image(
+        self, image: np.ndarray, yaw_rate_radps: float, rng: np.random.Generator
+    ) -> np.ndarray:
+        """A rendered pinhole image as the field camera gives it: lens, blur, noise."""
+        assert self.field is not None
+        return field_image(
+            image, self._lens_maps, self.true_intrinsics.fx_px, yaw_rate_radps, self.field, rng
+        )
+
+
+def field_image(
+    image: np.ndarray,
+    maps: tuple[np.ndarray, np.ndarray],
+    fx_px: float,
+    yaw_rate_radps: float,
+    field: CameraErrorSourceConfig,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """A pinhole image as the field camera gives it (uint8 like the input).
+
+    Through the lens (``maps`` of :func:`lens_maps`), blurred horizontally by the turn within
+    the exposure, with read and shot noise.
+    """
+    out = cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    blur_px = abs(yaw_rate_radps) * field.exposure_s * fx_px
+    if blur_px >= 1.0:
+        length = round(blur_px)
+        kernel = np.full((1, length), 1.0 / length, np.float32)
+        out = cv2.filter2D(out, -1, kernel, borderType=cv2.BORDER_REPLICATE)
+    signal = out.astype(np.float32)
+    sigma = np.sqrt(field.read_noise_dn**2 + field.shot_noise_dn2_per_dn * signal)
+    noisy = signal + sigma * rng.standard_normal(signal.shape, dtype=np.float32)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
+def lens_maps(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """For each pixel of the distorted image, where it falls in the pinhole image (remap maps).
+
+    A distorted pixel is undistorted through the lens model (``cv2.undistortPoints``) and
+    projected back with the same camera matrix.
+    """
+    w, h = intrinsics.width_px, intrinsics.height_px
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    pixels = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+    k = intrinsics.matrix()
+    undistorted = cv2.undistortPoints(
+        pixels,
+        k,
+        np.asarray(intrinsics.distortion, dtype=float),
+        P=k,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6),
+    ).reshape(h, w, 2)
+    return undistorted[..., 0].astype(np.float32), undistorted[..., 1].astype(np.float32)

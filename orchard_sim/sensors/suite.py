@@ -95,7 +95,7 @@ class SensorSuite:
                 )
             )
         if cfg.camera.enabled:
-            camera = Camera(cfg.camera, model, data, layout)
+            camera = Camera(cfg.camera, model, data, layout, realism.active("camera"), serial)
             camera.extrinsics = self.calibration.believed("camera", camera.extrinsics)
             self.sensors.append(camera)
         self.day = realism.day

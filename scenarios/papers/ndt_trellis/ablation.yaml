@@ -13,5 +13,6 @@ runs:
   - {realism.clocks.enabled: false}
   - {realism.lidar.enabled: false}
   - {realism.mapping_day.enabled: false}
+  - {realism.orchard_changes.enabled: false}
   - {realism.profile: ideal}
 timeout_s: 1800
