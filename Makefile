@@ -56,12 +56,12 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_nav.py
 
 # The NDT study re-run under field realism (scenarios/papers/ndt_trellis/REPORT.md): three
-# sweeps, their reports, and the small tables the report quotes, copied beside it. About
-# 75 minutes on 2 cores; --resume keeps finished runs.
+# (and the ideal comparison) sweeps, their reports, and the small tables the report quotes,
+# copied beside it. About 80 minutes on 2 cores; --resume keeps finished runs.
 NDT := scenarios/papers/ndt_trellis
 ndt-study: $(STAMP)
 	@mkdir -p $(NDT)/tables
-	for s in comparison speed ablation; do \
+	for s in comparison speed ablation ideal; do \
 	  ORCHARD_SIM_CACHE=results/map-cache $(VENV)/bin/orchard-sim sweep $(NDT)/$$s.yaml \
 	    --out results/ndt_field_$$s --resume || exit 1; \
 	  $(VENV)/bin/orchard-sim report results/ndt_field_$$s --reference $(NDT)/study.yaml || exit 1; \

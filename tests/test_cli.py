@@ -46,6 +46,8 @@ def test_run_writes_config_truth_and_metrics(tmp_path: Path, scenario: Path) -> 
     result = runner.invoke(app, ["run", str(scenario), "--out", str(out), "--seed", "5"])
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == [
+        "calibration.yaml",
+        "calibration_truth.yaml",
         "config.yaml",
         "estimate.tum",
         "gnss.csv",

@@ -14,7 +14,7 @@ criteria:
   - {metric: tracking_heading_mean, op: "<", bound: 1.0, over: mean}
   - {metric: loc_heading_mean, op: "<", bound: 0.5, over: mean}
   # Under field realism the receiver needs ~12 s from power-on to RTK fixed and the localizer
-  # waits for it standing ("lost"): of a 44 s run, NDT carries 56 % (field run, 2 seeds).
+  # waits for it standing ("lost"): of a 44 s run, NDT carries 56-67 % (field runs, 2 seeds).
   - {metric: loc_mode_lidar_fraction, op: ">", bound: 0.45, over: each}
   - {metric: completion, op: ">=", bound: 0.999, over: each}
   - {metric: collisions, op: "==", bound: 0, over: max}
