@@ -62,7 +62,12 @@ def loop_rtf(camera: bool, realism: str = "ideal") -> tuple[float, dict]:
             "route": {"alleys": [4]},
             "sim": {"max_duration_s": 20.0},
             "sensors": {"camera": {"enabled": camera}},
-            "realism": {"profile": realism},
+            # Field without the receiver's power-on wait, so both profiles drive the same
+            # 20 s (standing through the wait would compare a parked robot with a moving one).
+            "realism": {
+                "profile": realism,
+                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
+            },
         }
     )
     result = simulate(scenario)
@@ -85,15 +90,19 @@ def main() -> None:
             f"{wall:.1f} s wall incl. build{extra})"
         )
     rtfs: dict[str, list[float]] = {"ideal": [], "field": []}
+    distance: dict[str, float] = {}
     for _ in range(3):
         for profile in rtfs:
-            rtfs[profile].append(loop_rtf(False, profile)[0])
+            rtf, metrics = loop_rtf(False, profile)
+            rtfs[profile].append(rtf)
+            distance[profile] = metrics["distance_driven_m"]
     ideal, field = (float(np.median(rtfs[p])) for p in ("ideal", "field"))
     cost = 1.0 - field / ideal
     print(
         f"whole loop, 400 trees, realism ideal RTF {ideal:4.2f}, field RTF {field:4.2f}: "
         f"field costs {100 * cost:.1f} % [bar <= 15 %: {'ok' if cost <= 0.15 else 'MISSED'}] "
-        f"(medians of 3 interleaved runs each)"
+        f"(medians of 3 interleaved runs each; driven {distance['ideal']:.1f} m / "
+        f"{distance['field']:.1f} m)"
     )
 
 

@@ -65,8 +65,8 @@ class AprilTagDetector:
             ):
                 found.setdefault(int(tag_id), tag_corners)
         camera_matrix = frame.intrinsics.matrix()
-        distortion = np.asarray(frame.intrinsics.distortion, dtype=float)
-        distortion = distortion if np.any(distortion) else None
+        coefficients = np.asarray(frame.intrinsics.distortion, dtype=float)
+        distortion = coefficients if np.any(coefficients) else None
         out = []
         for found_id, tag_corners in sorted(found.items()):
             image_points = tag_corners.reshape(4, 2).astype(float)

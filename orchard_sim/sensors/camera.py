@@ -104,9 +104,7 @@ class Camera(SensorBase):
         self._root_dof = int(model.joint(f"{ROBOT_PREFIX}root").dofadr[0])
         self.true_intrinsics = self.intrinsics
         if field is not None:
-            self.true_intrinsics = dataclasses.replace(
-                self.intrinsics, distortion=tuple(field.distortion)
-            )
+            self.true_intrinsics = dataclasses.replace(self.intrinsics, distortion=field.distortion)
             scale = 1.0 + field.focal_error_sd * robot_rng(serial, "camera").standard_normal(2)
             self.intrinsics = dataclasses.replace(
                 self.true_intrinsics,

@@ -38,6 +38,10 @@ REFLECTIVITY_905NM: dict[int, float] = {
 }
 """Diffuse reflectivity at 905 nm by what a ray hit (typical values for these materials)."""
 
+_REFLECTIVITY_BY_CATEGORY = np.zeros(max(int(c) for c in GeomCategory) + 1)
+for _kind, _value in REFLECTIVITY_905NM.items():
+    _REFLECTIVITY_BY_CATEGORY[int(_kind)] = _value
+
 DETECTION_SOFTNESS_DB = 1.5
 """Width of the detection threshold: a return 1.5 dB below it is kept about a quarter of the
 time (receiver noise)."""
@@ -254,25 +258,27 @@ class Lidar(SensorBase):
             hits.distance_m + self.range_offset_m[self.laser] + sigma * rng.standard_normal(n),
             np.inf,
         )
-        face = np.where(hit, hits.face, 0)
+        # Only rays that hit something need a power budget.
+        idx = np.flatnonzero(hit)
+        face = hits.face[idx]
         cos_incidence = np.abs(
-            np.einsum("ij,ij->i", self.raycaster.face_normal[face], world_dirs.astype(float))
+            np.einsum("ij,ij->i", self.raycaster.face_normal[face], world_dirs[idx].astype(float))
         )
-        category = hits.face_category[face]
-        reflectivity = np.zeros(n)
-        for kind, value in REFLECTIVITY_905NM.items():
-            reflectivity[category == kind] = value
+        reflectivity = _REFLECTIVITY_BY_CATEGORY[hits.face_category[face]]
         # Received power against a 10 % target at normal incidence at the rated range, in dB.
         with np.errstate(divide="ignore"):
             margin_db = 10.0 * np.log10(
                 reflectivity
                 * cos_incidence
-                * (field.rated_range_m / np.maximum(distance, 0.1)) ** 2
+                * (field.rated_range_m / np.maximum(distance[idx], 0.1)) ** 2
                 / 0.1
             )
         detect = 1.0 / (1.0 + np.exp(-np.clip(margin_db, -50, 50) / DETECTION_SOFTNESS_DB))
-        returned = hit & (rng.random(n) < detect)
-        intensity = np.clip(np.round(255.0 * reflectivity * cos_incidence), 0, 255)
+        draw = rng.random(n)
+        returned = np.zeros(n, dtype=bool)
+        returned[idx] = draw[idx] < detect
+        intensity = np.zeros(n)
+        intensity[idx] = np.clip(np.round(255.0 * reflectivity * cos_incidence), 0, 255)
         return measured, returned, intensity.astype(np.uint8)
 
 

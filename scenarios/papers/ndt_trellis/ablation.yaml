@@ -1,9 +1,10 @@
 # Which error source moves which figure: RTK + NDT under field realism, then with each source
-# switched off alone, and under the ideal profile; two orchards (seeds 0, 1). Each variant's
-# mapping drive is its own (the map depends on the realism), built once and cached.
+# switched off alone, and under the ideal profile; two orchards (seeds 0 and 4: the best and
+# the worst field map of the comparison). Each variant's mapping drive is its own (the map
+# depends on the realism), built once and cached.
 base: orchard.yaml
 grid:
-  seed: [0, 1]
+  seed: [0, 4]
 runs:
   - {realism.profile: field}
   - {realism.extrinsics.enabled: false}
