@@ -710,3 +710,23 @@ def test_the_orchard_changes_between_mapping_and_the_run() -> None:
         build_model(after, scenario.robot, (0.0, 0.0, 0.0)).ngeom
         < build_model(before, scenario.robot, (0.0, 0.0, 0.0)).ngeom
     )
+
+
+def test_the_map_table_refuses_a_bad_sweep_and_lists_cached_maps(tmp_path, monkeypatch) -> None:
+    from orchard_sim.viz.map_table import main, map_rows
+
+    assert main([str(tmp_path / "missing.yaml"), str(tmp_path / "out.csv")]) == 2
+    assert not (tmp_path / "out.csv").exists()
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump({**SMALL, "nav": {"localizer": "ndt"}}))
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text("base: base.yaml\ngrid: {seed: [2]}\n")
+    monkeypatch.setenv("ORCHARD_SIM_CACHE", str(tmp_path / "cache"))
+    assert map_rows(sweep) == []  # nothing cached yet
+    folder = (
+        tmp_path / "cache" / map_hash(scenario_from_dict({**SMALL, "nav": {"localizer": "ndt"}}))
+    )
+    folder.mkdir(parents=True)
+    (folder / "map_metrics.json").write_text(json.dumps({"map_rmse": {"value": 0.05}}))
+    rows = map_rows(sweep)
+    assert len(rows) == 1 and rows[0]["map_rmse"] == 0.05 and rows[0]["seed"] == 2

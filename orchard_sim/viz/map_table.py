@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from nav_stack.atomic_io import atomic_file
-from orchard_sim.config import scenario_from_dict
+from orchard_sim.config import ScenarioError, scenario_from_dict
 from orchard_sim.harness.nav_setup import needs_prior_map
 from orchard_sim.harness.prior_map import cache_dir, map_hash
 from orchard_sim.harness.sweep import load_sweep
@@ -56,7 +56,22 @@ def write_map_table(sweep_path: str | Path, out_csv: str | Path) -> int:
     return len(rows)
 
 
+def main(argv: list[str]) -> int:
+    """Command line: exit 2 with one line on a bad sweep file or an unwritable output."""
+    if len(argv) != 2:
+        print("usage: python -m orchard_sim.viz.map_table SWEEP.yaml OUT.csv", file=sys.stderr)
+        return 2
+    try:
+        count = write_map_table(argv[0], argv[1])
+    except ScenarioError as error:
+        print(f"map_table: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"map_table: error: {argv[1]}: {error.strerror}", file=sys.stderr)
+        return 2
+    print(f"{count} maps -> {argv[1]}")
+    return 0
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        sys.exit("usage: python -m orchard_sim.viz.map_table SWEEP.yaml OUT.csv")
-    print(f"{write_map_table(sys.argv[1], sys.argv[2])} maps -> {sys.argv[2]}")
+    sys.exit(main(sys.argv[1:]))
