@@ -35,6 +35,8 @@ def robot_serial(scenario: Scenario) -> int:
 
 
 def _rotation_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
+    # Rodrigues' formula. nav_stack.geometry.quat_from_rotvec + quat_to_matrix give the same
+    # rotation to 1e-17, but not bit for bit: the study's committed tables were made with this.
     angle = float(np.linalg.norm(rotvec))
     if angle < 1e-15:
         return np.eye(3)
@@ -49,6 +51,12 @@ class MountError:
 
     translation_m: np.ndarray
     rotation: np.ndarray
+
+    @property
+    def angle_deg(self) -> float:
+        """Angle of the rotation error."""
+        cos = np.clip((np.trace(self.rotation) - 1.0) / 2.0, -1.0, 1.0)
+        return float(np.degrees(np.arccos(cos)))
 
     def believed(self, truth: Extrinsics) -> Extrinsics:
         """The believed extrinsics of a sensor whose true mount is ``truth``."""
@@ -97,9 +105,7 @@ class RobotCalibration:
             "mount_error": {
                 name: {
                     "translation_m": [float(v) for v in e.translation_m],
-                    "rotation_deg": float(
-                        np.degrees(np.arccos(np.clip((np.trace(e.rotation) - 1.0) / 2.0, -1, 1)))
-                    ),
+                    "rotation_deg": e.angle_deg,
                 }
                 for name, e in self.mount_errors.items()
             },
