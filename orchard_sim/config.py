@@ -512,7 +512,10 @@ class GnssErrorSourceConfig(_ErrorSource):
     error is mostly time-correlated (multipath and residual atmosphere decay over minutes),
     the receiver reports an SD smaller than its true error, it needs ``time_to_first_fix_s``
     and ``rtk_convergence_s`` after power-on, the correction link drops out now and then, and
-    the satellites move across the sky during the run.
+    the satellites move across the sky during the run. A satellite whose direct path a trunk
+    or post blocks can still be tracked off a reflector behind the antenna (NLOS): its range
+    is long by the extra path, which biases float and single solutions (a fixed solution's
+    ambiguity check rejects the inconsistent satellite).
     """
 
     zenith_cn0_dbhz: PositiveFloat = Field(48.0, description="C/N0 of a satellite at zenith.")
@@ -547,6 +550,22 @@ class GnssErrorSourceConfig(_ErrorSource):
     )
     sky_rate_deg_per_min: NonNegativeFloat = Field(
         0.5, description="How fast satellites move across the sky (GNSS orbits: ~0.5 deg/min)."
+    )
+    nlos_max_range_m: NonNegativeFloat = Field(
+        20.0,
+        description="Trunks and posts farther than this from the antenna reflect too little "
+        "to be tracked (0 turns reflections off).",
+    )
+    nlos_reflection_loss_db: NonNegativeFloat = Field(
+        8.0,
+        description="Power lost in a reflection (a rough surface and the RHCP antenna's "
+        "rejection of the reversed polarisation: NLOS signals arrive 5-10 dB weaker, Groves "
+        "et al. 2013).",
+    )
+    nlos_max_incidence_deg: Annotated[float, Field(gt=0.0, le=90.0)] = Field(
+        30.0,
+        description="Largest angle between a reflector's specular direction and the "
+        "antenna at which the reflection still reaches it (rough bark, the Fresnel zone).",
     )
 
 

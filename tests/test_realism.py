@@ -42,7 +42,7 @@ from orchard_sim.robot.drive import Twist
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.sensors.calibration import robot_calibration
 from orchard_sim.sensors.camera import field_image, intrinsics_for, lens_maps
-from orchard_sim.sensors.gnss import Gnss
+from orchard_sim.sensors.gnss import Gnss, Sky, code_solution_bias
 from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster, coherent_pass
@@ -436,6 +436,65 @@ def test_satellites_move_across_the_sky() -> None:
         )
     )
     assert np.median(moved) == pytest.approx(5.0, rel=0.25)
+
+
+def nlos_scene() -> SceneRaycaster:
+    """A post 3 m north of the antenna blocks a satellite; a wall 3.9 m south reflects it."""
+    ground = trimesh.creation.box(extents=(100.0, 100.0, 0.1))
+    ground.apply_translation((0.0, 0.0, -0.05))
+    blocker = trimesh.creation.box(extents=(1.0, 0.2, 3.0))
+    blocker.apply_translation((0.0, 3.0, 1.5))
+    reflector = trimesh.creation.box(extents=(2.0, 0.2, 6.0))
+    reflector.apply_translation((0.0, -4.0, 3.0))
+    return SceneRaycaster(
+        mesh_scene(
+            (ground, GeomCategory.GROUND),
+            (blocker, GeomCategory.POST),
+            (reflector, GeomCategory.TREE),
+        )
+    )
+
+
+def test_a_blocked_satellite_is_tracked_off_a_reflector_with_its_extra_path() -> None:
+    elevation = np.radians(30.0)
+    antenna = np.array([0.0, 0.0, 1.0])
+    views = {}
+    for reach in (20.0, 3.0, 0.0):
+        source = GnssErrorSourceConfig(sky_rate_deg_per_min=0.0, nlos_max_range_m=reach)
+        gnss = Gnss(GnssConfig(), CanopyConfig(), nlos_scene(), source)
+        gnss.reset(np.random.default_rng(0))
+        gnss.sky = Sky(np.array([0.0]), np.array([elevation]))  # due north
+        views[reach] = gnss.look(antenna, np.random.default_rng(1))
+        if reach == 20.0:
+            extra = gnss._reflected_extra_path(
+                antenna, gnss.sky, np.array([0]), np.random.default_rng(1)
+            )
+            # Reflected 3.9 m behind the antenna: 2 d cos(e).
+            assert extra[0] == pytest.approx(2.0 * 3.9 * np.cos(elevation), abs=1e-3)
+    assert (views[20.0].nlos, views[20.0].blocked, views[20.0].clear) == (1, 0, 0)
+    assert views[20.0].usable == 1
+    # A reflector out of reach, or reflections off: the satellite is simply blocked.
+    for reach in (3.0, 0.0):
+        assert (views[reach].nlos, views[reach].blocked) == (0, 1)
+
+
+def test_long_ranges_bias_a_code_solution_by_their_least_squares_projection() -> None:
+    sky = Sky(
+        np.radians([0.0, 90.0, 180.0, 270.0, 45.0, 200.0]), np.radians([20, 35, 50, 25, 80, 60])
+    )
+    u = sky.directions_enu()
+    # The same bias on every satellite is a clock offset: no position error.
+    assert np.allclose(code_solution_bias(u, np.full(6, 5.0)), 0.0, atol=1e-9)
+    # A bias on one satellite moves the solution; the residuals are orthogonal to the design.
+    bias = np.array([0.0, 0.0, 0.0, 6.0, 0.0, 0.0])
+    dx = code_solution_bias(u, bias)
+    design = np.column_stack([-u, np.ones(6)])
+    clock = np.linalg.lstsq(design, bias, rcond=None)[0][3]
+    residual = bias - design @ np.concatenate([dx, [clock]])
+    assert np.allclose(design.T @ residual, 0.0, atol=1e-9)
+    # Satellite 3 is due west: its long range pushes the solution east, by metres.
+    assert dx[0] > 1.0 and np.linalg.norm(dx) > 3.0
+    assert np.all(code_solution_bias(u[:3], bias[:3]) == 0.0)
 
 
 # --------------------------------------------------------------------------------------------

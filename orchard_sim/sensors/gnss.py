@@ -28,7 +28,10 @@ is mostly a Gauss-Markov process with a correlation time of minutes, the reporte
 fraction of the true one, the receiver needs a time to first fix and to RTK convergence after
 power-on, the correction link drops out (after ``correction_timeout_s`` of an outage the
 receiver falls back to a single solution and must fix again), and the satellites move across
-the sky.
+the sky. A satellite whose direct path a trunk or post blocks may still be tracked off a
+trunk or post behind the antenna (NLOS): it counts as usable but not clear, and its long
+range biases float and single solutions by the least-squares projection of the extra path
+(:func:`code_solution_bias`).
 """
 
 from __future__ import annotations
@@ -43,11 +46,15 @@ from orchard_sim.config import CanopyConfig, GnssConfig, GnssErrorSourceConfig
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.noise import GaussMarkov
 from orchard_sim.sensors.raycast import MAX_LEAF_LAYERS, SceneRaycaster
+from orchard_sim.world.geometry import GeomCategory
 
 SKY_RANGE_M = 150.0
 """Rays towards satellites are cast this far: beyond it nothing of the orchard stands."""
 
 FLOAT_WANDER_TIME_CONSTANT_S = 10.0
+
+_REFLECTORS = (int(GeomCategory.TREE), int(GeomCategory.POST))
+"""What a GNSS signal reflects off towards the antenna (vertical trunks and posts)."""
 
 
 @dataclass(frozen=True)
@@ -91,22 +98,51 @@ def draw_sky(cfg: GnssConfig, rng: np.random.Generator) -> Sky:
 
 @dataclass(frozen=True)
 class SkyView:
-    """How the antenna sees the sky at one instant."""
+    """How the antenna sees the sky at one instant.
+
+    ``nlos`` satellites have their direct path blocked but are tracked off a reflector;
+    ``nlos_bias_enu_m`` is the error their long ranges put into a code solution.
+    """
 
     clear: int
     attenuated: int
     blocked: int
+    nlos: int = 0
+    nlos_bias_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def usable(self) -> int:
-        """Satellites whose signal reaches the antenna."""
-        return self.clear + self.attenuated
+        """Satellites whose signal reaches the antenna (directly or reflected)."""
+        return self.clear + self.attenuated + self.nlos
 
     @property
     def blocked_fraction(self) -> float:
-        """Blocked sky, counting attenuated satellites as half blocked."""
-        total = self.clear + self.attenuated + self.blocked
-        return (self.blocked + 0.5 * self.attenuated) / total if total else 1.0
+        """Sky whose direct path is blocked, counting attenuated satellites as half blocked."""
+        total = self.clear + self.attenuated + self.blocked + self.nlos
+        return (self.blocked + self.nlos + 0.5 * self.attenuated) / total if total else 1.0
+
+
+def nlos_extra_path_m(reflector_distance_m: np.ndarray, elevation_rad: np.ndarray) -> np.ndarray:
+    """Extra path of a signal reflected off a vertical surface.
+
+    The reflector is ``reflector_distance_m`` from the antenna along the mirror direction (the
+    satellite's azimuth reversed, same elevation): L (1 + cos 2e), i.e. 2 d cos e for the
+    horizontal distance d.
+    """
+    return reflector_distance_m * (1.0 + np.cos(2.0 * elevation_rad))
+
+
+def code_solution_bias(directions_enu: np.ndarray, range_bias_m: np.ndarray) -> np.ndarray:
+    """Position error (ENU) of a least-squares code solution whose ranges are long by a bias.
+
+    The first three of (G^T G)^-1 G^T b, rows G = [-u, 1] (u towards the satellite; the last
+    unknown is the receiver clock). Zero with fewer than four satellites or no bias.
+    """
+    if len(directions_enu) < 4 or not np.any(range_bias_m):
+        return np.zeros(3)
+    design = np.column_stack([-directions_enu, np.ones(len(directions_enu))])
+    solution, *_ = np.linalg.lstsq(design, range_bias_m, rcond=None)
+    return np.asarray(solution[:3])
 
 
 @dataclass(frozen=True)
@@ -222,7 +258,61 @@ class Gnss(SensorBase):
         cn0 = self.carrier_to_noise_dbhz(sky, hits.leaf_layers.astype(float))
         clear = ~solid & (cn0 >= self.field.fix_cn0_dbhz)
         tracked = ~solid & (cn0 >= self.field.track_cn0_dbhz)
-        return SkyView(int(clear.sum()), int((tracked & ~clear).sum()), int((~tracked).sum()))
+        extra_m = np.zeros(n)
+        if self.field.nlos_max_range_m > 0.0:
+            reflectable = np.flatnonzero(solid & np.isin(hits.category, _REFLECTORS))
+            if len(reflectable):
+                extra_m[reflectable] = self._reflected_extra_path(antenna_m, sky, reflectable, rng)
+        nlos = extra_m > 0.0
+        used = tracked | nlos
+        bias = code_solution_bias(sky.directions_enu()[used], extra_m[used])
+        return SkyView(
+            int(clear.sum()),
+            int((tracked & ~clear).sum()),
+            int((~used).sum()),
+            int(nlos.sum()),
+            (float(bias[0]), float(bias[1]), float(bias[2])),
+        )
+
+    def _reflected_extra_path(
+        self, antenna_m: np.ndarray, sky: Sky, satellites: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Extra path of each satellite's reflection off a trunk or post, 0 where none reaches.
+
+        Reflectors are looked for along the mirror direction (the satellite's azimuth reversed,
+        where a vertical surface facing the satellite sends its signal back) within
+        ``nlos_max_range_m``; the surface hit must send the signal to the antenna within
+        ``nlos_max_incidence_deg`` (an inclined leader sends it elsewhere), see the satellite
+        itself, and the reflected signal must stay above the tracking C/N0.
+        """
+        assert self.field is not None
+        f = self.field
+        towards = sky.directions_enu()[satellites]
+        mirror = towards * np.array([-1.0, -1.0, 1.0])
+        k = len(satellites)
+        back = self.raycaster.cast(np.tile(antenna_m, (k, 1)), mirror, f.nlos_max_range_m, 1.0, rng)
+        # Specular: the signal arriving along -towards leaves the surface along
+        # -towards + 2 (towards . n) n, which must point back at the antenna (along -mirror).
+        normal = self.raycaster.face_normal[np.maximum(back.face, 0)].astype(float)
+        along = np.einsum("ij,ij->i", towards, normal)
+        reflected = -towards + 2.0 * along[:, None] * normal
+        to_antenna = -np.einsum("ij,ij->i", reflected, mirror)
+        reflects = (
+            back.hit
+            & np.isin(back.category, _REFLECTORS)
+            & (back.leaf_layers < MAX_LEAF_LAYERS)
+            & (to_antenna >= np.cos(np.radians(f.nlos_max_incidence_deg)))
+        )
+        distance = np.where(reflects, back.distance_m, 0.0)
+        # The reflector's own view of the satellite (the incoming leg).
+        start = antenna_m + mirror * distance[:, None] + towards * 0.05
+        leg = self.raycaster.cast(start, towards, SKY_RANGE_M, 1.0, rng)
+        reflects &= ~(leg.hit & (leg.leaf_layers < MAX_LEAF_LAYERS))
+        layers = (back.leaf_layers + leg.leaf_layers).astype(float)
+        seen = Sky(sky.azimuth_rad[satellites], sky.elevation_rad[satellites])
+        cn0 = self.carrier_to_noise_dbhz(seen, layers) - f.nlos_reflection_loss_db
+        reflects &= cn0 >= f.track_cn0_dbhz
+        return np.where(reflects, nlos_extra_path_m(distance, seen.elevation_rad), 0.0)
 
     def _lose_fix(self, rng: np.random.Generator) -> None:
         self._fixed = False
@@ -325,7 +415,8 @@ class Gnss(SensorBase):
             sigma = np.array([h, h, v]) * (1.0 + view.blocked_fraction)
             # Float and single solutions wander slowly rather than jump each epoch.
             wander = self._wander.step(0.8 * sigma, self.dt_s, rng)
-            error = wander + 0.6 * sigma * rng.standard_normal(3) + multipath
+            nlos = np.asarray(view.nlos_bias_enu_m)
+            error = wander + 0.6 * sigma * rng.standard_normal(3) + multipath + nlos
         self.last_error_enu_m = error
         self.last_true_sigma_m = sigma
         reported = sigma if self.field is None else sigma * self.field.reported_sigma_ratio

@@ -21,6 +21,7 @@ at room temperature, in another power-on), never with the unit's true errors.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -194,7 +195,9 @@ class ImuErrorModel:
                 self.mag.apply(magnetic_field, dt_s, rng),
             )
         assert self.field is not None
-        warm_k = self.field.warm_up_k * (1.0 - np.exp(-time_s / self.field.warm_up_time_constant_s))
+        warm_k = self.field.warm_up_k * (
+            1.0 - math.exp(-time_s / self.field.warm_up_time_constant_s)
+        )
         accel = self.accel.apply(unit.accel_misalignment @ specific_force, dt_s, rng)
         accel = accel + unit.accel_zero_g_mps2 + unit.accel_tempco_mps2_per_k * warm_k
         gyro = self.gyro.apply(unit.gyro_misalignment @ angular_velocity, dt_s, rng)
@@ -253,7 +256,9 @@ def fit_scale_and_offset(
 def _adc(value: np.ndarray, full_scale: float) -> np.ndarray:
     """A 16-bit converter's reading of ``value``: saturated at full scale, quantised."""
     lsb = 2.0 * full_scale / ADC_COUNTS
-    return np.clip(np.round(value / lsb), -ADC_COUNTS // 2, ADC_COUNTS // 2 - 1) * lsb
+    counts = np.round(value / lsb)
+    np.clip(counts, -ADC_COUNTS // 2, ADC_COUNTS // 2 - 1, out=counts)
+    return counts * lsb
 
 
 class Imu(SensorBase):

@@ -46,6 +46,8 @@ DETECTION_SOFTNESS_DB = 1.5
 """Width of the detection threshold: a return 1.5 dB below it is kept about a quarter of the
 time (receiver noise)."""
 
+_DETECTION_EXPONENT = 10.0 / (DETECTION_SOFTNESS_DB * np.log(10.0))
+
 
 @dataclass(frozen=True)
 class ChannelPattern:
@@ -250,36 +252,34 @@ class Lidar(SensorBase):
         assert self.field is not None
         field = self.field
         n = len(hits.distance_m)
-        hit = hits.hit
-        distance = np.where(hit, hits.distance_m, 0.0)
-        sigma = self.cfg.range_noise_m + field.range_noise_per_m * distance
-        measured = np.where(
-            hit,
-            hits.distance_m + self.range_offset_m[self.laser] + sigma * rng.standard_normal(n),
-            np.inf,
-        )
-        # Only rays that hit something need a power budget.
-        idx = np.flatnonzero(hit)
+        # Only rays that hit something have a range and need a power budget.
+        idx = np.flatnonzero(hits.hit)
         face = hits.face[idx]
-        cos_incidence = np.abs(
-            np.einsum("ij,ij->i", self.raycaster.face_normal[face], world_dirs[idx].astype(float))
+        distance = hits.distance_m[idx]
+        sigma = self.cfg.range_noise_m + field.range_noise_per_m * distance
+        measured = np.full(n, np.inf)
+        measured[idx] = (
+            distance + self.range_offset_m[self.laser[idx]] + sigma * rng.standard_normal(len(idx))
         )
+        cos_incidence = np.abs(
+            np.einsum("ij,ij->i", self.raycaster.face_normal[face], world_dirs[idx])
+        ).astype(float)
         reflectivity = _REFLECTIVITY_BY_CATEGORY[hits.face_category[face]]
-        # Received power against a 10 % target at normal incidence at the rated range, in dB.
-        with np.errstate(divide="ignore"):
-            margin_db = 10.0 * np.log10(
-                reflectivity
-                * cos_incidence
-                * (field.rated_range_m / np.maximum(distance[idx], 0.1)) ** 2
-                / 0.1
-            )
-        detect = 1.0 / (1.0 + np.exp(-np.clip(margin_db, -50, 50) / DETECTION_SOFTNESS_DB))
-        draw = rng.random(n)
+        # Received power against a 10 % target at normal incidence at the rated range; the
+        # detection probability is a logistic in its dB margin, 1 / (1 + ratio^(-10 / (s ln 10))).
+        power_ratio = (
+            reflectivity
+            * cos_incidence
+            * (field.rated_range_m / np.maximum(distance, 0.1)) ** 2
+            / 0.1
+        )
+        with np.errstate(divide="ignore", over="ignore"):
+            detect = 1.0 / (1.0 + power_ratio ** (-_DETECTION_EXPONENT))
         returned = np.zeros(n, dtype=bool)
-        returned[idx] = draw[idx] < detect
-        intensity = np.zeros(n)
-        intensity[idx] = np.clip(np.round(255.0 * reflectivity * cos_incidence), 0, 255)
-        return measured, returned, intensity.astype(np.uint8)
+        returned[idx] = rng.random(len(idx)) < detect
+        intensity = np.zeros(n, dtype=np.uint8)
+        intensity[idx] = np.minimum(np.round(255.0 * reflectivity * cos_incidence), 255)
+        return measured, returned, intensity
 
 
 def _directions(elevation_rad: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:

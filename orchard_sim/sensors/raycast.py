@@ -192,9 +192,10 @@ class SceneRaycaster:
             layers[active[entering]] += 1
             passes = ~entering
             if porosity > 0.0 and canopy_cell_m is not None:
-                at = origins[active] + dirs[active] * distance[active, None]
-                passes |= entering & coherent_pass(
-                    at, self.face_primitive[prim], canopy_cell_m, porosity
+                into = active[entering]
+                at = origins[into] + dirs[into] * distance[into, None]
+                passes[entering] = coherent_pass(
+                    at, self.face_primitive[prim[entering]], canopy_cell_m, porosity
                 )
             elif porosity > 0.0:
                 assert rng is not None, "porous casting needs a random generator"
