@@ -29,6 +29,7 @@ from pydantic import (
     Field,
     ValidationError,
     field_validator,
+    model_validator,
 )
 
 from nav_stack import registry
@@ -462,9 +463,10 @@ class ImuErrorSourceConfig(_ErrorSource):
     six-position fit cannot see, the drift with temperature as the unit warms up (zero-g
     +-0.80 mg/degC, zero-rate +-0.05 dps/degC), 16-bit quantisation and saturation at the
     configured full scale. The magnetometer keeps a residual of its hard- and soft-iron
-    calibration, and the robot believes a field-model value for the site (the WMM's stated
-    uncertainty: declination 0.4 deg, inclination 0.2 deg, intensity 1 %), not the field the
-    simulation uses.
+    calibration, reads the field of the steel posts beside the Earth's (a few uT within a
+    metre: :mod:`orchard_sim.world.magnetics`), and the robot believes a field-model value
+    for the site (the WMM's stated uncertainty: declination 0.4 deg, inclination 0.2 deg,
+    intensity 1 %), not the field the simulation uses.
     """
 
     accel_zero_g_sd_mps2: NonNegativeFloat = Field(0.245, description="Board-level zero-g SD.")
@@ -500,6 +502,15 @@ class ImuErrorSourceConfig(_ErrorSource):
     )
     site_intensity_error: NonNegativeFloat = Field(
         0.01, description="Relative SD of the field model's intensity error at the site."
+    )
+    post_axial_moment_am2: NonNegativeFloat = Field(
+        30.0,
+        description="Axial magnetic moment of a steel trellis post, induced by the site's "
+        "vertical field (a 3 m galvanised tube of 100 mm x 3 mm wall, 2.8 l of steel, with "
+        "the apparent susceptibility of a 30:1 rod, ~300, in 44 uT); 0 for wooden posts.",
+    )
+    post_embedment_m: NonNegativeFloat = Field(
+        0.8, description="Depth of a post below the ground (where its lower pole is)."
     )
 
 
@@ -562,6 +573,11 @@ class GnssErrorSourceConfig(_ErrorSource):
         "rejection of the reversed polarisation: NLOS signals arrive 5-10 dB weaker, Groves "
         "et al. 2013).",
     )
+    raim_exclusion_m: PositiveFloat = Field(
+        5.0,
+        description="A range whose residual exceeds this is excluded from the solution (the "
+        "receiver's fault detection and exclusion, RAIM); smaller NLOS delays get through.",
+    )
     nlos_max_incidence_deg: Annotated[float, Field(gt=0.0, le=90.0)] = Field(
         30.0,
         description="Largest angle between a reflector's specular direction and the "
@@ -599,7 +615,8 @@ class LidarErrorSourceConfig(_ErrorSource):
     grows with range; a return needs enough power (reflectivity x cos(incidence) / range^2
     against the power of a 10 % target at the rated 100 m), which also gives the intensity;
     and the canopy is spatially coherent: whether a ray passes a leaf cluster is a property of
-    the spot it enters (cells of ``canopy_cell_m``), the same in every sweep.
+    the spot it enters (cells of ``canopy_cell_m``), the same in every sweep. The beam has a
+    footprint: where it straddles an edge between two firings the return mixes both surfaces.
     """
 
     elevation_sd_deg: NonNegativeFloat = Field(0.05, description="Per-laser elevation error.")
@@ -610,6 +627,16 @@ class LidarErrorSourceConfig(_ErrorSource):
     rated_range_m: PositiveFloat = Field(100.0, description="Range of a 10 % target.")
     canopy_cell_m: PositiveFloat = Field(
         0.08, description="Size of the gaps and leaves a ray meets in a cluster."
+    )
+    beam_divergence_mrad: NonNegativeFloat = Field(
+        3.0,
+        description="Horizontal beam divergence (VLP-16 datasheet: 3.0 mrad): a footprint "
+        "that straddles an edge returns from both surfaces.",
+    )
+    pulse_resolution_m: NonNegativeFloat = Field(
+        0.75,
+        description="Two surfaces closer in range than this merge into one return, a mixed "
+        "pixel between them (a 5 ns pulse: c t / 2); farther apart the stronger wins.",
     )
 
 
@@ -637,6 +664,57 @@ class CameraErrorSourceConfig(_ErrorSource):
     )
     exposure_s: NonNegativeFloat = Field(
         0.004, description="Exposure time (daylight auto exposure): rotation blurs within it."
+    )
+
+
+class GroundPatchConfig(_ErrorSource):
+    """The ground under the tyres is not one friction: patches of wet grass and bare soil.
+
+    Cells of ``patch_size_m`` are firm dry ground (``orchard.terrain.friction``), wet grass or
+    loose bare soil, in the shares given, fixed for the orchard. Traction coefficients of a
+    rubber tyre (Wong, Theory of Ground Vehicles, table 2.x; ASABE D497): firm dry soil and
+    short dry grass about 0.8-0.9, loose or tilled soil about 0.6, wet grass 0.4-0.5.
+    """
+
+    patch_size_m: PositiveFloat = Field(3.0, description="Size of a ground patch.")
+    wet_grass_fraction: Probability = Field(0.15, description="Share of wet-grass patches.")
+    wet_grass_friction: PositiveFloat = Field(0.45, description="Friction on wet grass.")
+    bare_soil_fraction: Probability = Field(0.2, description="Share of bare-soil patches.")
+    bare_soil_friction: PositiveFloat = Field(0.6, description="Friction on loose bare soil.")
+
+    @model_validator(mode="after")
+    def _shares_fit(self) -> GroundPatchConfig:
+        if self.wet_grass_fraction + self.bare_soil_fraction > 1.0:
+            raise ValueError(
+                f"wet_grass_fraction + bare_soil_fraction = "
+                f"{self.wet_grass_fraction + self.bare_soil_fraction:g} exceeds 1"
+            )
+        return self
+
+
+class WindConfig(_ErrorSource):
+    """Wind in the canopy: leaf clusters sway, so the gaps a ray finds move between sweeps.
+
+    A cluster is pushed downwind by drag (proportional to the wind speed squared) and swings
+    about that lean at its branch's natural frequency (fruit-tree branches: 1-3 Hz, e.g.
+    James et al. 2006, Trees 20); gusts raise the speed by ``gust_factor`` for a part of each
+    ``gust_period_s``. Defaults: a gentle breeze (Beaufort 3, 3.4-5.4 m/s) with the gust
+    factor of open country, and a few centimetres of sway at 5 m/s.
+    """
+
+    speed_mps: NonNegativeFloat = Field(4.0, description="Mean wind speed at canopy height.")
+    direction_deg: float = Field(
+        240.0, description="Direction the wind blows from, clockwise from north."
+    )
+    gust_factor: Annotated[float, Field(ge=1.0, le=3.0)] = Field(
+        1.5, description="Peak gust speed over the mean."
+    )
+    gust_period_s: PositiveFloat = Field(20.0, description="Time between gusts.")
+    sway_m_at_5mps: NonNegativeFloat = Field(
+        0.05, description="Downwind displacement of a leaf cluster in a 5 m/s wind."
+    )
+    sway_frequency_hz: PositiveFloat = Field(
+        1.5, description="Natural frequency of a fruiting branch (each cluster within +-30 %)."
     )
 
 
@@ -695,6 +773,8 @@ class RealismConfig(_Section):
     camera: CameraErrorSourceConfig = CameraErrorSourceConfig()
     mapping_day: MappingDayConfig = MappingDayConfig()
     orchard_changes: OrchardChangeConfig = OrchardChangeConfig()
+    wind: WindConfig = WindConfig()
+    ground: GroundPatchConfig = GroundPatchConfig()
 
     SOURCES: ClassVar[tuple[str, ...]] = (
         "extrinsics",
@@ -706,6 +786,8 @@ class RealismConfig(_Section):
         "camera",
         "mapping_day",
         "orchard_changes",
+        "wind",
+        "ground",
     )
 
     def on(self, source: str) -> bool:

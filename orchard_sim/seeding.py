@@ -29,6 +29,10 @@ noise from ``(1, crc32(n), day)``: another sky, other turn-on biases, other draw
 
 ``(0,)``, ``(1,)`` and ``(3,)`` are the first, second and fourth children of
 ``SeedSequence(seed).spawn``; ``(2,)`` of the run's seed is not used.
+
+Properties of a place rather than draws in sequence (whether a ray passes the leaves at one
+spot of a cluster, which ground patch is wet) come from :func:`place_uniform`, a stateless
+hash of integer coordinates: the same place answers alike in every sweep and every process.
 """
 
 from __future__ import annotations
@@ -82,3 +86,31 @@ def robot_rng(serial: int, purpose: str) -> np.random.Generator:
 def unit_rng(unit_seed: int) -> np.random.Generator:
     """The stream of one sensor unit's own errors (its serial number ``unit_seed``)."""
     return _stream(unit_seed, UNIT_KEY)
+
+
+_HASH_MULTIPLIERS = (
+    0x9E3779B97F4A7C15,
+    0xC2B2AE3D27D4EB4F,
+    0x165667B19E3779F9,
+    0xD6E8FEB86659FD93,
+)
+
+
+def place_uniform(*columns: np.ndarray) -> np.ndarray:
+    """A uniform number in [0, 1) for each row of up to four integer columns (a place).
+
+    The columns (cell indices, an object's index plus a salt) are mixed by multiplication
+    and xor, then SplitMix64's finaliser; no state, so a place always gets the same number.
+    """
+    if not 1 <= len(columns) <= len(_HASH_MULTIPLIERS):
+        raise ValueError(f"place_uniform takes 1 to 4 columns, got {len(columns)}")
+    with np.errstate(over="ignore"):
+        key = np.zeros(np.shape(columns[0]), dtype=np.uint64)
+        for column, multiplier in zip(columns, _HASH_MULTIPLIERS, strict=False):
+            key ^= np.asarray(column).astype(np.uint64) * np.uint64(multiplier)
+        key ^= key >> np.uint64(30)
+        key *= np.uint64(0xBF58476D1CE4E5B9)
+        key ^= key >> np.uint64(27)
+        key *= np.uint64(0x94D049BB133111EB)
+        key ^= key >> np.uint64(31)
+    return (key >> np.uint64(11)).astype(float) / float(1 << 53)

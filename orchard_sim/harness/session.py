@@ -12,6 +12,7 @@ from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.scheduler import Delivery, Scheduler
 from orchard_sim.world.build import build_model
+from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.layout import OrchardLayout
 
 
@@ -38,12 +39,16 @@ class Session:
         )
         clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
         self.scheduler = Scheduler(clock.physics_step_s)
+        ground = scenario.realism.active("ground")
         self.sim = Simulation(
             model,
             clock,
             SkidSteerDrive(scenario.robot, clock.control_period_s),
             layout.terrain,
             self.scheduler,
+            ground=None
+            if ground is None
+            else GroundPatches(ground, layout.terrain.friction, scenario.seed),
         )
         self.suite = SensorSuite(scenario, model, self.sim.data, layout)
         self.suite.attach(self.scheduler)

@@ -139,6 +139,11 @@ class SensorContext:
         mujoco.mju_quat2Mat(rotation, self.data.qpos[self._qpos + 3 : self._qpos + 7])
         return rotation.reshape(3, 3)
 
+    def site_position_now(self, site_name: str) -> np.ndarray:
+        """World position (3,) of a robot site at the current physics step."""
+        offset, _ = self.site_offset(site_name)
+        return self.data.qpos[self._qpos : self._qpos + 3] + self.base_rotation() @ offset
+
     def site_offset(self, site_name: str) -> tuple[np.ndarray, np.ndarray]:
         """Position (3,) and rotation (3, 3) of a robot site in the base_link frame."""
         if site_name not in self._site_offsets:

@@ -30,8 +30,9 @@ power-on, the correction link drops out (after ``correction_timeout_s`` of an ou
 receiver falls back to a single solution and must fix again), and the satellites move across
 the sky. A satellite whose direct path a trunk or post blocks may still be tracked off a
 trunk or post behind the antenna (NLOS): it counts as usable but not clear, and its long
-range biases float and single solutions by the least-squares projection of the extra path
-(:func:`code_solution_bias`).
+range biases float and single solutions by the C/N0-weighted least-squares projection of
+the extra path, after the receiver's fault exclusion has left out ranges that disagree by
+more than ``raim_exclusion_m`` (:func:`code_solution_bias`).
 """
 
 from __future__ import annotations
@@ -132,17 +133,35 @@ def nlos_extra_path_m(reflector_distance_m: np.ndarray, elevation_rad: np.ndarra
     return reflector_distance_m * (1.0 + np.cos(2.0 * elevation_rad))
 
 
-def code_solution_bias(directions_enu: np.ndarray, range_bias_m: np.ndarray) -> np.ndarray:
-    """Position error (ENU) of a least-squares code solution whose ranges are long by a bias.
+def code_solution_bias(
+    directions_enu: np.ndarray,
+    range_bias_m: np.ndarray,
+    cn0_dbhz: np.ndarray | None = None,
+    exclusion_m: float = np.inf,
+) -> np.ndarray:
+    """Position error (ENU) of a weighted least-squares code solution with biased ranges.
 
-    The first three of (G^T G)^-1 G^T b, rows G = [-u, 1] (u towards the satellite; the last
-    unknown is the receiver clock). Zero with fewer than four satellites or no bias.
+    The first three of (G^T W G)^-1 G^T W b, rows G = [-u, 1] (u towards the satellite; the
+    last unknown is the receiver clock), weights W proportional to each signal's C/N0 (linear;
+    equal when not given), as receivers weight their ranges. Fault exclusion as a receiver's
+    RAIM does it: while a range's residual exceeds ``exclusion_m`` and more than five remain,
+    the worst is left out and the solution made again. Zero with fewer than four satellites
+    or no bias.
     """
-    if len(directions_enu) < 4 or not np.any(range_bias_m):
-        return np.zeros(3)
-    design = np.column_stack([-directions_enu, np.ones(len(directions_enu))])
-    solution, *_ = np.linalg.lstsq(design, range_bias_m, rcond=None)
-    return np.asarray(solution[:3])
+    keep = np.ones(len(directions_enu), dtype=bool)
+    weight = np.ones(len(keep)) if cn0_dbhz is None else 10.0 ** (np.asarray(cn0_dbhz) / 10.0)
+    while keep.sum() >= 4 and np.any(range_bias_m[keep]):
+        design = np.column_stack([-directions_enu[keep], np.ones(int(keep.sum()))])
+        root_w = np.sqrt(weight[keep] / weight[keep].max())
+        solution, *_ = np.linalg.lstsq(
+            design * root_w[:, None], range_bias_m[keep] * root_w, rcond=None
+        )
+        residual = np.abs(range_bias_m[keep] - design @ solution)
+        worst = int(np.argmax(residual))
+        if residual[worst] <= exclusion_m or keep.sum() <= 5:
+            return np.asarray(solution[:3])
+        keep[np.flatnonzero(keep)[worst]] = False
+    return np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -262,10 +281,14 @@ class Gnss(SensorBase):
         if self.field.nlos_max_range_m > 0.0:
             reflectable = np.flatnonzero(solid & np.isin(hits.category, _REFLECTORS))
             if len(reflectable):
-                extra_m[reflectable] = self._reflected_extra_path(antenna_m, sky, reflectable, rng)
+                extra_m[reflectable], cn0[reflectable] = self._reflected_extra_path(
+                    antenna_m, sky, reflectable, rng
+                )
         nlos = extra_m > 0.0
         used = tracked | nlos
-        bias = code_solution_bias(sky.directions_enu()[used], extra_m[used])
+        bias = code_solution_bias(
+            sky.directions_enu()[used], extra_m[used], cn0[used], self.field.raim_exclusion_m
+        )
         return SkyView(
             int(clear.sum()),
             int((tracked & ~clear).sum()),
@@ -276,8 +299,8 @@ class Gnss(SensorBase):
 
     def _reflected_extra_path(
         self, antenna_m: np.ndarray, sky: Sky, satellites: np.ndarray, rng: np.random.Generator
-    ) -> np.ndarray:
-        """Extra path of each satellite's reflection off a trunk or post, 0 where none reaches.
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Extra path (0 where none reaches) and C/N0 of each satellite's reflection.
 
         Reflectors are looked for along the mirror direction (the satellite's azimuth reversed,
         where a vertical surface facing the satellite sends its signal back) within
@@ -312,7 +335,7 @@ class Gnss(SensorBase):
         seen = Sky(sky.azimuth_rad[satellites], sky.elevation_rad[satellites])
         cn0 = self.carrier_to_noise_dbhz(seen, layers) - f.nlos_reflection_loss_db
         reflects &= cn0 >= f.track_cn0_dbhz
-        return np.where(reflects, nlos_extra_path_m(distance, seen.elevation_rad), 0.0)
+        return np.where(reflects, nlos_extra_path_m(distance, seen.elevation_rad), 0.0), cn0
 
     def _lose_fix(self, rng: np.random.Generator) -> None:
         self._fixed = False

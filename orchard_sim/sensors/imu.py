@@ -39,6 +39,7 @@ from orchard_sim.sensors.noise import (
     TurnOnBias,
     WhiteNoise,
 )
+from orchard_sim.world.magnetics import SteelPostField
 
 
 @dataclass(frozen=True)
@@ -146,9 +147,14 @@ class ImuErrorModel:
     """
 
     def __init__(
-        self, cfg: ImuConfig, field: ImuErrorSourceConfig | None = None, serial: int = 0
+        self,
+        cfg: ImuConfig,
+        field: ImuErrorSourceConfig | None = None,
+        serial: int = 0,
+        posts: SteelPostField | None = None,
     ) -> None:
         self.cfg = cfg
+        self.posts = posts
         self.field = field
         self.field_unit = None if field is None else field_unit(field, serial)
         self.unit = unit_errors(cfg)
@@ -268,14 +274,20 @@ class Imu(SensorBase):
         cfg: IMU section of the scenario.
         field: The field error sources (``realism.imu``), or None for the ideal unit.
         serial: The robot's serial (fixes the field unit's errors and its calibration).
+        posts: The steel posts' field, added to the Earth's (field realism), or None.
     """
 
     name = "imu"
 
     def __init__(
-        self, cfg: ImuConfig, field: ImuErrorSourceConfig | None = None, serial: int = 0
+        self,
+        cfg: ImuConfig,
+        field: ImuErrorSourceConfig | None = None,
+        serial: int = 0,
+        posts: SteelPostField | None = None,
     ) -> None:
         self.cfg = cfg
+        self.posts = posts
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.errors = ImuErrorModel(cfg, field, serial)
@@ -301,7 +313,10 @@ class Imu(SensorBase):
         force, omega = mean[:3], mean[3:]
         # The IMU site is aligned with base_link; the orientation of the current physics step
         # (at most one 2 ms step after the stamp) is exact to well under the field noise.
-        field = state.base_rotation().T @ self.field_world_t
+        field_world = self.field_world_t
+        if self.posts is not None:
+            field_world = field_world + self.posts.field_at(state.site_position_now("imu"))
+        field = state.base_rotation().T @ field_world
         accel, gyro, mag = self.errors.corrupt(
             force, omega, field, 1.0 / self.rate_hz, rng, state.stamp_s
         )

@@ -15,6 +15,7 @@ which also gives each point's intensity, and the canopy is spatially coherent.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.noise import GaussianNoise
 from orchard_sim.sensors.raycast import RayHits, SceneRaycaster
 from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.wind import CanopySway
 
 REFLECTIVITY_905NM: dict[int, float] = {
     GeomCategory.GROUND: 0.25,  # dry soil and short grass
@@ -47,6 +49,9 @@ DETECTION_SOFTNESS_DB = 1.5
 time (receiver noise)."""
 
 _DETECTION_EXPONENT = 10.0 / (DETECTION_SOFTNESS_DB * np.log(10.0))
+
+EDGE_MIN_M = 0.1
+"""Consecutive firings of a laser on two objects this far apart in range straddle an edge."""
 
 
 @dataclass(frozen=True)
@@ -134,6 +139,8 @@ class Lidar(SensorBase):
             rays are cast from the true ``lidar`` site.
         field: The field error sources (``realism.lidar``), or None for the ideal sensor.
         serial: The robot's serial, which fixes each laser's calibration errors.
+        sway: The canopy's sway in the wind (``realism.wind``; with the field sensor's
+            coherent canopy), or None for still air.
     """
 
     name = "lidar"
@@ -146,9 +153,11 @@ class Lidar(SensorBase):
         extrinsics: Extrinsics,
         field: LidarErrorSourceConfig | None = None,
         serial: int = 0,
+        sway: CanopySway | None = None,
     ) -> None:
         self.cfg = cfg
         self.field = field
+        self.sway = sway
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.porosity = canopy.porosity
@@ -210,6 +219,12 @@ class Lidar(SensorBase):
         origins = np.repeat(origins_g.astype(np.float32), self.rays_per_group, axis=0)
         world_dirs = (self._directions_grouped @ rotations_g.transpose(0, 2, 1)).reshape(-1, 3)
         field = self.field
+        sway = self.sway
+        if sway is not None:
+            # Every cluster's sway at mid-sweep, looked up by the clusters rays enter.
+            shift_m = sway.displacement_m(
+                np.arange(self.raycaster.n_clusters), start + 0.5 * self.sweep_s
+            )
         hits = self.raycaster.cast(
             origins,
             world_dirs,
@@ -217,6 +232,7 @@ class Lidar(SensorBase):
             self.porosity,
             rng,
             canopy_cell_m=None if field is None else field.canopy_cell_m,
+            canopy_shift_m=None if sway is None or field is None else shift_m.__getitem__,
         )
 
         intensity = None
@@ -224,6 +240,8 @@ class Lidar(SensorBase):
             measured = self._range_noise.apply(hits.distance_m, 0.0, rng)
             returned = hits.hit
         else:
+            if field.beam_divergence_mrad > 0.0:
+                hits = self._footprint_returns(hits, rng)
             measured, returned, intensity = self._field_returns(hits, world_dirs, rng)
         keep = (
             returned
@@ -244,6 +262,61 @@ class Lidar(SensorBase):
             intensity=None if intensity is None else intensity[keep],
         )
         return scan, LidarLabels(*hits.labels(keep))
+
+    def _footprint_returns(self, hits: RayHits, rng: np.random.Generator) -> RayHits:
+        """The returns of beams with a footprint: mixed pixels where one straddles an edge.
+
+        Between two consecutive firings of a laser that hit different objects at ranges more
+        than ``EDGE_MIN_M`` apart lies an edge, at a uniformly drawn angle within the azimuth
+        step. A footprint of width ``beam_divergence_mrad`` centred on a firing overlaps the
+        far side of an edge less than half a divergence away by the share beyond it; the two
+        surfaces' powers (share x reflectivity / range^2) merge into one return at their
+        power-weighted range when they are within ``pulse_resolution_m``, else the stronger
+        one is returned. On average ``divergence / step`` firings per edge are affected.
+        """
+        assert self.field is not None
+        field = self.field
+        n_lasers = self.pattern.n_lasers
+        distance = hits.distance_m.reshape(-1, n_lasers)  # (columns, lasers)
+        following = np.roll(distance, -1, axis=0)
+        both = np.isfinite(distance) & np.isfinite(following)
+        edge = both.copy()
+        edge[both] = np.abs(distance[both] - following[both]) > EDGE_MIN_M
+        cols, lasers = np.nonzero(edge)
+        # Two different objects: an oblique wall's ranges also step between firings.
+        next_cols = (cols + 1) % distance.shape[0]
+        category, element = hits.labels(cols * n_lasers + lasers)
+        next_category, next_element = hits.labels(next_cols * n_lasers + lasers)
+        apart = (category != next_category) | (element != next_element)
+        cols, lasers, next_cols = cols[apart], lasers[apart], next_cols[apart]
+        if len(cols) == 0:
+            return hits
+        step_rad = 2.0 * np.pi / self.cfg.columns
+        width_rad = field.beam_divergence_mrad * 1e-3
+        edge_at = rng.uniform(0.0, step_rad, len(cols))  # from the firing before the edge
+        new_distance = hits.distance_m.copy()
+        new_face = hits.face.copy()
+
+        def reflectivity(rays: np.ndarray) -> np.ndarray:
+            return _REFLECTIVITY_BY_CATEGORY[hits.face_category[hits.face[rays]]]
+
+        for own, other, offset in (
+            (cols, next_cols, edge_at),
+            (next_cols, cols, step_rad - edge_at),
+        ):
+            share = np.clip((0.5 * width_rad - offset) / width_rad, 0.0, 0.5)
+            hit_by = share > 0.0
+            ray = own[hit_by] * n_lasers + lasers[hit_by]
+            far = other[hit_by] * n_lasers + lasers[hit_by]
+            r_own, r_far = hits.distance_m[ray], hits.distance_m[far]
+            p_own = (1.0 - share[hit_by]) * reflectivity(ray) / r_own**2
+            p_far = share[hit_by] * reflectivity(far) / r_far**2
+            merged = np.abs(r_own - r_far) < field.pulse_resolution_m
+            mixed = (p_own * r_own + p_far * r_far) / (p_own + p_far)
+            stronger = p_far > p_own
+            new_distance[ray] = np.where(merged, mixed, np.where(stronger, r_far, r_own))
+            new_face[ray] = np.where(~merged & stronger, hits.face[far], hits.face[ray])
+        return dataclasses.replace(hits, distance_m=new_distance, face=new_face)
 
     def _field_returns(
         self, hits: RayHits, world_dirs: np.ndarray, rng: np.random.Generator

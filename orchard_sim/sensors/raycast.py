@@ -10,11 +10,13 @@ Leaves are porous: a ray that enters a leaf cluster passes through it with proba
 so a cluster costs one more cast, not two); leaving a cluster never stops a ray. By default
 the pass is drawn afresh for every ray; with ``canopy_cell_m`` it is a property of the spot
 where the ray enters the cluster (a hash of that cell of space and the cluster), so the gaps
-in the leaves stay where they are from one sweep to the next, as a real canopy's do.
+in the leaves stay where they are from one sweep to the next, as a real canopy's do, moving
+only as the clusters sway in the wind (``canopy_shift_m``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +24,7 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
+from orchard_sim.seeding import place_uniform
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import StaticMesh
 
@@ -87,24 +90,13 @@ def coherent_pass(
 
     Cells are ``cell_m`` wide within each cluster; a share ``porosity`` of them pass.
 
-    The cell and the cluster are hashed (SplitMix64's finaliser) to a uniform number in
-    [0, 1): no state, so the same spot answers the same in every sweep and every process.
+    The cell and the cluster are hashed to a uniform number in [0, 1)
+    (:func:`orchard_sim.seeding.place_uniform`): no state, so the same spot answers the same
+    in every sweep and every process.
     """
     cells = np.floor(np.asarray(points_m, dtype=float) / cell_m).astype(np.int64)
-    with np.errstate(over="ignore"):
-        key = (
-            cells[:, 0].astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-            ^ cells[:, 1].astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
-            ^ cells[:, 2].astype(np.uint64) * np.uint64(0x165667B19E3779F9)
-            ^ (np.asarray(cluster).astype(np.uint64) + np.uint64(salt))
-            * np.uint64(0xD6E8FEB86659FD93)
-        )
-        key ^= key >> np.uint64(30)
-        key *= np.uint64(0xBF58476D1CE4E5B9)
-        key ^= key >> np.uint64(27)
-        key *= np.uint64(0x94D049BB133111EB)
-        key ^= key >> np.uint64(31)
-    return (key >> np.uint64(11)).astype(float) / float(1 << 53) < porosity
+    tag = np.asarray(cluster).astype(np.uint64) + np.uint64(salt)
+    return place_uniform(cells[:, 0], cells[:, 1], cells[:, 2], tag) < porosity
 
 
 class SceneRaycaster:
@@ -128,6 +120,8 @@ class SceneRaycaster:
         self._ellipsoid_centre = prims.pos_m
         self._ellipsoid_rotation = quat_to_matrix(unit_quat(prims.quat_wxyz))
         self._ellipsoid_radii = np.maximum(prims.size, 1e-9)
+        self.n_clusters = len(prims.pos_m)
+        """Number of leaf clusters (primitives), the range of ``face_primitive``."""
         # Build the BVH now, not at the first scan.
         self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 
@@ -159,6 +153,7 @@ class SceneRaycaster:
         porosity: float = 0.0,
         rng: np.random.Generator | None = None,
         canopy_cell_m: float | None = None,
+        canopy_shift_m: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> RayHits:
         """Cast rays from ``origins_m`` (N, 3) along unit ``directions`` (N, 3).
 
@@ -170,6 +165,8 @@ class SceneRaycaster:
             rng: Needed when ``porosity`` > 0 and the canopy is not coherent.
             canopy_cell_m: When given, whether a ray passes a cluster is fixed per cell of
                 this size where it enters (:func:`coherent_pass`) instead of drawn.
+            canopy_shift_m: With ``canopy_cell_m``: how far each cluster (by index) has moved
+                (wind), so its gaps move with it; (K,) indices -> (K, 3) metres.
 
         Returns:
             The first solid hit, or the leaf that stopped the ray.
@@ -193,10 +190,11 @@ class SceneRaycaster:
             passes = ~entering
             if porosity > 0.0 and canopy_cell_m is not None:
                 into = active[entering]
+                cluster = self.face_primitive[prim[entering]]
                 at = origins[into] + dirs[into] * distance[into, None]
-                passes[entering] = coherent_pass(
-                    at, self.face_primitive[prim[entering]], canopy_cell_m, porosity
-                )
+                if canopy_shift_m is not None:
+                    at = at - canopy_shift_m(cluster)
+                passes[entering] = coherent_pass(at, cluster, canopy_cell_m, porosity)
             elif porosity > 0.0:
                 assert rng is not None, "porous casting needs a random generator"
                 passes |= entering & (rng.random(len(active)) < porosity)

@@ -25,7 +25,9 @@ from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.sensors.wheel_odometry import WheelEncoders
 from orchard_sim.sim.scheduler import Scheduler
 from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.magnetics import SteelPostField
 from orchard_sim.world.mesh import static_mesh
+from orchard_sim.world.wind import CanopySway
 
 
 def site_extrinsics(model: mujoco.MjModel, site_name: str) -> Extrinsics:
@@ -73,14 +75,33 @@ class SensorSuite:
         self.raycaster = raycaster
         self.sensors: list[Sensor] = []
         canopy = scenario.orchard.canopy
+        wind = realism.active("wind")
         if cfg.lidar.enabled:
             assert raycaster is not None
             believed = self.calibration.believed("lidar", site_extrinsics(model, "lidar"))
             self.sensors.append(
-                Lidar(cfg.lidar, canopy, raycaster, believed, realism.active("lidar"), serial)
+                Lidar(
+                    cfg.lidar,
+                    canopy,
+                    raycaster,
+                    believed,
+                    realism.active("lidar"),
+                    serial,
+                    None if wind is None else CanopySway(wind),
+                )
             )
         if cfg.imu.enabled:
-            self.sensors.append(Imu(cfg.imu, realism.active("imu"), serial))
+            imu_field = realism.active("imu")
+            posts = None
+            if imu_field is not None and imu_field.post_axial_moment_am2 > 0.0:
+                posts = SteelPostField(
+                    layout.post_base_xyz_m,
+                    scenario.orchard.trellis.top_height_m,
+                    imu_field.post_embedment_m,
+                    imu_field.post_axial_moment_am2,
+                    np.asarray(cfg.imu.magnetic_field_enu_t),
+                )
+            self.sensors.append(Imu(cfg.imu, imu_field, serial, posts))
         if cfg.gnss.enabled:
             assert raycaster is not None
             self.sensors.append(Gnss(cfg.gnss, canopy, raycaster, realism.active("gnss")))

@@ -16,6 +16,7 @@ from orchard_sim.sim.scheduler import Scheduler
 from orchard_sim.sim.truth import GroundTruth, TruthRecorder
 from orchard_sim.world.build import geom_categories
 from orchard_sim.world.geometry import GeomCategory
+from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.terrain import Terrain
 
 
@@ -46,6 +47,8 @@ class Simulation:
         scheduler: Sensor tasks; ticked every physics step. Optional.
         on_physics_step: Called with the time after every physics step (before the scheduler
             is ticked), e.g. ``SensorContext.record``. Optional.
+        ground: Friction patches (field realism): each tyre grips with the friction of the
+            patch under it, updated every control period. None: the model's one friction.
 
     Raises:
         ValueError: If the model's timestep differs from the clock's physics step.
@@ -59,6 +62,7 @@ class Simulation:
         terrain: Terrain,
         scheduler: Scheduler | None = None,
         on_physics_step: Callable[[float], None] | None = None,
+        ground: GroundPatches | None = None,
     ) -> None:
         if abs(model.opt.timestep - clock.physics_step_s) > 1e-12:
             raise ValueError(
@@ -90,6 +94,23 @@ class Simulation:
         self._touching: set[int] = set()
         self.collisions = 0
         self._recorder = TruthRecorder()
+        self.ground = ground
+        self._tyres = np.array(
+            [model.geom(f"{ROBOT_PREFIX}wheel_{name}").id for name in WHEEL_NAMES]
+        )
+        self._wheel_bodies = np.array(
+            [model.body(f"{ROBOT_PREFIX}wheel_{name}").id for name in WHEEL_NAMES]
+        )
+        if ground is not None:
+            # The tyre's friction decides each tyre-ground contact (MuJoCo takes the geom of
+            # higher priority, else the larger friction of the two).
+            model.geom_priority[self._tyres] = 1
+
+    def _grip(self) -> None:
+        """Each tyre takes the friction of the ground patch under its wheel."""
+        assert self.ground is not None
+        under = self.data.xpos[self._wheel_bodies, :2]
+        self.model.geom_friction[self._tyres, 0] = self.ground.friction_at(under)
 
     def reset(self, start_xy_yaw: tuple[float, float, float] | None = None) -> None:
         """Back to t = 0 with the robot at rest, optionally at a new start pose."""
@@ -134,6 +155,8 @@ class Simulation:
         Contacts with trunks, posts and brackets are checked once per control period.
         """
         self.data.ctrl[self._actuators] = self.drive.command(command)
+        if self.ground is not None:
+            self._grip()
         if self.scheduler is None:
             mujoco.mj_step(self.model, self.data, nstep=self.clock.steps_per_control)
             self.clock.advance(self.clock.steps_per_control)

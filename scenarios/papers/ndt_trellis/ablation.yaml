@@ -15,5 +15,7 @@ runs:
   - {realism.lidar.enabled: false}
   - {realism.mapping_day.enabled: false}
   - {realism.orchard_changes.enabled: false}
+  - {realism.wind.enabled: false}
+  - {realism.ground.enabled: false}
   - {realism.profile: ideal}
 timeout_s: 1800

@@ -1,0 +1,80 @@
+"""The orchard's own magnetic field: the steel trellis posts, magnetised by the Earth's.
+
+A steel post is a long thin rod, so the Earth's field magnetises it mostly along its axis
+(the demagnetising factor across a rod is ~0.5, along a 30:1 rod under 0.01), and a
+uniformly magnetised thin rod is exactly a pair of magnetic charges +-q = m / l at its ends
+(the "pole model"). Its field at r is
+
+    B(r) = mu0 q / (4 pi) * ((r - r_top) / |r - r_top|^3 - (r - r_base) / |r - r_base|^3)
+
+with the moment along the Earth's vertical component (down in the northern hemisphere).
+Within a metre of a post that is a few microtesla against the Earth's ~50: degrees of compass
+error, the disturbance near steel posts and fences field robots report. Wires are left out:
+a long wire magnetised along itself has its poles at the anchors, far from the alleys.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+MU0_OVER_4PI = 1.0e-7
+"""mu0 / (4 pi), T m / A."""
+
+REACH_M = 12.0
+"""Posts farther than this add under 0.1 % of their 1 m field (1 / r^3): left out."""
+
+
+class SteelPostField:
+    """Field (tesla, ENU) of every post of an orchard at given points.
+
+    Args:
+        base_xyz_m: (N, 3) where each post meets the ground.
+        top_height_m: Height of the posts above the ground.
+        embedment_m: Depth of a post below the ground (its lower pole).
+        axial_moment_am2: Magnitude of each post's axial moment.
+        earth_field_enu_t: The Earth's field at the site: its vertical component's sign gives
+            the moment's direction.
+        reach_m: Posts farther than this from a point are left out of its field.
+    """
+
+    def __init__(
+        self,
+        base_xyz_m: np.ndarray,
+        top_height_m: float,
+        embedment_m: float,
+        axial_moment_am2: float,
+        earth_field_enu_t: np.ndarray,
+        reach_m: float = REACH_M,
+    ) -> None:
+        self.reach_m = reach_m
+        base = np.asarray(base_xyz_m, dtype=float).reshape(-1, 3)
+        length = top_height_m + embedment_m
+        up = np.array([0.0, 0.0, 1.0])
+        self.top_m = base + top_height_m * up
+        self.bottom_m = base - embedment_m * up
+        # The moment points along the field's vertical component: +q at the end it points to.
+        sign = 1.0 if float(earth_field_enu_t[2]) >= 0.0 else -1.0
+        self.pole_strength = sign * MU0_OVER_4PI * axial_moment_am2 / length
+        self._tree = cKDTree(base[:, :2]) if len(base) else None
+        self._near: np.ndarray = np.zeros(0, dtype=int)
+        self._near_centre = np.full(2, np.inf)
+
+    def field_at(self, point_m: np.ndarray) -> np.ndarray:
+        """Field (3,) at one point from the posts around it."""
+        point = np.asarray(point_m, dtype=float)
+        if self._tree is None or self.pole_strength == 0.0:
+            return np.zeros(3)
+        # The posts within reach of a neighbourhood, refreshed when the point has moved on.
+        if np.hypot(*(point[:2] - self._near_centre)) > 0.25 * self.reach_m:
+            self._near = np.asarray(
+                self._tree.query_ball_point(point[:2], 1.25 * self.reach_m), dtype=int
+            )
+            self._near_centre = point[:2].copy()
+        if len(self._near) == 0:
+            return np.zeros(3)
+        to_top = point - self.top_m[self._near]
+        to_bottom = point - self.bottom_m[self._near]
+        top = to_top / np.linalg.norm(to_top, axis=1, keepdims=True) ** 3
+        bottom = to_bottom / np.linalg.norm(to_bottom, axis=1, keepdims=True) ** 3
+        return np.asarray(self.pole_strength * (top - bottom).sum(axis=0))
