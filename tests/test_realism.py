@@ -618,10 +618,12 @@ def test_long_ranges_bias_a_code_solution_by_their_least_squares_projection() ->
 # --------------------------------------------------------------------------------------------
 
 
-def wall_lidar(source):
-    wall = trimesh.creation.box(extents=(0.2, 60.0, 30.0))
-    wall.apply_translation((10.0, 0.0, 0.0))
-    caster = SceneRaycaster(mesh_scene((wall, GeomCategory.POST)))
+def wall_lidar(source, caster: SceneRaycaster | None = None):
+    """A field LiDAR at the origin, 10 m from a wall (or in ``caster``'s scene), no noise."""
+    if caster is None:
+        wall = trimesh.creation.box(extents=(0.2, 60.0, 30.0))
+        wall.apply_translation((10.0, 0.0, 0.0))
+        caster = SceneRaycaster(mesh_scene((wall, GeomCategory.POST)))
     return Lidar(
         LidarConfig(range_noise_m=0.0, dropout_probability=0.0),
         CanopyConfig(),
@@ -665,14 +667,7 @@ def test_a_beam_straddling_a_trunk_edge_returns_a_mixed_pixel_as_often_as_its_fo
             beam_divergence_mrad=divergence_mrad,
             pulse_resolution_m=resolution_m,
         )
-        lidar = Lidar(
-            LidarConfig(range_noise_m=0.0, dropout_probability=0.0),
-            CanopyConfig(),
-            caster,
-            Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
-            source,
-            7,
-        )
+        lidar = wall_lidar(source, caster)
         rng = np.random.default_rng(0)
         counts = []
         for _ in range(12):
@@ -706,6 +701,14 @@ def test_range_noise_grows_with_range() -> None:
     assert np.std(residual) == pytest.approx(0.01 + 2e-3 * np.mean(expected), rel=0.15)
 
 
+def canopy_rays(n: int) -> tuple[SceneRaycaster, np.ndarray, np.ndarray]:
+    """A small orchard's caster and ``n`` rays in random directions from inside a row."""
+    layout = generate_layout(OrchardConfig(n_rows=3, trees_per_row=8), np.random.default_rng(0))
+    dirs = np.random.default_rng(2).normal(size=(n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    return SceneRaycaster(static_mesh(layout)), np.tile([0.0, 3.0, 1.5], (n, 1)), dirs
+
+
 def test_the_field_canopy_is_coherent_between_sweeps() -> None:
     points = np.random.default_rng(0).uniform(-5, 5, (20_000, 3))
     cluster = np.random.default_rng(1).integers(0, 50, 20_000)
@@ -717,12 +720,7 @@ def test_the_field_canopy_is_coherent_between_sweeps() -> None:
     nudged = coherent_pass(np.floor(points / 0.08) * 0.08 + 0.01, cluster, 0.08, 0.35)
     np.testing.assert_array_equal(first, nudged)
 
-    orchard = OrchardConfig(n_rows=3, trees_per_row=8)
-    layout = generate_layout(orchard, np.random.default_rng(0))
-    caster = SceneRaycaster(static_mesh(layout))
-    origin = np.tile([0.0, 3.0, 1.5], (2000, 1))
-    dirs = np.random.default_rng(2).normal(size=(2000, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    caster, origin, dirs = canopy_rays(2000)
     a = caster.cast(origin, dirs, 50.0, 0.35, np.random.default_rng(3), canopy_cell_m=0.08)
     b = caster.cast(origin, dirs, 50.0, 0.35, np.random.default_rng(4), canopy_cell_m=0.08)
     np.testing.assert_array_equal(a.face, b.face)
@@ -757,12 +755,7 @@ def test_clusters_sway_downwind_by_the_drag_law_at_their_branch_frequency() -> N
 
 
 def test_the_gaps_in_a_swaying_canopy_move_between_sweeps() -> None:
-    orchard = OrchardConfig(n_rows=3, trees_per_row=8)
-    layout = generate_layout(orchard, np.random.default_rng(0))
-    caster = SceneRaycaster(static_mesh(layout))
-    origin = np.tile([0.0, 3.0, 1.5], (4000, 1))
-    dirs = np.random.default_rng(2).normal(size=(4000, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    caster, origin, dirs = canopy_rays(4000)
 
     def changed(speed_mps: float) -> float:
         sway = CanopySway(WindConfig(speed_mps=speed_mps))
