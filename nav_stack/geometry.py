@@ -136,6 +136,23 @@ def _yaw(w: Any, x: Any, y: Any, z: Any) -> Any:
 # ---------------------------------------------------------------------------------------------
 
 
+def rotation_fit_2d(source_xy: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
+    """The rotation (2, 2) best mapping ``source_xy`` (N, 2) onto ``target_xy`` (N, 2).
+
+    About their centroids, least squares (Kabsch/Umeyama without scale; never a reflection).
+
+    The translation that goes with it is ``target.mean(0) - source.mean(0) @ rotation.T``.
+    """
+    a = source_xy - source_xy.mean(0)
+    b = target_xy - target_xy.mean(0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    rotation = (u @ vt).T
+    if np.linalg.det(rotation) < 0:
+        vt[-1] *= -1
+        rotation = (u @ vt).T
+    return rotation
+
+
 def geodetic_to_enu(
     latitude_deg: npt.ArrayLike,
     longitude_deg: npt.ArrayLike,

@@ -18,6 +18,7 @@ import trimesh
 import yaml
 
 from nav_stack.geometry import quat_to_matrix
+from nav_stack.mapping.pcd import write_pcd
 from nav_stack.messages import CameraIntrinsics, Extrinsics, FixQuality
 from orchard_sim.config import (
     CameraConfig,
@@ -44,6 +45,7 @@ from orchard_sim.harness.run import run_scenario, simulate
 from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import SkidSteerDrive, Twist
 from orchard_sim.robot.scout import SCOUT
+from orchard_sim.seeding import world_rng
 from orchard_sim.sensors.calibration import robot_calibration
 from orchard_sim.sensors.camera import field_image, intrinsics_for, lens_maps
 from orchard_sim.sensors.gnss import Gnss, Sky, code_solution_bias
@@ -64,6 +66,7 @@ from orchard_sim.world.magnetics import SteelPostField
 from orchard_sim.world.mesh import static_mesh
 from orchard_sim.world.wind import CanopySway
 from tests.conftest import small_orchard
+from tests.scoring.test_map_accuracy import trunk_map
 from tests.sensors.stubs import mesh_scene, still
 
 SMALL = {
@@ -988,6 +991,16 @@ def test_the_map_table_refuses_a_bad_sweep_and_lists_cached_maps(tmp_path, monke
         tmp_path / "cache" / map_hash(scenario_from_dict({**SMALL, "nav": {"localizer": "ndt"}}))
     )
     folder.mkdir(parents=True)
-    (folder / "map_metrics.json").write_text(json.dumps({"map_rmse": {"value": 0.05}}))
+    stored = {"map_rmse": {"value": 0.05}, "mapping_score_mean": {"value": 0.9}}
+    (folder / "map_metrics.json").write_text(json.dumps(stored))
+    # The map is scored again from its files: a trunk map turned by 0.3 deg.
+    scenario = scenario_from_dict({**SMALL, "nav": {"localizer": "ndt"}, "seed": 2})
+    layout = make_layout(scenario.orchard, world_rng(2))
+    trellis, raw = trunk_map(layout, 0.3, np.zeros(2))
+    write_pcd(folder / "trellis.pcd", trellis)
+    write_pcd(folder / "raw.pcd", raw)
     rows = map_rows(sweep)
-    assert len(rows) == 1 and rows[0]["map_rmse"] == 0.05 and rows[0]["seed"] == 2
+    assert len(rows) == 1 and rows[0]["seed"] == 2
+    assert rows[0]["mapping_score_mean"] == 0.9  # kept from the stored metrics
+    assert rows[0]["map_rmse"] != 0.05  # today's scoring, not the stored figure
+    assert rows[0]["map_georef_yaw_deg"] == pytest.approx(0.3, abs=0.03)

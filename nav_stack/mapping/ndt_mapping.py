@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nav_stack.geometry import matrix_to_quat, quat_to_matrix
+from nav_stack.geometry import matrix_to_quat, quat_to_matrix, rotation_fit_2d
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
@@ -123,14 +123,8 @@ class NdtMapper(RtkAnchoredScans):
         rtk = np.array([p for _, p in self.rtk_positions])
         if np.ptp(mapped[:, :2], axis=0).max() < 1.0:
             return np.eye(3), np.zeros(3)
-        a, b = mapped[:, :2] - mapped[:, :2].mean(0), rtk[:, :2] - rtk[:, :2].mean(0)
-        u, _, vt = np.linalg.svd(a.T @ b)
-        r2 = (u @ vt).T
-        if np.linalg.det(r2) < 0:
-            vt[-1] *= -1
-            r2 = (u @ vt).T
         rotation = np.eye(3)
-        rotation[:2, :2] = r2
+        rotation[:2, :2] = rotation_fit_2d(mapped[:, :2], rtk[:, :2])
         translation = rtk.mean(0) - mapped.mean(0) @ rotation.T
         return rotation, translation
 

@@ -16,6 +16,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from nav_stack.geometry import rotation_fit_2d
 from nav_stack.mapping.trellis import ground_height
 from orchard_sim.scoring.metrics import Metric
 from orchard_sim.world.geometry import GeomCategory
@@ -66,6 +67,7 @@ def map_metrics(
     out["map_trunks_matched_fraction"] = Metric(
         float(np.mean(matched >= 0)), "fraction", "true trunks with a cluster within 0.3 m"
     )
+    out.update(_georeferencing(truth, found, matched))
     for name, pairs, nominal in (
         ("along", _pairs_along(planted), 3.0),
         ("across", _pairs_across(planted), 6.0),
@@ -94,6 +96,36 @@ def map_metrics(
         "RMS distance of map points to the true trunks, posts, wires and canopy",
     )
     return out
+
+
+def _georeferencing(
+    truth_xy_m: np.ndarray, found_xy_m: np.ndarray, matched: np.ndarray
+) -> dict[str, Metric]:
+    """How the map as a whole sits in the survey frame.
+
+    The rigid fit of the matched clusters to their true trunks. A localizer that matches the
+    map inherits it (a map turned by ``yaw`` puts the estimate ``d * yaw`` to the side at
+    ``d`` from the fit's centre).
+    """
+    ok = matched >= 0
+    if ok.sum() < 3:
+        return {}
+    true_xy, map_xy = truth_xy_m[ok], found_xy_m[matched[ok]]
+    rotation = rotation_fit_2d(true_xy, map_xy)
+    offset = map_xy.mean(0) - true_xy.mean(0)
+    return {
+        "map_georef_yaw_deg": Metric(
+            abs(float(np.degrees(np.arctan2(rotation[1, 0], rotation[0, 0])))),
+            "deg",
+            "|rotation about z| of the map against the survey frame (rigid fit of the trunk "
+            "clusters to the true trunks)",
+        ),
+        "map_georef_offset_m": Metric(
+            float(np.linalg.norm(offset)),
+            "m",
+            "horizontal offset of the map at the centre of the matched trunks (same fit)",
+        ),
+    }
 
 
 def _pairs_along(planted: PlantedOrchard) -> list[tuple[int, int]]:

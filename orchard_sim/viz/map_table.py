@@ -1,8 +1,10 @@
 """The accuracy of the prior maps a sweep's runs used, as one CSV row per map.
 
 A sweep's runs find their maps in the map cache by :func:`~orchard_sim.harness.prior_map.map_hash`;
-this module looks each run's map up the same way and writes its ``map_metrics.json`` as a
-row beside the run's overrides (a map shared by several runs is written once)::
+this module looks each run's map up the same way and scores it again from its PCD files with
+today's :func:`~orchard_sim.scoring.map_accuracy.map_metrics` (so a metric added since the
+map was built is in the table; ``mapping_score_mean`` comes from its ``map_metrics.json``),
+one row beside the run's overrides (a map shared by several runs is written once)::
 
     python -m orchard_sim.viz.map_table SWEEP.yaml OUT.csv   # $ORCHARD_SIM_CACHE as for the sweep
 """
@@ -16,10 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from nav_stack.atomic_io import atomic_file
-from orchard_sim.config import ScenarioError, scenario_from_dict
+from nav_stack.mapping.pcd import read_pcd
+from orchard_sim.config import Scenario, ScenarioError, scenario_from_dict
 from orchard_sim.harness.nav_setup import needs_prior_map
 from orchard_sim.harness.prior_map import cache_dir, map_hash
 from orchard_sim.harness.sweep import load_sweep
+from orchard_sim.scoring.map_accuracy import map_metrics
+from orchard_sim.scoring.metrics import Metric
+from orchard_sim.seeding import world_rng
+from orchard_sim.world import make_layout
 
 
 def map_rows(sweep_path: str | Path) -> list[dict[str, Any]]:
@@ -34,12 +41,19 @@ def map_rows(sweep_path: str | Path) -> list[dict[str, Any]]:
         metrics_path = cache_dir() / key / "map_metrics.json"
         if key in rows or not metrics_path.exists():
             continue
-        metrics = json.loads(metrics_path.read_text())
+        stored = json.loads(metrics_path.read_text())
         overrides = {k: v for k, v in run.overrides.items() if not k.startswith("nav.")}
         row: dict[str, Any] = {"map": key, **overrides}
-        row.update({name: entry["value"] for name, entry in metrics.items()})
+        row.update({name: entry["value"] for name, entry in stored.items()})
+        row.update({name: m.value for name, m in _score(scenario, metrics_path.parent).items()})
         rows[key] = row
     return list(rows.values())
+
+
+def _score(scenario: Scenario, folder: Path) -> dict[str, Metric]:
+    """The map in ``folder`` scored against the orchard its mapping drive saw."""
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))  # before any changes
+    return map_metrics(read_pcd(folder / "trellis.pcd"), read_pcd(folder / "raw.pcd"), layout)
 
 
 def write_map_table(sweep_path: str | Path, out_csv: str | Path) -> int:
