@@ -245,6 +245,19 @@ class SimConfig(_Section):
     physics_step_s: Annotated[float, Field(gt=0.0, le=0.01)] = 0.002
     control_rate_hz: PositiveFloat = 50.0
     max_duration_s: PositiveFloat = Field(600.0, description="A run stops after this sim time.")
+    compute_delay: Literal["none", "measured"] = Field(
+        "none",
+        description="none: a command acts from the control period it was computed in. "
+        "measured: the nav stack's wall time for that period (its localizer updates, estimate "
+        "and controller), times compute_time_scale, delays the command in simulated time "
+        "(rounded up to control periods; the previous command holds meanwhile). Wall time "
+        "varies from run to run, so measured runs are not reproducible.",
+    )
+    compute_time_scale: PositiveFloat = Field(
+        1.0,
+        description="How many times slower the robot's computer runs the nav stack than this "
+        "one (measured mode).",
+    )
 
     @field_validator("control_rate_hz")
     @classmethod
@@ -649,6 +662,17 @@ class CameraErrorSourceConfig(_ErrorSource):
     focal-length error; the sensor adds read and shot noise (a consumer CMOS: 2 DN read noise,
     about 8 DN at mid-grey); a frame integrates over its exposure, so turning blurs it; every
     frame is rendered (the camera cannot know where tags are) at the instant it is stamped.
+
+    Exposure follows the light: auto exposure scales the exposure time so that the frame's
+    mean level approaches a set-point (a fraction of the way per frame, as a camera's AE loop
+    converges over a few frames), between the sensor's limits; a dark scene (low sun, shade)
+    gets a long exposure and blurs more, and one darker than the longest exposure allows
+    comes out dark and noisy. The rendered image is taken as linear light at ``exposure_s``.
+    Looking towards the sun, light scattered in the lens veils the image: at ``theta``
+    degrees from the sun a pixel gains ``k E / theta**2`` (the Stiles-Holladay law for the
+    eye, k = 10 cd m^-2 lx^-1 deg^2, CIE 146:2002; ``lens_glare_coefficient`` is k for the
+    lens, an assumed 2 for a field lens with dust on its front glass), relative to a white
+    surface facing the sun; the sun's own disk saturates.
     """
 
     distortion: tuple[float, float, float, float, float] = Field(
@@ -662,9 +686,34 @@ class CameraErrorSourceConfig(_ErrorSource):
     shot_noise_dn2_per_dn: NonNegativeFloat = Field(
         0.25, description="Shot-noise variance per DN of signal."
     )
-    exposure_s: NonNegativeFloat = Field(
-        0.004, description="Exposure time (daylight auto exposure): rotation blurs within it."
+    exposure_s: PositiveFloat = Field(
+        0.004,
+        description="Exposure time at which the rendered image is taken as it is, and auto "
+        "exposure's first exposure at power-on: rotation blurs within it.",
     )
+    auto_exposure: bool = Field(True, description="Auto exposure on (else exposure_s always).")
+    auto_exposure_target_dn: Annotated[float, Field(gt=0.0, lt=255.0)] = Field(
+        110.0, description="The frame mean auto exposure steers to (about mid-grey)."
+    )
+    auto_exposure_rate: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
+        0.5, description="Share of the log-error auto exposure corrects per frame."
+    )
+    min_exposure_s: PositiveFloat = Field(2e-5, description="Shortest exposure (20 us).")
+    max_exposure_s: PositiveFloat = Field(
+        0.02, description="Longest exposure auto exposure uses (within a 30 fps frame)."
+    )
+    lens_glare_coefficient: NonNegativeFloat = Field(
+        2.0, description="k of the veiling glare k E / theta^2 (cd m^-2 lx^-1 deg^2); 0: none."
+    )
+
+    @model_validator(mode="after")
+    def _exposure_limits(self) -> CameraErrorSourceConfig:
+        if not self.min_exposure_s <= self.exposure_s <= self.max_exposure_s:
+            raise ValueError(
+                f"exposure_s = {self.exposure_s:g} is outside min_exposure_s .. max_exposure_s "
+                f"({self.min_exposure_s:g} .. {self.max_exposure_s:g})"
+            )
+        return self
 
 
 class GroundPatchConfig(_ErrorSource):

@@ -47,7 +47,14 @@ from orchard_sim.robot.drive import SkidSteerDrive, Twist
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.seeding import world_rng
 from orchard_sim.sensors.calibration import robot_calibration
-from orchard_sim.sensors.camera import field_image, intrinsics_for, lens_maps
+from orchard_sim.sensors.camera import (
+    field_image,
+    intrinsics_for,
+    lens_maps,
+    next_exposure,
+    pixel_rays,
+    sun_glare_dn,
+)
 from orchard_sim.sensors.gnss import Gnss, Sky, code_solution_bias
 from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import Lidar
@@ -920,6 +927,103 @@ def test_camera_noise_and_motion_blur_follow_their_parameters() -> None:
     ramp = np.count_nonzero((blurred[360, :, 0] > 10) & (blurred[360, :, 0] < 245))
     # 1 rad/s over 10 ms sweeps fx * 0.01 = 6 px: the edge becomes a ramp of that length.
     assert ramp == pytest.approx(intrinsics.fx_px * 0.01, abs=1.5)
+
+
+def test_auto_exposure_steers_the_frame_to_its_set_point_within_the_sensor_limits() -> None:
+    intrinsics = field_camera_intrinsics()
+    identity = lens_maps(dataclasses.replace(intrinsics, distortion=(0.0,) * 5))
+    source = CameraErrorSourceConfig()
+    rng = np.random.default_rng(0)
+    for scene_dn, expect_s in ((40.0, 0.004 * 110 / 40), (4.0, source.max_exposure_s)):
+        scene = np.full((intrinsics.height_px, intrinsics.width_px, 3), scene_dn, np.uint8)
+        exposure_s = source.exposure_s
+        for _ in range(20):
+            frame = field_image(scene, identity, intrinsics.fx_px, 0.0, source, rng, exposure_s)
+            exposure_s = next_exposure(exposure_s, float(frame.mean()), source)
+        assert exposure_s == pytest.approx(expect_s, rel=0.02)
+        # Linear light: the frame's level is the scene's times the exposure's gain.
+        assert frame.mean() == pytest.approx(scene_dn * exposure_s / 0.004, rel=0.03)
+    # Too dark for the longest exposure: the frame stays dark (20 DN, not the set-point).
+    assert frame.mean() < 25
+    bright = np.full((10, 10, 3), 250, np.uint8)
+    assert next_exposure(source.min_exposure_s, 250.0, source) == source.min_exposure_s
+    assert (
+        field_image(
+            bright,
+            lens_maps(
+                dataclasses.replace(
+                    intrinsics,
+                    width_px=10,
+                    height_px=10,
+                    cx_px=4.5,
+                    cy_px=4.5,
+                    distortion=(0.0,) * 5,
+                )
+            ),
+            intrinsics.fx_px,
+            0.0,
+            CameraErrorSourceConfig(read_noise_dn=0, shot_noise_dn2_per_dn=0),
+            rng,
+            0.008,
+        ).max()
+        == 255
+    )
+
+
+def test_sun_glare_follows_the_inverse_square_of_the_angle_and_needs_the_sun_in_front() -> None:
+    intrinsics = intrinsics_for(CameraConfig())
+    rays = pixel_rays(intrinsics)
+    centre = rays[round(intrinsics.cy_px), round(intrinsics.cx_px)]
+    np.testing.assert_allclose(centre, [0.0, 0.0, 1.0], atol=2e-3)
+    up = np.radians(10.0)  # the sun 10 degrees above the optical axis (optical y is down)
+    sun = np.array([0.0, -np.sin(up), np.cos(up)])
+    glare = sun_glare_dn(rays, sun, 0.8, 2.0)
+    assert glare is not None
+    # At the image centre, 10 degrees from the sun: 255 * 0.8 * pi * k * cos(10) / 10^2.
+    expected = 255 * 0.8 * np.pi * 2.0 * np.cos(up) / 10.0**2
+    assert glare[round(intrinsics.cy_px), round(intrinsics.cx_px)] == pytest.approx(
+        expected, rel=0.01
+    )
+    sun_row = round(intrinsics.cy_px - intrinsics.fy_px * np.tan(up))
+    assert glare[sun_row, round(intrinsics.cx_px)] > 255  # the sun's disk saturates
+    assert sun_glare_dn(rays, -sun, 0.8, 2.0) is None  # the sun behind the camera
+    assert sun_glare_dn(rays, sun, 0.8, 0.0) is None  # a lens without glare
+
+
+@pytest.mark.parametrize(
+    ("light", "converges"), [({}, True), ({"intensity": 0.02, "ambient": 0.02}, False)]
+)
+def test_the_field_camera_exposes_for_the_light_of_its_scene(light: dict, converges: bool) -> None:
+    lighting = {"sun_elevation_deg": 8.0, "sun_azimuth_deg": 90.0, **light}  # low, east
+    scenario = scenario_from_dict(
+        {
+            **SMALL,
+            **field(),
+            "orchard": {**SMALL["orchard"], "lighting": lighting},
+            "sensors": {"camera": {"enabled": True, "width_px": 320, "height_px": 180}},
+        }
+    )
+    layout = make_layout(scenario.orchard, np.random.default_rng(0))
+    session = Session(scenario, layout, (-3.0, 3.0, 0.0))  # looking east, into the sun
+    try:
+        (camera,) = [s for s in session.suite.sensors if s.name == "camera"]
+        means = []
+        for _ in range(100):
+            means += [
+                float(d.reading.image_rgb.mean())
+                for d in session.step(Twist(0.0, 0.0))
+                if d.name == "camera"
+            ]
+    finally:
+        session.close()
+    source = CameraErrorSourceConfig()
+    if converges:  # 2 s at 10 Hz: within 1 DN of the set-point, not at a limit
+        assert means[-1] == pytest.approx(source.auto_exposure_target_dn, abs=1.0)
+        assert source.exposure_s < camera.exposure_s < source.max_exposure_s
+    else:  # dusk: the longest exposure, and still dark
+        assert camera.exposure_s == source.max_exposure_s
+        # (the sky's texture does not dim with the light: it keeps the frame from black)
+        assert means[-1] < source.auto_exposure_target_dn - 10
 
 
 def test_the_field_camera_renders_every_frame_at_its_stamp() -> None:

@@ -26,7 +26,7 @@ from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
 from nav_stack.messages import LidarScan, NavContext
 
-MAPPER_VERSION = 1
+MAPPER_VERSION = 2  # 2: the ground under the trellis filter is a local plane (slopes)
 """Bump when a change to the mapper (or what it calls) changes the maps it builds: cached
 maps are keyed by it."""
 

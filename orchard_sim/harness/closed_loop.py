@@ -48,6 +48,34 @@ class RunResult:
     """What the harness did for the run that its user should hear (e.g. a map built)."""
 
 
+wall_clock = time.perf_counter
+"""The clock nav work is timed by (a test may replace it)."""
+
+
+class CommandQueue:
+    """Commands in flight from the nav stack to the drive, each due at its ready time.
+
+    :meth:`due` gives the newest command whose ready time has come (older ones it overtakes
+    are dropped, as a drive keeps only its latest set-point) and holds the last one until then.
+    """
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[float, Twist]] = []
+        self._acting = Twist(0.0, 0.0)
+
+    def push(self, ready_s: float, twist: Twist) -> None:
+        """A command computed now, acting from ``ready_s`` (simulated time)."""
+        self._pending.append((ready_s, twist))
+
+    def due(self, now_s: float) -> Twist:
+        """The command acting at ``now_s``."""
+        ready = [k for k, (ready_s, _) in enumerate(self._pending) if ready_s <= now_s]
+        if ready:
+            self._acting = self._pending[ready[-1]][1]
+            del self._pending[: ready[-1] + 1]
+        return self._acting
+
+
 def drive_closed_loop(
     scenario: Scenario,
     prior_map_path: str | None = None,
@@ -99,13 +127,17 @@ def drive_closed_loop(
     est_rows: list[tuple[float, np.ndarray, np.ndarray, str]] = []
     modes: list[str] = []
     deliveries: list[Delivery] = []
-    wall_start = time.perf_counter()
+    measured_delay = scenario.sim.compute_delay == "measured"
+    commands = CommandQueue()
+    wall_start = wall_clock()
     try:
         while sim.clock.time_s < scenario.sim.max_duration_s:
+            nav_s = 0.0  # the nav stack's wall time this period (not the simulator's)
             for delivery in deliveries:
-                tic = time.perf_counter()
+                tic = wall_clock()
                 localizer.update(delivery.reading)
-                update_s.append(time.perf_counter() - tic)
+                update_s.append(wall_clock() - tic)
+                nav_s += update_s[-1]
                 for rider in riders:
                     rider.update(delivery.reading)
                 recorder.reading(
@@ -113,13 +145,16 @@ def drive_closed_loop(
                 )
             if feed_truth:
                 localizer.update(ground_truth_message(sim.state))
+            tic = wall_clock()
             estimate = localizer.estimate()
+            nav_s += wall_clock() - tic
             modes.append(localizer.mode)
             recorder.poses(sim.clock.time_s, sim.state, estimate)
             if estimate is not None:
                 est_rows.append(
                     (estimate.stamp_s, estimate.position_m, estimate.quat_wxyz, estimate.mode)
                 )
+            tic = wall_clock()
             if path is None and estimate is not None and estimate.mode != "lost":
                 xy = estimate.position_m[:2]
                 try:
@@ -136,10 +171,14 @@ def drive_closed_loop(
                 break
             command = controller.command(estimate, sim.clock.time_s) if path is not None else None
             twist = Twist(command.linear_mps, command.angular_radps) if command else Twist(0.0, 0.0)
+            if measured_delay:
+                nav_s += wall_clock() - tic
+                commands.push(sim.clock.time_s + scenario.sim.compute_time_scale * nav_s, twist)
+                twist = commands.due(sim.clock.time_s)
             deliveries = session.step(twist)
     finally:
         session.close()
-    wall = time.perf_counter() - wall_start
+    wall = wall_clock() - wall_start
 
     truth = sim.truth()
     track = EstimateTrack(

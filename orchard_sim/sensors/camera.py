@@ -11,10 +11,12 @@ stack is the same as a frame without usable tags.
 Under field realism (``realism.camera``) every frame is rendered (a real camera cannot know
 where the tags are), at the physics instant it is stamped with, and then made what a real
 camera gives: the rendered pinhole image is resampled through the lens's Brown-Conrady
-distortion (``cv2.remap`` on maps built once), blurred along the image's horizontal motion
-while the robot turns within the exposure, and given read and shot noise. The frame carries
-the intrinsics the robot believes (its calibration: the distortion, focal lengths off by a
-small calibration error).
+distortion (``cv2.remap`` on maps built once), veiled by the sun's glare when the camera
+looks towards it, blurred along the image's horizontal motion while the robot turns within
+the exposure, scaled by the exposure auto exposure chose from the frames before (a dark
+scene gets a long exposure, more blur), saturated, and given read and shot noise. The frame
+carries the intrinsics the robot believes (its calibration: the distortion, focal lengths off
+by a small calibration error).
 """
 
 from __future__ import annotations
@@ -31,13 +33,16 @@ from orchard_sim.config import CameraConfig, CameraErrorSourceConfig
 from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
-from orchard_sim.world.build import geom_categories
+from orchard_sim.world.build import geom_categories, towards_sun
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import OrchardLayout
 
 # MuJoCo's camera frame looks along -z with +y up; OpenCV's optical frame looks along +z with
 # +y down: the same x axis, y and z flipped.
 MUJOCO_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+SUN_RADIUS_DEG = 0.27
+"""Angular radius of the sun's disk."""
 
 
 def intrinsics_for(cfg: CameraConfig) -> CameraIntrinsics:
@@ -112,11 +117,17 @@ class Camera(SensorBase):
                 fy_px=float(self.true_intrinsics.fy_px * scale[1]),
             )
             self._lens_maps = lens_maps(self.true_intrinsics)
+            self._pixel_rays = pixel_rays(self.true_intrinsics)
+            self._towards_sun = towards_sun(layout.config.lighting)
+            self._sun_intensity = layout.config.lighting.intensity
+            self.exposure_s = field.exposure_s
 
     def reset(self, rng: np.random.Generator) -> None:
-        """Nothing random at power-on."""
+        """Nothing random at power-on; auto exposure starts from ``exposure_s``."""
         self.rendered = 0
         self.skipped = 0
+        if self.field is not None:
+            self.exposure_s = self.field.exposure_s
 
     def close(self) -> None:
         """Release the EGL context (it can crash at interpreter exit otherwise)."""
@@ -180,17 +191,36 @@ class Camera(SensorBase):
         if self.field is None:
             return CameraFrame(state.stamp_s, image.copy(), self.intrinsics, self.extrinsics)
         yaw_rate = float(state.data.qvel[self._root_dof + 5])  # body z of the free joint
-        image = self.field_image(image, yaw_rate, rng)
+        glare = sun_glare_dn(
+            self._pixel_rays,
+            self._towards_sun @ rotation,
+            self._sun_intensity,
+            self.field.lens_glare_coefficient,
+        )
+        image = self.field_image(image, yaw_rate, rng, glare)
+        if self.field.auto_exposure:
+            self.exposure_s = next_exposure(self.exposure_s, float(image.mean()), self.field)
         # The frame shows the physics state now: that instant is its stamp.
         return CameraFrame(state.time_s, image, self.intrinsics, self.extrinsics)
 
     def field_image(
-        self, image: np.ndarray, yaw_rate_radps: float, rng: np.random.Generator
+        self,
+        image: np.ndarray,
+        yaw_rate_radps: float,
+        rng: np.random.Generator,
+        glare_dn: np.ndarray | None = None,
     ) -> np.ndarray:
-        """A rendered pinhole image as the field camera gives it: lens, blur, noise."""
+        """A rendered pinhole image as the field camera gives it at today's exposure."""
         assert self.field is not None
         return field_image(
-            image, self._lens_maps, self.true_intrinsics.fx_px, yaw_rate_radps, self.field, rng
+            image,
+            self._lens_maps,
+            self.true_intrinsics.fx_px,
+            yaw_rate_radps,
+            self.field,
+            rng,
+            self.exposure_s,
+            glare_dn,
         )
 
 
@@ -201,22 +231,79 @@ def field_image(
     yaw_rate_radps: float,
     field: CameraErrorSourceConfig,
     rng: np.random.Generator,
+    exposure_s: float | None = None,
+    glare_dn: np.ndarray | None = None,
 ) -> np.ndarray:
     """A pinhole image as the field camera gives it (uint8 like the input).
 
-    Through the lens (``maps`` of :func:`lens_maps`), blurred horizontally by the turn within
-    the exposure, with read and shot noise.
+    The rendered image is linear light at ``field.exposure_s``; ``glare_dn`` (H, W), at that
+    exposure too, is added to every channel (:func:`sun_glare_dn`). Through the lens (``maps``
+    of :func:`lens_maps`), blurred horizontally by the turn within ``exposure_s`` (default
+    ``field.exposure_s``), scaled by it, saturated at 255, with read and shot noise.
     """
-    out = cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    blur_px = abs(yaw_rate_radps) * field.exposure_s * fx_px
+    exposure_s = field.exposure_s if exposure_s is None else exposure_s
+    light = image.astype(np.float32)
+    if glare_dn is not None:
+        light += glare_dn[..., None]
+    out = cv2.remap(light, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    blur_px = abs(yaw_rate_radps) * exposure_s * fx_px
     if blur_px >= 1.0:
         length = round(blur_px)
         kernel = np.full((1, length), 1.0 / length, np.float32)
         out = cv2.filter2D(out, -1, kernel, borderType=cv2.BORDER_REPLICATE)
-    signal = out.astype(np.float32)
+    signal = np.minimum(out * np.float32(exposure_s / field.exposure_s), np.float32(255.0))
     sigma = np.sqrt(field.read_noise_dn**2 + field.shot_noise_dn2_per_dn * signal)
     noisy = signal + sigma * rng.standard_normal(signal.shape, dtype=np.float32)
     return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
+def next_exposure(exposure_s: float, mean_dn: float, field: CameraErrorSourceConfig) -> float:
+    """Auto exposure's next exposure from the last frame's mean level.
+
+    A step of ``auto_exposure_rate`` of the log-error towards the set-point, within the
+    sensor's limits.
+    """
+    ratio = field.auto_exposure_target_dn / max(mean_dn, 1.0)
+    step = exposure_s * ratio**field.auto_exposure_rate
+    return float(np.clip(step, field.min_exposure_s, field.max_exposure_s))
+
+
+def pixel_rays(intrinsics: CameraIntrinsics) -> np.ndarray:
+    """Unit ray (H, W, 3) of each pixel of the pinhole image, optical frame (z forward)."""
+    w, h = intrinsics.width_px, intrinsics.height_px
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    rays = np.stack(
+        [
+            (u - intrinsics.cx_px) / intrinsics.fx_px,
+            (v - intrinsics.cy_px) / intrinsics.fy_px,
+            np.ones_like(u),
+        ],
+        -1,
+    )
+    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+
+def sun_glare_dn(
+    rays_optical: np.ndarray,
+    towards_sun_optical: np.ndarray,
+    sun_intensity: float,
+    glare_coefficient: float,
+) -> np.ndarray | None:
+    """Veiling glare (H, W) in DN at the reference exposure, or None with the sun behind.
+
+    ``k E / theta**2`` at ``theta`` degrees from the sun (Stiles-Holladay; ``theta**2`` as the
+    squared chord ``2 (1 - cos theta)``, exact near the sun where the glare matters), relative
+    to a white surface facing the sun (luminance ``E / pi``, rendered at 255 x the sun's
+    intensity), with ``E`` the sun's illuminance on the lens (cosine of its angle to the
+    axis). Within the sun's disk it saturates.
+    """
+    cos_axis = float(towards_sun_optical[2])
+    if glare_coefficient <= 0.0 or sun_intensity <= 0.0 or cos_axis <= 0.0:
+        return None
+    cos_pixel = rays_optical @ towards_sun_optical.astype(np.float32)
+    theta2_deg2 = np.float32(np.degrees(1.0) ** 2) * 2.0 * (1.0 - cos_pixel)
+    scale = 255.0 * sun_intensity * np.pi * glare_coefficient * cos_axis
+    return np.float32(scale) / np.maximum(theta2_deg2, np.float32(SUN_RADIUS_DEG**2))
 
 
 def lens_maps(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:

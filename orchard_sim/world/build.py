@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from nav_stack.atomic_io import atomic_file
-from orchard_sim.config import RobotConfig
+from orchard_sim.config import LightingConfig, RobotConfig
 from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, robot_xml_path
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory, Primitives, static_primitives
 from orchard_sim.world.layout import OrchardLayout
@@ -149,21 +149,25 @@ def _add_static(spec: mujoco.MjSpec, prims: Primitives, textured_tags: bool) -> 
             geom.rgba = [1.0, 1.0, 1.0, 1.0]
 
 
-def _add_lighting(spec: mujoco.MjSpec, layout: OrchardLayout, render_profile: str) -> None:
-    """The sun (direction and intensity from the scenario), ambient light and a sky."""
-    light = layout.config.lighting
+def towards_sun(light: LightingConfig) -> np.ndarray:
+    """Unit vector (3,) from the orchard to the sun, world ENU."""
     elevation, azimuth = np.radians(light.sun_elevation_deg), np.radians(light.sun_azimuth_deg)
-    towards_sun = np.array(
+    return np.array(
         [
             np.sin(azimuth) * np.cos(elevation),
             np.cos(azimuth) * np.cos(elevation),
             np.sin(elevation),
         ]
     )
+
+
+def _add_lighting(spec: mujoco.MjSpec, layout: OrchardLayout, render_profile: str) -> None:
+    """The sun (direction and intensity from the scenario), ambient light and a sky."""
+    light = layout.config.lighting
     spec.worldbody.add_light(
         name="sun",
         pos=[*layout.terrain.centre_xy_m, 50.0],
-        dir=(-towards_sun).tolist(),
+        dir=(-towards_sun(light)).tolist(),
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
         castshadow=render_profile == "quality",
         diffuse=[light.intensity] * 3,

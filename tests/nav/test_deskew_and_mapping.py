@@ -72,6 +72,35 @@ def test_trellis_filter_keeps_the_rows_and_drops_ground_and_alley_clutter() -> N
     assert len(row_band(alley_bush, rows, 0.9)) == 0
 
 
+@pytest.mark.parametrize(("along_deg", "across_deg"), [(0.0, 0.0), (8.0, 4.0), (15.0, -8.0)])
+def test_the_trellis_filter_follows_a_sloped_block(along_deg: float, across_deg: float) -> None:
+    # A 2 m cell's low percentile alone sits at its downhill edge: at 8 deg and 4 deg it let
+    # as many ground points through the 0.3 m height filter as there were post points.
+    rng = np.random.default_rng(0)
+    grade = np.tan(np.radians([along_deg, across_deg]))
+
+    def ground_z(xy: np.ndarray) -> np.ndarray:
+        return 0.1 + xy @ grade
+
+    xy = np.column_stack([rng.uniform(0, 20, 20000), rng.uniform(-3, 9, 20000)])
+    ground = np.column_stack([xy, ground_z(xy) + rng.normal(0, 0.01, len(xy))])
+    bases = np.array([[x, y] for x in (2.0, 11.0) for y in (0.0, 6.0)])
+    posts = np.vstack(
+        [
+            np.column_stack([np.tile(b, (300, 1)), ground_z(b) + rng.uniform(0.1, 3.0, 300)])
+            + rng.normal(0, 0.02, (300, 3))
+            for b in bases
+        ]
+    )
+    rows = [np.array([[0.0, 0.0], [20.0, 0.0]]), np.array([[0.0, 6.0], [20.0, 6.0]])]
+    kept = trellis_map(np.vstack([ground, posts]), rows, TrellisFilter())
+    height = kept[:, 2] - ground_z(kept[:, :2])
+    assert np.count_nonzero(height < 0.2) == 0  # no ground let through
+    assert len(kept) > 0.5 * len(voxel_count(posts))
+    error = ground_height(posts, 2.0, ground) - ground_z(posts[:, :2])
+    np.testing.assert_allclose(error, -0.01, atol=0.02)  # 2nd percentile of 1 cm noise
+
+
 def voxel_count(points: np.ndarray) -> np.ndarray:
     from nav_stack.localization.ndt import voxel_downsample
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -82,3 +84,38 @@ def test_same_scenario_same_estimate() -> None:
     a, b = simulate(short), simulate(short)
     np.testing.assert_array_equal(a.estimate.position_m, b.estimate.position_m)
     assert len(a.estimate) > 100
+
+
+def test_a_command_acts_from_its_ready_time_and_the_newest_due_one_wins() -> None:
+    from orchard_sim.harness.closed_loop import CommandQueue
+    from orchard_sim.robot.drive import Twist
+
+    queue = CommandQueue()
+    assert queue.due(0.0) == Twist(0.0, 0.0)  # nothing yet: standing
+    queue.push(0.05, Twist(1.0, 0.0))  # slow to compute
+    queue.push(0.03, Twist(0.5, 0.0))  # computed later but faster
+    assert queue.due(0.02) == Twist(0.0, 0.0)  # neither is ready: the last command holds
+    assert queue.due(0.04) == Twist(0.5, 0.0)  # the newer one overtakes the slow one
+    assert queue.due(0.06) == Twist(0.5, 0.0)  # and the slow one is gone, not applied late
+
+
+def first_motion_s(result) -> float:
+    speed = np.linalg.norm(result.truth.linear_velocity_mps[:, :2], axis=1)
+    assert speed.max() > 0.05, "the robot never moved"
+    return float(result.truth.time_s[np.argmax(speed > 0.05)])
+
+
+def test_measured_compute_time_delays_the_commands_in_simulated_time(monkeypatch) -> None:
+    import orchard_sim.harness.closed_loop as closed_loop
+
+    short = {"localizer": "oracle"}
+    at_once = simulate(scenario(0, nav=short, sim={"max_duration_s": 10.0}))
+    # A wall clock that ticks 1 ms per reading: each timed piece of nav work (a message to
+    # the localizer, its estimate, planning and control) takes 1 ms, a period's >= 2 ms; on a
+    # computer 100 times slower than that, >= 0.2 s.
+    ticks = itertools.count(0.0, 1e-3)
+    monkeypatch.setattr(closed_loop, "wall_clock", lambda: next(ticks))
+    slow = {"max_duration_s": 10.0, "compute_delay": "measured", "compute_time_scale": 100.0}
+    delayed = simulate(scenario(0, nav=short, sim=slow))
+    assert first_motion_s(at_once) < 0.5
+    assert first_motion_s(delayed) - first_motion_s(at_once) == pytest.approx(0.2, abs=0.021)
