@@ -57,7 +57,7 @@ bench: $(STAMP)
 
 # The NDT study re-run under field realism (scenarios/papers/ndt_trellis/REPORT.md): three
 # (and the ideal comparison) sweeps, their reports, and the small tables the report quotes,
-# copied beside it. About 80 minutes on 2 cores; --resume keeps finished runs.
+# copied beside it. About two hours on 2 cores; --resume keeps finished runs.
 NDT := scenarios/papers/ndt_trellis
 ndt-study: $(STAMP)
 	@mkdir -p $(NDT)/tables
@@ -66,9 +66,11 @@ ndt-study: $(STAMP)
 	    --out results/ndt_field_$$s --resume || exit 1; \
 	  $(VENV)/bin/orchard-sim report results/ndt_field_$$s --reference $(NDT)/study.yaml || exit 1; \
 	  cp results/ndt_field_$$s/aggregate.csv $(NDT)/tables/$$s.csv; \
+	  cp results/ndt_field_$$s/results.csv $(NDT)/tables/$${s}_runs.csv; \
 	  ORCHARD_SIM_CACHE=results/map-cache $(PY) -m orchard_sim.viz.map_table $(NDT)/$$s.yaml \
 	    $(NDT)/tables/$${s}_maps.csv || exit 1; \
 	done
+	$(PY) -m orchard_sim.viz.study_tables $(NDT)/tables > $(NDT)/tables/report_tables.md
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

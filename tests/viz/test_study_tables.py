@@ -1,0 +1,45 @@
+"""The NDT report's tables come from the CSV tables beside it, figure for figure."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from orchard_sim.viz.study_tables import main, positioning_table
+
+
+def write_csv(path: Path, rows: list[dict[str, object]]) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_the_positioning_table_shows_each_localizer_and_profile_in_its_unit(tmp_path) -> None:
+    write_csv(
+        tmp_path / "comparison.csv",
+        [
+            {"nav.localizer": "ndt", "loc_lateral_mean_mean": 0.0523, "loc_lateral_mean_sd": 0.022},
+            {"nav.localizer": "rtk_only", "loc_lateral_mean_mean": 0.024},
+        ],
+    )
+    write_csv(tmp_path / "ideal.csv", [{"nav.localizer": "ndt", "loc_lateral_mean_mean": 0.0316}])
+    lines = positioning_table(tmp_path).splitlines()
+    header, lateral = ([c.strip() for c in lines[k].strip("|").split("|")] for k in (0, 2))
+    cell = dict(zip(header, lateral, strict=True))
+    assert cell["ndt field"] == "5.2 ± 2.2"  # metres to cm, one digit
+    assert cell["ndt ideal"] == "3.2"  # a single seed: no SD
+    assert cell["rtk_only field"] == "2.4"
+    assert cell["ndt_only field"] == "—"  # no such grid point
+
+
+def test_a_folder_without_tables_exits_2_with_one_line(tmp_path, capsys) -> None:
+    assert main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "comparison.csv" in err[0]
+
+
+def test_the_committed_report_tables_are_the_csvs_tables() -> None:
+    tables = Path(__file__).parents[2] / "scenarios" / "papers" / "ndt_trellis" / "tables"
+    committed = (tables / "report_tables.md").read_text()
+    assert positioning_table(tables) in committed
