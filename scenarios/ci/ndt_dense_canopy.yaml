@@ -1,14 +1,16 @@
 # RTK-initialised NDT on the trellis map in its home conditions (dense canopy), under field
 # realism: lateral SD < 2 cm and heading to the path < 1 degree (the study's band; its heading
-# measure); the estimate's own heading error bounded from the field run (0.11-0.24 deg over
-# 2 seeds) with margin. The mean lateral error is bounded from the field run too (1.7 and
-# 6.3 cm), not by the study's 5 cm: NDT localises in the map's frame, and a map built on
+# measure); the estimate's own heading error bounded from the field run (0.11-0.26 deg over
+# 2 seeds) with margin. The mean lateral error is bounded from the field run too (1.5 and
+# 6.4 cm), not by the study's 5 cm: NDT localises in the map's frame, and a map built on
 # another day carries that day's RTK error (correlated over minutes, so the mapper's fit to
 # the fixes does not average it out): seed 0's map sits 6 cm off (map_georef_offset_m), and
 # the estimate with it (its lateral error grows from 3 to 9 cm along the alley). The
 # causes, switched off alone on seed 0: the ground patches 6.3 -> 3.2 cm, the posts' magnetic
 # field -> 3.8 cm, NLOS -> 4.5 cm; on seed 1 the same switches give 1.4-3.6 cm. No one source
 # is the cause: each changes the mapping day's drive and therefore which RTK error it carries.
+# (The ablation was run before the trellis filter's ground plane, which moved the two gate
+# runs by 1-2 mm.)
 name: ndt_dense_canopy
 scenario: base/small_dense_canopy.yaml
 seeds: [0, 1]
