@@ -1108,3 +1108,8 @@ def test_the_map_table_refuses_a_bad_sweep_and_lists_cached_maps(tmp_path, monke
     assert rows[0]["mapping_score_mean"] == 0.9  # kept from the stored metrics
     assert rows[0]["map_rmse"] != 0.05  # today's scoring, not the stored figure
     assert rows[0]["map_georef_yaw_deg"] == pytest.approx(0.3, abs=0.03)
+    # A cached map whose cloud cannot be read: one line, exit 2, nothing written.
+    (folder / "trellis.pcd").write_text("not a point cloud")
+    out = tmp_path / "maps.csv"
+    assert main([str(sweep), str(out)]) == 2
+    assert not out.exists()

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from nav_stack.atomic_io import atomic_file
-from nav_stack.mapping.pcd import read_pcd
+from nav_stack.mapping.pcd import PcdError, read_pcd
 from orchard_sim.config import Scenario, ScenarioError, scenario_from_dict
 from orchard_sim.harness.nav_setup import needs_prior_map
 from orchard_sim.harness.prior_map import cache_dir, map_hash
@@ -39,7 +39,12 @@ def map_rows(sweep_path: str | Path) -> list[dict[str, Any]]:
             continue
         key = map_hash(scenario)
         metrics_path = cache_dir() / key / "map_metrics.json"
-        if key in rows or not metrics_path.exists():
+        needed = (
+            metrics_path,
+            metrics_path.parent / "trellis.pcd",
+            metrics_path.parent / "raw.pcd",
+        )
+        if key in rows or not all(path.exists() for path in needed):
             continue
         stored = json.loads(metrics_path.read_text())
         overrides = {k: v for k, v in run.overrides.items() if not k.startswith("nav.")}
@@ -71,13 +76,16 @@ def write_map_table(sweep_path: str | Path, out_csv: str | Path) -> int:
 
 
 def main(argv: list[str]) -> int:
-    """Command line: exit 2 with one line on a bad sweep file or an unwritable output."""
+    """Command line: exit 2 with one line on bad input or an unwritable output.
+
+    Bad input: a sweep file that does not load, or a cached map whose cloud cannot be read.
+    """
     if len(argv) != 2:
         print("usage: python -m orchard_sim.viz.map_table SWEEP.yaml OUT.csv", file=sys.stderr)
         return 2
     try:
         count = write_map_table(argv[0], argv[1])
-    except ScenarioError as error:
+    except (ScenarioError, PcdError) as error:
         print(f"map_table: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
