@@ -64,9 +64,9 @@ def ground_height(
             sample in the 3 x 3 cells around them get its overall low percentile.
     """
     reference_m = points_m if reference_m is None else reference_m
-    fallback = float(np.percentile(reference_m[:, 2], 2)) if len(reference_m) else 0.0
     if len(reference_m) == 0:
-        return np.full(len(points_m), fallback)
+        return np.zeros(len(points_m))
+    fallback = float(np.percentile(reference_m[:, 2], 2))
     ref_keys = _cell_keys(reference_m, cell_m)
     unique, inverse = np.unique(ref_keys, return_inverse=True)
     order = np.lexsort((reference_m[:, 2], inverse))
