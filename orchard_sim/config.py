@@ -629,7 +629,10 @@ class LidarErrorSourceConfig(_ErrorSource):
     against the power of a 10 % target at the rated 100 m), which also gives the intensity;
     and the canopy is spatially coherent: whether a ray passes a leaf cluster is a property of
     the spot it enters (cells of ``canopy_cell_m``), the same in every sweep. The beam has a
-    footprint: where it straddles an edge between two firings the return mixes both surfaces.
+    footprint (its size at the exit plus its divergence times the range): where it straddles
+    an edge between two firings the return mixes both surfaces, and a trellis wire anywhere
+    inside it returns (``orchard_sim/sensors/wire_footprint.py``), so wires are seen as
+    often as a real sensor sees them, not only by the rays that cross their 5 mm.
     """
 
     elevation_sd_deg: NonNegativeFloat = Field(0.05, description="Per-laser elevation error.")
@@ -643,8 +646,17 @@ class LidarErrorSourceConfig(_ErrorSource):
     )
     beam_divergence_mrad: NonNegativeFloat = Field(
         3.0,
-        description="Horizontal beam divergence (VLP-16 datasheet: 3.0 mrad): a footprint "
+        description="Horizontal beam divergence (VLP-16 user manual: 3.0 mrad): a footprint "
         "that straddles an edge returns from both surfaces.",
+    )
+    beam_divergence_vertical_mrad: NonNegativeFloat = Field(
+        1.5, description="Vertical beam divergence (VLP-16 user manual: 1.5 mrad)."
+    )
+    beam_exit_width_m: NonNegativeFloat = Field(
+        0.0127, description="Beam width at the exit window (VLP-16 user manual: 12.7 mm)."
+    )
+    beam_exit_height_m: NonNegativeFloat = Field(
+        0.0095, description="Beam height at the exit window (VLP-16 user manual: 9.5 mm)."
     )
     pulse_resolution_m: NonNegativeFloat = Field(
         0.75,
@@ -723,6 +735,12 @@ class GroundPatchConfig(_ErrorSource):
     loose bare soil, in the shares given, fixed for the orchard. Traction coefficients of a
     rubber tyre (Wong, Theory of Ground Vehicles, table 2.x; ASABE D497): firm dry soil and
     short dry grass about 0.8-0.9, loose or tilled soil about 0.6, wet grass 0.4-0.5.
+
+    Grass covers the alleys: a LiDAR ray meeting the ground returns from inside the sward,
+    an exponentially distributed depth below its top (``grass_penetration_m`` on average,
+    clipped at the soil), so ground points lie a few centimetres above the soil, and farther
+    up the grazing the ray (it enters the sward ``height / sin(grazing angle)`` before the
+    soil). Alleys of a managed orchard are mown to 5-10 cm.
     """
 
     patch_size_m: PositiveFloat = Field(3.0, description="Size of a ground patch.")
@@ -730,6 +748,12 @@ class GroundPatchConfig(_ErrorSource):
     wet_grass_friction: PositiveFloat = Field(0.45, description="Friction on wet grass.")
     bare_soil_fraction: Probability = Field(0.2, description="Share of bare-soil patches.")
     bare_soil_friction: PositiveFloat = Field(0.6, description="Friction on loose bare soil.")
+    grass_height_m: NonNegativeFloat = Field(
+        0.08, description="Height of the alleys' grass on the mapping day (mown: 5-10 cm)."
+    )
+    grass_penetration_m: NonNegativeFloat = Field(
+        0.03, description="Mean depth below the grass top a LiDAR return comes from."
+    )
 
     @model_validator(mode="after")
     def _shares_fit(self) -> GroundPatchConfig:
@@ -781,6 +805,11 @@ class OrchardChangeConfig(_ErrorSource):
     )
     foliage_growth: Annotated[float, Field(ge=-0.5, le=1.0)] = Field(
         0.1, description="Relative growth of the remaining clusters' radii since mapping."
+    )
+    grass_growth_m: Annotated[float, Field(ge=-0.2, le=0.5)] = Field(
+        0.05,
+        description="Grass grown since mapping (with realism.ground: two to three weeks "
+        "between mowings, a few cm a week in the growing season).",
     )
 
 

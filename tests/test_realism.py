@@ -59,7 +59,7 @@ from orchard_sim.sensors.gnss import Gnss, Sky, code_solution_bias
 from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster, coherent_pass
-from orchard_sim.sensors.suite import SensorSuite, site_extrinsics
+from orchard_sim.sensors.suite import SensorSuite, grass, site_extrinsics
 from orchard_sim.sensors.wheel_odometry import WheelEncoders
 from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
@@ -669,13 +669,16 @@ def test_a_beam_straddling_a_trunk_edge_returns_a_mixed_pixel_as_often_as_its_fo
     trunk.apply_translation((9.6, 0.0, 0.0))
     caster = SceneRaycaster(mesh_scene((wall, GeomCategory.POST), (trunk, GeomCategory.TREE)))
 
-    def mixed_per_edge(divergence_mrad: float, resolution_m: float = 0.75) -> float:
+    def mixed_per_edge(
+        divergence_mrad: float, resolution_m: float = 0.75, exit_m: float = 0.0
+    ) -> float:
         source = LidarErrorSourceConfig(
             range_noise_per_m=0.0,
             elevation_sd_deg=0.0,
             range_offset_sd_m=0.0,
             beam_divergence_mrad=divergence_mrad,
             pulse_resolution_m=resolution_m,
+            beam_exit_width_m=exit_m,
         )
         lidar = wall_lidar(source, caster)
         rng = np.random.default_rng(0)
@@ -689,9 +692,98 @@ def test_a_beam_straddling_a_trunk_edge_returns_a_mixed_pixel_as_often_as_its_fo
     step_mrad = 2e3 * np.pi / LidarConfig().columns
     assert mixed_per_edge(3.0) == pytest.approx(3.0 / step_mrad, rel=0.15)
     assert mixed_per_edge(1.5) == pytest.approx(1.5 / step_mrad, rel=0.2)
+    # The beam's width at the exit adds its angle at the edge's range (9.5 m).
+    assert mixed_per_edge(3.0, exit_m=0.0127) == pytest.approx(
+        (3.0 + 12.7 / 9.5) / step_mrad, rel=0.15
+    )
     # No footprint, or surfaces the pulse resolves: no point between the two.
     assert mixed_per_edge(0.0) == 0.0
     assert mixed_per_edge(3.0, resolution_m=0.2) == 0.0
+
+
+@pytest.mark.parametrize("range_m", [3.0, 8.0])
+def test_a_thin_wire_returns_wherever_the_beam_footprint_covers_it(range_m: float) -> None:
+    # A horizontal 5 mm wire across the view, the sensor raised through 200 evenly spaced
+    # heights over 0.2 m: the level laser's firing straight at it returns from the wire at
+    # the heights where the wire lies in its footprint, (2 r + beam height) / 0.2 of them,
+    # not only where the ray crosses the wire's 5 mm.
+    radius_m = 0.0025
+    start, end = np.array([range_m, -10.0, 1.5]), np.array([range_m, 10.0, 1.5])
+    wire = trimesh.creation.cylinder(radius_m, segment=np.array([start, end]), sections=12)
+    caster = SceneRaycaster(mesh_scene((wire, GeomCategory.WIRE)))
+
+    def wire_heights(source: LidarErrorSourceConfig) -> int:
+        lidar = Lidar(
+            LidarConfig(range_noise_m=0.0, dropout_probability=0.0),
+            CanopyConfig(),
+            caster,
+            Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+            source,
+            7,
+            wires=(start[None], end[None], radius_m),
+        )
+        laser = int(np.argmin(np.abs(lidar.pattern.elevation_deg)))
+        tan_e = np.tan(np.radians(lidar.pattern.elevation_deg[laser]))
+        crossing_z = 1.5 - range_m * tan_e  # the sensor height whose laser hits the axis
+        rng = np.random.default_rng(0)
+        count = 0
+        for z in crossing_z + np.linspace(-0.1, 0.1, 200):
+            scan = lidar.measure(still((0.0, 0.0, z)), rng)
+            ahead = (scan.ring == lidar.pattern.ring[laser]) & (scan.azimuth_rad == 0.0)
+            count += int(np.any(ahead))
+        return count
+
+    quiet = {"range_noise_per_m": 0.0, "elevation_sd_deg": 0.0, "range_offset_sd_m": 0.0}
+    source = LidarErrorSourceConfig(**quiet)
+    beam_height_m = source.beam_exit_height_m + 1.5e-3 * range_m
+    expected = 200 * (2 * radius_m + beam_height_m) / 0.2
+    assert wire_heights(source) == pytest.approx(expected, abs=3)
+    # An infinitesimal ray (no footprint) sees the wire over its diameter only.
+    thin = LidarErrorSourceConfig(
+        **quiet,
+        beam_divergence_mrad=0.0,
+        beam_divergence_vertical_mrad=0.0,
+        beam_exit_width_m=0.0,
+        beam_exit_height_m=0.0,
+    )
+    assert wire_heights(thin) == pytest.approx(200 * 2 * radius_m / 0.2, abs=2)
+
+
+def test_ground_returns_come_from_inside_the_grass() -> None:
+    ground = trimesh.creation.box(extents=(200.0, 200.0, 0.2))
+    ground.apply_translation((0.0, 0.0, -0.1))  # its top at z = 0
+    caster = SceneRaycaster(mesh_scene((ground, GeomCategory.GROUND)))
+    quiet = LidarErrorSourceConfig(
+        range_noise_per_m=0.0, elevation_sd_deg=0.0, range_offset_sd_m=0.0
+    )
+
+    def mean_height(grass_m: float, penetration_m: float) -> float:
+        lidar = Lidar(
+            LidarConfig(range_noise_m=0.0, dropout_probability=0.0),
+            CanopyConfig(),
+            caster,
+            Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+            quiet,
+            7,
+            grass_height_m=grass_m,
+            grass_penetration_m=penetration_m,
+        )
+        scan = lidar.measure(still((0.0, 0.0, 0.7)), np.random.default_rng(0))
+        z = 0.7 + scan.points_m[:, 2]
+        return float(np.mean(z[scan.points_m[:, 2] < -0.3]))  # points on the ground
+
+    # E[max(h - X, 0)] for X ~ Exp(mean d): h - d (1 - exp(-h / d)).
+    h, d = 0.1, 0.03
+    assert mean_height(h, d) == pytest.approx(h - d * (1 - np.exp(-h / d)), abs=0.004)
+    assert mean_height(0.0, 0.0) == pytest.approx(0.0, abs=0.002)  # bare soil
+
+
+def test_the_grass_grows_between_the_mapping_day_and_the_run() -> None:
+    run = scenario_from_dict({**SMALL, **field()})
+    ground, changes = run.realism.ground, run.realism.orchard_changes
+    assert grass(run) == (ground.grass_height_m + changes.grass_growth_m, 0.03)
+    assert grass(mapping_scenario(run)) == (ground.grass_height_m, 0.03)
+    assert grass(scenario_from_dict(SMALL)) == (0.0, 0.0)  # ideal: no grass
 
 
 def test_range_noise_grows_with_range() -> None:

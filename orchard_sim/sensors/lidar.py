@@ -16,6 +16,7 @@ which also gives each point's intensity, and the canopy is spatially coherent.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.noise import GaussianNoise
 from orchard_sim.sensors.raycast import RayHits, SceneRaycaster
+from orchard_sim.sensors.wire_footprint import BeamShape, WireFootprint, detectable_range_m
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.wind import CanopySway
 
@@ -154,8 +156,13 @@ class Lidar(SensorBase):
         field: LidarErrorSourceConfig | None = None,
         serial: int = 0,
         sway: CanopySway | None = None,
+        wires: tuple[np.ndarray, np.ndarray, float] | None = None,
+        grass_height_m: float = 0.0,
+        grass_penetration_m: float = 0.0,
     ) -> None:
         self.cfg = cfg
+        self.grass_height_m = grass_height_m
+        self.grass_penetration_m = grass_penetration_m
         self.field = field
         self.sway = sway
         self.rate_hz = cfg.rate_hz
@@ -195,6 +202,19 @@ class Lidar(SensorBase):
         self._directions_grouped = cast.reshape(self.n_groups, self.rays_per_group, 3).astype(
             np.float32
         )
+        self.wires: WireFootprint | None = None
+        if field is not None and wires is not None and len(wires[0]):
+            beam = BeamShape(
+                field.beam_exit_width_m,
+                field.beam_exit_height_m,
+                field.beam_divergence_mrad * 1e-3,
+                field.beam_divergence_vertical_mrad * 1e-3,
+            )
+            if beam.widest_m(cfg.max_range_m) > 0.0:
+                # A whole wire's power against the threshold at 1 m, at normal incidence.
+                at_1m = REFLECTIVITY_905NM[GeomCategory.WIRE] * field.rated_range_m**2 / 0.1
+                reach_m = detectable_range_m(beam, wires[2], at_1m)
+                self.wires = WireFootprint(*wires, beam, min(reach_m, cfg.max_range_m))
 
     def reset(self, rng: np.random.Generator) -> None:
         """Nothing to draw at power-on."""
@@ -225,23 +245,31 @@ class Lidar(SensorBase):
             shift_m = sway.displacement_m(
                 np.arange(self.raycaster.n_clusters), start + 0.5 * self.sweep_s
             )
-        hits = self.raycaster.cast(
-            origins,
-            world_dirs,
-            self.cfg.max_range_m,
-            self.porosity,
-            rng,
-            canopy_cell_m=None if field is None else field.canopy_cell_m,
-            canopy_shift_m=None if sway is None or field is None else shift_m.__getitem__,
-        )
+
+        def cast(ray_origins: np.ndarray, ray_dirs: np.ndarray) -> RayHits:
+            return self.raycaster.cast(
+                ray_origins,
+                ray_dirs,
+                self.cfg.max_range_m,
+                self.porosity,
+                rng,
+                canopy_cell_m=None if field is None else field.canopy_cell_m,
+                canopy_shift_m=None if sway is None or field is None else shift_m.__getitem__,
+            )
+
+        hits = cast(origins, world_dirs)
 
         intensity = None
         if field is None:
             measured = self._range_noise.apply(hits.distance_m, 0.0, rng)
             returned = hits.hit
         else:
-            if field.beam_divergence_mrad > 0.0:
+            if field.beam_divergence_mrad > 0.0 or field.beam_exit_width_m > 0.0:
                 hits = self._footprint_returns(hits, rng)
+            if self.wires is not None:
+                hits = self._wire_returns(hits, origins, world_dirs, cast)
+            if self.grass_height_m > 0.0:
+                hits = self._grass_returns(hits, world_dirs, rng)
             measured, returned, intensity = self._field_returns(hits, world_dirs, rng)
         keep = (
             returned
@@ -268,11 +296,13 @@ class Lidar(SensorBase):
 
         Between two consecutive firings of a laser that hit different objects at ranges more
         than ``EDGE_MIN_M`` apart lies an edge, at a uniformly drawn angle within the azimuth
-        step. A footprint of width ``beam_divergence_mrad`` centred on a firing overlaps the
-        far side of an edge less than half a divergence away by the share beyond it; the two
+        step. A footprint as wide as the beam at the edge's range (``beam_exit_width_m`` plus
+        ``beam_divergence_mrad`` times the range) centred on a firing overlaps the far side of
+        an edge less than half its width away by the share beyond it; the two
         surfaces' powers (share x reflectivity / range^2) merge into one return at their
         power-weighted range when they are within ``pulse_resolution_m``, else the stronger
-        one is returned. On average ``divergence / step`` firings per edge are affected.
+        one is returned. On average ``width / step`` firings per edge are affected (the width
+        as an angle at the edge's range).
         """
         assert self.field is not None
         field = self.field
@@ -292,7 +322,8 @@ class Lidar(SensorBase):
         if len(cols) == 0:
             return hits
         step_rad = 2.0 * np.pi / self.cfg.columns
-        width_rad = field.beam_divergence_mrad * 1e-3
+        near = np.minimum(distance[cols, lasers], distance[next_cols, lasers])
+        width_rad = field.beam_divergence_mrad * 1e-3 + field.beam_exit_width_m / near
         edge_at = rng.uniform(0.0, step_rad, len(cols))  # from the firing before the edge
         new_distance = hits.distance_m.copy()
         new_face = hits.face.copy()
@@ -317,6 +348,80 @@ class Lidar(SensorBase):
             new_distance[ray] = np.where(merged, mixed, np.where(stronger, r_far, r_own))
             new_face[ray] = np.where(~merged & stronger, hits.face[far], hits.face[ray])
         return dataclasses.replace(hits, distance_m=new_distance, face=new_face)
+
+    def _wire_returns(
+        self,
+        hits: RayHits,
+        origins: np.ndarray,
+        world_dirs: np.ndarray,
+        cast: Callable[[np.ndarray, np.ndarray], RayHits],
+    ) -> RayHits:
+        """Returns from the wires inside each firing's footprint (:mod:`.wire_footprint`).
+
+        A wire the footprint covers, in sight of the sensor (a ray ``cast`` at it meets that
+        wire), competes with the firing's own return by power, as across an edge.
+        """
+        assert self.field is not None and self.wires is not None
+        covered = self.wires.covered(origins, world_dirs, hits.distance_m)
+        if len(covered.ray) == 0:
+            return hits
+        seen = cast(origins[covered.ray], covered.aim.astype(np.float32))
+        category, element = seen.labels()
+        visible = (
+            (category == GeomCategory.WIRE)
+            & (element == covered.wire)
+            & (np.abs(seen.distance_m - covered.range_m) < 0.05)
+        )
+        ray, share = covered.ray[visible], covered.share[visible]
+        r_wire, face_wire = seen.distance_m[visible], seen.face[visible]
+        r_own, face_own = hits.distance_m[ray], hits.face[ray]
+        has_own = face_own >= 0
+        p_wire = share * REFLECTIVITY_905NM[GeomCategory.WIRE] / r_wire**2
+        reflectivity_own = _REFLECTIVITY_BY_CATEGORY[hits.face_category[face_own]]
+        r_own_safe = np.where(has_own, r_own, 1.0)
+        p_own = np.where(has_own, (1.0 - share) * reflectivity_own / r_own_safe**2, 0.0)
+        merged = has_own & (np.abs(r_wire - r_own_safe) < self.field.pulse_resolution_m)
+        mixed = (p_wire * r_wire + p_own * r_own_safe) / (p_wire + p_own)
+        stronger = p_wire > p_own
+        distance = hits.distance_m.copy()
+        face = hits.face.copy()
+        distance[ray] = np.where(merged, mixed, np.where(stronger, r_wire, r_own))
+        face[ray] = np.where(stronger, face_wire, face_own)
+        # The power the return carries, against the whole beam on the surface it is labelled
+        # with at the range it is measured at (the detection and intensity use it).
+        chosen = np.where(
+            stronger,
+            REFLECTIVITY_905NM[GeomCategory.WIRE] / r_wire**2,
+            reflectivity_own / r_own_safe**2,
+        )
+        received = np.where(merged, p_wire + p_own, np.where(stronger, p_wire, p_own))
+        power_share = (
+            np.ones(len(distance)) if hits.power_share is None else hits.power_share.copy()
+        )
+        power_share[ray] = np.minimum(received / chosen, 1.0)
+        return dataclasses.replace(hits, distance_m=distance, face=face, power_share=power_share)
+
+    def _grass_returns(
+        self, hits: RayHits, world_dirs: np.ndarray, rng: np.random.Generator
+    ) -> RayHits:
+        """Ground returns from inside the grass (:class:`~orchard_sim.config.GroundPatchConfig`).
+
+        Each return comes from an exponential depth below the grass top, clipped at the
+        soil: ``height_above_soil / sin(grazing)`` before the soil along the ray.
+        """
+        idx = np.flatnonzero(hits.face >= 0)
+        idx = idx[hits.face_category[hits.face[idx]] == GeomCategory.GROUND]
+        if len(idx) == 0:
+            return hits
+        sin_grazing = np.abs(
+            np.einsum("ij,ij->i", self.raycaster.face_normal[hits.face[idx]], world_dirs[idx])
+        )
+        depth = rng.exponential(max(self.grass_penetration_m, 1e-9), len(idx))
+        above_soil = np.maximum(self.grass_height_m - depth, 0.0)
+        shorter = above_soil / np.maximum(sin_grazing, 1e-3)
+        distance = hits.distance_m.copy()
+        distance[idx] = np.maximum(distance[idx] - shorter, 0.5 * distance[idx])
+        return dataclasses.replace(hits, distance_m=distance)
 
     def _field_returns(
         self, hits: RayHits, world_dirs: np.ndarray, rng: np.random.Generator
@@ -346,12 +451,15 @@ class Lidar(SensorBase):
             * (field.rated_range_m / np.maximum(distance, 0.1)) ** 2
             / 0.1
         )
+        if hits.power_share is not None:  # a surface covering part of the footprint
+            power_ratio = power_ratio * hits.power_share[idx]
         with np.errstate(divide="ignore", over="ignore"):
             detect = 1.0 / (1.0 + power_ratio ** (-_DETECTION_EXPONENT))
         returned = np.zeros(n, dtype=bool)
         returned[idx] = rng.random(len(idx)) < detect
         intensity = np.zeros(n, dtype=np.uint8)
-        intensity[idx] = np.minimum(np.round(255.0 * reflectivity * cos_incidence), 255)
+        share = 1.0 if hits.power_share is None else hits.power_share[idx]
+        intensity[idx] = np.minimum(np.round(255.0 * reflectivity * cos_incidence * share), 255)
         return measured, returned, intensity
 
 

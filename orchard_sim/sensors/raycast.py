@@ -45,6 +45,8 @@ class RayHits:
         leaf_layers: (N,) leaf clusters the ray entered (and passed or stopped in).
         face_category: Category of every triangle of the scene.
         face_element: Element of every triangle of the scene.
+        power_share: (N,) share of the beam's power the returning surface reflects, where a
+            footprint model split the beam (None: the whole beam, every ray).
     """
 
     distance_m: np.ndarray
@@ -52,6 +54,7 @@ class RayHits:
     leaf_layers: np.ndarray
     face_category: np.ndarray
     face_element: np.ndarray
+    power_share: np.ndarray | None = None
 
     @property
     def hit(self) -> np.ndarray:

@@ -36,6 +36,20 @@ def site_extrinsics(model: mujoco.MjModel, site_name: str) -> Extrinsics:
     return Extrinsics(site.pos.copy(), site.quat.copy())
 
 
+def grass(scenario: Scenario) -> tuple[float, float]:
+    """Height of the alleys' grass today and a return's mean depth in it (0, 0 without).
+
+    The mapping day's grass (``realism.ground``), grown by ``realism.orchard_changes`` on a
+    run's day (a mapping drive's scenario has the changes off).
+    """
+    ground = scenario.realism.active("ground")
+    if ground is None:
+        return 0.0, 0.0
+    changes = scenario.realism.active("orchard_changes")
+    growth = 0.0 if changes is None else changes.grass_growth_m
+    return max(ground.grass_height_m + growth, 0.0), ground.grass_penetration_m
+
+
 @dataclass
 class SensorLog:
     """Every reading each sensor produced, with its truth side channel (for scoring)."""
@@ -88,6 +102,12 @@ class SensorSuite:
                     realism.active("lidar"),
                     serial,
                     None if wind is None else CanopySway(wind),
+                    (
+                        layout.wires.start_xyz_m,
+                        layout.wires.end_xyz_m,
+                        layout.config.trellis.wire_radius_m,
+                    ),
+                    *grass(scenario),
                 )
             )
         if cfg.imu.enabled:

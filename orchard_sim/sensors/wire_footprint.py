@@ -1,0 +1,189 @@
+"""Thin wires in a LiDAR beam's footprint: a 5 mm wire returns wherever the beam covers it.
+
+An infinitesimal ray meets a trellis wire only when it passes within the wire's radius of its
+axis, so a ray-cast LiDAR sees wires several times less often than a real one, whose beam is
+centimetres wide at a few metres (VLP-16: 12.7 x 9.5 mm at the exit, diverging 3.0 x 1.5
+mrad). Here each firing is tested against the wires it passes near: Embree casts the rays
+against cylinders around the wires as wide as the widest footprint (a coarse filter), then
+the exact closest approach of the ray to the wire's axis says whether the wire lies inside
+the elliptical footprint at that range and what share of the footprint it covers (a uniform
+beam profile across it). A covered wire is checked for a line of sight by a ray aimed at it
+through the real scene. Its return then competes with the firing's own return as an edge's
+two surfaces do (:meth:`orchard_sim.sensors.lidar.Lidar._footprint_returns`): their powers
+(share x reflectivity / range^2) merge into one range when the pulse cannot resolve them,
+else the stronger wins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+SECTIONS = 8
+"""Sides of the polygonal cylinders the coarse filter casts against."""
+
+
+@dataclass(frozen=True)
+class BeamShape:
+    """A laser beam's cross-section: its size at the exit and its divergence (full widths)."""
+
+    exit_width_m: float
+    exit_height_m: float
+    divergence_horizontal_rad: float
+    divergence_vertical_rad: float
+
+    def widest_m(self, range_m: float) -> float:
+        """The larger full width of the footprint at ``range_m``."""
+        return max(
+            self.exit_width_m + self.divergence_horizontal_rad * range_m,
+            self.exit_height_m + self.divergence_vertical_rad * range_m,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class WireCandidates:
+    """Firings whose footprint covers a wire (see :meth:`WireFootprint.covered`).
+
+    Attributes:
+        ray: (K,) index of the firing.
+        wire: (K,) wire covered (the nearest along the ray the filter found).
+        range_m: (K,) range along the firing to its closest approach to the wire's axis.
+        aim: (K, 3) unit direction from the firing's origin to the wire's closest point.
+        share: (K,) share of the footprint the wire covers, in (0, 1].
+    """
+
+    ray: np.ndarray
+    wire: np.ndarray
+    range_m: np.ndarray
+    aim: np.ndarray
+    share: np.ndarray
+
+
+class WireFootprint:
+    """The wires of the orchard as a footprint sees them.
+
+    Args:
+        start_xyz_m: (W, 3) start of each straight wire span.
+        end_xyz_m: (W, 3) its end.
+        radius_m: The wires' radius.
+        beam: The beam's cross-section.
+        max_range_m: Farthest range a firing is tested to: where even a whole wire's
+            share of the footprint returns too little power to be detected
+            (:func:`detectable_range_m`).
+    """
+
+    def __init__(
+        self,
+        start_xyz_m: np.ndarray,
+        end_xyz_m: np.ndarray,
+        radius_m: float,
+        beam: BeamShape,
+        max_range_m: float,
+    ) -> None:
+        self.start = np.asarray(start_xyz_m, dtype=float)
+        span = np.asarray(end_xyz_m, dtype=float) - self.start
+        self.length_m = np.linalg.norm(span, axis=1)
+        self.axis = span / np.maximum(self.length_m, 1e-12)[:, None]
+        self.radius_m = radius_m
+        self.beam = beam
+        self.max_range_m = max_range_m
+        # Polygonal cylinders circumscribing the widest footprint around each wire.
+        reach = (radius_m + 0.5 * beam.widest_m(max_range_m)) / np.cos(np.pi / SECTIONS)
+        ends_z = np.concatenate([self.start[:, 2], np.asarray(end_xyz_m, dtype=float)[:, 2]])
+        self._z_band = (ends_z.min() - reach, ends_z.max() + reach) if len(ends_z) else (0, 0)
+        triangles = []
+        for a, b in zip(self.start, np.asarray(end_xyz_m, dtype=float), strict=True):
+            tube = trimesh.creation.cylinder(reach, segment=np.array([a, b]), sections=SECTIONS)
+            triangles.append(tube.vertices[tube.faces])
+        self.n_wires = len(self.start)
+        faces = len(triangles[0]) if triangles else 0
+        self._wire_of_face = np.repeat(np.arange(self.n_wires), faces)
+        self._embree = rtcore_scene.EmbreeScene()
+        if triangles:
+            TriangleMesh(self._embree, np.concatenate(triangles).astype(np.float32))
+            self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+
+    def covered(
+        self, origins_m: np.ndarray, directions: np.ndarray, limit_m: np.ndarray
+    ) -> WireCandidates:
+        """The firings whose footprint covers a wire nearer than ``limit_m`` (their returns).
+
+        Args:
+            origins_m: (N, 3) firing origins, world.
+            directions: (N, 3) unit directions.
+            limit_m: (N,) range of each firing's own return (inf for none).
+        """
+        none = np.zeros(0, dtype=int)
+        if self.n_wires == 0:
+            return WireCandidates(none, none, np.zeros(0), np.zeros((0, 3)), np.zeros(0))
+        # Only firings whose heights over the tested range meet the wires' band go on.
+        reach = np.minimum(limit_m, self.max_range_m)
+        z0 = origins_m[:, 2]
+        z1 = z0 + reach * directions[:, 2]
+        low, high = self._z_band
+        near = np.flatnonzero((np.maximum(z0, z1) >= low) & (np.minimum(z0, z1) <= high))
+        origins = np.ascontiguousarray(origins_m[near], dtype=np.float32)
+        dirs = np.ascontiguousarray(directions[near], dtype=np.float32)
+        face = self._embree.run(origins, dirs, dists=reach[near].astype(np.float32), output=1)[
+            "primID"
+        ]
+        found = face >= 0
+        ray = near[found]
+        wire = self._wire_of_face[face[found]]
+        o = origins_m[ray].astype(float)
+        d = directions[ray].astype(float)
+        a, u = self.start[wire], self.axis[wire]
+        # Closest approach of the ray o + t d to the span a + s u (s within the span).
+        w0 = o - a
+        b = np.einsum("ij,ij->i", d, u)
+        dw, uw = np.einsum("ij,ij->i", d, w0), np.einsum("ij,ij->i", u, w0)
+        denom = np.maximum(1.0 - b * b, 1e-12)
+        s = np.clip((uw - b * dw) / denom, 0.0, self.length_m[wire])
+        q = a + s[:, None] * u
+        t = np.einsum("ij,ij->i", q - o, d)
+        gap = o + t[:, None] * d - q
+        delta = np.linalg.norm(gap, axis=1)
+        # The footprint's full width across the wire: the ellipse along the gap's direction.
+        # Its components along the beam's horizontal axis (d x z, normalised) and, the rest
+        # of it off the beam's direction, its vertical one.
+        across = gap / np.maximum(delta, 1e-12)[:, None]
+        level = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+        c_h = (across[:, 0] * d[:, 1] - across[:, 1] * d[:, 0]) / level
+        c_d = np.einsum("ij,ij->i", across, d)
+        c_v = np.sqrt(np.maximum(1.0 - c_h * c_h - c_d * c_d, 0.0))
+        beam = self.beam
+        width_h = beam.exit_width_m + beam.divergence_horizontal_rad * t
+        width_v = beam.exit_height_m + beam.divergence_vertical_rad * t
+        width = np.hypot(width_h * c_h, width_v * c_v)
+        # The wire's strip [delta - r, delta + r] against the footprint [-w/2, w/2].
+        lo = np.maximum(delta - self.radius_m, -0.5 * width)
+        hi = np.minimum(delta + self.radius_m, 0.5 * width)
+        share = np.clip((hi - lo) / np.maximum(width, 1e-12), 0.0, 1.0)
+        keep = (share > 0.0) & (t > 0.0) & (t < np.minimum(limit_m[ray], self.max_range_m))
+        aim = q[keep] - o[keep]
+        aim /= np.linalg.norm(aim, axis=1)[:, None]
+        return WireCandidates(ray[keep], wire[keep], t[keep], aim, share[keep])
+
+
+def detectable_range_m(
+    beam: BeamShape, radius_m: float, power_ratio_at_1m: float, floor: float = 1.0
+) -> float:
+    """Range beyond which a wire's return is too weak to test for.
+
+    A wire covering ``2 r / w(range)`` of the footprint (the narrower of its width and height)
+    returns ``power_ratio_at_1m * share / range^2`` of the detection threshold; past the range
+    where that falls below ``floor`` (6 dB under the threshold: detected about 2 % of the
+    time) it is not looked for.
+    """
+    ranges = np.geomspace(0.1, 1000.0, 2000)
+    narrow = np.minimum(
+        beam.exit_width_m + beam.divergence_horizontal_rad * ranges,
+        beam.exit_height_m + beam.divergence_vertical_rad * ranges,
+    )
+    share = np.minimum(1.0, 2.0 * radius_m / np.maximum(narrow, 1e-12))
+    ratio = power_ratio_at_1m * share / ranges**2
+    return float(ranges[np.flatnonzero(ratio >= floor)].max(initial=0.1))
