@@ -9,8 +9,21 @@ uniformly magnetised thin rod is exactly a pair of magnetic charges +-q = m / l 
 
 with the moment along the Earth's vertical component (down in the northern hemisphere).
 Within a metre of a post that is a few microtesla against the Earth's ~50: degrees of compass
-error, the disturbance near steel posts and fences field robots report. Wires are left out:
-a long wire magnetised along itself has its poles at the anchors, far from the alleys.
+error, the disturbance near steel posts and fences field robots report.
+
+The wires are left out: their field is hundreds to thousands of times smaller (worked for
+the default 2.5 mm wire in the default site field, 28 uT north, 44 uT down):
+
+- across itself a long rod has a demagnetising factor of 1/2, so even infinitely permeable
+  steel takes M = 2 H = 83 A/m; a line dipole of m' = M pi r^2 = 1.6e-3 A m per metre gives
+  B = mu0 m' / (2 pi rho^2) = 0.3 nT at 1 m, 1.3 nT at 0.5 m;
+- along itself a wire on a north-south row is magnetised by the horizontal 22 A/m times the
+  steel's relative permeability (a few hundred for low-carbon steel at these fields: 200 gives
+  4,500 A/m), so its poles at the two anchors hold q = M pi r^2 = 0.09 A m each: 9 nT at 1 m
+  from an anchor, 2 nT at 2 m, nothing along the alley between them.
+
+Against the magnetometer's 300 nT noise (and the posts' microtesla) both are below what the
+sensor resolves.
 """
 
 from __future__ import annotations
