@@ -1,0 +1,122 @@
+"""Point-to-point ICP (Besl and McKay, 1992), the ICP study's baseline registration.
+
+Each iteration pairs every source point with its nearest target point (a SciPy k-d tree on
+the target, built once), drops pairs farther apart than ``max_correspondence_m``, and solves
+the rigid motion that best lays the pairs onto each other in the least-squares sense (Arun,
+Huang and Blostein 1987: the SVD of the cross-covariance, never a reflection). It stops when
+an iteration moves the estimate less than ``tolerance_m`` (and ``tolerance_rad``), after
+``max_iterations``, or when too few pairs are left. From a poor initial guess it converges
+to the nearest local minimum, which is why the study puts a coarse alignment in front of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nav_stack.geometry import rotation_fit_2d
+
+
+@dataclass(frozen=True)
+class Registration:
+    """A registration's result: ``target ≈ rotation @ source + translation_m``.
+
+    Attributes:
+        rotation: (3, 3) rotation of the source onto the target.
+        translation_m: (3,) translation after the rotation.
+        iterations: Iterations run.
+        residual_m: RMS distance of the last iteration's pairs, after the motion.
+        inlier_fraction: Share of the source points paired in the last iteration.
+        converged: True when it stopped on the tolerances, not on the iteration limit or
+            for want of pairs.
+    """
+
+    rotation: np.ndarray
+    translation_m: np.ndarray
+    iterations: int
+    residual_m: float
+    inlier_fraction: float
+    converged: bool
+
+    def transform(self, points_m: np.ndarray) -> np.ndarray:
+        """``points_m`` (N, 3) moved by the registration."""
+        return points_m @ self.rotation.T + self.translation_m
+
+
+def rigid_fit(source_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation and translation minimising ``sum |R s + t - q|^2`` over pairs (N >= 3, 3).
+
+    Arun, Huang and Blostein (1987): the SVD of the centred cross-covariance, the smallest
+    singular direction flipped when the best orthogonal matrix would be a reflection.
+    """
+    source_mean, target_mean = source_m.mean(0), target_m.mean(0)
+    covariance = (source_m - source_mean).T @ (target_m - target_mean)
+    u, _, vt = np.linalg.svd(covariance)
+    flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    rotation = vt.T @ flip @ u.T
+    return rotation, target_mean - rotation @ source_mean
+
+
+def yaw_fit(source_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The best rotation about z and translation for pairs of levelled clouds (4 DOF)."""
+    rotation = np.eye(3)
+    rotation[:2, :2] = rotation_fit_2d(source_m[:, :2], target_m[:, :2])
+    return rotation, target_m.mean(0) - rotation @ source_m.mean(0)
+
+
+def icp(
+    source_m: np.ndarray,
+    target_m: np.ndarray,
+    initial_rotation: np.ndarray | None = None,
+    initial_translation_m: np.ndarray | None = None,
+    max_iterations: int = 50,
+    max_correspondence_m: float = 1.0,
+    tolerance_m: float = 1e-4,
+    tolerance_rad: float = 1e-5,
+    target_tree: cKDTree | None = None,
+    levelled: bool = False,
+) -> Registration:
+    """Register ``source_m`` (N, 3) onto ``target_m`` (M, 3) by point-to-point ICP.
+
+    Args:
+        source_m: The cloud to move.
+        target_m: The cloud it is laid onto.
+        initial_rotation: The guess to start from (identity).
+        initial_translation_m: Its translation (zero).
+        max_iterations: Iteration limit.
+        max_correspondence_m: Pairs farther apart than this are not used.
+        tolerance_m: Stop when an iteration moves the estimate by less than this ...
+        tolerance_rad: ... and turns it by less than this.
+        target_tree: A k-d tree of ``target_m`` built before (to register many sources
+            onto one target).
+        levelled: Both clouds are levelled (roll and pitch taken out, e.g. by the IMU's
+            attitude, as the ICP study does): each step turns about z only (4 DOF). A
+            16-line scan constrains pitch poorly (its rings are far apart), so a 6-DOF
+            fit tilts by a few tenths of a degree where the IMU knows better.
+    """
+    rotation = np.eye(3) if initial_rotation is None else np.array(initial_rotation, float)
+    translation = (
+        np.zeros(3) if initial_translation_m is None else np.array(initial_translation_m, float)
+    )
+    tree = cKDTree(target_m) if target_tree is None else target_tree
+    residual, inliers, converged = np.inf, 0.0, False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (the count is reported)
+        moved = source_m @ rotation.T + translation
+        distance, index = tree.query(moved, distance_upper_bound=max_correspondence_m)
+        paired = np.isfinite(distance)
+        inliers = float(np.mean(paired)) if len(paired) else 0.0
+        if paired.sum() < 3:
+            break
+        fit = yaw_fit if levelled else rigid_fit
+        step_r, step_t = fit(moved[paired], target_m[index[paired]])
+        rotation, translation = step_r @ rotation, step_r @ translation + step_t
+        after = moved[paired] @ step_r.T + step_t - target_m[index[paired]]
+        residual = float(np.sqrt(np.mean(np.sum(after**2, axis=1))))
+        angle = np.arccos(np.clip(0.5 * (np.trace(step_r) - 1.0), -1.0, 1.0))
+        if np.linalg.norm(step_t) < tolerance_m and angle < tolerance_rad:
+            converged = True
+            break
+    return Registration(rotation, translation, iterations, residual, inliers, converged)

@@ -1,0 +1,82 @@
+"""Registration of simulated orchard scans: ICP recovers a known motion from a close guess."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nav_stack.geometry import quat_from_euler, quat_to_matrix
+from nav_stack.localization.ndt import voxel_downsample
+from nav_stack.messages import Extrinsics
+from nav_stack.registration.icp import icp, rigid_fit
+from orchard_sim.config import CanopyConfig, LidarConfig
+from orchard_sim.sensors.lidar import Lidar
+from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.world.mesh import static_mesh
+from tests.sensors.stubs import PoseTrack
+
+VOXEL_M = 0.1
+IDENTITY = Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+@pytest.fixture(scope="module")
+def orchard_lidar(small_layout) -> Lidar:
+    caster = SceneRaycaster(static_mesh(small_layout))
+    return Lidar(LidarConfig(), CanopyConfig(porosity=0.0), caster, IDENTITY)
+
+
+def yaw_rotation(yaw_rad: float) -> np.ndarray:
+    return quat_to_matrix(quat_from_euler(0.0, 0.0, yaw_rad))
+
+
+def scan_from(lidar: Lidar, position: np.ndarray, yaw_rad: float, seed: int) -> np.ndarray:
+    """The sensor-frame points of a sweep from a standing, level sensor, without the ground
+    (its rings move with the sensor and would pull ICP towards no motion), thinned to 0.1 m.
+    """
+    track = PoseTrack(lambda t: (position, yaw_rotation(yaw_rad)))
+    track.stamp_s = 0.1
+    points = lidar.measure(track, np.random.default_rng(seed)).points_m
+    return voxel_downsample(points[points[:, 2] > 0.3 - position[2]], VOXEL_M)
+
+
+def test_rigid_fit_recovers_a_motion_exactly_from_pairs() -> None:
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(100, 3))
+    rotation = quat_to_matrix(quat_from_euler(0.3, -0.2, 1.1))
+    moved = points @ rotation.T + [1.0, -2.0, 0.5]
+    fit_r, fit_t = rigid_fit(points, moved)
+    np.testing.assert_allclose(fit_r, rotation, atol=1e-12)
+    np.testing.assert_allclose(fit_t, [1.0, -2.0, 0.5], atol=1e-12)
+    assert np.linalg.det(rigid_fit(points, -points)[0]) == pytest.approx(1.0)  # no reflection
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_icp_recovers_the_motion_between_two_orchard_scans(orchard_lidar, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    start = np.array([4.0, 3.0, 0.7])
+    step = np.array([rng.uniform(0.3, 0.6), rng.uniform(-0.05, 0.05), 0.0])
+    turn = np.radians(rng.uniform(-3.0, 3.0))
+    yaw0 = np.radians(rng.uniform(-5, 5))
+    first = scan_from(orchard_lidar, start, yaw0, seed)
+    second = scan_from(orchard_lidar, start + yaw_rotation(yaw0) @ step, yaw0 + turn, seed + 10)
+    # The second sensor frame in the first: what ICP must find from an identity guess.
+    true_r, true_t = yaw_rotation(turn), step
+    found = icp(second, first, max_correspondence_m=1.0, levelled=True)
+    assert found.converged and found.iterations < 50
+    angle = np.arccos(np.clip(0.5 * (np.trace(found.rotation.T @ true_r) - 1.0), -1.0, 1.0))
+    # Measured on seeds 0-2: 0.4-1.4 cm and 0.19-0.22 deg. Point-to-point pairs points,
+    # not surfaces: two viewpoints sample each trunk at different spots, which biases the
+    # fit by a fraction of a degree (point-to-plane or a coarse-to-fine pipeline do better).
+    assert np.linalg.norm(found.translation_m - true_t) < 0.03
+    assert np.degrees(angle) < 0.4
+    assert found.residual_m < 0.2  # leaves and trunks sampled apart, 2 cm range noise
+
+
+def test_icp_recovers_a_motion_of_the_same_cloud_exactly(orchard_lidar) -> None:
+    cloud = scan_from(orchard_lidar, np.array([4.0, 3.0, 0.7]), 0.0, 0)
+    rotation, translation = yaw_rotation(np.radians(2.0)), np.array([0.3, -0.1, 0.0])
+    found = icp(cloud, cloud @ rotation.T + translation, max_correspondence_m=1.0)
+    assert found.converged
+    np.testing.assert_allclose(found.rotation, rotation, atol=1e-9)
+    np.testing.assert_allclose(found.translation_m, translation, atol=1e-9)
+    assert found.residual_m < 1e-9 and found.inlier_fraction == 1.0
