@@ -16,6 +16,7 @@ from typing import Any
 from nav_stack.control.lqr import LqrController
 from nav_stack.control.pure_pursuit import PurePursuit
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf, RtkOnlyLocalizer
+from nav_stack.localization.ins_only import InsOnlyLocalizer
 from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
 from nav_stack.localization.oracle import OracleLocalizer
 from nav_stack.messages import NavContext
@@ -120,6 +121,7 @@ def _register_builtins() -> None:
     register("localizer", "ndt", NdtLocalizer)
     register("localizer", "ndt_only", NdtOnlyLocalizer)
     register("localizer", "rtk_only", RtkOnlyLocalizer)
+    register("localizer", "ins_only", InsOnlyLocalizer)
     register("planner", "serpentine", SerpentinePlanner)
     register("planner", "point_to_point", PointToPointPlanner)
     register("controller", "pure_pursuit", PurePursuit)
