@@ -70,3 +70,32 @@ def test_ins_alone_drifts_far_beyond_the_aided_filter(seed: int) -> None:
     # run; aided 2-4 cm.
     assert aided["loc_ate_horizontal_rmse"].value < 0.1
     assert ins["loc_ate_horizontal_rmse"].value > 5 * aided["loc_ate_horizontal_rmse"].value
+
+
+def dense_canopy(seed: int, localizer: str) -> Scenario:
+    canopy = {"clusters_per_m": 5.0, "cluster_radius_m": 0.4, "porosity": 0.15}
+    return Scenario.model_validate(
+        {
+            "seed": seed,
+            "orchard": {"n_rows": 3, "trees_per_row": 8, "canopy": canopy},
+            "route": {"alleys": [0]},
+            "nav": {"localizer": localizer},
+            "sim": {"max_duration_s": 45.0},
+            "realism": {
+                "profile": "field",
+                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
+            },
+        }
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kiss_icp_bounds_the_inertial_drift_under_the_canopy(seed: int) -> None:
+    kiss = simulate(dense_canopy(seed, "kiss_icp_ins")).metrics
+    ins = simulate(dense_canopy(seed, "ins_only")).metrics
+    assert kiss["completion"].value == pytest.approx(1.0)
+    assert kiss["loc_mode_lidar_fraction"].value > 0.2  # RTK is gone for stretches
+    # Measured (seeds 0-2): KISS-ICP + INS 9-29 cm RMS with RTK 17-45 % of the run; INS
+    # alone 24-81 m.
+    assert kiss["loc_ate_horizontal_rmse"].value < 0.4
+    assert ins["loc_ate_horizontal_rmse"].value > 10 * kiss["loc_ate_horizontal_rmse"].value

@@ -1,0 +1,251 @@
+"""LiDAR odometry fused with inertial navigation: the ICP study's filter, and KISS-ICP in it.
+
+The filter of :class:`~nav_stack.localization.gnss_ins_ekf.GnssInsEkf` (strapdown INS with
+its error-state covariance, aligned at a standstill on an RTK fix) takes, instead of wheel
+speeds, the motion a scan registration measures between consecutive sweeps, and RTK-fixed
+fixes when there are any:
+
+- **Between scans** the registration gives the body's displacement ``d`` (in the body frame
+  at the earlier scan) and its turn about z over ``dt``. The filter predicted the
+  displacement ``p_k - p_{k-1}``; their difference over ``dt`` measures the error of the
+  velocity the INS integrated, and the turn against the gyro's integrated turn measures the
+  gyro's z bias. Both are gated (chi-square): a registration that disagrees with the INS by
+  far more than either could drift is a failed registration and is not taken.
+- **GNSS**: fixed solutions only (the study's "GNSS when RTK is fixed").
+- **Modes**: ``rtk`` (a fix accepted within ``gnss_timeout_s``), ``lidar`` (registrations
+  accepted), ``dead_reckoning`` (neither lately, sigma still small), ``lost`` (not aligned;
+  or ``max_failed_registrations`` in a row without RTK; or the sigma past ``lost_sigma_m``):
+  the localizer says so rather than drift silently.
+
+:class:`KissIcpIns` registers with KISS-ICP (Vizzo et al., RA-L 2023; the ``kiss-icp``
+package): its adaptive-threshold point-to-point ICP against a local voxel map, deskewing
+each sweep with the per-point firing times, and seeded with the INS's own predicted motion
+instead of KISS-ICP's constant-velocity guess. KISS-ICP estimates all six degrees of
+freedom, but a 16-line scan constrains pitch and height poorly; the filter takes only the
+horizontal displacement and the turn about z from it, and the IMU keeps roll and pitch.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from kiss_icp.config import load_config
+from kiss_icp.kiss_icp import KissICP
+
+from nav_stack.geometry import quat_to_matrix, skew, yaw_of
+from nav_stack.localization.gnss_ins_ekf import _BG, _TH, _V, GnssInsEkf
+from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, WheelOdometry
+from nav_stack.params import require_positive
+
+GATE_CHI2_2DOF = 13.82
+"""99.9 % quantile of chi-square with 2 degrees of freedom."""
+
+GATE_CHI2_1DOF = 10.83
+"""99.9 % quantile of chi-square with 1 degree of freedom."""
+
+
+class LidarInsEkf(GnssInsEkf):
+    """INS + LiDAR-odometry + RTK filter (module docstring); subclasses register the scans.
+
+    Args:
+        context: Mounts and site.
+        displacement_sd_m: SD of a registration's horizontal displacement between sweeps.
+        turn_sd_rad: SD of its turn about z.
+        max_failed_registrations: Consecutive refused registrations (without RTK) after which
+            the localizer says ``lost``.
+        **ekf: The inertial filter's parameters (:class:`GnssInsEkf`).
+    """
+
+    name = "lidar_ins"
+
+    def __init__(
+        self,
+        context: NavContext,
+        displacement_sd_m: float = 0.02,
+        turn_sd_rad: float = np.radians(0.1),
+        max_failed_registrations: int = 5,
+        **ekf: Any,
+    ) -> None:
+        require_positive(displacement_sd_m=displacement_sd_m, turn_sd_rad=turn_sd_rad)
+        self.displacement_sd_m = displacement_sd_m
+        self.turn_sd_rad = turn_sd_rad
+        self.max_failed_registrations = max_failed_registrations
+        super().__init__(context, **ekf)
+
+    def reset(self) -> None:
+        """Unaligned; no scan registered."""
+        super().reset()
+        self._previous_scan: tuple[float, np.ndarray, float, np.ndarray] | None = None
+        self._last_registration_s = -np.inf
+        self.registrations = 0
+        self.failed_registrations = 0
+        self._failures_in_a_row = 0
+        self._reset_registration()
+
+    def _reset_registration(self) -> None:
+        """Forget the registration's state (a subclass's odometry)."""
+
+    def update(self, message: Any) -> None:
+        """Take one message (IMU, GNSS, LiDAR; wheel odometry only for the alignment)."""
+        if isinstance(message, LidarScan):
+            self._on_scan(message)
+        else:
+            super().update(message)
+
+    @property
+    def mode(self) -> str:
+        """``rtk``, ``lidar``, ``dead_reckoning`` or ``lost`` (module docstring)."""
+        if not self.aligned:
+            return "lost"
+        if self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s:
+            return "rtk"
+        if self._failures_in_a_row >= self.max_failed_registrations:
+            return "lost"
+        horizontal_sigma = float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
+        if horizontal_sigma > self.lost_sigma_m:
+            return "lost"
+        if self.stamp_s - self._last_registration_s <= 0.5:
+            return "lidar"
+        return "dead_reckoning"
+
+    def _on_wheels(self, message: WheelOdometry) -> None:
+        if not self.aligned:
+            super()._on_wheels(message)  # standstill detection for the alignment only
+
+    def _on_gnss(self, fix: GnssFix) -> None:
+        if self.aligned and fix.quality != FixQuality.RTK_FIXED:
+            return
+        super()._on_gnss(fix)
+
+    # ---------------------------------------------------------------------------------------
+
+    def register(
+        self, scan: LidarScan, predicted_motion: np.ndarray
+    ) -> tuple[np.ndarray, float] | None:
+        """The body's motion since the previous sweep, by registration, or None.
+
+        Args:
+            scan: The sweep.
+            predicted_motion: (4, 4) the INS's predicted motion of the body from the previous
+                sweep's end to this one's, in the body frame at the previous end.
+
+        Returns:
+            The displacement (3,) in the body frame at the previous sweep's end and the turn
+            about z, or None when the registration has nothing to say (its first sweep).
+        """
+        raise NotImplementedError
+
+    def _on_scan(self, scan: LidarScan) -> None:
+        if not self.aligned or len(scan.points_m) < 50:
+            return
+        end_s = scan.stamp_s + scan.sweep_duration_s
+        if end_s > self.stamp_s + 0.05:
+            return  # the IMU has not reached the sweep's end yet (a late IMU: skip)
+        R = quat_to_matrix(self.q)
+        previous = self._previous_scan
+        predicted = np.eye(4)
+        if previous is not None:
+            _, p_prev, _, R_prev = previous
+            predicted[:3, :3] = R_prev.T @ R
+            predicted[:3, 3] = R_prev.T @ (self.p - p_prev)
+        motion = self.register(scan, predicted)
+        if previous is not None and motion is not None:
+            self._correct_motion(previous, motion)
+        self._previous_scan = (self.stamp_s, self.p.copy(), yaw_of(self.q), quat_to_matrix(self.q))
+
+    def _correct_motion(
+        self,
+        previous: tuple[float, np.ndarray, float, np.ndarray],
+        motion: tuple[np.ndarray, float],
+    ) -> None:
+        t_prev, p_prev, yaw_prev, R_prev = previous
+        dt = self.stamp_s - t_prev
+        if dt <= 1e-3:
+            return
+        displacement_body, turn = motion
+        measured = R_prev @ displacement_body  # world frame
+        predicted = self.p - p_prev
+        # (measured - predicted) / dt = dv + R [d]x dtheta / dt: the mean error of the
+        # velocity the INS integrated, and its attitude error turning the measured motion.
+        residual = (measured - predicted)[:2] / dt
+        H = np.zeros((2, 15))
+        H[:, _V] = np.eye(3)[:2]
+        H[:, _TH] = (quat_to_matrix(self.q) @ skew(displacement_body))[:2] / dt
+        noise = np.eye(2) * (self.displacement_sd_m / dt) ** 2
+        accepted = self._correct(H, residual, noise, GATE_CHI2_2DOF)
+        # The turn: the gyro integrated (omega - b_g) over dt; its z bias error turns it.
+        predicted_turn = float(np.angle(np.exp(1j * (yaw_of(self.q) - yaw_prev))))
+        turn_residual = float(np.angle(np.exp(1j * (turn - predicted_turn))))
+        H_turn = np.zeros((1, 15))
+        H_turn[0, _BG.start + 2] = -dt
+        turn_noise = np.array([[self.turn_sd_rad**2]])
+        if accepted:
+            accepted = self._correct(H_turn, np.array([turn_residual]), turn_noise, GATE_CHI2_1DOF)
+        if accepted:
+            self.registrations += 1
+            self._failures_in_a_row = 0
+            self._last_registration_s = self.stamp_s
+        else:
+            self.failed_registrations += 1
+            self._failures_in_a_row += 1
+
+
+class KissIcpIns(LidarInsEkf):
+    """:class:`LidarInsEkf` with KISS-ICP as the LiDAR odometry (module docstring).
+
+    Args:
+        context: Mounts and site.
+        voxel_m: KISS-ICP's local-map voxel (its rule: range / 100; 1 m for the C16's 100 m).
+        max_range_m: Points farther than this are not used.
+        min_range_m: Points nearer than this (the robot itself) are not used.
+        **params: :class:`LidarInsEkf`'s parameters.
+    """
+
+    name = "kiss_icp_ins"
+
+    def __init__(
+        self,
+        context: NavContext,
+        voxel_m: float = 0.5,
+        max_range_m: float = 50.0,
+        min_range_m: float = 1.0,
+        **params: Any,
+    ) -> None:
+        require_positive(voxel_m=voxel_m, max_range_m=max_range_m)
+        self.voxel_m = voxel_m
+        self.max_range_m = max_range_m
+        self.min_range_m = min_range_m
+        super().__init__(context, **params)
+
+    def _reset_registration(self) -> None:
+        config = load_config(None)
+        config.data.max_range = self.max_range_m
+        config.data.min_range = self.min_range_m
+        config.data.deskew = True
+        config.mapping.voxel_size = self.voxel_m
+        # One thread: KISS-ICP's parallel reductions sum in a varying order, and the same
+        # sweeps must give the same estimate.
+        config.registration.max_num_threads = 1
+        self.odometry = KissICP(config)
+        self._kiss_pose: np.ndarray | None = None
+
+    def register(
+        self, scan: LidarScan, predicted_motion: np.ndarray
+    ) -> tuple[np.ndarray, float] | None:
+        """KISS-ICP's motion of the body between this sweep's end and the previous one's."""
+        rotation = quat_to_matrix(scan.extrinsics.quat_wxyz)
+        body = scan.points_m @ rotation.T + np.asarray(scan.extrinsics.translation_m)
+        times = np.asarray(scan.time_offset_s, dtype=float)
+        # All-equal stamps with deskew on abort KISS-ICP (NOTES.md): then no deskew.
+        stamps = times if np.ptp(times) > 0.0 else np.zeros(0)
+        if self._kiss_pose is not None:
+            self.odometry.last_delta = predicted_motion  # the INS's guess, not constant velocity
+        self.odometry.register_frame(body.astype(np.float64), stamps)
+        pose = np.array(self.odometry.last_pose, dtype=float)
+        previous, self._kiss_pose = self._kiss_pose, pose
+        if previous is None:
+            return None
+        delta = np.linalg.inv(previous) @ pose
+        turn = float(np.arctan2(delta[1, 0], delta[0, 0]))
+        return delta[:3, 3], turn
