@@ -45,20 +45,29 @@ def test_after_alignment_ins_only_takes_no_fix() -> None:
     assert np.linalg.norm(ins.p[:2]) < 1e-6 and ins.accepted_fixes == 0
 
 
-def open_sky(seed: int, localizer: str) -> Scenario:
+def field_run(seed: int, localizer: str, canopy: dict, duration_s: float) -> Scenario:
+    """Down alley 0 of a small orchard under field realism, RTK from power-on."""
     return Scenario.model_validate(
         {
             "seed": seed,
-            "orchard": {"n_rows": 3, "trees_per_row": 8, "canopy": {"porosity": 1.0}},
+            "orchard": {"n_rows": 3, "trees_per_row": 8, "canopy": canopy},
             "route": {"alleys": [0]},
-            "sensors": {"lidar": {"enabled": False}},
             "nav": {"localizer": localizer},
-            "sim": {"max_duration_s": 40.0},
+            "sim": {"max_duration_s": duration_s},
             "realism": {
                 "profile": "field",
                 "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
             },
         }
+    )
+
+
+def open_sky(seed: int, localizer: str) -> Scenario:
+    """No LiDAR, leaves that block no satellite."""
+    scenario = field_run(seed, localizer, {"porosity": 1.0}, 40.0)
+    lidar = scenario.sensors.lidar.model_copy(update={"enabled": False})
+    return scenario.model_copy(
+        update={"sensors": scenario.sensors.model_copy(update={"lidar": lidar})}
     )
 
 
@@ -74,19 +83,7 @@ def test_ins_alone_drifts_far_beyond_the_aided_filter(seed: int) -> None:
 
 def dense_canopy(seed: int, localizer: str) -> Scenario:
     canopy = {"clusters_per_m": 5.0, "cluster_radius_m": 0.4, "porosity": 0.15}
-    return Scenario.model_validate(
-        {
-            "seed": seed,
-            "orchard": {"n_rows": 3, "trees_per_row": 8, "canopy": canopy},
-            "route": {"alleys": [0]},
-            "nav": {"localizer": localizer},
-            "sim": {"max_duration_s": 45.0},
-            "realism": {
-                "profile": "field",
-                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
-            },
-        }
-    )
+    return field_run(seed, localizer, canopy, 45.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
