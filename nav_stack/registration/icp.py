@@ -16,8 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nav_stack.geometry import rotation_fit_2d
-
 
 @dataclass(frozen=True)
 class Registration:
@@ -51,19 +49,41 @@ def rigid_fit(source_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, n
     Arun, Huang and Blostein (1987): the SVD of the centred cross-covariance, the smallest
     singular direction flipped when the best orthogonal matrix would be a reflection.
     """
-    source_mean, target_mean = source_m.mean(0), target_m.mean(0)
-    covariance = (source_m - source_mean).T @ (target_m - target_mean)
-    u, _, vt = np.linalg.svd(covariance)
-    flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
-    rotation = vt.T @ flip @ u.T
-    return rotation, target_mean - rotation @ source_mean
+    rotation, translation = rigid_fits(source_m[None], target_m[None])
+    return rotation[0], translation[0]
 
 
 def yaw_fit(source_m: np.ndarray, target_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The best rotation about z and translation for pairs of levelled clouds (4 DOF)."""
-    rotation = np.eye(3)
-    rotation[:2, :2] = rotation_fit_2d(source_m[:, :2], target_m[:, :2])
-    return rotation, target_m.mean(0) - rotation @ source_m.mean(0)
+    rotation, translation = yaw_fits(source_m[None], target_m[None])
+    return rotation[0], translation[0]
+
+
+def yaw_fits(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best rotations (H, 3, 3) about z and translations (H, 3) of H samples of pairs (H, m, 3)."""
+    s_mean, t_mean = source.mean(axis=1), target.mean(axis=1)
+    s, t = source - s_mean[:, None], target - t_mean[:, None]
+    # 2D Procrustes: the angle of sum(s x t) against sum(s . t).
+    cross = np.sum(s[..., 0] * t[..., 1] - s[..., 1] * t[..., 0], axis=1)
+    dot = np.sum(s[..., 0] * t[..., 0] + s[..., 1] * t[..., 1], axis=1)
+    yaw = np.arctan2(cross, dot)
+    c, n = np.cos(yaw), np.sin(yaw)
+    rotation = np.zeros((len(yaw), 3, 3))
+    rotation[:, 0, 0], rotation[:, 0, 1], rotation[:, 1, 0], rotation[:, 1, 1] = c, -n, n, c
+    rotation[:, 2, 2] = 1.0
+    return rotation, t_mean - np.einsum("hij,hj->hi", rotation, s_mean)
+
+
+def rigid_fits(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best rotations and translations of H samples of pairs (Arun's SVD, batched)."""
+    s_mean, t_mean = source.mean(axis=1), target.mean(axis=1)
+    covariance = np.einsum("hmi,hmj->hij", source - s_mean[:, None], target - t_mean[:, None])
+    u, _, vt = np.linalg.svd(covariance)
+    v, ut = np.swapaxes(vt, 1, 2), np.swapaxes(u, 1, 2)
+    flip = np.broadcast_to(np.eye(3), (len(source), 3, 3)).copy()
+    flip[:, 2, 2] = np.sign(np.linalg.det(v @ ut))
+    rotation = v @ flip @ ut
+    return rotation, t_mean - np.einsum("hij,hj->hi", rotation, s_mean)
 
 
 def icp(

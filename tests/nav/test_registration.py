@@ -1,4 +1,4 @@
-"""Registration of simulated orchard scans: ICP recovers a known motion from a close guess."""
+"""Registration of simulated orchard scans: ICP from a close guess, SIFT-ICP from poor ones."""
 
 from __future__ import annotations
 
@@ -8,7 +8,9 @@ import pytest
 from nav_stack.geometry import quat_from_euler, quat_to_matrix
 from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import Extrinsics
-from nav_stack.registration.icp import icp, rigid_fit
+from nav_stack.registration.features import fpfh, normals
+from nav_stack.registration.icp import Registration, icp, rigid_fit
+from nav_stack.registration.sift_icp import sift_icp
 from orchard_sim.config import CanopyConfig, LidarConfig
 from orchard_sim.sensors.lidar import Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
@@ -80,3 +82,53 @@ def test_icp_recovers_a_motion_of_the_same_cloud_exactly(orchard_lidar) -> None:
     np.testing.assert_allclose(found.rotation, rotation, atol=1e-9)
     np.testing.assert_allclose(found.translation_m, translation, atol=1e-9)
     assert found.residual_m < 1e-9 and found.inlier_fraction == 1.0
+
+
+def _yaw_and_offset_errors(found: Registration, true_yaw_rad: float, true_t: np.ndarray):
+    yaw = np.arctan2(found.rotation[1, 0], found.rotation[0, 0])
+    yaw_error = abs((yaw - true_yaw_rad + np.pi) % (2.0 * np.pi) - np.pi)
+    return float(np.linalg.norm(found.translation_m[:2] - true_t[:2])), np.degrees(yaw_error)
+
+
+def test_fpfh_does_not_change_when_the_sensor_turns(orchard_lidar) -> None:
+    cloud = scan_from(orchard_lidar, np.array([4.0, 3.0, 0.7]), 0.0, 0)
+    turned = cloud @ yaw_rotation(np.radians(40.0)).T
+    # The Darboux angles depend only on the points' relative positions and normals (which
+    # face the sensor at the origin, turned with the cloud): the same histograms, but for
+    # angles that fall within rounding of a bin edge.
+    here = fpfh(cloud, normals(cloud, 0.4), 1.5)
+    there = fpfh(turned, normals(turned, 0.4), 1.5)
+    same = np.all(np.abs(here - there) < 1e-6, axis=1)
+    assert same.mean() > 0.99  # measured: every one of them
+
+
+def test_sift_icp_succeeds_from_poor_guesses_where_icp_fails(orchard_lidar) -> None:
+    """The study's comparison: a second scan 0.5-2 m on and turned 25-45 degrees, both
+    registered from the identity. Point-to-point ICP pairs each point with the nearest one
+    of the wrong tree and stalls; SIFT-ICP's coarse alignment does not need the guess.
+    """
+    icp_ok = sift_ok = 0
+    iterations: dict[str, list[int]] = {"icp": [], "sift": []}
+    cases = 12
+    for seed in range(cases):
+        rng = np.random.default_rng(100 + seed)
+        start = np.array([rng.uniform(6.0, 12.0), 3.0 + rng.normal(0.0, 0.2), 0.7])
+        step = np.array([rng.uniform(0.5, 2.0), rng.normal(0.0, 0.2), 0.0])
+        turn = rng.choice([-1.0, 1.0]) * np.radians(rng.uniform(25.0, 45.0))
+        first = scan_from(orchard_lidar, start, 0.0, seed)
+        second = scan_from(orchard_lidar, start + step, turn, seed + 50)
+        plain = icp(second, first, max_correspondence_m=1.0, levelled=True)
+        fine, coarse = sift_icp(second, first, np.random.default_rng(seed), levelled=True)
+        assert coarse is not None
+        for found, name in ((plain, "icp"), (fine, "sift")):
+            offset, yaw = _yaw_and_offset_errors(found, turn, step)
+            ok = offset < 0.1 and yaw < 1.0
+            icp_ok += ok and name == "icp"
+            sift_ok += ok and name == "sift"
+            iterations[name].append(found.iterations)
+    # Measured over these 12 cases: SIFT-ICP 10/12 (the two misses one tree off along the
+    # row), ICP 4/12 (stuck up to 40 degrees off); ICP's iterations after the coarse
+    # alignment 9-21 (median 13) against plain ICP's 36-50 (median 50).
+    assert sift_ok >= 9
+    assert icp_ok <= 5
+    assert np.median(iterations["sift"]) < 0.5 * np.median(iterations["icp"])

@@ -1,0 +1,179 @@
+"""The ICP study's registration comparison on simulated scans: ICP, SAC-IA alone, SIFT-ICP.
+
+Pairs of C16 scans (porous canopy) in the NDT study's orchard (rows 6 m, trees 3 m), both
+levelled, the second registered onto the first from the identity, for two sets of poor
+initial guesses:
+
+- ``turn``: the second scan 0.5-2 m on and turned 25-45 degrees (a headland turn);
+- ``40 frames``: the study's gap, 40 frames at 10 Hz and 1 m/s: 3-5 m on (more than a tree
+  spacing) and turned up to 30 degrees.
+
+Success: within 10 cm and 1 degree of the true motion. Printed per method: success rate,
+median iterations (ICP's, after the coarse alignment for SIFT-ICP), median residual of the
+successes (RMS pair distance, m) and median time; then the time ratio ICP / SIFT-ICP,
+measured in the same run, with each scan's features counted once per registration (a
+sequence computes them once a scan) and with both clouds' features counted.
+
+    .venv/bin/python benchmarks/bench_registration.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nav_stack.geometry import quat_from_euler, quat_to_matrix
+from nav_stack.localization.ndt import voxel_downsample
+from nav_stack.messages import Extrinsics, LidarScan
+from nav_stack.registration.icp import icp
+from nav_stack.registration.sift_icp import features, sac_ia
+from orchard_sim.config import CanopyConfig, LidarConfig, OrchardConfig
+from orchard_sim.sensors.lidar import Lidar
+from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.world.layout import generate_layout
+from orchard_sim.world.mesh import static_mesh
+
+CASES = 20
+SENSOR_HEIGHT_M = 0.7
+
+
+class _StandingPose:
+    """A sensor standing at one pose for the whole sweep (what ``Lidar.measure`` reads)."""
+
+    def __init__(self, position_m: np.ndarray, yaw_rad: float) -> None:
+        self.position_m = position_m
+        self.rotation = quat_to_matrix(quat_from_euler(0.0, 0.0, yaw_rad))
+        self.stamp_s = 0.1
+
+    def site_poses(self, site: str, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = len(np.atleast_1d(times_s))
+        return np.tile(self.position_m, (n, 1)), np.tile(self.rotation, (n, 1, 1))
+
+
+def _cloud(scan: LidarScan) -> np.ndarray:
+    """Points above the ground (its rings move with the sensor), thinned to 0.1 m."""
+    points = scan.points_m
+    return voxel_downsample(points[points[:, 2] > 0.3 - SENSOR_HEIGHT_M], 0.1)
+
+
+def _scan(lidar: Lidar, position_m: np.ndarray, yaw_rad: float, seed: int) -> np.ndarray:
+    pose = _StandingPose(position_m, yaw_rad)
+    return _cloud(lidar.measure(pose, np.random.default_rng(seed)))  # type: ignore[arg-type]
+
+
+def _pairs(lidar: Lidar, kind: str, rng: np.random.Generator) -> list[tuple]:
+    out = []
+    for case in range(CASES):
+        alley_y = 3.0 + 6.0 * rng.integers(0, 4)
+        start = np.array([rng.uniform(8.0, 28.0), alley_y + rng.normal(0, 0.2), SENSOR_HEIGHT_M])
+        if kind == "turn":
+            step = rng.uniform(0.5, 2.0)
+            turn = rng.choice([-1.0, 1.0]) * np.radians(rng.uniform(25.0, 45.0))
+        else:
+            step = rng.uniform(3.0, 5.0)
+            turn = np.radians(rng.uniform(-30.0, 30.0))
+        offset = np.array([step, rng.normal(0.0, 0.2), 0.0])
+        first = _scan(lidar, start, 0.0, case)
+        second = _scan(lidar, start + offset, turn, case + 99)
+        out.append((first, second, offset, turn))
+    return out
+
+
+def _errors(rotation: np.ndarray, translation: np.ndarray, offset, turn) -> tuple[float, float]:
+    yaw = np.arctan2(rotation[1, 0], rotation[0, 0])
+    yaw_error = abs((yaw - turn + np.pi) % (2.0 * np.pi) - np.pi)
+    return float(np.linalg.norm(translation[:2] - offset[:2])), float(np.degrees(yaw_error))
+
+
+def main() -> None:
+    layout = generate_layout(
+        OrchardConfig.model_validate({"n_rows": 5, "trees_per_row": 14}), np.random.default_rng(7)
+    )
+    lidar = Lidar(
+        LidarConfig(preset="c16"),
+        CanopyConfig(porosity=0.3),
+        SceneRaycaster(static_mesh(layout)),
+        Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
+    )
+    print("method      guesses    success  iterations  residual_m  time_s")
+    for kind in ("turn", "40 frames"):
+        rows: dict[str, list[tuple[bool, int, float, float]]] = {
+            name: [] for name in ("ICP", "SAC-IA", "SIFT-ICP")
+        }
+        feature_s: list[float] = []
+        for case, (target, source, offset, turn) in enumerate(
+            _pairs(lidar, kind, np.random.default_rng(1))
+        ):
+            tree = cKDTree(target)
+            t0 = time.perf_counter()
+            plain = icp(source, target, max_correspondence_m=1.0, target_tree=tree, levelled=True)
+            t_icp = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            source_features = features(source)
+            t_features = time.perf_counter() - t0
+            target_features = features(target)
+            feature_s.append(t_features)
+            t0 = time.perf_counter()
+            coarse = sac_ia(
+                source_features,
+                target_features,
+                np.random.default_rng(case),
+                source,
+                tree,
+                levelled=True,
+            )
+            t_sac = time.perf_counter() - t0
+            assert coarse is not None
+            t0 = time.perf_counter()
+            fine = icp(
+                source,
+                target,
+                coarse.rotation,
+                coarse.translation_m,
+                max_correspondence_m=0.5,
+                target_tree=tree,
+                levelled=True,
+            )
+            t_fine = time.perf_counter() - t0
+            for name, (rotation, translation), iterations, residual, seconds in (
+                (
+                    "ICP",
+                    (plain.rotation, plain.translation_m),
+                    plain.iterations,
+                    plain.residual_m,
+                    t_icp,
+                ),
+                ("SAC-IA", (coarse.rotation, coarse.translation_m), 0, np.nan, t_features + t_sac),
+                (
+                    "SIFT-ICP",
+                    (fine.rotation, fine.translation_m),
+                    fine.iterations,
+                    fine.residual_m,
+                    t_features + t_sac + t_fine,
+                ),
+            ):
+                offset_m, yaw_deg = _errors(rotation, translation, offset, turn)
+                ok = offset_m < 0.1 and yaw_deg < 1.0
+                rows[name].append((ok, iterations, residual, seconds))
+        for name, results in rows.items():
+            ok = np.array([r[0] for r in results])
+            residual = [r[2] for r in results if r[0]]
+            print(
+                f"{name:<10}  {kind:<9}  {ok.sum():3d}/{len(ok):<3d}  "
+                f"{np.median([r[1] for r in results]):10.0f}  "
+                f"{(np.median(residual) if residual else np.nan):10.3f}  "
+                f"{np.median([r[3] for r in results]):6.3f}"
+            )
+        icp_s = np.median([r[3] for r in rows["ICP"]])
+        sift_s = np.median([r[3] for r in rows["SIFT-ICP"]])
+        both_s = sift_s + np.median(feature_s)
+        print(
+            f"  {kind}: ICP / SIFT-ICP time {icp_s / sift_s:.2f} (one scan's features a "
+            f"registration), {icp_s / both_s:.2f} (both scans')"
+        )
+
+
+if __name__ == "__main__":
+    main()
