@@ -14,6 +14,10 @@ successes (RMS pair distance, m) and median time; then the time ratio ICP / SIFT
 measured in the same run, with each scan's features counted once per registration (a
 sequence computes them once a scan) and with both clouds' features counted.
 
+Then ``kiss_icp_ins`` and ``sift_icp_ins`` in the closed loop (a small orchard under a dense
+canopy, field realism, 45 s): the time each takes per LiDAR sweep (p50 / p95 / max; the bar
+is 50 ms on one core) and the run's real-time factor (bar: 2x).
+
     .venv/bin/python benchmarks/bench_registration.py
 """
 
@@ -25,11 +29,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from nav_stack.geometry import quat_from_euler, quat_to_matrix
+from nav_stack.localization.lidar_ins import LidarInsEkf
 from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import Extrinsics, LidarScan
 from nav_stack.registration.icp import icp
 from nav_stack.registration.sift_icp import features, sac_ia
-from orchard_sim.config import CanopyConfig, LidarConfig, OrchardConfig
+from orchard_sim.config import CanopyConfig, LidarConfig, OrchardConfig, Scenario
+from orchard_sim.harness.run import simulate
 from orchard_sim.sensors.lidar import Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.world.layout import generate_layout
@@ -175,5 +181,51 @@ def main() -> None:
         )
 
 
+def sweep_update_ms(localizer: str) -> tuple[np.ndarray, float]:
+    """Milliseconds the localizer spends on each LiDAR sweep in a closed-loop run, and RTF."""
+    spent: list[float] = []
+    original = LidarInsEkf._on_scan
+
+    def timed(self: LidarInsEkf, scan: LidarScan) -> None:
+        start = time.perf_counter()
+        original(self, scan)
+        spent.append(1e3 * (time.perf_counter() - start))
+
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {
+                "n_rows": 3,
+                "trees_per_row": 8,
+                "canopy": {"clusters_per_m": 5.0, "cluster_radius_m": 0.4, "porosity": 0.15},
+            },
+            "route": {"alleys": [0]},
+            "nav": {"localizer": localizer},
+            "sim": {"max_duration_s": 45.0},
+            "realism": {
+                "profile": "field",
+                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
+            },
+        }
+    )
+    LidarInsEkf._on_scan = timed  # type: ignore[method-assign]
+    try:
+        result = simulate(scenario)
+    finally:
+        LidarInsEkf._on_scan = original  # type: ignore[method-assign]
+    return np.array(spent), result.metrics["rtf"].value
+
+
+def closed_loop() -> None:
+    for localizer in ("kiss_icp_ins", "sift_icp_ins"):
+        spent, rtf = sweep_update_ms(localizer)
+        p50, p95 = np.percentile(spent, [50, 95])
+        print(
+            f"{localizer}: per sweep p50 {p50:5.1f} ms, p95 {p95:5.1f} ms, max {spent.max():5.1f} "
+            f"ms [bar < 50: {'ok' if p95 < 50 else 'MISSED'}]; closed loop RTF {rtf:4.2f} "
+            f"[bar >= 2: {'ok' if rtf >= 2 else 'MISSED'}]"
+        )
+
+
 if __name__ == "__main__":
     main()
+    closed_loop()

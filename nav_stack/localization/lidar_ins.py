@@ -23,6 +23,9 @@ each sweep with the per-point firing times, and seeded with the INS's own predic
 instead of KISS-ICP's constant-velocity guess. KISS-ICP estimates all six degrees of
 freedom, but a 16-line scan constrains pitch and height poorly; the filter takes only the
 horizontal displacement and the turn about z from it, and the IMU keeps roll and pitch.
+
+:class:`SiftIcpIns` registers each levelled sweep onto the one before by ICP from the INS's
+guess, and by the study's coarse-to-fine SIFT-ICP when that fails.
 """
 
 from __future__ import annotations
@@ -32,11 +35,16 @@ from typing import Any
 import numpy as np
 from kiss_icp.config import load_config
 from kiss_icp.kiss_icp import KissICP
+from scipy.spatial import cKDTree
 
 from nav_stack.geometry import quat_to_matrix, skew, yaw_of
+from nav_stack.localization.deskew import scan_in_body
 from nav_stack.localization.gnss_ins_ekf import _BG, _TH, _V, GnssInsEkf
+from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, WheelOdometry
 from nav_stack.params import require_positive
+from nav_stack.registration.icp import Registration, icp
+from nav_stack.registration.sift_icp import sift_icp
 
 GATE_CHI2_2DOF = 13.82
 """99.9 % quantile of chi-square with 2 degrees of freedom."""
@@ -187,8 +195,12 @@ class LidarInsEkf(GnssInsEkf):
             self._failures_in_a_row = 0
             self._last_registration_s = self.stamp_s
         else:
-            self.failed_registrations += 1
-            self._failures_in_a_row += 1
+            self._refuse_registration()
+
+    def _refuse_registration(self) -> None:
+        """Count a registration that failed or was refused (``lost`` after too many)."""
+        self.failed_registrations += 1
+        self._failures_in_a_row += 1
 
 
 class KissIcpIns(LidarInsEkf):
@@ -249,3 +261,137 @@ class KissIcpIns(LidarInsEkf):
         delta = np.linalg.inv(previous) @ pose
         turn = float(np.arctan2(delta[1, 0], delta[0, 0]))
         return delta[:3, 3], turn
+
+
+class SiftIcpIns(LidarInsEkf):
+    """:class:`LidarInsEkf` with the ICP study's registration between sweeps.
+
+    Each sweep is taken into base_link, deskewed with the INS's predicted motion over it
+    (the turn and the displacement spread linearly over the firing times), levelled by the
+    INS's roll and pitch (the study levels every scan by the IMU's attitude), stripped of the
+    ground (points less than ``ground_clearance_m`` above the lowest 5 % of the sweep) and
+    thinned to ``voxel_m``. It is registered onto the sweep before it in 4 DOF (turn about z,
+    translation):
+
+    - by ICP from the INS's predicted motion; accepted when it converged with at least
+      ``min_inlier_fraction`` of the points paired within 0.5 m;
+    - otherwise by the whole coarse-to-fine SIFT-ICP
+      (:func:`nav_stack.registration.sift_icp.sift_icp`: keypoints, FPFH, SAC-IA, ICP),
+      which does not need the guess, under the same acceptance test;
+    - otherwise the registration failed (counted towards ``lost``).
+
+    The study runs SIFT-ICP on every scan; here the coarse stage runs only when the INS's
+    guess does not lead ICP home, because it costs about ten times a guided ICP (features
+    of both sweeps and a thousand SAC-IA samples; see ``benchmarks/bench_registration.py``)
+    while 0.1 s after the last sweep the INS is within centimetres of the answer.
+
+    Args:
+        context: Mounts and site.
+        voxel_m: The clouds' thinning voxel.
+        max_range_m: Points farther than this are not used.
+        ground_clearance_m: Height above the ground below which points are dropped.
+        min_inlier_fraction: Acceptance test of a registration (see above).
+        seed: Seed of SAC-IA's samples (the same sweeps give the same estimate).
+        **params: :class:`LidarInsEkf`'s parameters.
+    """
+
+    name = "sift_icp_ins"
+
+    def __init__(
+        self,
+        context: NavContext,
+        voxel_m: float = 0.2,
+        max_range_m: float = 40.0,
+        ground_clearance_m: float = 0.3,
+        min_inlier_fraction: float = 0.6,
+        seed: int = 0,
+        **params: Any,
+    ) -> None:
+        require_positive(voxel_m=voxel_m, max_range_m=max_range_m)
+        self.voxel_m = voxel_m
+        self.max_range_m = max_range_m
+        self.ground_clearance_m = ground_clearance_m
+        self.min_inlier_fraction = min_inlier_fraction
+        self.seed = seed
+        super().__init__(context, **params)
+
+    def _reset_registration(self) -> None:
+        self._previous_cloud: np.ndarray | None = None
+        self._previous_level = np.eye(3)
+        self._rng = np.random.default_rng(self.seed)
+        self.coarse_registrations = 0
+        """Sweeps the coarse stage (SAC-IA) was needed for."""
+
+    def _cloud(
+        self, scan: LidarScan, predicted_motion: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The sweep deskewed, levelled, without ground, thinned; and the levelling rotation."""
+        points = scan_in_body(scan)
+        # Deskew: a point fired dt before the sweep's end was taken by the body as it stood
+        # dt / T of the predicted motion earlier.
+        fraction = (np.asarray(scan.time_offset_s) - scan.sweep_duration_s) / max(
+            scan.sweep_duration_s, 1e-6
+        )
+        turn = np.arctan2(predicted_motion[1, 0], predicted_motion[0, 0]) * fraction
+        step = predicted_motion[:3, :3].T @ predicted_motion[:3, 3]  # in the end's frame
+        cos, sin = np.cos(turn), np.sin(turn)
+        x, y = points[:, 0], points[:, 1]
+        points = np.column_stack([cos * x - sin * y, sin * x + cos * y, points[:, 2]])
+        points += fraction[:, None] * step
+        # Level: R = Rz(yaw) R_level, so R_level = Rz(-yaw) R.
+        attitude = quat_to_matrix(self.q)
+        yaw = yaw_of(self.q)
+        level = (
+            np.array(
+                [[np.cos(yaw), np.sin(yaw), 0.0], [-np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+            )
+            @ attitude
+        )
+        points = points @ level.T
+        near = np.linalg.norm(points[:, :2], axis=1) <= self.max_range_m
+        points = points[near]
+        if len(points) == 0:
+            return points, level
+        ground_z = np.percentile(points[:, 2], 5.0)
+        points = points[points[:, 2] > ground_z + self.ground_clearance_m]
+        return voxel_downsample(points, self.voxel_m), level
+
+    def register(
+        self, scan: LidarScan, predicted_motion: np.ndarray
+    ) -> tuple[np.ndarray, float] | None:
+        """The body's motion since the previous sweep by guided ICP, else SIFT-ICP."""
+        cloud, level = self._cloud(scan, predicted_motion)
+        previous, self._previous_cloud = self._previous_cloud, cloud
+        previous_level, self._previous_level = self._previous_level, level
+        if previous is None or len(cloud) < 50 or len(previous) < 50:
+            return None
+        # The predicted motion between the levelled frames: about z, and the translation.
+        guess_rotation = previous_level @ predicted_motion[:3, :3] @ level.T
+        yaw = np.arctan2(guess_rotation[1, 0], guess_rotation[0, 0])
+        guess = np.eye(3)
+        guess[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        guess_t = previous_level @ predicted_motion[:3, 3]
+        tree = cKDTree(previous)
+        found = icp(
+            cloud,
+            previous,
+            guess,
+            guess_t,
+            max_iterations=30,
+            max_correspondence_m=0.5,
+            target_tree=tree,
+            levelled=True,
+        )
+        if not self._acceptable(found):
+            self.coarse_registrations += 1
+            found, _ = sift_icp(cloud, previous, self._rng, target_tree=tree, levelled=True)
+            if not self._acceptable(found):
+                self._refuse_registration()
+                return None
+        # Body motion: translation in the previous levelled frame, into its body frame.
+        displacement = previous_level.T @ found.translation_m
+        turn = float(np.arctan2(found.rotation[1, 0], found.rotation[0, 0]))
+        return displacement, turn
+
+    def _acceptable(self, found: Registration) -> bool:
+        return found.converged and found.inlier_fraction >= self.min_inlier_fraction

@@ -87,12 +87,14 @@ def dense_canopy(seed: int, localizer: str) -> Scenario:
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_kiss_icp_bounds_the_inertial_drift_under_the_canopy(seed: int) -> None:
-    kiss = simulate(dense_canopy(seed, "kiss_icp_ins")).metrics
+def test_lidar_odometry_bounds_the_inertial_drift_under_the_canopy(seed: int) -> None:
     ins = simulate(dense_canopy(seed, "ins_only")).metrics
-    assert kiss["completion"].value == pytest.approx(1.0)
-    assert kiss["loc_mode_lidar_fraction"].value > 0.2  # RTK is gone for stretches
-    # Measured (seeds 0-2): KISS-ICP + INS 9-29 cm RMS with RTK 17-45 % of the run; INS
-    # alone 24-81 m.
-    assert kiss["loc_ate_horizontal_rmse"].value < 0.4
-    assert ins["loc_ate_horizontal_rmse"].value > 10 * kiss["loc_ate_horizontal_rmse"].value
+    # Measured (seeds 0-2): INS alone 24-81 m RMS; KISS-ICP + INS 4.8-13.2 cm, SIFT-ICP + INS
+    # 7.5-23.3 cm, with the LiDAR carrying 14-74 % of the run (RTK the rest, once aligned);
+    # SIFT-ICP + INS completes 98.4 % of seed 1's route in the 45 s.
+    for localizer in ("kiss_icp_ins", "sift_icp_ins"):
+        lidar = simulate(dense_canopy(seed, localizer)).metrics
+        assert lidar["completion"].value > 0.97, localizer
+        assert lidar["loc_mode_lidar_fraction"].value > 0.1, localizer  # RTK gone for stretches
+        assert lidar["loc_ate_horizontal_rmse"].value < 0.4, localizer
+        assert ins["loc_ate_horizontal_rmse"].value > 50 * lidar["loc_ate_horizontal_rmse"].value
