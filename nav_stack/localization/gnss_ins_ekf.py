@@ -19,6 +19,14 @@ error-state Kalman filter", 2017, local-angle form).
 - **Alignment**: before it moves the robot stands still for ``alignment_s``: the mean
   specific force gives roll and pitch, the magnetometer (tilt-compensated, against the site's
   field) gives yaw, the mean angular rate the gyro bias; the first fix gives position.
+  A robot that is already moving when the filter starts (a replay joined late, an episode
+  that starts driving) aligns from the GNSS track instead: two accepted fixes at least
+  ``motion_alignment_m`` apart within ``motion_alignment_window_s``, driven nearly straight
+  (the gyro's integrated turn under 3 degrees), give the heading (the track's bearing,
+  reversed when the wheels turn backwards) and the velocity; the mean specific force over
+  the same span gives roll and pitch (a forward acceleration a tilts them by a / g: the
+  covariance says 1 degree), and the gyro bias starts at zero with the datasheet's zero-rate
+  uncertainty ``gyro_bias_sd``, for the GNSS and wheel updates to estimate.
 
 Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``), ``gnss`` (a float,
 DGPS or single solution accepted), ``dead_reckoning`` (no fix accepted lately; IMU and wheels
@@ -83,6 +91,10 @@ class GnssInsEkf:
         max_consecutive_rejections: After this many rejected fixes in a row, the next is taken.
         lost_sigma_m: Horizontal position sigma beyond which the filter reports ``lost``.
         alignment_s: Standstill time used for the initial alignment.
+        motion_alignment_m: Track length an alignment in motion needs.
+        motion_alignment_window_s: The track's fixes must lie within this time.
+        gyro_bias_sd: Initial gyro bias uncertainty when aligning in motion, rad/s (the
+            ICM-20948's ±5 deg/s zero-rate tolerance taken as 2 sigma).
         rtk_wait_s: How long after the first fix the filter waits for an RTK-fixed one to
             align on (an operator waits for the fixed light before driving off); after it, any
             fix will do.
@@ -109,6 +121,9 @@ class GnssInsEkf:
         max_consecutive_rejections: int = 10,
         lost_sigma_m: float = 1.0,
         alignment_s: float = 1.0,
+        motion_alignment_m: float = 1.0,
+        motion_alignment_window_s: float = 3.0,
+        gyro_bias_sd: float = 0.0436,
         rtk_wait_s: float = 60.0,
         gravity_mps2: float = 9.81,
     ) -> None:
@@ -121,6 +136,9 @@ class GnssInsEkf:
             gnss_timeout_s=gnss_timeout_s,
             lost_sigma_m=lost_sigma_m,
             alignment_s=alignment_s,
+            motion_alignment_m=motion_alignment_m,
+            motion_alignment_window_s=motion_alignment_window_s,
+            gyro_bias_sd=gyro_bias_sd,
             gravity_mps2=gravity_mps2,
         )
         self.context = context
@@ -138,6 +156,9 @@ class GnssInsEkf:
         self.max_consecutive_rejections = max_consecutive_rejections
         self.lost_sigma_m = lost_sigma_m
         self.alignment_s = alignment_s
+        self.motion_alignment_m = motion_alignment_m
+        self.motion_alignment_window_s = motion_alignment_window_s
+        self.gyro_bias_sd = gyro_bias_sd
         self.rtk_wait_s = rtk_wait_s
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
         self.lever_arm_m = np.asarray(context.gnss_antenna.translation_m, dtype=float)
@@ -159,6 +180,9 @@ class GnssInsEkf:
         self.gyro_radps = np.zeros(3)
         self.accel_mps2 = np.zeros(3)
         self._static: deque[ImuSample] = deque()
+        self._recent_imu: deque[ImuSample] = deque()
+        self._track: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._wheel_speed_mps = 0.0
         self._first_imu_s: float | None = None
         self._last_wheels: WheelOdometry | None = None
         self._moving = False
@@ -221,6 +245,10 @@ class GnssInsEkf:
             self._static.append(sample)
             while self._static and self._static[0].stamp_s < sample.stamp_s - self.alignment_s:
                 self._static.popleft()
+            self._recent_imu.append(sample)
+            oldest = sample.stamp_s - self.motion_alignment_window_s - 0.5
+            while self._recent_imu and self._recent_imu[0].stamp_s < oldest:
+                self._recent_imu.popleft()
             return
         dt = min(sample.stamp_s - self.stamp_s, 0.1)
         self.stamp_s = sample.stamp_s
@@ -286,6 +314,64 @@ class GnssInsEkf:
         self._static.clear()
         return True
 
+    def _align_in_motion(self, stamp_s: float, fix_enu: np.ndarray, sigma: np.ndarray) -> bool:
+        """Attitude, velocity and position from the GNSS track (module docstring)."""
+        self._track.append((stamp_s, fix_enu, sigma))
+        while self._track and self._track[0][0] < stamp_s - self.motion_alignment_window_s:
+            self._track.popleft()
+        if not self._moving:
+            return False
+        start = next(
+            (
+                entry
+                for entry in self._track
+                if np.hypot(*(fix_enu - entry[1])[:2]) >= self.motion_alignment_m
+            ),
+            None,
+        )
+        if start is None:
+            return False
+        t0, enu0, sigma0 = start
+        imu = [s for s in self._recent_imu if t0 <= s.stamp_s <= stamp_s]
+        if len(imu) < 2:
+            return False
+        span = stamp_s - t0
+        w = np.mean([s.angular_velocity_radps for s in imu], axis=0)
+        if abs(w[2]) * span > np.radians(3.0):
+            return False  # turning: the track's bearing is not the heading
+        f = np.mean([s.specific_force_mps2 for s in imu], axis=0)
+        roll = float(np.arctan2(f[1], f[2]))
+        pitch = float(np.arctan2(-f[0], np.hypot(f[1], f[2])))
+        track = fix_enu - enu0
+        length = float(np.hypot(track[0], track[1]))
+        yaw = float(np.arctan2(track[1], track[0]))
+        if self._wheel_speed_mps < 0.0:
+            yaw += np.pi
+        self.q = quat_from_euler(roll, pitch, yaw)
+        self.bg = np.zeros(3)
+        self.ba = np.zeros(3)
+        self.v = track / span
+        self.p = fix_enu - quat_to_matrix(self.q) @ self.lever_arm_m
+        horizontal_sd = float(np.hypot(np.max(sigma[:2]), np.max(sigma0[:2])))
+        yaw_sd = horizontal_sd / length + np.radians(1.0)
+        velocity_sd = horizontal_sd / span + 0.05
+        self.P = np.diag(
+            [
+                *(np.maximum(sigma, self.gnss_sigma_floor_m) ** 2),
+                *([velocity_sd**2] * 3),
+                *([np.radians(1.0) ** 2] * 2),
+                yaw_sd**2,
+                *([self.accel_bias_sd**2] * 3),
+                *([self.gyro_bias_sd**2] * 3),
+            ]
+        )
+        self.stamp_s = max(stamp_s, self._recent_imu[-1].stamp_s)
+        self.aligned = True
+        self._static.clear()
+        self._recent_imu.clear()
+        self._track.clear()
+        return True
+
     # ---------------------------------------------------------------------------------------
     # Corrections
     # ---------------------------------------------------------------------------------------
@@ -302,19 +388,28 @@ class GnssInsEkf:
         speed = float(np.mean(travel)) / dt
         # A wheel at rest can tick back and forth by a count; standstill is under 2 cm/s.
         self._moving = bool(np.max(np.abs(travel)) / dt > STANDSTILL_SPEED_MPS)
+        self._wheel_speed_mps = speed
         if not self.aligned or dt > 0.5:
             return
+        slip = self.wheel_slip_per_radps * abs(float(self.gyro_radps[2] - self.bg[2]))
+        self._correct_body_velocity(speed, self.wheel_speed_sd_mps + slip)
+
+    def _correct_body_velocity(self, forward_mps: float | None, forward_sd_mps: float) -> None:
+        """The body's velocity: ``forward_mps`` along x (None: not measured), none across.
+
+        The non-holonomic constraint (a ground robot neither slides sideways nor takes off)
+        with sigma ``nonholonomic_sd_mps``; it is what makes the heading observable from
+        position fixes while driving straight.
+        """
         R = quat_to_matrix(self.q)
         v_body = R.T @ self.v
+        rows = slice(0, 3) if forward_mps is not None else slice(1, 3)
         H = np.zeros((3, 15))
         H[:, _V] = R.T
         H[:, _TH] = skew(v_body)
-        slip = self.wheel_slip_per_radps * abs(float(self.gyro_radps[2] - self.bg[2]))
-        sd = np.array(
-            [self.wheel_speed_sd_mps + slip, self.nonholonomic_sd_mps, self.nonholonomic_sd_mps]
-        )
-        residual = np.array([speed, 0.0, 0.0]) - v_body
-        self._correct(H, residual, np.diag(sd**2), gate=None)
+        sd = np.array([forward_sd_mps, self.nonholonomic_sd_mps, self.nonholonomic_sd_mps])
+        residual = np.array([forward_mps or 0.0, 0.0, 0.0]) - v_body
+        self._correct(H[rows], residual[rows], np.diag(sd[rows] ** 2), gate=None)
 
     def _on_gnss(self, fix: GnssFix) -> None:
         if fix.quality == FixQuality.NONE:
@@ -329,8 +424,9 @@ class GnssInsEkf:
             if self._first_fix_s is None:
                 self._first_fix_s = fix.stamp_s
             waiting = fix.stamp_s - self._first_fix_s < self.rtk_wait_s
-            if fix.quality == FixQuality.RTK_FIXED or not waiting:
-                self._align(enu, sigma)
+            usable = fix.quality == FixQuality.RTK_FIXED or not waiting
+            if usable and not self._align(enu, sigma):
+                self._align_in_motion(fix.stamp_s, enu, sigma)
             return
         age = self.stamp_s - fix.stamp_s
         if age < -0.05 or age > 1.0:

@@ -150,6 +150,9 @@ class LidarInsEkf(GnssInsEkf):
         end_s = scan.stamp_s + scan.sweep_duration_s
         if end_s > self.stamp_s + 0.05:
             return  # the IMU has not reached the sweep's end yet (a late IMU: skip)
+        # A ground robot's body velocity has no lateral or vertical part (a constraint of the
+        # vehicle, not a sensor: the wheels are not read).
+        self._correct_body_velocity(None, 0.0)
         R = quat_to_matrix(self.q)
         previous = self._previous_scan
         predicted = np.eye(4)

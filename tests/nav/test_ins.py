@@ -5,11 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nav_stack.geometry import quat_from_euler
+from nav_stack import registry
+from nav_stack.geometry import quat_from_euler, yaw_of
 from nav_stack.localization.ins_only import InsOnlyLocalizer
 from nav_stack.messages import Extrinsics, FixQuality, GnssFix, ImuSample, NavContext
 from orchard_sim.config import Scenario
+from orchard_sim.harness.nav_setup import ground_truth_message, nav_context
 from orchard_sim.harness.run import simulate
+from orchard_sim.harness.session import Session, start_pose
+from orchard_sim.robot.drive import Twist
+from orchard_sim.world import make_layout
 
 MOUNT = Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
 CONTEXT = NavContext((34.3, 108.07, 450.0), np.array([3e-5, 0.0, -4e-5]), MOUNT, MOUNT)
@@ -89,12 +94,64 @@ def dense_canopy(seed: int, localizer: str) -> Scenario:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_lidar_odometry_bounds_the_inertial_drift_under_the_canopy(seed: int) -> None:
     ins = simulate(dense_canopy(seed, "ins_only")).metrics
-    # Measured (seeds 0-2): INS alone 24-81 m RMS; KISS-ICP + INS 4.8-13.2 cm, SIFT-ICP + INS
-    # 7.5-23.3 cm, with the LiDAR carrying 14-74 % of the run (RTK the rest, once aligned);
-    # SIFT-ICP + INS completes 98.4 % of seed 1's route in the 45 s.
+    # Measured (seeds 0-2): INS alone 24-81 m RMS; KISS-ICP + INS 3.1-10.6 cm, SIFT-ICP + INS
+    # 12.1-14.3 cm. RTK comes and goes under the canopy (each run's own path sees its own
+    # sky: the LiDAR carried 1-71 % of the runs); whichever it is, the filter is never lost
+    # or dead reckoning once aligned (lost 3.6 %: the receiver's first seconds).
     for localizer in ("kiss_icp_ins", "sift_icp_ins"):
         lidar = simulate(dense_canopy(seed, localizer)).metrics
         assert lidar["completion"].value > 0.97, localizer
-        assert lidar["loc_mode_lidar_fraction"].value > 0.1, localizer  # RTK gone for stretches
+        assert lidar["loc_mode_lost_fraction"].value < 0.05, localizer
+        assert lidar["loc_mode_dead_reckoning_fraction"].value < 0.02, localizer
         assert lidar["loc_ate_horizontal_rmse"].value < 0.4, localizer
         assert ins["loc_ate_horizontal_rmse"].value > 50 * lidar["loc_ate_horizontal_rmse"].value
+
+
+def moving_start_stream(seed: int) -> tuple[NavContext, list, list]:
+    """Sensor messages of a robot that has been driving straight down an alley at 0.8 m/s
+    for 3 s when the stream starts (the first 3 s are dropped), and the true poses."""
+    scenario = Scenario.model_validate(
+        {
+            "seed": seed,
+            "orchard": {"n_rows": 3, "trees_per_row": 8, "canopy": {"porosity": 1.0}},
+            "route": {"alleys": [0]},
+            "realism": {
+                "profile": "field",
+                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
+            },
+        }
+    )
+    layout = make_layout(scenario.orchard, np.random.default_rng(seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    messages, truth = [], []
+    try:
+        for _ in range(500):  # 10 s
+            messages += [d.reading for d in session.step(Twist(0.8, 0.0))]
+            truth.append(ground_truth_message(session.sim.state))
+        context = nav_context(scenario, session.sim.model, None)
+    finally:
+        session.close()
+    return context, [m for m in messages if m.stamp_s >= 3.0], truth
+
+
+@pytest.mark.parametrize("localizer", ["gnss_ins_ekf", "sift_icp_ins"])
+def test_a_robot_that_is_already_moving_aligns_and_localises(localizer: str) -> None:
+    for seed in (0, 1):
+        context, messages, truth = moving_start_stream(seed)
+        filter_ = registry.create("localizer", localizer, context)
+        aligned_at = None
+        for message in messages:
+            filter_.update(message)
+            if aligned_at is None and filter_.estimate() is not None:
+                aligned_at = message.stamp_s
+        estimate = filter_.estimate()
+        assert aligned_at is not None and estimate is not None
+        end = min(truth, key=lambda t: abs(t.stamp_s - estimate.stamp_s))
+        error_m = np.hypot(*(estimate.position_m - end.position_m)[:2])
+        yaw_error = np.degrees(abs(yaw_of(estimate.quat_wxyz) - yaw_of(end.quat_wxyz)))
+        # A metre of track at 0.8 m/s and the next fix: aligned within 1.5 s of the start
+        # (measured 1.4 s). 5.6 s later (measured, seeds 0 and 1): gnss_ins_ekf 3.3-3.9 cm and
+        # 0.10-0.15 deg; sift_icp_ins 1.8-3.2 cm and 0.73-0.90 deg (no wheel speeds: its
+        # gyro bias, unknown at an alignment in motion, settles more slowly).
+        assert aligned_at < 3.0 + 1.5
+        assert error_m < 0.1 and yaw_error < 2.0
