@@ -9,9 +9,12 @@ The scan-to-map chain is locally exact but drifts where the orchard gives LiDAR 
 on to: rows look alike every tree spacing, so matches slide along the alleys (measured: ~1 %
 of the distance), and the chain inherits the heading the filter had at the start (from the
 magnetometer, degrees off). The map is therefore georeferenced at the end, as GNSS factors
-do in a LIO-SAM graph: first the rigid motion (yaw and translation) that best fits the mapped
-scan positions to the RTK-fixed positions at the same times (least squares, Umeyama without
-scale), then a smooth correction of each scan's position by the remaining residuals to RTK
+do in a LIO-SAM graph: first the rigid motion (rotation about all three axes and
+translation) that best fits the mapped scan positions to the RTK-fixed positions at the same
+times (least squares, Umeyama without scale: the chain's tilt, which it takes from the
+filter's attitude at the start and which a consumer IMU's uncalibrated offsets and
+cross-axis sensitivity make tenths of a degree, is taken out with its heading), then a
+smooth correction of each scan's position by the remaining residuals to RTK
 (Gaussian-weighted over ``smoothing_s`` in time), and the map is rebuilt from the scans at
 their corrected poses. Its frame is then the survey frame of the vector map and the fixes.
 """
@@ -25,8 +28,9 @@ from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
 from nav_stack.messages import LidarScan, NavContext
+from nav_stack.registration.icp import rigid_fit
 
-MAPPER_VERSION = 2  # 2: the ground under the trellis filter is a local plane (slopes)
+MAPPER_VERSION = 3  # 2: the trellis filter's ground is a local plane; 3: the tilt is fitted
 """Bump when a change to the mapper (or what it calls) changes the maps it builds: cached
 maps are keyed by it."""
 
@@ -112,10 +116,12 @@ class NdtMapper(RtkAnchoredScans):
         return voxel_downsample(np.vstack(self.chunks), self.map_voxel_m)
 
     def georeference(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rotation (about z) and translation taking the mapping frame to the survey frame.
+        """Rotation and translation taking the mapping frame to the survey frame.
 
         Fitted to the RTK-fixed positions over the drive; identity without at least three
-        of them spread over a metre.
+        of them spread over a metre. The tilt is fitted only when the drive spans a metre in
+        two horizontal directions (a straight line leaves the roll about it free); otherwise
+        only the rotation about z is.
         """
         if len(self.rtk_positions) < 3:
             return np.eye(3), np.zeros(3)
@@ -123,6 +129,9 @@ class NdtMapper(RtkAnchoredScans):
         rtk = np.array([p for _, p in self.rtk_positions])
         if np.ptp(mapped[:, :2], axis=0).max() < 1.0:
             return np.eye(3), np.zeros(3)
+        spread = np.linalg.svd(mapped[:, :2] - mapped[:, :2].mean(0), compute_uv=False)
+        if spread[1] / np.sqrt(len(mapped)) >= 0.5:  # an area, not a line: tilt is fixed
+            return rigid_fit(mapped, rtk)
         rotation = np.eye(3)
         rotation[:2, :2] = rotation_fit_2d(mapped[:, :2], rtk[:, :2])
         translation = rtk.mean(0) - mapped.mean(0) @ rotation.T

@@ -7,10 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nav_stack.geometry import quat_from_euler, quat_to_matrix
 from nav_stack.localization.deskew import deskew
+from nav_stack.mapping.ndt_mapping import NdtMapper
 from nav_stack.mapping.pcd import PcdError, read_pcd, write_pcd
 from nav_stack.mapping.trellis import TrellisFilter, ground_height, row_band, trellis_map
-from nav_stack.messages import Extrinsics, ImuSample, LidarScan
+from nav_stack.messages import Extrinsics, ImuSample, LidarScan, NavContext
+
+MOUNT = Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+CONTEXT = NavContext((34.3, 108.07, 450.0), np.array([3e-5, 0.0, -4e-5]), MOUNT, MOUNT)
 
 
 def test_deskew_undoes_a_turn_during_the_sweep() -> None:
@@ -120,3 +125,26 @@ def test_pcd_round_trip_and_bad_files(tmp_path: Path) -> None:
         read_pcd(tmp_path / "c.pcd")
     with pytest.raises(PcdError, match="cannot read"):
         read_pcd(tmp_path / "missing.pcd")
+
+
+@pytest.mark.parametrize("slope_deg", [0.0, 4.0])
+def test_georeferencing_takes_the_chain_tilt_out(slope_deg: float) -> None:
+    """A mapping chain tilted by 0.6 deg about x and 0.4 about y (the filter's attitude at the
+    start, an uncalibrated accelerometer's) over a serpentine drive on flat or sloped ground:
+    fitted to the RTK positions, the map is level with the ground again."""
+    rng = np.random.default_rng(0)
+    alleys = [np.column_stack([np.linspace(0, 40, 41), np.full(41, y)]) for y in (3, 9, 15)]
+    xy = np.vstack([alleys[0], alleys[1][::-1], alleys[2]])
+    z = xy[:, 0] * np.tan(np.radians(slope_deg))  # the block rises along the rows
+    truth = np.column_stack([xy, z])
+    tilt = quat_to_matrix(quat_from_euler(np.radians(0.6), np.radians(-0.4), np.radians(2.0)))
+    chain = (truth - truth[0]) @ tilt.T + [5.0, -3.0, 0.2]
+    mapper = NdtMapper(CONTEXT)
+    mapper.poses = [(float(k), p, np.array([1.0, 0.0, 0.0, 0.0])) for k, p in enumerate(chain)]
+    mapper.rtk_positions = [(k, truth[k] + rng.normal(0.0, 0.01, 3)) for k in range(len(truth))]
+    rotation, translation = mapper.georeference()
+    residual = np.linalg.norm(chain @ rotation.T + translation - truth, axis=1)
+    # The RTK noise (1 cm) over a 40 x 12 m drive leaves a few hundredths of a degree.
+    angle = np.degrees(np.arccos(np.clip((np.trace(rotation @ tilt) - 1.0) / 2.0, -1.0, 1.0)))
+    assert angle < 0.05
+    assert residual.max() < 0.03
