@@ -71,7 +71,7 @@ def normals(points_m: np.ndarray, radius_m: float, tree: cKDTree | None = None) 
     return np.asarray(out)
 
 
-def _voxel_representatives(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
+def voxel_representatives(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     """Index of one point (the first) in each occupied voxel."""
     cells = np.floor(points_m / voxel_m).astype(np.int64)
     _, first = np.unique(cells, axis=0, return_index=True)
@@ -103,7 +103,7 @@ def sift_keypoints(
     found: list[np.ndarray] = []
     for octave in range(n_octaves):
         base_m = min_scale_m * 2.0**octave
-        subset = _voxel_representatives(points_m, base_m)
+        subset = voxel_representatives(points_m, base_m)
         if len(subset) < 10:
             continue
         cloud = points_m[subset]

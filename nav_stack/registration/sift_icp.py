@@ -35,7 +35,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nav_stack.registration.features import fpfh, normals, sift_keypoints
+from nav_stack.registration.features import (
+    fpfh,
+    normals,
+    sift_keypoints,
+    voxel_representatives,
+)
 from nav_stack.registration.icp import Registration, icp, rigid_fits, yaw_fits
 
 
@@ -65,9 +70,7 @@ def features(
     octave starts at that scale anyway, and FPFH's cost grows with the neighbours in its
     radius).
     """
-    cells = np.floor(points_m / voxel_m).astype(np.int64)
-    _, first = np.unique(cells, axis=0, return_index=True)
-    cloud = points_m[np.sort(first)]
+    cloud = points_m[voxel_representatives(points_m, voxel_m)]
     keys = sift_keypoints(cloud, min_scale_m=voxel_m)
     tree = cKDTree(cloud)
     normal = normals(cloud, normal_radius_m, tree)
