@@ -68,6 +68,13 @@ STANDSTILL_SPEED_MPS = 0.02
 _P, _V, _TH, _BA, _BG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 
 
+def _tilt_from_specific_force(f_mps2: np.ndarray) -> tuple[float, float]:
+    """Roll and pitch of a body whose mean specific force is ``f_mps2`` (gravity's reaction)."""
+    roll = float(np.arctan2(f_mps2[1], f_mps2[2]))
+    pitch = float(np.arctan2(-f_mps2[0], np.hypot(f_mps2[1], f_mps2[2])))
+    return roll, pitch
+
+
 class GnssInsEkf:
     """Error-state EKF over IMU, wheel odometry and GNSS (see the module docstring).
 
@@ -288,8 +295,7 @@ class GnssInsEkf:
         f = np.mean([s.specific_force_mps2 for s in self._static], axis=0)
         w = np.mean([s.angular_velocity_radps for s in self._static], axis=0)
         m = np.mean([s.magnetic_field_t for s in self._static], axis=0)
-        roll = float(np.arctan2(f[1], f[2]))
-        pitch = float(np.arctan2(-f[0], np.hypot(f[1], f[2])))
+        roll, pitch = _tilt_from_specific_force(f)
         # Level the magnetometer reading, then compare its bearing with the site's field.
         level = quat_to_matrix(quat_from_euler(roll, pitch, 0.0)) @ m
         field_bearing = np.arctan2(self.field_enu[1], self.field_enu[0])
@@ -340,8 +346,7 @@ class GnssInsEkf:
         if abs(w[2]) * span > np.radians(3.0):
             return False  # turning: the track's bearing is not the heading
         f = np.mean([s.specific_force_mps2 for s in imu], axis=0)
-        roll = float(np.arctan2(f[1], f[2]))
-        pitch = float(np.arctan2(-f[0], np.hypot(f[1], f[2])))
+        roll, pitch = _tilt_from_specific_force(f)
         track = fix_enu - enu0
         length = float(np.hypot(track[0], track[1]))
         yaw = float(np.arctan2(track[1], track[0]))
