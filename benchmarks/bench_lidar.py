@@ -1,65 +1,106 @@
-"""LiDAR scan time against orchard size (issue 3's bar: <= 15 ms per 28,800-ray scan).
+"""LiDAR scan time against orchard size, the way the robot takes scans (issue 14's bar: <= 10 ms).
 
-For 100 to 1600 trees, builds the orchard and its ray caster, then times full VLP-16 scans
-(porous canopy, range noise, dropout) as the robot would take them: every 0.1 m (1 m/s at
-10 Hz) along 6 m of an alley, at four places along it. One core; run it alone.
+For 100 to 1600 trees (and the 4,000- and 11,000-tree blocks with ``--large``), builds the
+orchard, its ray caster and the robot's sensor suite from a scenario, then times
+``Lidar.measure_labelled`` — the whole sensor: motion-distorted rays from the interpolated
+poses of a robot driving an alley at 1 m/s with a slow yaw, porous canopy, noise, dropout, a
+``LidarScan`` and its labels out — under the ``ideal`` and the ``field`` realism profiles
+(field adds per-laser calibration errors, mixed pixels at edges, wire footprints, grass,
+the power budget and the coherent, swaying canopy). 60 scans at each of four places along an
+alley. Ray casting runs on ``--threads`` threads (default: the caster's own choice).
 
-    .venv/bin/python benchmarks/bench_lidar.py
+    .venv/bin/python benchmarks/bench_lidar.py [--large] [--threads N]
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
+import mujoco
 import numpy as np
 
-from nav_stack.messages import Extrinsics
-from orchard_sim.config import CanopyConfig, LidarConfig, OrchardConfig
+from orchard_sim.config import Scenario
 from orchard_sim.sensors.lidar import Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
+from orchard_sim.sensors.suite import SensorSuite
+from orchard_sim.world.build import build_model
 from orchard_sim.world.layout import generate_layout
 from orchard_sim.world.mesh import static_mesh
 
 PLACES = 4
 SCANS_PER_PLACE = 60
+SPEED_MPS = 1.0
+YAW_RATE_RADPS = 0.05
+STEP_S = 0.002
+
+
+def scan_times_ms(trees: int, profile: str) -> tuple[np.ndarray, int, int, float]:
+    """Times (ms) of every scan, mean returns, mesh faces and the BVH build time (s)."""
+    rows = 10 if trees <= 1600 else 60
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {
+                "n_rows": rows,
+                "trees_per_row": trees // rows,
+                # tag36h11 has 587 ids: one per bracket runs out past ~1,500 trees.
+                "tags": {"enabled": trees <= 400},
+            },
+            "realism": {"profile": profile},
+            "sensors": {"camera": {"enabled": False}},
+        }
+    )
+    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+    mesh = static_mesh(layout)
+    t0 = time.perf_counter()
+    caster = SceneRaycaster(mesh)
+    build_s = time.perf_counter() - t0
+    lane = layout.lanes[min(4, len(layout.lanes) - 1)].points_xy_m
+    model = build_model(layout, scenario.robot, (*lane[0], 0.0))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    suite = SensorSuite(scenario, model, data, layout, caster)
+    lidar = next(s for s in suite.sensors if isinstance(s, Lidar))
+    context = suite.context
+    rng = np.random.default_rng(1)
+    times, returns = [], []
+    for place in range(PLACES):
+        start = lane[int(len(lane) * (place + 0.5) / PLACES)] - [3.0, 0.0]
+        context.reset(0.0)
+        lidar.reset(rng)
+        stamp = 0.0
+        for _ in range(SCANS_PER_PLACE):
+            for _ in range(round(lidar.sweep_s / STEP_S)):
+                stamp += STEP_S
+                yaw = YAW_RATE_RADPS * stamp
+                position = [start[0] + SPEED_MPS * stamp, start[1], 0.0]
+                context.poses.push(stamp, position, [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+            context.stamp_s = stamp
+            t = time.perf_counter()
+            scan, _labels = lidar.measure_labelled(context, rng)
+            times.append(time.perf_counter() - t)
+            returns.append(len(scan.range_m))
+    suite.close()
+    return np.array(times) * 1000.0, int(np.mean(returns)), len(mesh.mesh.faces), build_s
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--large", action="store_true", help="also 4,000 and 11,000 trees")
+    args = parser.parse_args()
+    sizes = [100, 400, 1600] + ([4000, 10800] if args.large else [])
     print(
-        f"{'trees':>6} {'faces':>10} {'bvh build s':>12} {'scan ms (median)':>17} "
-        f"{'p90':>6} {'rays cast':>10} {'returns':>8}"
+        f"{'trees':>6} {'faces':>10} {'bvh s':>6} {'profile':>8} {'scan ms p50':>12} "
+        f"{'p90':>6} {'returns':>8}"
     )
-    for trees in (100, 200, 400, 800, 1600):
-        cfg = OrchardConfig(n_rows=10, trees_per_row=trees // 10)
-        layout = generate_layout(cfg, np.random.default_rng(0))
-        mesh = static_mesh(layout)
-        t0 = time.perf_counter()
-        caster = SceneRaycaster(mesh)
-        build = time.perf_counter() - t0
-        lidar = Lidar(
-            LidarConfig(), CanopyConfig(), caster, Extrinsics(np.zeros(3), np.array([1.0, 0, 0, 0]))
-        )
-        lane = layout.lanes[4].points_xy_m
-        rng = np.random.default_rng(1)
-        times, returns = [], []
-        for i in range(PLACES * SCANS_PER_PLACE):
-            place, step = divmod(i, SCANS_PER_PLACE)
-            xy = lane[int(len(lane) * (place + 0.5) / PLACES)] + [0.1 * step - 3.0, 0.0]
-            origin = np.array([[xy[0], xy[1], 0.49]])
-            origins = np.repeat(origin, lidar.rays_per_group * lidar.n_groups, axis=0)
-            t = time.perf_counter()
-            hits = caster.cast(origins, lidar.directions, 100.0, 0.35, rng)
-            r = hits.distance_m + 0.03 * rng.standard_normal(len(hits.distance_m))
-            keep = hits.hit & (r > 0.3) & (rng.random(len(r)) > 0.02)
-            _ = lidar.directions[keep] * r[keep, None]
-            times.append(time.perf_counter() - t)
-            returns.append(int(keep.sum()))
-        ms = np.array(times) * 1000
-        print(
-            f"{layout.n_trees:>6} {len(mesh.mesh.faces):>10} {build:>12.2f} "
-            f"{np.median(ms):>17.1f} {np.percentile(ms, 90):>6.1f} {len(lidar.directions):>10} "
-            f"{int(np.mean(returns)):>8}"
-        )
+    for trees in sizes:
+        for profile in ("ideal", "field"):
+            ms, returns, faces, build_s = scan_times_ms(trees, profile)
+            bar = "ok" if np.median(ms) <= 10.0 else "MISSED"
+            print(
+                f"{trees:>6} {faces:>10} {build_s:>6.2f} {profile:>8} {np.median(ms):>12.1f} "
+                f"{np.percentile(ms, 90):>6.1f} {returns:>8}  [bar <= 10 ms: {bar}]"
+            )
 
 
 if __name__ == "__main__":
