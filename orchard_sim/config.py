@@ -384,9 +384,16 @@ class GnssConfig(_SensorSection):
 
 
 class CameraConfig(_SensorSection):
-    """A forward RGB camera rendered by MuJoCo (EGL, headless)."""
+    """An RGB camera rendered by MuJoCo (EGL, headless), at one of the Scout's camera mounts."""
 
     enabled: bool = False
+    mount: Literal["front", "left", "right"] = Field(
+        "front",
+        description="front: 0.47 m ahead of the chassis centre, 0.29 m up, looking ahead; "
+        "left / right: on the deck, 0.54 m up, looking square across the alley at the tags "
+        "of the row beside the robot (the tags face the alley, so the front camera sees "
+        "them edge-on).",
+    )
     rate_hz: PositiveFloat = 10.0
     width_px: Annotated[int, Field(ge=32, le=4096)] = 1280
     height_px: Annotated[int, Field(ge=32, le=4096)] = 720

@@ -52,6 +52,13 @@
       <site name="front_camera" pos="0.47 0 0.05"/>
       <!-- MuJoCo cameras look along -z with +y up: xyaxes maps camera x to -y_body, y to z_body. -->
       <camera name="front_camera" pos="0.47 0 0.05" xyaxes="0 -1 0 0 0 1" fovy="60"/>
+      <!-- Side cameras on the deck, 0.54 m above the ground, looking square across the alley at
+           the tags on the row beside the robot (the tags face the alley: a forward camera sees
+           them edge-on). -->
+      <site name="left_camera" pos="0 0.20 0.30"/>
+      <camera name="left_camera" pos="0 0.20 0.30" xyaxes="1 0 0 0 0 1" fovy="60"/>
+      <site name="right_camera" pos="0 -0.20 0.30"/>
+      <camera name="right_camera" pos="0 -0.20 0.30" xyaxes="-1 0 0 0 0 1" fovy="60"/>
       <geom name="lidar_housing" type="cylinder" size="0.05 0.04" pos="0.20 0 0.19" mass="0.8"
             rgba="0.1 0.1 0.1 1" contype="0" conaffinity="0"/>
       <geom name="gnss_mast" type="cylinder" size="0.012 0.175" pos="-0.30 0 0.275" mass="0.3"

@@ -19,7 +19,7 @@ RIDE_HEIGHT_M = 0.2425
 WHEEL_NAMES = ("front_left", "front_right", "rear_left", "rear_right")
 """Order of wheels in actuator, joint and wheel-speed arrays."""
 
-SITE_NAMES = ("imu", "lidar", "gnss_antenna", "front_camera")
+SITE_NAMES = ("imu", "lidar", "gnss_antenna", "front_camera", "left_camera", "right_camera")
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,7 @@
-"""A forward RGB camera rendered headless by MuJoCo (EGL), with cheap rendering by default.
+"""An RGB camera rendered headless by MuJoCo (EGL), with cheap rendering by default.
+
+It sits at one of the Scout's camera mounts (``sensors.camera.mount``): ``front``, or ``left``
+/ ``right`` looking square across the alley at the tags of the row beside the robot.
 
 Rendering costs geometry, not pixels (NOTES.md): the ``fast`` profile compiles coarse
 tessellation without anti-aliasing or shadows (see ``world/build.py``) and, per frame, hides
@@ -54,7 +57,7 @@ def intrinsics_for(cfg: CameraConfig) -> CameraIntrinsics:
 
 
 class Camera(SensorBase):
-    """The ``front_camera`` of the Scout.
+    """The Scout's camera at the mount ``cfg.mount`` (MJCF camera ``<mount>_camera``).
 
     Args:
         cfg: Camera section of the scenario.
@@ -81,7 +84,7 @@ class Camera(SensorBase):
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.model = model
-        self.camera_id = model.camera(f"{ROBOT_PREFIX}front_camera").id
+        self.camera_id = model.camera(f"{ROBOT_PREFIX}{cfg.mount}_camera").id
         model.cam_fovy[self.camera_id] = cfg.fovy_deg
         self.renderer = mujoco.Renderer(model, cfg.height_px, cfg.width_px)
         self.option = mujoco.MjvOption()
@@ -161,12 +164,20 @@ class Camera(SensorBase):
         )
 
     def tags_in_view(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        """Indices of tags within range, in the field of view and facing the camera."""
-        facing = np.einsum("ij,ij->i", self._tag_normal, position - self._tag_centre) > 0
+        """Indices of tags within range, in the field of view, facing the camera and readable.
+
+        Readable: spanning ``min_tag_pixels`` across once foreshortened (the edge times the
+        cosine of the angle between the line of sight and the tag's normal, over the range,
+        in pixels).
+        """
+        towards = position - self._tag_centre
+        range_m = np.maximum(np.linalg.norm(towards, axis=1), 1e-9)
+        cos_view = np.einsum("ij,ij->i", self._tag_normal, towards) / range_m
+        span_px = self.true_intrinsics.fx_px * self._tag_size_m * cos_view / range_m
         visible = self._in_view(
             position, rotation, self._tag_centre, 0.0, self.cfg.tag_detection_range_m
         )
-        return np.flatnonzero(facing & visible)
+        return np.flatnonzero((cos_view > 0) & (span_px >= self.cfg.min_tag_pixels) & visible)
 
     def measure(self, state: SensorContext, rng: np.random.Generator) -> CameraFrame | None:
         """The image at ``state.stamp_s``, or None when no tag can be in view (ideal camera)."""

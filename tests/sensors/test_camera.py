@@ -119,3 +119,68 @@ def test_the_sun_lights_the_scene() -> None:
         finally:
             camera.close()
     assert brightness[1] > 1.8 * brightness[0]
+
+
+def camera_down_the_alley(mount: str) -> tuple[Camera, SensorContext, object]:
+    """The robot in the middle of alley 0 (y = 3 m), heading +x, beside a tag of row 1."""
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {"n_rows": 3, "trees_per_row": 8, "canopy": {"start_height_m": 1.9}},
+            "sensors": {"camera": {"enabled": True, "mount": mount}},
+        }
+    )
+    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+    t = layout.tags
+    facing_alley_0 = np.flatnonzero(
+        (t.normal_xy[:, 1] < -0.5) & (np.abs(t.centre_xyz_m[:, 1] - 6.0) < 0.2)
+    )
+    x = float(t.centre_xyz_m[facing_alley_0[1], 0])
+    model = build_model(layout, scenario.robot, (x, 3.0, 0.0))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    context = SensorContext(model, data, 0.002)
+    context.reset(0.0)
+    return Camera(scenario.sensors.camera, model, data, layout), context, layout
+
+
+def _tag_truth(
+    camera: Camera, context: SensorContext, layout, tag_id: int
+) -> tuple[np.ndarray, float]:
+    """Where the face of tag ``tag_id`` truly is in the camera's optical frame, and the true
+    cosine of the angle between the line of sight and the tag's normal."""
+    position, rotation = camera._camera_pose(context)
+    i = int(np.flatnonzero(layout.tags.tag_id == tag_id)[0])
+    normal = np.array([*layout.tags.normal_xy[i], 0.0])
+    face = layout.tags.centre_xyz_m[i] + TAG_HALF_THICKNESS_M * normal
+    sight = position - face
+    return rotation.T @ (face - position), float(normal @ sight / np.linalg.norm(sight))
+
+
+def test_the_left_camera_reads_the_tag_beside_it_the_front_camera_only_oblique_ones() -> None:
+    # Tags face the alley. The front camera reads only tags well ahead, seen more than 45 deg
+    # off their normal; the left camera reads the tag beside it square on (the line of sight
+    # within 10 deg of its normal), within a centimetre of the truth at about 2.8 m.
+    rng = np.random.default_rng(0)
+    front, context, layout = camera_down_the_alley("front")
+    try:
+        frame = front.measure(context, rng)
+        assert frame is not None
+        for d in AprilTagDetector(layout.tags.size_m).detect(frame):
+            truth, cos_view = _tag_truth(front, context, layout, d.tag_id)
+            assert cos_view < np.cos(np.radians(45.0))
+            assert np.linalg.norm(truth) > 3.5
+    finally:
+        front.close()
+    left, context, layout = camera_down_the_alley("left")
+    try:
+        frame = left.measure(context, rng)
+        assert frame is not None
+        detections = AprilTagDetector(layout.tags.size_m).detect(frame)
+        seen = [(d, *_tag_truth(left, context, layout, d.tag_id)) for d in detections]
+        square = [(d, truth) for d, truth, cos_view in seen if cos_view > np.cos(np.radians(10))]
+        assert len(square) == 1
+        detection, truth = square[0]
+        assert 2.5 < np.linalg.norm(truth) < 3.0
+        assert np.linalg.norm(detection.position_m - truth) < 0.01
+    finally:
+        left.close()
