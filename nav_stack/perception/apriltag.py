@@ -5,6 +5,15 @@ black border and poses at 2 m come out ~4 cm long). That refinement gives up on 
 shadow, so tags found only without it are refined to sub-pixel corners instead (less exact:
 about 1 cm at 2 m). The pose is OpenCV's IPPE solution for a square whose edge is the black
 square of the tag, not the printed plate with its margin.
+
+Frame convention (one for every consumer): a tag's frame has its origin at the centre of the
+black square, x to the right and y up as the tag is read from the front, z out of its face
+towards whoever reads it; detections give it in the camera's optical frame (x right, y down,
+z forward). Each detection carries the RMS reprojection error of its four corners and the
+pose's covariance from the corners' pixel noise, ``sigma_px^2 (J^T J)^-1`` with ``J`` the
+Jacobian of the projected corners by (rotation vector, translation): it grows with the range
+and with the viewing angle. Close to square-on, a small tag's tilt is nearly unobservable
+(the two IPPE solutions nearly tie), and the covariance says so.
 """
 
 from __future__ import annotations
@@ -28,12 +37,16 @@ class TagDetection:
         corners_px: (4, 2) image corners: top-left, top-right, bottom-right, bottom-left.
         position_m: (3,) tag centre in the camera's optical frame (x right, y down, z fwd).
         rotation: (3, 3) tag frame (x right, y up, z out of the tag) in the optical frame.
+        reprojection_px: RMS distance of the corners from where the pose projects them.
+        covariance: (6, 6) of (rotation vector, position) from the corners' pixel noise.
     """
 
     tag_id: int
     corners_px: np.ndarray
     position_m: np.ndarray
     rotation: np.ndarray
+    reprojection_px: float = 0.0
+    covariance: np.ndarray | None = None
 
 
 class AprilTagDetector:
@@ -42,9 +55,11 @@ class AprilTagDetector:
     Args:
         size_m: Edge of the black square.
         family: Tag family.
+        pixel_sd_px: The corners' pixel noise the pose covariance is computed with.
     """
 
-    def __init__(self, size_m: float, family: str = "tag36h11") -> None:
+    def __init__(self, size_m: float, family: str = "tag36h11", pixel_sd_px: float = 0.3) -> None:
+        self.pixel_sd_px = pixel_sd_px
         dictionary = cv2.aruco.getPredefinedDictionary(_FAMILIES[family])
         self._detectors = []
         for method in (cv2.aruco.CORNER_REFINE_APRILTAG, cv2.aruco.CORNER_REFINE_SUBPIX):
@@ -80,5 +95,21 @@ class AprilTagDetector:
             if not ok:
                 continue
             rotation, _ = cv2.Rodrigues(rvec)
-            out.append(TagDetection(found_id, image_points, tvec.ravel(), rotation))
+            projected, jacobian = cv2.projectPoints(
+                self._object, rvec, tvec, camera_matrix, distortion
+            )
+            residual = projected.reshape(4, 2) - image_points
+            j = jacobian[:, :6]
+            information = j.T @ j / self.pixel_sd_px**2
+            covariance = np.linalg.pinv(information)
+            out.append(
+                TagDetection(
+                    found_id,
+                    image_points,
+                    tvec.ravel(),
+                    rotation,
+                    float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))),
+                    covariance,
+                )
+            )
         return out

@@ -184,3 +184,25 @@ def test_the_left_camera_reads_the_tag_beside_it_the_front_camera_only_oblique_o
         assert np.linalg.norm(detection.position_m - truth) < 0.01
     finally:
         left.close()
+
+
+def test_a_detection_carries_a_covariance_that_grows_with_range_and_viewing_angle() -> None:
+    # sigma_px^2 (J^T J)^-1 of the four corners. Measured (0.3 px): range sigma 2.9 mm at
+    # 1 m, 11.8 mm at 2 m; across the line of sight 0.5 mm square on at 2 m, 6.0 mm seen
+    # from 1 m to the side; the corners reproject within 0.01 px (the field camera's within
+    # 0.3 px, its errors dominated by the calibration's 0.2 % focal error, which this
+    # covariance does not hold).
+    sigmas = {}
+    for distance_m, lateral_m in ((1.0, 0.0), (2.0, 0.0), (2.0, 1.0)):
+        camera, context, layout, index = camera_facing_tag(distance_m, lateral_m=lateral_m)
+        try:
+            frame = camera.measure(context, np.random.default_rng(0))
+            found = {d.tag_id: d for d in AprilTagDetector(layout.tags.size_m).detect(frame)}
+            detection = found[int(layout.tags.tag_id[index])]
+            assert detection.covariance is not None
+            assert detection.reprojection_px < 0.5
+            sigmas[distance_m, lateral_m] = np.sqrt(np.diag(detection.covariance)[3:])
+        finally:
+            camera.close()
+    assert sigmas[2.0, 0.0][2] > 2.0 * sigmas[1.0, 0.0][2]
+    assert sigmas[2.0, 1.0][0] > 5.0 * sigmas[2.0, 0.0][0]
