@@ -1,10 +1,12 @@
 """AprilTag detection and pose from a camera frame (OpenCV's ArUco module, tag36h11).
 
-Corners are refined with the AprilTag method (without refinement they sit ~0.5 px inside the
-black border and poses at 2 m come out ~4 cm long). That refinement gives up on tags in deep
-shadow, so tags found only without it are refined to sub-pixel corners instead (less exact:
-about 1 cm at 2 m). The pose is OpenCV's IPPE solution for a square whose edge is the black
-square of the tag, not the printed plate with its margin.
+Tags are found with sub-pixel corners over the whole frame (6-20 ms for 1280x720; about 1 cm
+at 2 m), then each tag's corners are refined with the AprilTag method on a crop around it
+(without refinement they sit ~0.5 px inside the black border and poses at 2 m come out ~4 cm
+long; over a whole noisy frame that method costs 0.3-0.6 s, over a crop milliseconds). Where
+it gives up (tags in deep shadow, small far tags) the sub-pixel corners are kept. The pose
+is OpenCV's IPPE solution for a square whose edge is the black square of the tag, not the
+printed plate with its margin.
 
 Frame convention (one for every consumer): a tag's frame has its origin at the centre of the
 black square, x to the right and y up as the tag is read from the front, z out of its face
@@ -61,11 +63,12 @@ class AprilTagDetector:
     def __init__(self, size_m: float, family: str = "tag36h11", pixel_sd_px: float = 0.3) -> None:
         self.pixel_sd_px = pixel_sd_px
         dictionary = cv2.aruco.getPredefinedDictionary(_FAMILIES[family])
-        self._detectors = []
-        for method in (cv2.aruco.CORNER_REFINE_APRILTAG, cv2.aruco.CORNER_REFINE_SUBPIX):
+        detectors = []
+        for method in (cv2.aruco.CORNER_REFINE_SUBPIX, cv2.aruco.CORNER_REFINE_APRILTAG):
             parameters = cv2.aruco.DetectorParameters()
             parameters.cornerRefinementMethod = method
-            self._detectors.append(cv2.aruco.ArucoDetector(dictionary, parameters))
+            detectors.append(cv2.aruco.ArucoDetector(dictionary, parameters))
+        self._finder, self._refiner = detectors
         h = 0.5 * size_m
         self._object = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
@@ -73,18 +76,15 @@ class AprilTagDetector:
         """All tags in a frame, with their poses."""
         gray = cv2.cvtColor(frame.image_rgb, cv2.COLOR_RGB2GRAY)
         found: dict[int, np.ndarray] = {}
-        for detector in self._detectors:
-            corners, ids, _ = detector.detectMarkers(gray)
-            for tag_corners, tag_id in zip(
-                corners, [] if ids is None else ids.ravel(), strict=True
-            ):
-                found.setdefault(int(tag_id), tag_corners)
+        corners, ids, _ = self._finder.detectMarkers(gray)
+        for tag_corners, tag_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
+            found[int(tag_id)] = self._refined(gray, int(tag_id), tag_corners.reshape(4, 2))
         camera_matrix = frame.intrinsics.matrix()
         coefficients = np.asarray(frame.intrinsics.distortion, dtype=float)
         distortion = coefficients if np.any(coefficients) else None
         out = []
         for found_id, tag_corners in sorted(found.items()):
-            image_points = tag_corners.reshape(4, 2).astype(float)
+            image_points = tag_corners.astype(float)
             ok, rvec, tvec = cv2.solvePnP(
                 self._object,
                 image_points,
@@ -113,3 +113,21 @@ class AprilTagDetector:
                 )
             )
         return out
+
+    def _refined(self, gray: np.ndarray, tag_id: int, corners_px: np.ndarray) -> np.ndarray:
+        """The AprilTag method's corners for a tag found with sub-pixel ones, where it works.
+
+        The AprilTag refinement runs on a crop around the tag (its quad search over a whole
+        noisy 1280x720 frame costs 0.3-0.6 s; over a crop, milliseconds).
+        """
+        span = float(np.ptp(corners_px, axis=0).max())
+        lo = np.maximum(np.floor(corners_px.min(axis=0) - 0.75 * span - 4), 0).astype(int)
+        hi = np.minimum(
+            np.ceil(corners_px.max(axis=0) + 0.75 * span + 4), [gray.shape[1], gray.shape[0]]
+        ).astype(int)
+        crop = np.ascontiguousarray(gray[lo[1] : hi[1], lo[0] : hi[0]])
+        corners, ids, _ = self._refiner.detectMarkers(crop)
+        for tag_corners, found_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
+            if int(found_id) == tag_id:
+                return tag_corners.reshape(4, 2).astype(float) + lo
+        return corners_px.astype(float)
