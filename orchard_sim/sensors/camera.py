@@ -262,10 +262,21 @@ def field_image(
         length = round(blur_px)
         kernel = np.full((1, length), 1.0 / length, np.float32)
         out = cv2.filter2D(out, -1, kernel, borderType=cv2.BORDER_REPLICATE)
-    signal = np.minimum(out * np.float32(exposure_s / field.exposure_s), np.float32(255.0))
-    sigma = np.sqrt(field.read_noise_dn**2 + field.shot_noise_dn2_per_dn * signal)
-    noisy = signal + sigma * rng.standard_normal(signal.shape, dtype=np.float32)
-    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    signal = out
+    np.multiply(signal, np.float32(exposure_s / field.exposure_s), out=signal)
+    np.minimum(signal, np.float32(255.0), out=signal)
+    sigma = signal * np.float32(field.shot_noise_dn2_per_dn)
+    sigma += np.float32(field.read_noise_dn**2)
+    np.sqrt(sigma, out=sigma)
+    # Standard normal noise from OpenCV's generator, seeded from ``rng`` (a third of the
+    # cost of NumPy's for a 1280x720x3 frame, and as deterministic).
+    noisy = np.empty_like(signal)
+    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+    cv2.randn(noisy.reshape(noisy.shape[0], -1), 0.0, 1.0)
+    noisy *= sigma
+    noisy += signal
+    np.maximum(noisy, np.float32(0.0), out=noisy)
+    return cv2.convertScaleAbs(noisy)  # rounded to the nearest, saturated at 255
 
 
 def next_exposure(exposure_s: float, mean_dn: float, field: CameraErrorSourceConfig) -> float:
