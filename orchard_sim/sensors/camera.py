@@ -262,7 +262,7 @@ def field_image(
         length = round(blur_px)
         kernel = np.full((1, length), 1.0 / length, np.float32)
         out = cv2.filter2D(out, -1, kernel, borderType=cv2.BORDER_REPLICATE)
-    signal = out
+    signal: np.ndarray = np.asarray(out, dtype=np.float32)
     np.multiply(signal, np.float32(exposure_s / field.exposure_s), out=signal)
     np.minimum(signal, np.float32(255.0), out=signal)
     sigma = signal * np.float32(field.shot_noise_dn2_per_dn)
@@ -270,9 +270,9 @@ def field_image(
     np.sqrt(sigma, out=sigma)
     # Standard normal noise from OpenCV's generator, seeded from ``rng`` (a third of the
     # cost of NumPy's for a 1280x720x3 frame, and as deterministic).
-    noisy = np.empty_like(signal)
+    noisy = np.empty(signal.shape, np.float32)
     cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randn(noisy.reshape(noisy.shape[0], -1), 0.0, 1.0)
+    cv2.randn(noisy.reshape(noisy.shape[0], -1), np.zeros(1), np.ones(1))
     noisy *= sigma
     noisy += signal
     np.maximum(noisy, np.float32(0.0), out=noisy)
