@@ -272,7 +272,7 @@ def field_image(
     # cost of NumPy's for a 1280x720x3 frame, and as deterministic).
     noisy = np.empty(signal.shape, np.float32)
     cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randn(noisy.reshape(noisy.shape[0], -1), np.zeros(1), np.ones(1))
+    cv2.randn(noisy.reshape(len(noisy), -1), np.zeros(1), np.ones(1))
     noisy *= sigma
     noisy += signal
     np.maximum(noisy, np.float32(0.0), out=noisy)
