@@ -19,7 +19,7 @@ from nav_stack.control.pure_pursuit import PurePursuit
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf, RtkOnlyLocalizer
 from nav_stack.localization.ins_only import InsOnlyLocalizer
 from nav_stack.localization.lidar_ins import KissIcpIns, SiftIcpIns
-from nav_stack.localization.lio_sam import LioSam, LioSamGnss
+from nav_stack.localization.lio_sam import AprilLioSam, AprilLioSamGnss, LioSam, LioSamGnss
 from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
 from nav_stack.localization.oracle import OracleLocalizer
 from nav_stack.messages import NavContext
@@ -172,6 +172,8 @@ def _register_builtins() -> None:
     register("localizer", "sift_icp_ins", SiftIcpIns)
     register("localizer", "lio_sam", LioSam)
     register("localizer", "lio_sam_gnss", LioSamGnss)
+    register("localizer", "april_lio_sam", AprilLioSam)
+    register("localizer", "april_lio_sam_gnss", AprilLioSamGnss)
     register("planner", "serpentine", SerpentinePlanner)
     register("planner", "point_to_point", PointToPointPlanner)
     register("controller", "pure_pursuit", PurePursuit)

@@ -30,20 +30,25 @@ Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes), 
 (registrations accepted within 0.5 s), ``dead_reckoning`` (neither), ``lost`` (not aligned;
 ``max_failed_registrations`` in a row without RTK; or the horizontal sigma past
 ``lost_sigma_m``).
+
+``april_lio_sam`` and ``april_lio_sam_gnss`` (:class:`AprilLioSam`) add the tag study's
+AprilTag factors: reprojection factors on the surveyed tags' corners, and mode ``tag``.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, V, X
+from gtsam.symbol_shorthand import B, C, V, X
 
 from nav_stack.geometry import geodetic_to_enu, matrix_to_quat, quat_to_matrix
 from nav_stack.localization.gnss_ins_ekf import _BA, _BG, _P, _TH, _V, GnssInsEkf
 from nav_stack.localization.lidar_ins import KissOdometry, relative_motion
 from nav_stack.messages import (
+    CameraFrame,
     FixQuality,
     GnssFix,
     ImuSample,
@@ -52,6 +57,7 @@ from nav_stack.messages import (
     WheelOdometry,
 )
 from nav_stack.params import require_positive
+from nav_stack.perception.apriltag import AprilTagDetector
 
 
 def _pose3(position_m: np.ndarray, quat_wxyz: np.ndarray) -> gtsam.Pose3:
@@ -153,6 +159,7 @@ class LioSam(GnssInsEkf):
         self.registrations = 0
         self.failed_registrations = 0
         self.gnss_factors = 0
+        self.marginal_failures = 0
 
     @property
     def mode(self) -> str:
@@ -324,6 +331,7 @@ class LioSam(GnssInsEkf):
         values.insert(X(j), _pose3(self.p, self.q))
         values.insert(V(j), self.v.copy())
         values.insert(B(j), self._bias())
+        self._extra_factors(j, graph, values)
         self.isam.update(graph, values)
         estimate = self.isam.calculateEstimate()
         pose = estimate.atPose3(X(j))
@@ -334,17 +342,25 @@ class LioSam(GnssInsEkf):
         self.v = np.asarray(estimate.atVector(V(j)), float)
         self.ba = np.asarray(bias.accelerometer(), float)
         self.bg = np.asarray(bias.gyroscope(), float)
-        pose_cov = self.isam.marginalCovariance(X(j))
-        P = np.zeros((15, 15))
-        P[_TH, _TH] = pose_cov[:3, :3]
-        P[_P, _P] = rotation @ pose_cov[3:, 3:] @ rotation.T
-        P[_P, _TH] = rotation @ pose_cov[3:, :3]
-        P[_TH, _P] = P[_P, _TH].T
-        P[_V, _V] = self.isam.marginalCovariance(V(j))
-        bias_cov = self.isam.marginalCovariance(B(j))
-        P[_BA, _BA] = bias_cov[:3, :3]
-        P[_BG, _BG] = bias_cov[3:, 3:]
-        self.P = 0.5 * (P + P.T)
+        try:
+            pose_cov = self.isam.marginalCovariance(X(j))
+            velocity_cov = self.isam.marginalCovariance(V(j))
+            bias_cov = self.isam.marginalCovariance(B(j))
+        except RuntimeError:
+            # gtsam's IndeterminantLinearSystemException: the Bayes tree is too poorly
+            # conditioned to invert here (seen once, with a Huber kernel nearly switching off
+            # a swapped tag's factors). The estimate stands; the propagated covariance is kept.
+            self.marginal_failures += 1
+        else:
+            P = np.zeros((15, 15))
+            P[_TH, _TH] = pose_cov[:3, :3]
+            P[_P, _P] = rotation @ pose_cov[3:, 3:] @ rotation.T
+            P[_P, _TH] = rotation @ pose_cov[3:, :3]
+            P[_TH, _P] = P[_P, _TH].T
+            P[_V, _V] = velocity_cov
+            P[_BA, _BA] = bias_cov[:3, :3]
+            P[_BG, _BG] = bias_cov[3:, 3:]
+            self.P = 0.5 * (P + P.T)
         self._pim.resetIntegrationAndSetBias(bias)
         self.keyframes = j
         self._keyframe_s = self.stamp_s
@@ -352,9 +368,286 @@ class LioSam(GnssInsEkf):
         self._since_keyframe_valid = True
         self._previous_sweep = (self.p.copy(), rotation)
 
+    def _extra_factors(
+        self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
+    ) -> None:
+        """Factors a subclass adds to keyframe ``j`` (none here)."""
+
 
 class LioSamGnss(LioSam):
     """:class:`LioSam` with a GNSS factor for each keyframe that has an RTK-fixed fix."""
 
     name = "lio_sam_gnss"
+    use_gnss = True
+
+
+def tag_pose_in_world(centre_m: np.ndarray, normal_xy: np.ndarray) -> gtsam.Pose3:
+    """A vertical tag's frame in the world: x right (seen from the front), y up, z out.
+
+    The frame :class:`~nav_stack.perception.apriltag.TagDetection` gives a tag's pose in.
+    """
+    z = np.array([normal_xy[0], normal_xy[1], 0.0])
+    z /= np.linalg.norm(z)
+    y = np.array([0.0, 0.0, 1.0])
+    x = np.cross(y, z)
+    return gtsam.Pose3(gtsam.Rot3(np.column_stack([x, y, z])), np.asarray(centre_m, float))
+
+
+def tag_corners_in_world(tag: gtsam.Pose3, size_m: float) -> np.ndarray:
+    """(4, 3) corners of a tag's black square in the world, in the detector's order.
+
+    Top-left, top-right, bottom-right, bottom-left as the tag is read from the front (the
+    order of :attr:`~nav_stack.perception.apriltag.TagDetection.corners_px`).
+    """
+    h = 0.5 * size_m
+    local = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    return local @ tag.rotation().matrix().T + tag.translation()
+
+
+class AprilLioSam(LioSam):
+    """:class:`LioSam` with AprilTag factors (the tag study's April-LIO-SAM).
+
+    Each surveyed tag's four corners are landmarks, each with a prior at its surveyed place
+    (the survey's stated accuracy: ``tag_survey_sd_m`` per axis for the centre and
+    ``tag_survey_yaw_sd_rad`` for the facing, which moves a corner by half the edge times the
+    angle). A tag detected in a camera frame (the detector's corners, undistorted with the
+    intrinsics the robot believes) gives one projection factor per corner
+    (``GenericProjectionFactorCal3_S2``, ``pixel_sd_px`` and a Huber kernel against wrong
+    detections and swapped ids) on the last keyframe's pose, through the believed camera
+    extrinsics and the body's motion from that keyframe to the frame (the registered LiDAR
+    motion, then the IMU's over the last fraction of a sweep), added with the next keyframe.
+    Reprojection factors rather than a relative-pose factor from the detector's PnP pose: a
+    small tag seen square on has two nearly equal IPPE solutions (its tilt is all but
+    unobservable), and the corners carry exactly what the image measured, their uncertainty
+    growing with range and viewing angle by the projection itself. A tag not in the survey,
+    seen past ``max_tag_range_m`` or more than ``max_view_angle_rad`` off its normal, or whose
+    corners reproject worse than ``max_reprojection_px`` through the detector's pose, is not
+    used; nor is one whose corners lie far from where the current estimate expects them
+    (:meth:`_within_gate`: a tag with a wrong id in the survey), so robustness does not rest
+    on the kernel alone.
+
+    Mode ``tag``: a tag factor within the last ``gnss_timeout_s`` (after ``rtk``).
+
+    Args:
+        context: Mounts, site and the tag map.
+        tag_survey_sd_m: The survey's stated position accuracy per axis.
+        tag_survey_yaw_sd_rad: Its stated facing accuracy.
+        pixel_sd_px: The corners' pixel noise in the factors (rendering and calibration
+            errors included, not only the detector's sub-pixel noise).
+        tag_huber_px: Reprojection error past which a corner's factor counts linearly
+            (Huber), in pixels: far past the pixel noise, so that a robot some decimetres off
+            is still pulled back by its tags, but a tag's error a wrong id gives (metres, so
+            hundreds of pixels) weighs little.
+        tag_gate_px: Smallest gate on a sighting's corners against where the estimate
+            expects them (:meth:`_within_gate`).
+        max_tag_range_m: Farthest tag used.
+        max_view_angle_rad: Most oblique view used.
+        max_reprojection_px: Largest RMS reprojection error of the four corners.
+        **params: :class:`LioSam`'s parameters.
+    """
+
+    name = "april_lio_sam"
+
+    def __init__(
+        self,
+        context: NavContext,
+        tag_survey_sd_m: float = 0.01,
+        tag_survey_yaw_sd_rad: float = 0.06,
+        pixel_sd_px: float = 1.0,
+        tag_huber_px: float = 20.0,
+        tag_gate_px: float = 60.0,
+        max_tag_range_m: float = 8.0,
+        max_view_angle_rad: float = float(np.radians(60.0)),
+        max_reprojection_px: float = 1.5,
+        **params: Any,
+    ) -> None:
+        require_positive(
+            tag_survey_sd_m=tag_survey_sd_m,
+            tag_survey_yaw_sd_rad=tag_survey_yaw_sd_rad,
+            pixel_sd_px=pixel_sd_px,
+            tag_huber_px=tag_huber_px,
+            tag_gate_px=tag_gate_px,
+            max_tag_range_m=max_tag_range_m,
+            max_view_angle_rad=max_view_angle_rad,
+            max_reprojection_px=max_reprojection_px,
+        )
+        self.tag_survey_sd_m = tag_survey_sd_m
+        self.tag_survey_yaw_sd_rad = tag_survey_yaw_sd_rad
+        self.pixel_sd_px = pixel_sd_px
+        self.tag_gate_px = tag_gate_px
+        self.max_tag_range_m = max_tag_range_m
+        self.max_view_angle_rad = max_view_angle_rad
+        self.max_reprojection_px = max_reprojection_px
+        tags = context.tag_map
+        self._detector = None if tags is None else AprilTagDetector(tags.size_m, tags.family)
+        self._corners: dict[int, np.ndarray] = {}
+        self._normal: dict[int, np.ndarray] = {}
+        self._corner_sd_m = 0.0
+        if tags is not None:
+            for tag_id, centre, normal in zip(
+                tags.tag_id, tags.centre_xyz_m, tags.normal_xy, strict=True
+            ):
+                pose = tag_pose_in_world(centre, normal)
+                self._corners[int(tag_id)] = tag_corners_in_world(pose, tags.size_m)
+                self._normal[int(tag_id)] = pose.rotation().matrix()[:, 2]
+            self._corner_sd_m = float(
+                np.hypot(tag_survey_sd_m, 0.5 * tags.size_m * tag_survey_yaw_sd_rad)
+            )
+        super().__init__(context, **params)
+        self._pixel_noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(tag_huber_px / pixel_sd_px),
+            gtsam.noiseModel.Isotropic.Sigma(2, pixel_sd_px),
+        )
+
+    def reset(self) -> None:
+        """Unaligned, no graph, no tag seen."""
+        super().reset()
+        self._landmarks: set[int] = set()
+        self._pending: list[tuple[int, int, np.ndarray, gtsam.Pose3, gtsam.Cal3_S2]] = []
+        self._pending_tags: set[int] = set()
+        self._last_tag_factor_s = -np.inf
+        self.tag_factors = 0
+        self.tags_refused = 0
+        self.tags_gated = 0
+
+    @property
+    def mode(self) -> str:
+        """``rtk``, ``tag``, then :class:`LioSam`'s modes."""
+        base = super().mode
+        if base == "rtk" or not self.aligned:
+            return base
+        if self.stamp_s - self._last_tag_factor_s <= self.gnss_timeout_s:
+            return "tag"
+        return base
+
+    def update(self, message: Any) -> None:
+        """Take one message: camera frames too."""
+        if isinstance(message, CameraFrame):
+            self._on_camera(message)
+        else:
+            super().update(message)
+
+    def _on_camera(self, frame: CameraFrame) -> None:
+        if self._detector is None or not self._graph_ready:
+            return
+        camera = gtsam.Pose3(
+            gtsam.Rot3(quat_to_matrix(frame.extrinsics.quat_wxyz)),
+            np.asarray(frame.extrinsics.translation_m, float),
+        )
+        intrinsics = frame.intrinsics
+        matrix = intrinsics.matrix()
+        distortion = np.asarray(intrinsics.distortion, dtype=float)
+        calibration = gtsam.Cal3_S2(
+            intrinsics.fx_px, intrinsics.fy_px, 0.0, intrinsics.cx_px, intrinsics.cy_px
+        )
+        # Where the body is in the last keyframe's frame: the registered LiDAR motion since
+        # the keyframe, then the IMU's short motion since the last sweep (the IMU alone over a
+        # whole keyframe interval drifts by decimetres).
+        rotation_now = quat_to_matrix(self.q)
+        since_sweep = np.eye(4)
+        if self._previous_sweep is not None:
+            since_sweep = relative_motion(*self._previous_sweep, self.p, rotation_now)
+        in_keyframe = self._since_keyframe @ since_sweep
+        keyframe_camera = gtsam.Pose3(gtsam.Rot3(in_keyframe[:3, :3]), in_keyframe[:3, 3]).compose(
+            camera
+        )
+        camera_rotation = rotation_now @ camera.rotation().matrix()
+        viewer = _pose3(self.p, self.q).compose(camera)
+        for detection in self._detector.detect(frame):
+            if detection.tag_id not in self._corners:
+                self.tags_refused += 1
+                continue
+            if detection.tag_id in self._pending_tags:
+                continue  # one sighting of a tag per keyframe (module docstring)
+            # The viewing angle against the surveyed facing (the detector's own tilt can be
+            # the mirrored IPPE solution).
+            d = float(np.linalg.norm(detection.position_m))
+            sight = camera_rotation @ detection.position_m / max(d, 1e-9)
+            view = np.arccos(min(1.0, max(0.0, -float(sight @ self._normal[detection.tag_id]))))
+            if (
+                d > self.max_tag_range_m
+                or view > self.max_view_angle_rad
+                or detection.reprojection_px > self.max_reprojection_px
+            ):
+                self.tags_refused += 1
+                continue
+            corners = detection.corners_px.reshape(-1, 1, 2)
+            if np.any(distortion):
+                corners = cv2.undistortPoints(corners, matrix, distortion, P=matrix)
+            if not self._within_gate(
+                corners.reshape(4, 2), self._corners[detection.tag_id], viewer, calibration
+            ):
+                self.tags_gated += 1
+                continue
+            self._pending_tags.add(detection.tag_id)
+            self._pending.append(
+                (
+                    self.keyframes,
+                    detection.tag_id,
+                    corners.reshape(4, 2),
+                    keyframe_camera,
+                    calibration,
+                )
+            )
+
+    def _within_gate(
+        self,
+        corners_px: np.ndarray,
+        corners_m: np.ndarray,
+        viewer: gtsam.Pose3,
+        calibration: gtsam.Cal3_S2,
+    ) -> bool:
+        """Whether a sighting's corners lie where the current estimate expects them.
+
+        Within ``tag_gate_px``, or four times the pixel offset the estimate's own horizontal
+        sigma makes at the tag's range, whichever is larger: a robot decimetres off (and
+        knowing it) still takes its tags; a tag with a wrong id (metres away, hundreds of
+        pixels) never reaches the graph, where even a Huber kernel's small weight on it can
+        leave the system too poorly conditioned to solve.
+        """
+        camera = gtsam.PinholeCameraCal3_S2(viewer, calibration)
+        try:
+            expected = np.array([camera.project(corner) for corner in corners_m])
+        except RuntimeError:  # behind the camera
+            return False
+        range_m = float(np.linalg.norm(viewer.transformTo(corners_m.mean(axis=0))))
+        sigma_m = float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
+        gate_px = max(self.tag_gate_px, 4.0 * calibration.fx() * sigma_m / max(range_m, 0.1))
+        offset_px = float(np.mean(np.linalg.norm(expected - corners_px, axis=1)))
+        return offset_px <= gate_px
+
+    def _extra_factors(
+        self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
+    ) -> None:
+        corner_prior = gtsam.noiseModel.Isotropic.Sigma(3, self._corner_sd_m)
+        for keyframe, tag_id, corners_px, keyframe_camera, calibration in self._pending:
+            if tag_id not in self._landmarks:
+                for k, corner in enumerate(self._corners[tag_id]):
+                    key = C(4 * tag_id + k)
+                    graph.add(gtsam.PriorFactorPoint3(key, corner, corner_prior))
+                    values.insert(key, corner)
+                self._landmarks.add(tag_id)
+            for k, pixel in enumerate(corners_px):
+                graph.add(
+                    gtsam.GenericProjectionFactorCal3_S2(
+                        np.asarray(pixel, float),
+                        self._pixel_noise,
+                        X(keyframe),
+                        C(4 * tag_id + k),
+                        calibration,
+                        False,
+                        False,
+                        keyframe_camera,
+                    )
+                )
+            self.tag_factors += 1
+            self._last_tag_factor_s = self.stamp_s
+        self._pending = []
+        self._pending_tags = set()
+
+
+class AprilLioSamGnss(AprilLioSam):
+    """:class:`AprilLioSam` with :class:`LioSamGnss`'s GNSS factors."""
+
+    name = "april_lio_sam_gnss"
     use_gnss = True

@@ -1,10 +1,15 @@
-"""LIO-SAM on gtsam: RTK accuracy with GNSS factors in the open, an honest ``lost`` without."""
+"""LIO-SAM on gtsam: RTK accuracy with GNSS factors in the open, an honest ``lost`` without;
+with AprilTag factors, a bounded error where it is lost, robust to a wrong tag id."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from orchard_sim.config import Scenario
+from orchard_sim.harness import nav_setup
 from orchard_sim.harness.run import simulate
 from tests.nav.test_ins import dense_canopy, field_run
 
@@ -36,3 +41,67 @@ def test_without_gnss_it_says_lost_before_its_error_is_large() -> None:
     assert confident.any() and (~confident).any()
     assert error[confident].max() < 1.0
     assert result.metrics["loc_mode_lost_fraction"].value > 0.2
+
+
+def tag_alley(seed: int, localizer: str, camera: bool = True) -> Scenario:
+    """Down alley 0 of a 36 m row under field realism, no GNSS after the alignment, the left
+    camera on the tags of row 1 (every 5 m; at 0.8 m, below the lowest leaves at 1 m)."""
+    return Scenario.model_validate(
+        {
+            "seed": seed,
+            "orchard": {"n_rows": 3, "trees_per_row": 12, "tags": {"height_m": 0.8}},
+            "route": {"alleys": [0]},
+            "nav": {"localizer": localizer},
+            "sim": {"max_duration_s": 45.0},
+            "sensors": {"camera": {"enabled": camera, "mount": "left", "rate_hz": 5.0}},
+            "realism": {
+                "profile": "field",
+                "gnss": {"time_to_first_fix_s": 0.0, "rtk_convergence_s": 0.0},
+            },
+        }
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> None:
+    # LIO-SAM alone: the magnetometer's heading and the alley's weak along-track geometry
+    # let its sigma pass 1 m, it says lost and the robot stops short of the row's end. With
+    # reprojection factors per tag sighting it drives the row in "tag" mode. Measured, seeds
+    # 0-2: 18.9 / 6.4 / 8.6 cm RMS (the first tags, seen with the magnetometer's heading,
+    # leave 0.4-0.6 m along the row for a few seconds; 2-5 cm once several are in the graph),
+    # "tag" 80-95 % of the run; lio_sam lost 55-57 % (9-60 cm RMS over what it drove).
+    tags = simulate(tag_alley(seed, "april_lio_sam")).metrics
+    alone = simulate(tag_alley(seed, "lio_sam", camera=False)).metrics
+    assert tags["route_completed"].value == 1.0
+    assert tags["loc_ate_horizontal_rmse"].value < 0.25
+    assert tags["loc_mode_tag_fraction"].value > 0.75
+    assert tags["loc_mode_lost_fraction"].value < 0.05
+    assert alone["route_completed"].value == 0.0
+    assert alone["loc_mode_lost_fraction"].value > 0.4
+
+
+def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Two tags of row 1 facing alley 0, 10 m apart, swap ids in the survey the robot gets:
+    # each sighting of either lies hundreds of pixels from where the estimate expects it and
+    # is gated out (before the gate, the Huber kernel alone left the graph indeterminate);
+    # the other tags hold the estimate. Measured, seed 0: 18.8 cm RMS, 0.60 m at most (the
+    # same run with the true survey: 18.9 cm, 0.60 m).
+    survey = nav_setup.surveyed_tag_map
+
+    def swapped(layout, rng):  # type: ignore[no-untyped-def]
+        tag_map = survey(layout, rng)
+        row_1 = np.flatnonzero(
+            (tag_map.normal_xy[:, 1] < -0.5) & (np.abs(tag_map.centre_xyz_m[:, 1] - 6.0) < 0.3)
+        )
+        a, b = row_1[2], row_1[4]
+        ids = tag_map.tag_id.copy()
+        ids[[a, b]] = ids[[b, a]]
+        return dataclasses.replace(tag_map, tag_id=ids)
+
+    monkeypatch.setattr(nav_setup, "surveyed_tag_map", swapped)
+    metrics = simulate(tag_alley(0, "april_lio_sam")).metrics
+    assert metrics["route_completed"].value == 1.0
+    assert metrics["loc_ate_horizontal_rmse"].value < 0.25
+    assert metrics["loc_horizontal_max"].value < 0.7
