@@ -75,12 +75,19 @@ def _fail(message: str) -> None:
     raise typer.Exit(code=2)
 
 
-def _guard(action: Callable[[], T]) -> T:
-    """Run ``action``, turning input errors into a one-line message and exit status 2."""
+def _guard(action: Callable[[], T], source: Path | None = None) -> T:
+    """Run ``action``, turning input errors into a one-line message and exit status 2.
+
+    ``source``: the scenario file an error found after loading it is about (named first in
+    the message unless the message already does).
+    """
     try:
         return action()
     except (ScenarioError, SurveyError) as error:
-        _fail(str(error))
+        message = str(error)
+        if source is not None and not message.startswith(str(source)):
+            message = f"{source}: {message}"
+        _fail(message)
     except OSError as error:
         _fail(f"{error.filename}: {error.strerror}")
     raise AssertionError("unreachable")
@@ -151,7 +158,7 @@ def world(
         if path is not None:
             _check_writable(path, what)
     cfg = _guard(lambda: load_scenario(scenario, seed=seed))
-    layout = _guard(lambda: make_layout(cfg.orchard, world_rng(cfg.seed)))
+    layout = _guard(lambda: make_layout(cfg.orchard, world_rng(cfg.seed)), scenario)
     spec = build_spec(layout, cfg.robot, physics_step_s=cfg.sim.physics_step_s)
     model = spec.compile()
 
@@ -204,7 +211,7 @@ def run(
     if rerun is not None:
         _check_writable(rerun, "--rerun")
     recorder = _make_recorder(rerun, rerun_spawn, cfg.name)
-    result = _guard(lambda: run_scenario(cfg, out, recorder=recorder))
+    result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
     table = Table(title=f"{cfg.name} (seed {cfg.seed}) -> {out}")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -234,7 +241,7 @@ def map_(
     overrides = _overrides(set_)
     cfg = _guard(lambda: load_with_overrides(scenario, seed=seed, overrides=overrides))
     _check_out_folder(out, "map")
-    result = _guard(lambda: build_map(cfg, out))
+    result = _guard(lambda: build_map(cfg, out), scenario)
     table = Table(title=f"map of {cfg.name} (seed {cfg.seed}) -> {out}")
     table.add_column("metric")
     table.add_column("value", justify="right")

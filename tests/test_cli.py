@@ -128,6 +128,8 @@ def test_world_exports_mjcf_and_survey(tmp_path: Path, scenario: Path) -> None:
         # A repeated key would win silently; aliases can expand without bound.
         ("robot:\n  speed_mps: 1.0\n  speed_mps: 2.0\n", ":3: duplicate key 'speed_mps'"),
         ("a: &a [1, 1, 1]\nb: [*a, *a, *a]\n", ":2: aliases (*name) are not allowed"),
+        # Found only when the orchard is laid out: more tags than the family has ids.
+        ("orchard: {n_rows: 10, trees_per_row: 60}\n", "orchard.tags: 360 brackets need 720"),
     ],
 )
 def test_bad_scenarios_exit_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:

@@ -432,8 +432,11 @@ class AprilLioSam(LioSam):
         context: Mounts, site and the tag map.
         tag_survey_sd_m: The survey's stated position accuracy per axis.
         tag_survey_yaw_sd_rad: Its stated facing accuracy.
-        pixel_sd_px: The corners' pixel noise in the factors (rendering and calibration
-            errors included, not only the detector's sub-pixel noise).
+        pixel_sd_px: The corners' pixel noise in the factors: not the detector's sub-pixel
+            noise (0.1-0.3 px) but what every sighting shares, from the robot's own
+            calibration and survey: the camera mount calibrated to 0.3 deg (3.3 px at a
+            623 px focal length) and the tags surveyed to 1 cm (2 px at 2.8 m), about 4 px
+            together; 3 px (1 px: 18.9 cm RMS on the test alley's seed 0, 3 px: 6.3 cm).
         tag_huber_px: Reprojection error past which a corner's factor counts linearly
             (Huber), in pixels: far past the pixel noise, so that a robot some decimetres off
             is still pulled back by its tags, but a tag's error a wrong id gives (metres, so
@@ -453,7 +456,7 @@ class AprilLioSam(LioSam):
         context: NavContext,
         tag_survey_sd_m: float = 0.01,
         tag_survey_yaw_sd_rad: float = 0.06,
-        pixel_sd_px: float = 1.0,
+        pixel_sd_px: float = 3.0,
         tag_huber_px: float = 20.0,
         tag_gate_px: float = 60.0,
         max_tag_range_m: float = 8.0,

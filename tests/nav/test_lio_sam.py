@@ -67,14 +67,14 @@ def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> No
     # LIO-SAM alone: the magnetometer's heading and the alley's weak along-track geometry
     # let its sigma pass 1 m, it says lost and the robot stops short of the row's end. With
     # reprojection factors per tag sighting it drives the row in "tag" mode. Measured, seeds
-    # 0-2: 18.9 / 6.4 / 8.6 cm RMS (the first tags, seen with the magnetometer's heading,
-    # leave 0.4-0.6 m along the row for a few seconds; 2-5 cm once several are in the graph),
-    # "tag" 80-95 % of the run; lio_sam lost 55-57 % (9-60 cm RMS over what it drove).
+    # 0-2: 6.3 / 3.8 / 8.6 cm RMS (the first tags, seen with the magnetometer's heading,
+    # leave 0.2-0.3 m along the row for a few seconds), "tag" 78-95 % of the run; lio_sam
+    # lost 55-57 % (9-60 cm RMS over what it drove).
     tags = simulate(tag_alley(seed, "april_lio_sam")).metrics
     alone = simulate(tag_alley(seed, "lio_sam", camera=False)).metrics
     assert tags["route_completed"].value == 1.0
-    assert tags["loc_ate_horizontal_rmse"].value < 0.25
-    assert tags["loc_mode_tag_fraction"].value > 0.75
+    assert tags["loc_ate_horizontal_rmse"].value < 0.15
+    assert tags["loc_mode_tag_fraction"].value > 0.7
     assert tags["loc_mode_lost_fraction"].value < 0.05
     assert alone["route_completed"].value == 0.0
     assert alone["loc_mode_lost_fraction"].value > 0.4
@@ -86,8 +86,8 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     # Two tags of row 1 facing alley 0, 10 m apart, swap ids in the survey the robot gets:
     # each sighting of either lies hundreds of pixels from where the estimate expects it and
     # is gated out (before the gate, the Huber kernel alone left the graph indeterminate);
-    # the other tags hold the estimate. Measured, seed 0: 18.8 cm RMS, 0.60 m at most (the
-    # same run with the true survey: 18.9 cm, 0.60 m).
+    # the other tags hold the estimate. Measured, seed 0: 7.5 cm RMS, 0.33 m at most (the
+    # same run with the true survey: 6.3 cm, 0.33 m).
     survey = nav_setup.surveyed_tag_map
 
     def swapped(layout, rng):  # type: ignore[no-untyped-def]
@@ -103,5 +103,5 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     monkeypatch.setattr(nav_setup, "surveyed_tag_map", swapped)
     metrics = simulate(tag_alley(0, "april_lio_sam")).metrics
     assert metrics["route_completed"].value == 1.0
-    assert metrics["loc_ate_horizontal_rmse"].value < 0.25
-    assert metrics["loc_horizontal_max"].value < 0.7
+    assert metrics["loc_ate_horizontal_rmse"].value < 0.15
+    assert metrics["loc_horizontal_max"].value < 0.5

@@ -14,7 +14,7 @@ SCENARIO = """name: recorded
 orchard: {n_rows: 3, trees_per_row: 4}
 route: {alleys: [0]}
 sensors:
-  camera: {enabled: true, rate_hz: 2.0}
+  camera: {enabled: true, rate_hz: 2.0, mount: left}
 sim: {max_duration_s: 3.0}
 nav: {localizer: oracle}
 """
