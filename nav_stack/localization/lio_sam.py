@@ -24,7 +24,11 @@ incrementally by iSAM2 (Kaess et al. 2012).
   brought forward by the velocity, with the receiver's reported sigma and a Huber kernel.
 - **Between keyframes** the estimate is the IMU propagated from the last optimised keyframe
   (the filter's strapdown mechanisation and covariance, reset to the graph's state and
-  marginal covariances at each keyframe), as LIO-SAM's IMU odometry does.
+  marginal covariances at each keyframe), as LIO-SAM's IMU odometry does, except that at
+  every registered sweep its horizontal position becomes the keyframe's carried by the
+  registered motion since it (the IMU alone, with the velocity a keyframe leaves it,
+  drifts decimetres in a keyframe interval; the attitude, height and velocity stay the
+  IMU's, which a 16-line scan holds worse).
 
 Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes), ``lidar``
 (registrations accepted within 0.5 s), ``dead_reckoning`` (neither), ``lost`` (not aligned;
@@ -151,6 +155,7 @@ class LioSam(GnssInsEkf):
         self._since_keyframe = np.eye(4)
         self._since_keyframe_valid = True
         self._previous_sweep: tuple[np.ndarray, np.ndarray] | None = None
+        self._keyframe_pose: tuple[np.ndarray, np.ndarray] = (self.p.copy(), np.eye(3))
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._fix: tuple[float, np.ndarray, np.ndarray] | None = None
         self._last_gnss_factor_s = -np.inf
@@ -229,6 +234,7 @@ class LioSam(GnssInsEkf):
         self.isam.update(graph, values)
         self._pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params(), self._bias())
         self._keyframe_s = self.stamp_s
+        self._keyframe_pose = (self.p.copy(), R)
         self._graph_ready = True
 
     def _on_imu(self, sample: ImuSample) -> None:
@@ -290,6 +296,14 @@ class LioSam(GnssInsEkf):
             self._failures_in_a_row = 0
             self._last_registration_s = self.stamp_s
         self._since_keyframe = self._since_keyframe @ motion
+        if self._since_keyframe_valid:
+            # Between keyframes the horizontal position is the last keyframe's carried by the
+            # registered motion (the IMU alone drifts decimetres in a keyframe interval); the
+            # attitude, height and velocity stay the IMU's (a 16-line scan holds roll, pitch
+            # and height poorly).
+            p_keyframe, R_keyframe = self._keyframe_pose
+            self.p[:2] = (p_keyframe + R_keyframe @ self._since_keyframe[:3, 3])[:2]
+            self._previous_sweep = (self.p.copy(), R)
         travelled = float(np.linalg.norm(self._since_keyframe[:3, 3]))
         turned = float(
             np.arccos(np.clip(0.5 * (np.trace(self._since_keyframe[:3, :3]) - 1), -1, 1))
@@ -367,6 +381,7 @@ class LioSam(GnssInsEkf):
         self._since_keyframe = np.eye(4)
         self._since_keyframe_valid = True
         self._previous_sweep = (self.p.copy(), rotation)
+        self._keyframe_pose = (self.p.copy(), rotation)
 
     def _extra_factors(
         self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values

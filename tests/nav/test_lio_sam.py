@@ -17,7 +17,7 @@ from tests.nav.test_ins import dense_canopy, field_run
 @pytest.mark.parametrize("seed", [0, 1])
 def test_with_gnss_factors_the_graph_holds_rtk_accuracy_in_the_open(seed: int) -> None:
     metrics = simulate(field_run(seed, "lio_sam_gnss", {"porosity": 1.0}, 40.0)).metrics
-    # Measured, seeds 0 and 1: 2.9 and 2.6 cm horizontal RMS (gnss_ins_ekf: 2.3 cm on seed 0),
+    # Measured, seeds 0 and 1: 3.5 and 2.9 cm horizontal RMS (gnss_ins_ekf: 2.3 cm on seed 0),
     # RTK mode 92 % of the run (the rest: the alignment standstill and the first keyframe).
     assert metrics["route_completed"].value == 1.0
     assert metrics["loc_ate_horizontal_rmse"].value < 0.05
@@ -27,7 +27,7 @@ def test_with_gnss_factors_the_graph_holds_rtk_accuracy_in_the_open(seed: int) -
 def test_without_gnss_it_says_lost_before_its_error_is_large() -> None:
     # No GNSS after the alignment: the magnetometer's heading (3 deg sigma) turns the whole
     # trajectory, so the lateral sigma passes 1 m after ~20 m and the localizer says lost
-    # (the controller stops the robot). Measured, seed 0: lost at 21 s, 0.47 m error then.
+    # (the controller stops the robot). Measured, seed 0: lost at 20.6 s, 0.52 m error then.
     result = simulate(dense_canopy(0, "lio_sam"))
     estimate = result.estimate
     true_xy = np.column_stack(
@@ -67,14 +67,14 @@ def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> No
     # LIO-SAM alone: the magnetometer's heading and the alley's weak along-track geometry
     # let its sigma pass 1 m, it says lost and the robot stops short of the row's end. With
     # reprojection factors per tag sighting it drives the row in "tag" mode. Measured, seeds
-    # 0-2: 6.3 / 3.8 / 8.6 cm RMS (the first tags, seen with the magnetometer's heading,
-    # leave 0.2-0.3 m along the row for a few seconds), "tag" 78-95 % of the run; lio_sam
-    # lost 55-57 % (9-60 cm RMS over what it drove).
+    # 0-2: 5.5 / 3.1 / 6.2 cm RMS, 0.11-0.23 m at most (the first tags, seen with the
+    # magnetometer's heading), "tag" 83-95 % of the run; lio_sam lost 55 % (9-60 cm RMS over
+    # what it drove).
     tags = simulate(tag_alley(seed, "april_lio_sam")).metrics
     alone = simulate(tag_alley(seed, "lio_sam", camera=False)).metrics
     assert tags["route_completed"].value == 1.0
-    assert tags["loc_ate_horizontal_rmse"].value < 0.15
-    assert tags["loc_mode_tag_fraction"].value > 0.7
+    assert tags["loc_ate_horizontal_rmse"].value < 0.1
+    assert tags["loc_mode_tag_fraction"].value > 0.75
     assert tags["loc_mode_lost_fraction"].value < 0.05
     assert alone["route_completed"].value == 0.0
     assert alone["loc_mode_lost_fraction"].value > 0.4
@@ -86,8 +86,8 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     # Two tags of row 1 facing alley 0, 10 m apart, swap ids in the survey the robot gets:
     # each sighting of either lies hundreds of pixels from where the estimate expects it and
     # is gated out (before the gate, the Huber kernel alone left the graph indeterminate);
-    # the other tags hold the estimate. Measured, seed 0: 7.5 cm RMS, 0.33 m at most (the
-    # same run with the true survey: 6.3 cm, 0.33 m).
+    # the other tags hold the estimate. Measured, seed 0: 4.3 cm RMS, 0.11 m at most (the
+    # same run with the true survey: 5.5 cm, 0.13 m).
     survey = nav_setup.surveyed_tag_map
 
     def swapped(layout, rng):  # type: ignore[no-untyped-def]
@@ -103,5 +103,5 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     monkeypatch.setattr(nav_setup, "surveyed_tag_map", swapped)
     metrics = simulate(tag_alley(0, "april_lio_sam")).metrics
     assert metrics["route_completed"].value == 1.0
-    assert metrics["loc_ate_horizontal_rmse"].value < 0.15
-    assert metrics["loc_horizontal_max"].value < 0.5
+    assert metrics["loc_ate_horizontal_rmse"].value < 0.1
+    assert metrics["loc_horizontal_max"].value < 0.3
