@@ -15,11 +15,17 @@ import mujoco
 import numpy as np
 
 from nav_stack.atomic_io import atomic_file
-from orchard_sim.config import LightingConfig, RobotConfig
+from orchard_sim.config import LightingConfig, RobotConfig, ScenarioError
 from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, robot_xml_path
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory, Primitives, static_primitives
 from orchard_sim.world.layout import OrchardLayout
-from orchard_sim.world.tags import BLACK_CELLS, CELLS_WITH_BORDER, plate_mesh, tag_image
+from orchard_sim.world.tags import (
+    BLACK_CELLS,
+    CELLS_WITH_BORDER,
+    TAG36H11_IDS,
+    plate_mesh,
+    tag_image,
+)
 
 TAG_HALF_THICKNESS_M = 0.004
 """Half the thickness of a tag plate (the box primitive of geometry.py has the same)."""
@@ -97,6 +103,12 @@ def _add_tag_assets(spec: mujoco.MjSpec, layout: OrchardLayout) -> None:
     tags = layout.tags
     if len(tags.tag_id) == 0:
         return
+    if len(tags.tag_id) > TAG36H11_IDS:
+        raise ScenarioError(
+            f"orchard.tags: {len(tags.tag_id) // 2} brackets need {len(tags.tag_id)} tag ids, "
+            f"tag36h11 has {TAG36H11_IDS}; raise orchard.tags.spacing_m (now "
+            f"{layout.config.tags.spacing_m} m) or set orchard.tags.enabled: false"
+        )
     half_plate = 0.5 * tags.size_m * CELLS_WITH_BORDER / BLACK_CELLS
     vertices, faces, texcoord = plate_mesh(TAG_HALF_THICKNESS_M, half_plate)
     spec.add_mesh(

@@ -19,11 +19,8 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from nav_stack.geometry import polyline_arc_length, project_on_polyline
-from orchard_sim.config import OrchardConfig, ScenarioError
+from orchard_sim.config import OrchardConfig
 from orchard_sim.world.terrain import Terrain, generate_terrain
-
-TAG36H11_IDS = 587
-"""Distinct ids of the tag36h11 family (two per bracket: past ~1,500 trees at 5 m, too few)."""
 
 LANE_SAMPLE_SPACING_M = 0.5
 """Spacing of the points of a lane centre-line."""
@@ -237,7 +234,7 @@ def generate_layout(cfg: OrchardConfig, rng: np.random.Generator) -> OrchardLayo
 
     Example:
         >>> import numpy as np
-        >>> from orchard_sim.config import OrchardConfig, ScenarioError
+        >>> from orchard_sim.config import OrchardConfig
         >>> layout = generate_layout(OrchardConfig(n_rows=3, trees_per_row=5),
         ...                          np.random.default_rng(0))
         >>> len(layout.lanes)
@@ -498,12 +495,6 @@ def assemble_layout(
     # Tags: two per bracket, back to back, each facing an alley; ids numbered in order.
     tag_cfg = cfg.tags
     n_brackets = len(bracket_base)
-    if 2 * n_brackets > TAG36H11_IDS:
-        raise ScenarioError(
-            f"orchard.tags: {n_brackets} brackets need {2 * n_brackets} tag ids, tag36h11 has "
-            f"{TAG36H11_IDS}; raise orchard.tags.spacing_m (now {tag_cfg.spacing_m} m) or set "
-            "orchard.tags.enabled: false"
-        )
     normals = np.column_stack([-np.sin(bracket_heading), np.cos(bracket_heading)])
     stand_off = 0.03
     tag_normal = np.empty((2 * n_brackets, 2))

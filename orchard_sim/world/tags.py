@@ -10,6 +10,10 @@ CELLS_WITH_BORDER = 10
 
 BLACK_CELLS = 8
 
+TAG36H11_IDS = 587
+"""Distinct ids of the tag36h11 family. The layout gives every bracket two tags, so at the
+default 5 m spacing an orchard of 10 rows runs out past about 490 trees (150 m rows)."""
+
 
 def tag_image(tag_id: int, pixels_per_cell: int = 12) -> np.ndarray:
     """The RGB image (H, W, 3) of tag36h11 ``tag_id`` with its white quiet zone."""

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from orchard_sim.config import RobotConfig
+from orchard_sim.config import RobotConfig, ScenarioError
 from orchard_sim.robot.scout import ROBOT_PREFIX, scene_xml_path
 from orchard_sim.world.build import build_model, build_spec, geom_categories
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory
@@ -120,3 +120,12 @@ def test_scout_mass_inertia_and_mount_points(small_layout) -> None:
     rr = model.body(f"{ROBOT_PREFIX}wheel_rear_right").pos
     assert fl[0] - rr[0] == pytest.approx(0.498)
     assert fl[1] - rr[1] == pytest.approx(0.582)
+
+
+def test_an_orchard_with_more_tags_than_tag36h11_has_ids_is_refused_by_name() -> None:
+    # 10 rows of 60 trees: 360 brackets at 5 m, 720 tags; tag36h11 has 587 ids. The layout
+    # itself is fine (the ray caster does not need ids); the model, which prints them, is not.
+    layout = generate_layout(small_orchard(n_rows=10, trees_per_row=60), np.random.default_rng(0))
+    assert len(layout.tags.tag_id) == 720
+    with pytest.raises(ScenarioError, match=r"orchard\.tags: 360 brackets need 720 tag ids"):
+        build_model(layout)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchard_sim.config import OrchardConfig, ScenarioError
 from orchard_sim.world.layout import OrchardLayout, generate_layout
 from tests.conftest import small_orchard
 
@@ -148,11 +147,3 @@ def test_obstacle_stands_in_its_alley() -> None:
     layout = generate_layout(cfg, np.random.default_rng(0))
     (obstacle,) = layout.obstacles
     np.testing.assert_allclose(obstacle.centre_xyz_m, [6.0, 9.0, 0.6], atol=1e-9)
-
-
-def test_an_orchard_with_more_tags_than_tag36h11_has_ids_is_refused_by_name() -> None:
-    # 10 rows of 60 trees: 360 brackets at 5 m, 720 tags; tag36h11 has 587 ids.
-    with pytest.raises(ScenarioError, match=r"orchard\.tags: 360 brackets need 720 tag ids"):
-        generate_layout(OrchardConfig(n_rows=10, trees_per_row=60), np.random.default_rng(0))
-    spaced = OrchardConfig(n_rows=10, trees_per_row=60, tags={"spacing_m": 10.0})
-    assert len(generate_layout(spaced, np.random.default_rng(0)).tags.tag_id) <= 587
