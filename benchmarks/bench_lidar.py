@@ -43,7 +43,7 @@ def scan_times_ms(trees: int, profile: str) -> tuple[np.ndarray, int, int, float
             "orchard": {
                 "n_rows": rows,
                 "trees_per_row": trees // rows,
-                # tag36h11 has 587 ids: one per bracket runs out past ~1,500 trees.
+                # tag36h11 has 587 ids, two tags a bracket every 5 m: too few past 490 trees.
                 "tags": {"enabled": trees <= 400},
             },
             "realism": {"profile": profile},
