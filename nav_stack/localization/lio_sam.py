@@ -569,8 +569,8 @@ class AprilLioSam(LioSam):
         keyframe_camera = gtsam.Pose3(gtsam.Rot3(in_keyframe[:3, :3]), in_keyframe[:3, 3]).compose(
             camera
         )
-        camera_rotation = rotation_now @ camera.rotation().matrix()
-        viewer = _pose3(self.p, self.q).compose(camera)
+        viewer = _pose3(self.p, self.q).compose(camera)  # the camera in the map, now
+        camera_rotation = viewer.rotation().matrix()
         for detection in self._detector.detect(frame):
             if detection.tag_id not in self._corners:
                 self.tags_refused += 1
