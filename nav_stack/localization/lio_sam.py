@@ -325,9 +325,7 @@ class LioSam(GnssInsEkf):
             t = self.odometry_translation_sd_m
             yaw = self.odometry_yaw_sd_rad
             sigmas = np.array([10 * yaw, 10 * yaw, yaw, t, t, 4 * t])
-            relative = gtsam.Pose3(
-                gtsam.Rot3(self._since_keyframe[:3, :3]), self._since_keyframe[:3, 3]
-            )
+            relative = gtsam.Pose3(self._since_keyframe)
             graph.add(gtsam.BetweenFactorPose3(X(i), X(j), relative, _huber(sigmas, self.huber_k)))
         if self._fix is not None:
             fix_s, enu, sigma = self._fix
@@ -548,10 +546,7 @@ class AprilLioSam(LioSam):
     def _on_camera(self, frame: CameraFrame) -> None:
         if self._detector is None or not self._graph_ready:
             return
-        camera = gtsam.Pose3(
-            gtsam.Rot3(quat_to_matrix(frame.extrinsics.quat_wxyz)),
-            np.asarray(frame.extrinsics.translation_m, float),
-        )
+        camera = _pose3(frame.extrinsics.translation_m, frame.extrinsics.quat_wxyz)
         intrinsics = frame.intrinsics
         matrix = intrinsics.matrix()
         distortion = np.asarray(intrinsics.distortion, dtype=float)
@@ -565,10 +560,7 @@ class AprilLioSam(LioSam):
         since_sweep = np.eye(4)
         if self._previous_sweep is not None:
             since_sweep = relative_motion(*self._previous_sweep, self.p, rotation_now)
-        in_keyframe = self._since_keyframe @ since_sweep
-        keyframe_camera = gtsam.Pose3(gtsam.Rot3(in_keyframe[:3, :3]), in_keyframe[:3, 3]).compose(
-            camera
-        )
+        keyframe_camera = gtsam.Pose3(self._since_keyframe @ since_sweep).compose(camera)
         viewer = _pose3(self.p, self.q).compose(camera)  # the camera in the map, now
         camera_rotation = viewer.rotation().matrix()
         for detection in self._detector.detect(frame):

@@ -83,8 +83,7 @@ class AprilTagDetector:
         coefficients = np.asarray(frame.intrinsics.distortion, dtype=float)
         distortion = coefficients if np.any(coefficients) else None
         out = []
-        for found_id, tag_corners in sorted(found.items()):
-            image_points = tag_corners.astype(float)
+        for found_id, image_points in sorted(found.items()):
             ok, rvec, tvec = cv2.solvePnP(
                 self._object,
                 image_points,

@@ -177,7 +177,8 @@ class Camera(SensorBase):
         visible = self._in_view(
             position, rotation, self._tag_centre, 0.0, self.cfg.tag_detection_range_m
         )
-        return np.flatnonzero((cos_view > 0) & (span_px >= self.cfg.min_tag_pixels) & visible)
+        # A positive span is a tag facing the camera (min_tag_pixels is positive).
+        return np.flatnonzero((span_px >= self.cfg.min_tag_pixels) & visible)
 
     def measure(self, state: SensorContext, rng: np.random.Generator) -> CameraFrame | None:
         """The image at ``state.stamp_s``, or None when no tag can be in view (ideal camera)."""

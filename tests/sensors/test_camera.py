@@ -44,13 +44,19 @@ def camera_facing_tag(
     )
     centre = t.centre_xyz_m[index]
     start = (centre[0] + lateral_m, centre[1] - distance_m - CAMERA_AHEAD_OF_BASE_M, np.pi / 2)
-    model = build_model(layout, scenario.robot, start, render_profile=render_profile)
+    camera, context = camera_at(scenario, layout, start)
+    return camera, context, layout, index
+
+
+def camera_at(scenario: Scenario, layout, start_xy_yaw: tuple) -> tuple[Camera, SensorContext]:
+    """The scenario's (ideal) camera on the robot standing at ``start_xy_yaw``."""
+    profile = scenario.sensors.camera.render_profile
+    model = build_model(layout, scenario.robot, start_xy_yaw, render_profile=profile)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     context = SensorContext(model, data, 0.002)
     context.reset(0.0)
-    camera = Camera(scenario.sensors.camera, model, data, layout)
-    return camera, context, layout, index
+    return Camera(scenario.sensors.camera, model, data, layout), context
 
 
 @pytest.mark.parametrize("render_profile", ["fast", "quality"])
@@ -135,12 +141,8 @@ def camera_down_the_alley(mount: str) -> tuple[Camera, SensorContext, object]:
         (t.normal_xy[:, 1] < -0.5) & (np.abs(t.centre_xyz_m[:, 1] - 6.0) < 0.2)
     )
     x = float(t.centre_xyz_m[facing_alley_0[1], 0])
-    model = build_model(layout, scenario.robot, (x, 3.0, 0.0))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    context = SensorContext(model, data, 0.002)
-    context.reset(0.0)
-    return Camera(scenario.sensors.camera, model, data, layout), context, layout
+    camera, context = camera_at(scenario, layout, (x, 3.0, 0.0))
+    return camera, context, layout
 
 
 def _tag_truth(
