@@ -260,6 +260,13 @@ def localization_metrics(
     out["loc_horizontal_max"] = Metric(
         float(horizontal_norm.max()), "m", "largest horizontal position error"
     )
+    for k, axis in enumerate(("x", "y")):
+        # The tag study's X / Y deviations: along the map frame's east and north axes.
+        what = f"|{axis} error| (map frame: {'east' if k == 0 else 'north'})"
+        out.update(_stats(f"loc_{axis}", np.abs(horizontal[:, k]), "m", what))
+        out[f"loc_{axis}_rmse"] = Metric(
+            float(np.sqrt(np.mean(horizontal[:, k] ** 2))), "m", f"RMS of the {axis} error"
+        )
     out["loc_rpe_10m"] = Metric(
         _rpe(position[:, :2], yaw, estimate.position_m[:, :2], estimate.yaw_rad()),
         "m",

@@ -69,6 +69,10 @@ def test_estimate_offsets_split_into_lateral_and_longitudinal() -> None:
     assert m["loc_lateral_mean"].value == pytest.approx(0.04, abs=1e-9)
     assert m["loc_longitudinal_mean"].value == pytest.approx(0.03, abs=1e-9)
     assert m["loc_ate_rmse"].value == pytest.approx(0.05, abs=1e-9)
+    # The tag study's X / Y split: the map frame's axes.
+    assert m["loc_x_rmse"].value == pytest.approx(0.03, abs=1e-9)
+    assert m["loc_y_mean"].value == pytest.approx(0.04, abs=1e-9)
+    assert m["loc_y_max"].value == pytest.approx(0.04, abs=1e-9)
     # A constant offset moves with the robot: no relative error over 10 m.
     assert m["loc_rpe_10m"].value == pytest.approx(0.0, abs=1e-9)
 

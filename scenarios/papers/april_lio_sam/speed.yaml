@@ -1,0 +1,7 @@
+# The tag study's navigation test: April-LIO-SAM driving the alley at 0.2, 0.3 and 0.4 m/s,
+# lateral and heading deviation of the robot from the path, five orchards each.
+base: orchard.yaml
+grid:
+  robot.speed_mps: [0.2, 0.3, 0.4]
+  seed: [0, 1, 2, 3, 4]
+timeout_s: 1800
