@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 # Debian packages for headless MuJoCo rendering (EGL on Mesa); installed only when missing.
 SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: install system-deps demo test lint gates format bench ndt-study icp-study clean
+.PHONY: install system-deps demo test lint gates format bench ndt-study icp-study tag-study clean
 
 install: $(STAMP)
 
@@ -90,6 +90,27 @@ icp-study: $(STAMP)
 	    --every 10 --plot $(ICP)/$${s}_error_growth.png || exit 1; \
 	done
 	$(PY) -m orchard_sim.viz.icp_study_tables $(ICP)/tables > $(ICP)/tables/report_tables.md
+
+# The tag study (scenarios/papers/april_lio_sam/REPORT.md): the spacing (orchard and
+# greenhouse-like), speed and map sweeps, the detection-stability test, and the small tables
+# the report quotes, copied beside it. About two hours on 2 cores; --resume keeps finished runs.
+TAG := scenarios/papers/april_lio_sam
+TAG_MAP_METHODS := lio_sam,april_lio_sam,lio_sam_gnss,ndt
+tag-study: $(STAMP)
+	@mkdir -p $(TAG)/tables results/tag_map
+	for s in spacing spacing_greenhouse speed; do \
+	  $(VENV)/bin/orchard-sim sweep $(TAG)/$$s.yaml --out results/tag_$$s --resume || exit 1; \
+	  cp results/tag_$$s/aggregate.csv $(TAG)/tables/$$s.csv; \
+	  cp results/tag_$$s/results.csv $(TAG)/tables/$${s}_runs.csv; \
+	done
+	for seed in 0 1 2 3 4; do \
+	  test -f results/tag_map/seed-$$seed/ndt/map_metrics.json || \
+	  $(VENV)/bin/orchard-sim map $(TAG)/map.yaml --method $(TAG_MAP_METHODS) --seed $$seed \
+	    --out results/tag_map/seed-$$seed > /dev/null || exit 1; \
+	done
+	$(PY) -m orchard_sim.viz.tag_study_tables maps results/tag_map $(TAG)/tables/map.csv
+	$(PY) -m orchard_sim.harness.tag_stability $(TAG)/tables/stability.csv --seeds 5
+	$(PY) -m orchard_sim.viz.tag_study_tables report $(TAG)/tables > $(TAG)/tables/report_tables.md
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

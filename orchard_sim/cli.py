@@ -233,22 +233,45 @@ def map_(
     ],
     seed: SeedOption = None,
     set_: SetOption = None,
+    method: Annotated[
+        str,
+        typer.Option(
+            "--method",
+            help="ndt (scan-to-map NDT, georeferenced to RTK) or a pose graph: lio_sam, "
+            "lio_sam_gnss, april_lio_sam, april_lio_sam_gnss. Several, comma-separated: "
+            "one drive, a map folder per method in --out.",
+        ),
+    ] = "ndt",
 ) -> None:
-    """Drive the scenario's route and build an NDT map; write raw.pcd, trellis.pcd, metrics."""
+    """Drive the scenario's route and build a map; write raw.pcd, trellis.pcd, metrics."""
     from orchard_sim.harness.overrides import load_with_overrides
-    from orchard_sim.harness.prior_map import build_map
+    from orchard_sim.harness.prior_map import MAPPING_METHODS, build_maps
 
+    methods = [m.strip() for m in method.split(",")]
+    for name in methods:
+        if name not in MAPPING_METHODS:
+            _fail(f"--method = {name!r}: not one of {', '.join(MAPPING_METHODS)}")
+    if len(set(methods)) != len(methods):
+        _fail(f"--method = {method!r}: names a method twice")
     overrides = _overrides(set_)
     cfg = _guard(lambda: load_with_overrides(scenario, seed=seed, overrides=overrides))
-    _check_out_folder(out, "map")
-    result = _guard(lambda: build_map(cfg, out), scenario)
-    table = Table(title=f"map of {cfg.name} (seed {cfg.seed}) -> {out}")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
-    for name, metric in result.metrics.items():
-        table.add_row(name, f"{metric.value:.4g}", metric.unit)
-    console.print(table)
+    if len(methods) == 1:
+        out_dirs = {methods[0]: out}
+    else:
+        if out.exists() and not out.is_dir():
+            _fail(f"--out {out}: is a file, not a folder (nothing was written)")
+        out_dirs = {name: out / name for name in methods}
+    for folder in out_dirs.values():
+        _check_out_folder(folder, "map")
+    results = _guard(lambda: build_maps(cfg, out_dirs), scenario)
+    for name, result in results.items():
+        table = Table(title=f"map of {cfg.name} (seed {cfg.seed}, {name}) -> {result.folder}")
+        table.add_column("metric")
+        table.add_column("value", justify="right")
+        table.add_column("unit")
+        for metric_name, metric in result.metrics.items():
+            table.add_row(metric_name, f"{metric.value:.4g}", metric.unit)
+        console.print(table)
 
 
 def _make_recorder(path: Path | None, spawn: bool, name: str) -> NullRecorder | None:

@@ -266,3 +266,24 @@ def test_a_saved_vector_map_can_be_driven_again_and_a_broken_one_is_refused(
     assert f"{node}: line 3: pid = 'x" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "third").exists()
+
+
+@pytest.mark.parametrize(
+    ("method", "fragment"),
+    [
+        ("slam", "--method = 'slam': not one of ndt, lio_sam"),
+        ("ndt,ndt", "names a method twice"),
+        # The scenario has no camera: a tag method has nothing to map with (found before the
+        # drive, so nothing runs for nothing).
+        ("ndt,april_lio_sam", "sensors.camera.enabled = false: --method april_lio_sam"),
+    ],
+)
+def test_map_refuses_a_bad_method_with_one_line(
+    tmp_path: Path, scenario: Path, method: str, fragment: str
+) -> None:
+    out = tmp_path / "maps"
+    result = runner.invoke(app, ["map", str(scenario), "--out", str(out), "--method", method])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0]
+    assert not out.exists()

@@ -240,6 +240,8 @@ class KissOdometry:
         self._kiss = KissICP(config)
         self.pose: np.ndarray | None = None
         """(4, 4) base_link at the last sweep's end in KISS-ICP's frame (None before one)."""
+        self.frame_m = np.zeros((0, 3))
+        """(N, 3) the last sweep deskewed to its end and cropped to the ranges, in base_link."""
 
     def register(self, scan: LidarScan, predicted_motion: np.ndarray) -> np.ndarray | None:
         """The motion (4, 4) of base_link from the previous sweep's end to this one's.
@@ -259,7 +261,7 @@ class KissOdometry:
         stamps = times if np.ptp(times) > 0.0 else np.zeros(0)
         if self.pose is not None:
             self._kiss.last_delta = predicted_motion  # the INS's guess, not constant velocity
-        self._kiss.register_frame(body.astype(np.float64), stamps)
+        self.frame_m, _ = self._kiss.register_frame(body.astype(np.float64), stamps)
         pose = np.array(self._kiss.last_pose, dtype=float)
         previous, self.pose = self.pose, pose
         if previous is None:

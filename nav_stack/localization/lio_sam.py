@@ -30,6 +30,22 @@ incrementally by iSAM2 (Kaess et al. 2012).
   drifts decimetres in a keyframe interval; the attitude, height and velocity stay the
   IMU's, which a 16-line scan holds worse).
 
+- **Loop closures** (LIO-SAM's, on distance travelled rather than time, so that a slow
+  robot does not close loops with the stretch it has just driven): at most every
+  ``loop_interval_s``, a new keyframe within ``loop_radius_m`` of one made more than
+  ``loop_min_travel_m`` of travel ago and facing within ``loop_max_turn_rad`` of it (a
+  headland or a row driven again the same way; a row seen from the next alley is not the
+  same surface: a LiDAR sees the near half of each trunk and of each leaf cluster, and
+  matches across the row were measured 12 cm off, median, against 5 cm sigma) is registered by
+  levelled point-to-point ICP (:func:`~nav_stack.registration.icp.icp`) onto the clouds of
+  that keyframe and its ``loop_submap_keyframes`` neighbours either side, at their optimised
+  poses, from the graph's own estimate; a converged match with an RMS residual within
+  ``loop_max_residual_m`` and at least ``loop_min_inlier_fraction`` of the points paired
+  becomes a ``BetweenFactorPose3`` between the two keyframes (Huber kernel).
+- **The map**: every keyframe keeps its sweep (deskewed by KISS-ICP, thinned to
+  ``map_voxel_m``); :meth:`LioSam.keyframe_map` lays them at the optimised keyframe poses
+  (the pose-graph map ``orchard-sim map --method`` offers).
+
 Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes), ``lidar``
 (registrations accepted within 0.5 s), ``dead_reckoning`` (neither), ``lost`` (not aligned;
 ``max_failed_registrations`` in a row without RTK; or the horizontal sigma past
@@ -51,6 +67,7 @@ from gtsam.symbol_shorthand import B, C, V, X
 from nav_stack.geometry import geodetic_to_enu, matrix_to_quat, quat_to_matrix
 from nav_stack.localization.gnss_ins_ekf import _BA, _BG, _P, _TH, _V, GnssInsEkf
 from nav_stack.localization.lidar_ins import KissOdometry, relative_motion
+from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import (
     CameraFrame,
     FixQuality,
@@ -62,6 +79,7 @@ from nav_stack.messages import (
 )
 from nav_stack.params import require_positive
 from nav_stack.perception.apriltag import AprilTagDetector
+from nav_stack.registration.icp import icp
 
 
 def _pose3(position_m: np.ndarray, quat_wxyz: np.ndarray) -> gtsam.Pose3:
@@ -94,6 +112,20 @@ class LioSam(GnssInsEkf):
         voxel_m: KISS-ICP's local-map voxel.
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this are not used.
+        map_voxel_m: Each keyframe's sweep is kept thinned to one point per voxel this big.
+        loop_radius_m: A keyframe this close (horizontally, as estimated) to an old one is a
+            loop-closure candidate ...
+        loop_min_travel_m: ... if the robot has travelled this far since the old one.
+        loop_interval_s: Shortest time between loop-closure attempts.
+        loop_max_turn_rad: ... and if it faces within this of the old one's heading (module
+            docstring: a row seen from its other side is not the same surface).
+        loop_submap_keyframes: The old keyframe's neighbours either side whose clouds are
+            matched against.
+        loop_max_residual_m: Largest RMS residual of an accepted loop-closure match.
+        loop_min_inlier_fraction: Smallest share of the sweep's points paired in it.
+        loop_translation_sd_m: Sigma of a loop closure's horizontal translation (height:
+            four times it).
+        loop_yaw_sd_rad: Sigma of its turn about z (roll, pitch: ten times).
         **ekf: The IMU's noise and the alignment (:class:`GnssInsEkf`).
     """
 
@@ -115,9 +147,26 @@ class LioSam(GnssInsEkf):
         voxel_m: float = 0.5,
         max_range_m: float = 50.0,
         min_range_m: float = 1.0,
+        map_voxel_m: float = 0.1,
+        loop_radius_m: float = 8.0,
+        loop_min_travel_m: float = 25.0,
+        loop_interval_s: float = 1.0,
+        loop_max_turn_rad: float = float(np.radians(30.0)),
+        loop_submap_keyframes: int = 10,
+        loop_max_residual_m: float = 0.2,
+        loop_min_inlier_fraction: float = 0.6,
+        loop_translation_sd_m: float = 0.05,
+        loop_yaw_sd_rad: float = float(np.radians(0.3)),
         **ekf: Any,
     ) -> None:
         require_positive(
+            map_voxel_m=map_voxel_m,
+            loop_radius_m=loop_radius_m,
+            loop_min_travel_m=loop_min_travel_m,
+            loop_max_residual_m=loop_max_residual_m,
+            loop_min_inlier_fraction=loop_min_inlier_fraction,
+            loop_translation_sd_m=loop_translation_sd_m,
+            loop_yaw_sd_rad=loop_yaw_sd_rad,
             keyframe_distance_m=keyframe_distance_m,
             keyframe_angle_rad=keyframe_angle_rad,
             keyframe_interval_s=keyframe_interval_s,
@@ -139,6 +188,16 @@ class LioSam(GnssInsEkf):
         self.voxel_m = voxel_m
         self.max_range_m = max_range_m
         self.min_range_m = min_range_m
+        self.map_voxel_m = map_voxel_m
+        self.loop_radius_m = loop_radius_m
+        self.loop_min_travel_m = loop_min_travel_m
+        self.loop_interval_s = loop_interval_s
+        self.loop_max_turn_rad = loop_max_turn_rad
+        self.loop_submap_keyframes = loop_submap_keyframes
+        self.loop_max_residual_m = loop_max_residual_m
+        self.loop_min_inlier_fraction = loop_min_inlier_fraction
+        self.loop_translation_sd_m = loop_translation_sd_m
+        self.loop_yaw_sd_rad = loop_yaw_sd_rad
         super().__init__(context, gnss_timeout_s=gnss_timeout_s, **ekf)
 
     def reset(self) -> None:
@@ -165,6 +224,18 @@ class LioSam(GnssInsEkf):
         self.failed_registrations = 0
         self.gnss_factors = 0
         self.marginal_failures = 0
+        self.keyframe_clouds: list[np.ndarray] = []
+        """Each keyframe's sweep (float32, base_link at the keyframe), by keyframe index."""
+        self.keyframe_stamps_s: list[float] = []
+        """Each keyframe's time, by keyframe index."""
+        self.loops: list[tuple[int, int, np.ndarray]] = []
+        """Each loop closure added: old keyframe, new keyframe, the matched (4, 4) motion of
+        base_link from the old to the new."""
+        self._travel_m: list[float] = []  # registered travel up to each keyframe
+        self._keyframe_poses = np.zeros((0, 12))  # gtsam's extractPose3 rows, by keyframe
+        self._last_loop_attempt_s = -np.inf
+        self.loop_attempts = 0
+        self.loop_closures = 0
 
     @property
     def mode(self) -> str:
@@ -235,6 +306,9 @@ class LioSam(GnssInsEkf):
         self._pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params(), self._bias())
         self._keyframe_s = self.stamp_s
         self._keyframe_pose = (self.p.copy(), R)
+        self.keyframe_clouds = [np.zeros((0, 3), np.float32)]  # aligned before any sweep
+        self.keyframe_stamps_s = [self.stamp_s]
+        self._travel_m = [0.0]
         self._graph_ready = True
 
     def _on_imu(self, sample: ImuSample) -> None:
@@ -313,6 +387,10 @@ class LioSam(GnssInsEkf):
             or turned >= self.keyframe_angle_rad
             or self.stamp_s - self._keyframe_s >= self.keyframe_interval_s
         ):
+            cloud = voxel_downsample(self._odometry.frame_m, self.map_voxel_m)
+            self.keyframe_clouds.append(cloud.astype(np.float32))
+            self._travel_m.append(self._travel_m[-1] + travelled)
+            self.keyframe_stamps_s.append(self.stamp_s)
             self._add_keyframe()
 
     def _add_keyframe(self) -> None:
@@ -345,7 +423,23 @@ class LioSam(GnssInsEkf):
         values.insert(B(j), self._bias())
         self._extra_factors(j, graph, values)
         self.isam.update(graph, values)
+        rotation = self._take_estimate(j)
+        self.keyframes = j
+        self._keyframe_s = self.stamp_s
+        self._since_keyframe = np.eye(4)
+        self._since_keyframe_valid = True
+        if self._close_loop(j):
+            rotation = self._take_estimate(j)
+        self._previous_sweep = (self.p.copy(), rotation)
+        self._keyframe_pose = (self.p.copy(), rotation)
+
+    def _take_estimate(self, j: int) -> np.ndarray:
+        """The state and covariance from the graph's estimate of keyframe ``j``; its rotation.
+
+        The IMU pre-integration restarts there, with the estimated bias.
+        """
         estimate = self.isam.calculateEstimate()
+        self._keyframe_poses = gtsam.utilities.extractPose3(estimate)
         pose = estimate.atPose3(X(j))
         bias = estimate.atConstantBias(B(j))
         self.p = np.asarray(pose.translation(), float)
@@ -373,13 +467,108 @@ class LioSam(GnssInsEkf):
             P[_BA, _BA] = bias_cov[:3, :3]
             P[_BG, _BG] = bias_cov[3:, 3:]
             self.P = 0.5 * (P + P.T)
+        assert self._pim is not None
         self._pim.resetIntegrationAndSetBias(bias)
-        self.keyframes = j
-        self._keyframe_s = self.stamp_s
-        self._since_keyframe = np.eye(4)
-        self._since_keyframe_valid = True
-        self._previous_sweep = (self.p.copy(), rotation)
-        self._keyframe_pose = (self.p.copy(), rotation)
+        return rotation
+
+    def _keyframe_matrix(self, k: int) -> np.ndarray:
+        """(4, 4) keyframe ``k``'s optimised pose (base_link in the map frame)."""
+        row = self._keyframe_poses[k]
+        T = np.eye(4)
+        T[:3, :3] = row[:9].reshape(3, 3)
+        T[:3, 3] = row[9:]
+        return T
+
+    def _close_loop(self, j: int) -> bool:
+        """Try a loop closure from keyframe ``j`` (module docstring); True if one was added."""
+        if self.stamp_s - self._last_loop_attempt_s < self.loop_interval_s:
+            return False
+        travel = np.asarray(self._travel_m)
+        xy = self._keyframe_poses[:, 9:11]
+        old = np.flatnonzero(travel <= travel[j] - self.loop_min_travel_m)
+        if not len(old):
+            return False
+        distance = np.linalg.norm(xy[old] - xy[j], axis=1)
+        # Heading x of base_link in the map (extractPose3 rows: R row-major, then t).
+        heading = self._keyframe_poses[:, [0, 3]]
+        turned = np.arccos(
+            np.clip(
+                heading[old]
+                @ heading[j]
+                / np.maximum(
+                    np.linalg.norm(heading[old], axis=1) * np.linalg.norm(heading[j]), 1e-9
+                ),
+                -1,
+                1,
+            )
+        )
+        distance[turned > self.loop_max_turn_rad] = np.inf
+        if distance.min() > self.loop_radius_m:
+            return False
+        self._last_loop_attempt_s = self.stamp_s
+        self.loop_attempts += 1
+        k = int(old[np.argmin(distance)])
+        n = self.loop_submap_keyframes
+        submap = range(max(0, k - n), min(int(old[-1]), k + n) + 1)  # old: a prefix
+        target = np.concatenate([self._in_map(m, self.keyframe_clouds[m]) for m in submap], axis=0)
+        source = self._in_map(j, voxel_downsample(self.keyframe_clouds[j], 0.25))
+        if len(source) < 50 or len(target) < 50:
+            return False
+        match = icp(
+            source,
+            voxel_downsample(target, 0.2),
+            max_iterations=30,
+            max_correspondence_m=1.0,
+            levelled=True,
+        )
+        if not (
+            match.converged
+            and match.residual_m <= self.loop_max_residual_m
+            and match.inlier_fraction >= self.loop_min_inlier_fraction
+        ):
+            return False
+        correction = np.eye(4)
+        correction[:3, :3] = match.rotation
+        correction[:3, 3] = match.translation_m
+        relative = np.linalg.inv(self._keyframe_matrix(k)) @ correction @ self._keyframe_matrix(j)
+        t, yaw = self.loop_translation_sd_m, self.loop_yaw_sd_rad
+        sigmas = np.array([10 * yaw, 10 * yaw, yaw, t, t, 4 * t])
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(
+            gtsam.BetweenFactorPose3(
+                X(k), X(j), gtsam.Pose3(relative), _huber(sigmas, self.huber_k)
+            )
+        )
+        self.isam.update(graph, gtsam.Values())
+        for _ in range(3):  # as LIO-SAM: a few more iterations after a loop closure
+            self.isam.update()
+        self.loop_closures += 1
+        self.loops.append((k, j, relative))
+        return True
+
+    def _in_map(self, k: int, cloud: np.ndarray) -> np.ndarray:
+        """Keyframe ``k``'s ``cloud`` (base_link) in the map frame at its optimised pose."""
+        T = self._keyframe_matrix(k)
+        return np.asarray(cloud, float) @ T[:3, :3].T + T[:3, 3]
+
+    def keyframe_map(self) -> np.ndarray:
+        """(N, 3) the pose-graph map: every keyframe's sweep at its optimised pose, thinned.
+
+        In the map frame; one point per ``map_voxel_m`` voxel. Empty before any keyframe.
+        """
+        if not self._graph_ready:
+            return np.zeros((0, 3))
+        self._keyframe_poses = gtsam.utilities.extractPose3(self.isam.calculateEstimate())
+        clouds = [self._in_map(k, c) for k, c in enumerate(self.keyframe_clouds) if len(c)]
+        if not clouds:
+            return np.zeros((0, 3))
+        return voxel_downsample(np.concatenate(clouds, axis=0), self.map_voxel_m)
+
+    def keyframe_positions(self) -> np.ndarray:
+        """(K, 3) the optimised keyframe positions in the map frame."""
+        if not self._graph_ready:
+            return np.zeros((0, 3))
+        return gtsam.utilities.extractPose3(self.isam.calculateEstimate())[:, 9:].copy()
 
     def _extra_factors(
         self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values

@@ -7,6 +7,15 @@ folder gets ``raw.pcd`` (the NDT map), ``trellis.pcd`` (the trellis reference ma
 localisation uses), ``metadata.json`` and ``map_metrics.json`` (the map's accuracy, scored
 as the study did, against the truth: :mod:`orchard_sim.scoring.map_accuracy`).
 
+``--method`` picks the mapper. ``ndt`` (the default, the NDT study's): scan-to-map NDT,
+georeferenced to RTK at the end with a 3 s smoothing of the residuals. The pose-graph
+methods (issue 13) ride a LIO-SAM graph along instead (:mod:`nav_stack.localization.lio_sam`:
+``lio_sam`` without GNSS, ``lio_sam_gnss`` with RTK factors, ``april_lio_sam`` with tag
+factors, which needs the camera), and the map is every keyframe's sweep at its optimised
+pose (:meth:`~nav_stack.localization.lio_sam.LioSam.keyframe_map`), in the frame the graph
+started in at the RTK alignment. Either map goes through the same trellis filter and is
+scored the same way.
+
 A run whose localizer needs a prior map and names none gets one from :func:`prior_map_for`
 before its nav stack is built: built once per mapping drive (a hash of everything the drive
 and the mapper depend on: :func:`map_hash`) under ``$ORCHARD_SIM_CACHE`` (default
@@ -21,21 +30,25 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from nav_stack import registry
 from nav_stack.atomic_io import atomic_folder
+from nav_stack.localization.lio_sam import LioSam
 from nav_stack.mapping.ndt_mapping import MAPPER_VERSION, NdtMapper
 from nav_stack.mapping.pcd import write_metadata, write_pcd
 from nav_stack.mapping.trellis import TrellisFilter, row_lines, trellis_map
-from orchard_sim.config import Scenario
+from orchard_sim.config import Scenario, ScenarioError
 from orchard_sim.harness.closed_loop import drive_closed_loop
 from orchard_sim.harness.nav_setup import NavStack, needs_prior_map
 from orchard_sim.scoring.map_accuracy import map_metrics
 from orchard_sim.scoring.metrics import Metric, write_metrics
 from orchard_sim.sensors.gnss import site_origin
+from orchard_sim.world.layout import OrchardLayout
 
 MAP_FILES = ("raw.pcd", "trellis.pcd", "metadata.json", "map_metrics.json")
 
@@ -79,27 +92,93 @@ def mapping_scenario(scenario: Scenario) -> Scenario:
     )
 
 
-def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
-    """Drive the mapping route, build raw and trellis maps, score them; write ``out_dir``."""
+MAPPING_METHODS = ("ndt", "lio_sam", "lio_sam_gnss", "april_lio_sam", "april_lio_sam_gnss")
+"""What ``orchard-sim map --method`` takes (module docstring)."""
+
+
+def build_map(scenario: Scenario, out_dir: str | Path, method: str = "ndt") -> MapResult:
+    """Drive the mapping route, build raw and trellis maps, score them; write ``out_dir``.
+
+    Raises:
+        ScenarioError: An unknown ``method``, or a tag method without the camera.
+    """
+    return build_maps(scenario, {method: Path(out_dir)})[method]
+
+
+def build_maps(scenario: Scenario, out_dirs: dict[str, Path]) -> dict[str, MapResult]:
+    """One mapping drive, one mapper per method riding along: a map folder per method.
+
+    The drive does not depend on its riders, so each map is the one a drive of its own would
+    give (the same messages), for the cost of one drive.
+
+    Raises:
+        ScenarioError: An unknown method, or a tag method without the camera.
+    """
     drive = mapping_scenario(scenario)
-    holder: dict[str, NdtMapper] = {}
+    for method in out_dirs:
+        if method not in MAPPING_METHODS:
+            raise ScenarioError(f"--method = {method!r}: not one of {', '.join(MAPPING_METHODS)}")
+        if method.startswith("april") and not drive.sensors.camera.enabled:
+            raise ScenarioError(
+                f"sensors.camera.enabled = false: --method {method} maps with the tags it sees"
+            )
+    mappers: dict[str, NdtMapper | LioSam] = {}
 
-    def make_mapper(nav: NavStack) -> NdtMapper:
-        holder["mapper"] = NdtMapper(nav.context)
-        return holder["mapper"]
+    def rider(method: str) -> Callable[[NavStack], NdtMapper | LioSam]:
+        def make(nav: NavStack) -> NdtMapper | LioSam:
+            if method == "ndt":
+                mappers[method] = NdtMapper(nav.context)
+            else:
+                mappers[method] = registry.create("localizer", method, nav.context, {})
+            return mappers[method]
 
-    result = drive_closed_loop(drive, observers=[make_mapper])
-    layout = result.layout
-    mapper = holder["mapper"]
-    raw = mapper.georeferenced_points()
-    trellis = trellis_map(raw, row_lines(result.nav.vector_map), TrellisFilter())
+        return make
+
+    result = drive_closed_loop(drive, observers=[rider(m) for m in out_dirs])
+    rows = row_lines(result.nav.vector_map)
+    return {
+        method: _write_map(scenario, drive, mappers[method], method, rows, result.layout, out)
+        for method, out in out_dirs.items()
+    }
+
+
+def _write_map(
+    scenario: Scenario,
+    drive: Scenario,
+    mapper: NdtMapper | LioSam,
+    method: str,
+    rows: list[np.ndarray],
+    layout: OrchardLayout,
+    out: Path,
+) -> MapResult:
+    """A mapper's raw and trellis maps, scored, into the map folder ``out``."""
+    details: dict[str, object] = {"method": method}
+    if isinstance(mapper, NdtMapper):
+        raw = mapper.georeferenced_points()
+        scans = len(mapper.poses)
+        details.update({"map_voxel_m": mapper.map_voxel_m, "ndt_voxel_m": mapper.voxel_m})
+    else:
+        raw = mapper.keyframe_map()
+        scans = mapper.keyframes + 1
+        details.update(
+            {
+                "map_voxel_m": mapper.map_voxel_m,
+                "loop_closures": mapper.loop_closures,
+                "loop_attempts": mapper.loop_attempts,
+            }
+        )
+    trellis = trellis_map(raw, rows, TrellisFilter())
     metrics = map_metrics(trellis, raw, layout)
-    metrics["mapping_score_mean"] = Metric(
-        float(np.mean(mapper.scores)) if mapper.scores else float("nan"),
-        "",
-        "mean NDT score of the scan-to-map matches while mapping",
-    )
-    out = Path(out_dir)
+    if isinstance(mapper, NdtMapper):
+        metrics["mapping_score_mean"] = Metric(
+            float(np.mean(mapper.scores)) if mapper.scores else float("nan"),
+            "",
+            "mean NDT score of the scan-to-map matches while mapping",
+        )
+    else:
+        metrics["mapping_loop_closures"] = Metric(
+            float(mapper.loop_closures), "count", "loop closures added to the pose graph"
+        )
     with atomic_folder(out) as staging:
         write_pcd(staging / "raw.pcd", raw)
         write_pcd(staging / "trellis.pcd", trellis)
@@ -110,11 +189,10 @@ def build_map(scenario: Scenario, out_dir: str | Path) -> MapResult:
                 "seed": scenario.seed,
                 "frame": "survey ENU (the map frame of the vector map)",
                 "geodetic_origin": list(site_origin(drive.sensors.gnss)),
-                "map_voxel_m": mapper.map_voxel_m,
-                "ndt_voxel_m": mapper.voxel_m,
+                **details,
                 "raw_points": len(raw),
                 "trellis_points": len(trellis),
-                "scans": len(mapper.poses),
+                "scans": scans,
                 "hash": map_hash(scenario),
             },
         )

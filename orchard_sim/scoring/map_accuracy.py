@@ -68,6 +68,7 @@ def map_metrics(
         float(np.mean(matched >= 0)), "fraction", "true trunks with a cluster within 0.3 m"
     )
     out.update(_georeferencing(truth, found, matched))
+    out.update(_position_errors(truth, found, matched))
     for name, pairs, nominal in (
         ("along", _pairs_along(planted), 3.0),
         ("across", _pairs_across(planted), 6.0),
@@ -95,6 +96,50 @@ def map_metrics(
         "m",
         "RMS distance of map points to the true trunks, posts, wires and canopy",
     )
+    return out
+
+
+REFERENCE_POSITIONS = 7
+"""Reference positions of the tag study's map-accuracy test (it measured seven)."""
+
+
+def _position_errors(
+    truth_xy_m: np.ndarray, found_xy_m: np.ndarray, matched: np.ndarray
+) -> dict[str, Metric]:
+    """Where the map puts the trunks, per axis of the map frame (no fit: absolute).
+
+    Over every matched trunk (a cluster within 0.3 m), and at :data:`REFERENCE_POSITIONS`
+    reference trunks spread evenly through the orchard's trunks in planting order (row by
+    row), as the tag study measured its map at seven reference positions: there the nearest
+    cluster within half a tree spacing (1.5 m) counts, so that a smeared map is measured by
+    how far off it is rather than left out.
+    """
+    out: dict[str, Metric] = {}
+    ok = np.flatnonzero(matched >= 0)
+    if len(ok):
+        error = found_xy_m[matched[ok]] - truth_xy_m[ok]
+        for k, axis in enumerate(("x", "y")):
+            out[f"map_trunk_{axis}_rmse"] = Metric(
+                float(np.sqrt(np.mean(error[:, k] ** 2))),
+                "m",
+                f"RMS {axis} error (map frame) of the matched trunk clusters against the truth",
+            )
+    if len(found_xy_m) and len(truth_xy_m) >= REFERENCE_POSITIONS:
+        refs = truth_xy_m[np.linspace(0, len(truth_xy_m) - 1, REFERENCE_POSITIONS).astype(int)]
+        d, nearest = cKDTree(found_xy_m).query(refs)
+        near = d <= 1.5
+        out["map_ref7_found"] = Metric(
+            float(near.sum()), "count", "reference trunks with a cluster within 1.5 m"
+        )
+        if near.any():
+            error = found_xy_m[nearest[near]] - refs[near]
+            for k, axis in enumerate(("x", "y")):
+                out[f"map_ref7_{axis}_rmse"] = Metric(
+                    float(np.sqrt(np.mean(error[:, k] ** 2))),
+                    "m",
+                    f"RMS {axis} error at {REFERENCE_POSITIONS} reference trunks (the tag "
+                    "study's seven reference positions): the nearest cluster within 1.5 m",
+                )
     return out
 
 
