@@ -57,6 +57,7 @@ AprilTag factors: reprojection factors on the surveyed tags' corners, and mode `
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import cv2
@@ -226,6 +227,9 @@ class LioSam(GnssInsEkf):
         self.marginal_failures = 0
         self.keyframe_clouds: list[np.ndarray] = []
         """Each keyframe's sweep (float32, base_link at the keyframe), by keyframe index."""
+        self.timings_s: dict[str, list[float]] = {"keyframe": [], "loop_closure": []}
+        """Wall time of each keyframe's graph update (factors, iSAM2, estimate, marginals)
+        and of each loop-closure attempt (``benchmarks/bench_graph.py`` reports them)."""
         self.keyframe_stamps_s: list[float] = []
         """Each keyframe's time, by keyframe index."""
         self.loops: list[tuple[int, int, np.ndarray]] = []
@@ -395,6 +399,7 @@ class LioSam(GnssInsEkf):
 
     def _add_keyframe(self) -> None:
         assert self._pim is not None
+        tic = time.perf_counter()
         i, j = self.keyframes, self.keyframes + 1
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
@@ -428,8 +433,13 @@ class LioSam(GnssInsEkf):
         self._keyframe_s = self.stamp_s
         self._since_keyframe = np.eye(4)
         self._since_keyframe_valid = True
+        self.timings_s["keyframe"].append(time.perf_counter() - tic)
+        tic = time.perf_counter()
+        attempts = self.loop_attempts
         if self._close_loop(j):
             rotation = self._take_estimate(j)
+        if self.loop_attempts > attempts:
+            self.timings_s["loop_closure"].append(time.perf_counter() - tic)
         self._previous_sweep = (self.p.copy(), rotation)
         self._keyframe_pose = (self.p.copy(), rotation)
 
@@ -711,6 +721,7 @@ class AprilLioSam(LioSam):
         self._pending: list[tuple[int, int, np.ndarray, gtsam.Pose3, gtsam.Cal3_S2]] = []
         self._pending_tags: set[int] = set()
         self._last_tag_factor_s = -np.inf
+        self.timings_s["tag_detection"] = []
         self.tag_factors = 0
         self.tags_refused = 0
         self.tags_gated = 0
@@ -752,7 +763,10 @@ class AprilLioSam(LioSam):
         keyframe_camera = gtsam.Pose3(self._since_keyframe @ since_sweep).compose(camera)
         viewer = _pose3(self.p, self.q).compose(camera)  # the camera in the map, now
         camera_rotation = viewer.rotation().matrix()
-        for detection in self._detector.detect(frame):
+        tic = time.perf_counter()
+        detections = self._detector.detect(frame)
+        self.timings_s["tag_detection"].append(time.perf_counter() - tic)
+        for detection in detections:
             if detection.tag_id not in self._corners:
                 self.tags_refused += 1
                 continue

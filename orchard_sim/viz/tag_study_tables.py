@@ -124,10 +124,16 @@ def spacing_table(tables: Path, sweep: str) -> str:
 
 
 def speed_table(tables: Path) -> str:
-    """The navigation test: a column per speed."""
+    """The navigation test: a column per speed (0.3 m/s: the orchard spacing sweep's 5 m)."""
     rows = read_table(tables / "speed.csv")
+    spacing = read_table(tables / "spacing.csv")
     speeds = ("0.2", "0.3", "0.4")
-    columns = [find_row(rows, **{"robot.speed_mps": s}) for s in speeds]
+    columns = [
+        find_row(spacing, **{"orchard.tags.spacing_m": "5"})
+        if s == "0.3"
+        else find_row(rows, **{"robot.speed_mps": s})
+        for s in speeds
+    ]
     body = [
         [label, study] + [mean_sd(row, metric, scale, d) for row in columns]
         for label, metric, scale, d, study in SPEED

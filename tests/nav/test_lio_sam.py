@@ -43,13 +43,19 @@ def test_without_gnss_it_says_lost_before_its_error_is_large() -> None:
     assert result.metrics["loc_mode_lost_fraction"].value > 0.2
 
 
-def tag_alley(seed: int, localizer: str, camera: bool = True) -> Scenario:
+def tag_alley(
+    seed: int, localizer: str, camera: bool = True, tag_spacing_m: float = 5.0
+) -> Scenario:
     """Down alley 0 of a 36 m row under field realism, no GNSS after the alignment, the left
     camera on the tags of row 1 (every 5 m; at 0.8 m, below the lowest leaves at 1 m)."""
     return Scenario.model_validate(
         {
             "seed": seed,
-            "orchard": {"n_rows": 3, "trees_per_row": 12, "tags": {"height_m": 0.8}},
+            "orchard": {
+                "n_rows": 3,
+                "trees_per_row": 12,
+                "tags": {"height_m": 0.8, "spacing_m": tag_spacing_m},
+            },
             "route": {"alleys": [0]},
             "nav": {"localizer": localizer},
             "sim": {"max_duration_s": 45.0},
@@ -105,3 +111,21 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     assert metrics["route_completed"].value == 1.0
     assert metrics["loc_ate_horizontal_rmse"].value < 0.1
     assert metrics["loc_horizontal_max"].value < 0.3
+
+
+def test_the_error_grows_with_the_tag_spacing() -> None:
+    # The tag study's spacing test in small (its sweep, scenarios/papers/april_lio_sam/
+    # spacing.yaml, runs five seeds at 0.3 m/s: 4.2 / 4.3 / 6.4 / 7.1 cm RMS at 3 / 5 / 7 /
+    # 10 m). Here at 1 m/s over three seeds: the mean RMS at 10 m is well above that at 3 m.
+    rmse = {
+        spacing: np.mean(
+            [
+                simulate(tag_alley(seed, "april_lio_sam", tag_spacing_m=spacing))
+                .metrics["loc_ate_horizontal_rmse"]
+                .value
+                for seed in (0, 1, 2)
+            ]
+        )
+        for spacing in (3.0, 10.0)
+    }
+    assert rmse[10.0] > 1.3 * rmse[3.0]

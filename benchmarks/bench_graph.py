@@ -1,0 +1,63 @@
+"""April-LIO-SAM in the closed loop: iSAM2 update per keyframe, tag detection per frame, loop
+closures, and the run's real-time factor with the camera at 10 Hz (issue 13's bars: one
+iSAM2 update per keyframe < 30 ms, detection < 20 ms, RTF >= 1, aim 2).
+
+The tag study's orchard (``scenarios/papers/april_lio_sam/orchard.yaml``: 3 x 12 trees, tags
+every 5 m at 0.8 m, the left camera, field realism, no GNSS after the start) at 1 m/s, down
+alley 0 and up alley 1 and down alley 0 again (a row driven again: loop closures), the camera
+at 10 Hz. Times are the localizer's own (``LioSam.timings_s``); the RTF is the whole loop's
+(simulation, sensors, rendering and the nav stack). Run it alone.
+
+    .venv/bin/python benchmarks/bench_graph.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from orchard_sim.harness.overrides import load_with_overrides
+from orchard_sim.harness.run import simulate
+
+SCENARIO = Path(__file__).parent.parent / "scenarios/papers/april_lio_sam/orchard.yaml"
+
+
+def main() -> None:
+    scenario = load_with_overrides(
+        SCENARIO,
+        seed=0,
+        overrides={
+            "robot.speed_mps": 1.0,
+            "route.alleys": [0, 1, 0],
+            "sensors.camera.rate_hz": 10.0,
+        },
+    )
+    result = simulate(scenario)
+    graph = result.nav.localizer
+    print(f"{'step':>14} {'count':>6} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7}  bar")
+    for name, bar_ms in (("keyframe", 30.0), ("tag_detection", 20.0), ("loop_closure", None)):
+        ms = 1000.0 * np.array(graph.timings_s[name])
+        if not len(ms):
+            print(f"{name:>14} {0:>6}")
+            continue
+        verdict = (
+            ""
+            if bar_ms is None
+            else (f"p95 < {bar_ms:g} ms: {'ok' if np.percentile(ms, 95) < bar_ms else 'MISSED'}")
+        )
+        print(
+            f"{name:>14} {len(ms):>6} {np.median(ms):>7.1f} {np.percentile(ms, 95):>7.1f} "
+            f"{ms.max():>7.1f}  {verdict}"
+        )
+    rtf = result.metrics["rtf"].value
+    print(
+        f"whole loop, camera 10 Hz: RTF {rtf:.2f} [bar >= 1: {'ok' if rtf >= 1 else 'MISSED'}]; "
+        f"{graph.keyframes} keyframes, {graph.tag_factors} tag sightings, "
+        f"{graph.loop_closures}/{graph.loop_attempts} loop closures, "
+        f"{result.metrics['loc_ate_horizontal_rmse'].value * 100:.1f} cm RMS"
+    )
+
+
+if __name__ == "__main__":
+    main()
