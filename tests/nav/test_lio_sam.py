@@ -116,7 +116,8 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
 def test_the_error_grows_with_the_tag_spacing() -> None:
     # The tag study's spacing test in small (its sweep, scenarios/papers/april_lio_sam/
     # spacing.yaml, runs five seeds at 0.3 m/s: 4.2 / 4.3 / 6.4 / 7.1 cm RMS at 3 / 5 / 7 /
-    # 10 m). Here at 1 m/s over three seeds: the mean RMS at 10 m is well above that at 3 m.
+    # 10 m). Here at 1 m/s over three seeds; measured: 4.7 / 3.9 / 6.0 cm at 3 m (4.9 mean),
+    # 8.4 / 5.8 / 8.0 cm at 10 m (7.4 mean, 1.5 times).
     rmse = {
         spacing: np.mean(
             [
