@@ -101,6 +101,7 @@ tag-study: $(STAMP)
 	@mkdir -p $(TAG)/tables results/tag_map
 	for s in spacing spacing_greenhouse speed; do \
 	  $(VENV)/bin/orchard-sim sweep $(TAG)/$$s.yaml --out results/tag_$$s --resume || exit 1; \
+	  $(VENV)/bin/orchard-sim report results/tag_$$s --reference $(TAG)/study.yaml || exit 1; \
 	  cp results/tag_$$s/aggregate.csv $(TAG)/tables/$$s.csv; \
 	  cp results/tag_$$s/results.csv $(TAG)/tables/$${s}_runs.csv; \
 	done
