@@ -15,7 +15,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
@@ -107,6 +107,17 @@ RESULT_MARKERS = {
     "map": ("trellis.pcd", "metadata.json"),
 }
 """Files whose presence marks a folder as an earlier results folder of ours (replaceable)."""
+
+
+def _print_metrics(title: str, metrics: dict[str, Any], value_format: str) -> None:
+    """A table of metrics (name, value in ``value_format``, unit) on the console."""
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for name, metric in metrics.items():
+        table.add_row(name, value_format.format(metric.value), metric.unit)
+    console.print(table)
 
 
 def _check_out_folder(out: Path, kind: str) -> None:
@@ -212,13 +223,7 @@ def run(
         _check_writable(rerun, "--rerun")
     recorder = _make_recorder(rerun, rerun_spawn, cfg.name)
     result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
-    table = Table(title=f"{cfg.name} (seed {cfg.seed}) -> {out}")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
-    for name, metric in result.metrics.items():
-        table.add_row(name, f"{metric.value:.3f}", metric.unit)
-    console.print(table)
+    _print_metrics(f"{cfg.name} (seed {cfg.seed}) -> {out}", result.metrics, "{:.3f}")
     for note in result.notes:
         console.print(escape(note))
     for warning in result.warnings:
@@ -265,13 +270,8 @@ def map_(
         _check_out_folder(folder, "map")
     results = _guard(lambda: build_maps(cfg, out_dirs), scenario)
     for name, result in results.items():
-        table = Table(title=f"map of {cfg.name} (seed {cfg.seed}, {name}) -> {result.folder}")
-        table.add_column("metric")
-        table.add_column("value", justify="right")
-        table.add_column("unit")
-        for metric_name, metric in result.metrics.items():
-            table.add_row(metric_name, f"{metric.value:.4g}", metric.unit)
-        console.print(table)
+        title = f"map of {cfg.name} (seed {cfg.seed}, {name}) -> {result.folder}"
+        _print_metrics(title, result.metrics, "{:.4g}")
 
 
 def _make_recorder(path: Path | None, spawn: bool, name: str) -> NullRecorder | None:
