@@ -574,12 +574,6 @@ class LioSam(GnssInsEkf):
             return np.zeros((0, 3))
         return voxel_downsample(np.concatenate(clouds, axis=0), self.map_voxel_m)
 
-    def keyframe_positions(self) -> np.ndarray:
-        """(K, 3) the optimised keyframe positions in the map frame."""
-        if not self._graph_ready:
-            return np.zeros((0, 3))
-        return gtsam.utilities.extractPose3(self.isam.calculateEstimate())[:, 9:].copy()
-
     def _extra_factors(
         self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
     ) -> None:
