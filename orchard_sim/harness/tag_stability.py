@@ -164,7 +164,10 @@ def main(argv: list[str]) -> int:
             return 2
         del args[at : at + 2]
     if len(args) != 1 or seeds < 1:
-        print("usage: python -m orchard_sim.harness.tag_stability OUT.csv [--seeds N]")
+        print(
+            "usage: python -m orchard_sim.harness.tag_stability OUT.csv [--seeds N]",
+            file=sys.stderr,
+        )
         return 2
     out = Path(args[0])
     if not out.parent.is_dir():
