@@ -65,7 +65,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, C, V, X
 
-from nav_stack.geometry import geodetic_to_enu, matrix_to_quat, quat_to_matrix
+from nav_stack.geometry import geodetic_to_enu, matrix_to_quat, quat_to_matrix, wrap_angle
 from nav_stack.localization.gnss_ins_ekf import _BA, _BG, _P, _TH, _V, GnssInsEkf
 from nav_stack.localization.lidar_ins import KissOdometry, relative_motion
 from nav_stack.localization.ndt import voxel_downsample
@@ -499,19 +499,9 @@ class LioSam(GnssInsEkf):
         if not len(old):
             return False
         distance = np.linalg.norm(xy[old] - xy[j], axis=1)
-        # Heading x of base_link in the map (extractPose3 rows: R row-major, then t).
-        heading = self._keyframe_poses[:, [0, 3]]
-        turned = np.arccos(
-            np.clip(
-                heading[old]
-                @ heading[j]
-                / np.maximum(
-                    np.linalg.norm(heading[old], axis=1) * np.linalg.norm(heading[j]), 1e-9
-                ),
-                -1,
-                1,
-            )
-        )
+        # Yaw of each keyframe (extractPose3 rows: R row-major, then t).
+        yaws = np.arctan2(self._keyframe_poses[:, 3], self._keyframe_poses[:, 0])
+        turned = np.abs(wrap_angle(yaws[old] - yaws[j]))
         distance[turned > self.loop_max_turn_rad] = np.inf
         if distance.min() > self.loop_radius_m:
             return False
