@@ -5,8 +5,11 @@ iSAM2 update per keyframe < 30 ms, detection < 20 ms, RTF >= 1, aim 2).
 The tag study's orchard (``scenarios/papers/april_lio_sam/orchard.yaml``: 3 x 12 trees, tags
 every 5 m at 0.8 m, the left camera, field realism, no GNSS after the start) at 1 m/s, down
 alley 0 and up alley 1 and down alley 0 again (a row driven again: loop closures), the camera
-at 10 Hz. Times are the localizer's own (``LioSam.timings_s``); the RTF is the whole loop's
-(simulation, sensors, rendering and the nav stack). Run it alone.
+at 10 Hz (and the RTF again at the study's 5 Hz). Times are the localizer's own
+(``LioSam.timings_s``; detection on the detector's thread, while the loop goes on); the RTF
+is the whole loop's (simulation, sensors, rendering and the nav stack, on both cores: the
+camera renders and develops its frames, and the detector runs, on threads of their own).
+Run it alone.
 
     .venv/bin/python benchmarks/bench_graph.py
 """
@@ -18,22 +21,27 @@ from pathlib import Path
 import numpy as np
 
 from orchard_sim.harness.overrides import load_with_overrides
-from orchard_sim.harness.run import simulate
+from orchard_sim.harness.run import RunResult, simulate
 
 SCENARIO = Path(__file__).parent.parent / "scenarios/papers/april_lio_sam/orchard.yaml"
 
 
-def main() -> None:
+def drive(camera_rate_hz: float) -> RunResult:
+    """The benchmark's drive with the camera at ``camera_rate_hz``."""
     scenario = load_with_overrides(
         SCENARIO,
         seed=0,
         overrides={
             "robot.speed_mps": 1.0,
             "route.alleys": [0, 1, 0],
-            "sensors.camera.rate_hz": 10.0,
+            "sensors.camera.rate_hz": camera_rate_hz,
         },
     )
-    result = simulate(scenario)
+    return simulate(scenario)
+
+
+def main() -> None:
+    result = drive(10.0)
     graph = result.nav.localizer
     print(f"{'step':>14} {'count':>6} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7}  bar")
     for name, bar_ms in (("keyframe", 30.0), ("tag_detection", 20.0), ("loop_closure", None)):
@@ -50,13 +58,17 @@ def main() -> None:
             f"{name:>14} {len(ms):>6} {np.median(ms):>7.1f} {np.percentile(ms, 95):>7.1f} "
             f"{ms.max():>7.1f}  {verdict}"
         )
-    rtf = result.metrics["rtf"].value
+    frames = len(graph.timings_s["tag_detection"]) + graph.frames_not_detected
     print(
-        f"whole loop, camera 10 Hz: RTF {rtf:.2f} [bar >= 1: {'ok' if rtf >= 1 else 'MISSED'}]; "
-        f"{graph.keyframes} keyframes, {graph.tag_factors} tag sightings, "
-        f"{graph.loop_closures}/{graph.loop_attempts} loop closures, "
-        f"{result.metrics['loc_ate_horizontal_rmse'].value * 100:.1f} cm RMS"
+        f"{graph.frames_not_detected} of {frames} frames not detected (every tag that could "
+        f"be sighted was, that keyframe); {graph.keyframes} keyframes, "
+        f"{graph.tag_factors} tag sightings, {graph.loop_closures}/{graph.loop_attempts} loop "
+        f"closures, {result.metrics['loc_ate_horizontal_rmse'].value * 100:.1f} cm RMS"
     )
+    for rate_hz, run in ((10.0, result), (5.0, drive(5.0))):
+        rtf = run.metrics["rtf"].value
+        verdict = f"  [bar >= 1: {'ok' if rtf >= 1 else 'MISSED'}]" if rate_hz == 10.0 else ""
+        print(f"whole loop, camera {rate_hz:g} Hz: RTF {rtf:.2f}{verdict}")
 
 
 if __name__ == "__main__":

@@ -52,12 +52,18 @@ Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes), 
 ``lost_sigma_m``).
 
 ``april_lio_sam`` and ``april_lio_sam_gnss`` (:class:`AprilLioSam`) add the tag study's
-AprilTag factors: reprojection factors on the surveyed tags' corners, and mode ``tag``.
+AprilTag factors: reprojection factors on the surveyed tags' corners, and mode ``tag``. The
+detector runs on a thread of its own, as on a robot, while the LiDAR and the IMU are
+processed; a frame's detections are taken, in the order the frames came, when the next
+keyframe is added (the only place they are used), so the graph is the same as if each frame
+had been detected when it arrived.
 """
 
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -79,7 +85,7 @@ from nav_stack.messages import (
     WheelOdometry,
 )
 from nav_stack.params import require_positive
-from nav_stack.perception.apriltag import AprilTagDetector
+from nav_stack.perception.apriltag import AprilTagDetector, TagDetection
 from nav_stack.registration.icp import icp
 
 
@@ -600,6 +606,19 @@ def tag_corners_in_world(tag: gtsam.Pose3, size_m: float) -> np.ndarray:
     return local @ tag.rotation().matrix().T + tag.translation()
 
 
+@dataclass(frozen=True)
+class _FrameView:
+    """What the estimate was when a camera frame came: its sightings are checked against it."""
+
+    keyframe: int  # the keyframe the sightings attach to
+    keyframe_camera: gtsam.Pose3  # the camera at the frame, in that keyframe's body frame
+    viewer: gtsam.Pose3  # the camera in the map
+    sigma_m: float  # the estimate's larger horizontal sigma
+    calibration: gtsam.Cal3_S2
+    matrix: np.ndarray  # the believed camera matrix and distortion (undistortion)
+    distortion: np.ndarray
+
+
 class AprilLioSam(LioSam):
     """:class:`LioSam` with AprilTag factors (the tag study's April-LIO-SAM).
 
@@ -679,6 +698,8 @@ class AprilLioSam(LioSam):
         self.max_reprojection_px = max_reprojection_px
         tags = context.tag_map
         self._detector = None if tags is None else AprilTagDetector(tags.size_m, tags.family)
+        self._detecting = ThreadPoolExecutor(1, thread_name_prefix="apriltag")
+        self._bounds: dict[tuple[int, int, bytes, bytes], tuple[float, float, float, float]] = {}
         self._corners: dict[int, np.ndarray] = {}
         self._normal: dict[int, np.ndarray] = {}
         self._corner_sd_m = 0.0
@@ -692,6 +713,9 @@ class AprilLioSam(LioSam):
             self._corner_sd_m = float(
                 np.hypot(tag_survey_sd_m, 0.5 * tags.size_m * tag_survey_yaw_sd_rad)
             )
+        self._surveyed_ids = list(self._corners)
+        self._surveyed_corners = np.array(list(self._corners.values())).reshape(-1, 4, 3)
+        self._surveyed_normals = np.array(list(self._normal.values())).reshape(-1, 3)
         super().__init__(context, **params)
         self._pixel_noise = gtsam.noiseModel.Robust.Create(
             gtsam.noiseModel.mEstimator.Huber.Create(tag_huber_px / pixel_sd_px),
@@ -701,6 +725,9 @@ class AprilLioSam(LioSam):
     def reset(self) -> None:
         """Unaligned, no graph, no tag seen."""
         super().reset()
+        for detecting, _ in getattr(self, "_frames", []):  # started before: finish, forget
+            detecting.result()
+        self._frames: list[tuple[Future[list[TagDetection]], _FrameView]] = []
         self._landmarks: set[int] = set()
         self._pending: list[tuple[int, int, np.ndarray, gtsam.Pose3, gtsam.Cal3_S2]] = []
         self._pending_tags: set[int] = set()
@@ -709,6 +736,7 @@ class AprilLioSam(LioSam):
         self.tag_factors = 0
         self.tags_refused = 0
         self.tags_gated = 0
+        self.frames_not_detected = 0
 
     @property
     def mode(self) -> str:
@@ -746,10 +774,117 @@ class AprilLioSam(LioSam):
             since_sweep = relative_motion(*self._previous_sweep, self.p, rotation_now)
         keyframe_camera = gtsam.Pose3(self._since_keyframe @ since_sweep).compose(camera)
         viewer = _pose3(self.p, self.q).compose(camera)  # the camera in the map, now
-        camera_rotation = viewer.rotation().matrix()
+        view = _FrameView(
+            self.keyframes,
+            keyframe_camera,
+            viewer,
+            float(np.sqrt(max(self.P[0, 0], self.P[1, 1]))),
+            calibration,
+            matrix,
+            distortion,
+        )
+        # The frame before (detected meanwhile) is taken now: with the sightings pending
+        # final, a frame in which every tag that could pass the gate is sighted already (or
+        # none could) is not detected, as it could add nothing (most frames of a keyframe).
+        self._take_detected()
+        if not self._could_add(view, intrinsics.width_px, intrinsics.height_px):
+            self.frames_not_detected += 1
+            return
+        self._frames.append((self._detecting.submit(self._detect, frame), view))
+
+    def _could_add(self, view: _FrameView, width_px: int, height_px: int) -> bool:
+        """Whether a tag not yet sighted this keyframe could pass :meth:`_within_gate`.
+
+        A sighting's corners lie in the image (undistorted: within the bounds of its border's
+        undistorted pixels); one whose expected corners are, on average, farther than the
+        gate from those bounds, or behind the camera, is gated whatever the detector finds,
+        and one facing too far away from every sight line in the image is refused, as is one
+        past ``max_tag_range_m`` (with 0.5 m and four sigmas to spare). So a frame is
+        detected only if it can add a sighting, unless a detection has the id of a tag the
+        estimate expects out of sight (a wrong id, which the gate almost always refuses).
+        """
+        rotation = view.viewer.rotation().matrix()
+        k = view.calibration
+        u_lo, v_lo, u_hi, v_hi = self._undistorted_bounds(view, width_px, height_px)
+        # Refused past max_view_angle_rad from its facing, whatever the sight line within
+        # the image (the half-angle of the bounds' diagonal) is.
+        rays = np.array(
+            [
+                [(u - k.px()) / k.fx(), (v - k.py()) / k.fy(), 1.0]
+                for u in (u_lo, u_hi)
+                for v in (v_lo, v_hi)
+            ]
+        )
+        half_angle = float(np.max(np.arccos(1.0 / np.linalg.norm(rays, axis=1))))
+        facing = -self._surveyed_normals @ rotation[:, 2] >= np.cos(
+            min(self.max_view_angle_rad + half_angle, np.pi)
+        )
+        unsighted = facing & np.array([t not in self._pending_tags for t in self._surveyed_ids])
+        if not unsighted.any():
+            return False
+        corners_c = (self._surveyed_corners[unsighted] - view.viewer.translation()) @ rotation
+        depth = corners_c[..., 2]
+        front = np.all(depth > 0.0, axis=1)
+        if not front.any():
+            return False
+        corners_c, depth = corners_c[front], depth[front]
+        u = k.fx() * corners_c[..., 0] / depth + k.px()
+        v = k.fy() * corners_c[..., 1] / depth + k.py()
+        du = np.maximum(np.maximum(u_lo - u, u - u_hi), 0.0)  # off the bounds, in pixels
+        dv = np.maximum(np.maximum(v_lo - v, v - v_hi), 0.0)
+        range_m = np.linalg.norm(corners_c.mean(axis=1), axis=1)
+        gate_px = np.maximum(
+            self.tag_gate_px, 4.0 * k.fx() * view.sigma_m / np.maximum(range_m, 0.1)
+        )
+        within_range = range_m <= self.max_tag_range_m + 0.5 + 4.0 * view.sigma_m
+        return bool(np.any((np.hypot(du, dv).mean(axis=1) <= gate_px) & within_range))
+
+    def _undistorted_bounds(
+        self, view: _FrameView, width_px: int, height_px: int
+    ) -> tuple[float, float, float, float]:
+        """Box around the image's border pixels once undistorted (2 px slack), cached."""
+        key = (width_px, height_px, view.matrix.tobytes(), view.distortion.tobytes())
+        if key not in self._bounds:
+            u = np.linspace(0.0, width_px - 1.0, 65)
+            v = np.linspace(0.0, height_px - 1.0, 37)
+            border = np.concatenate(
+                [
+                    np.column_stack([u, np.zeros_like(u)]),
+                    np.column_stack([u, np.full_like(u, height_px - 1.0)]),
+                    np.column_stack([np.zeros_like(v), v]),
+                    np.column_stack([np.full_like(v, width_px - 1.0), v]),
+                ]
+            )
+            if np.any(view.distortion):
+                border = cv2.undistortPoints(
+                    border.reshape(-1, 1, 2), view.matrix, view.distortion, P=view.matrix
+                ).reshape(-1, 2)
+            lo, hi = border.min(axis=0) - 2.0, border.max(axis=0) + 2.0
+            self._bounds[key] = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        return self._bounds[key]
+
+    def _take_detected(self) -> None:
+        """Take the sightings of the frames being detected (waits for them), in order."""
+        for detecting, view in self._frames:
+            self._take_sightings(detecting.result(), view)
+        self._frames = []
+
+    def _detect(self, frame: CameraFrame) -> list[TagDetection]:
+        assert self._detector is not None
         tic = time.perf_counter()
         detections = self._detector.detect(frame)
         self.timings_s["tag_detection"].append(time.perf_counter() - tic)
+        return detections
+
+    def _take_sightings(self, detections: list[TagDetection], view: _FrameView) -> None:
+        """Check a frame's detections against the estimate when it came; keep the sightings."""
+        viewer, calibration, matrix, distortion = (
+            view.viewer,
+            view.calibration,
+            view.matrix,
+            view.distortion,
+        )
+        camera_rotation = viewer.rotation().matrix()
         for detection in detections:
             if detection.tag_id not in self._corners:
                 self.tags_refused += 1
@@ -760,10 +895,10 @@ class AprilLioSam(LioSam):
             # the mirrored IPPE solution).
             d = float(np.linalg.norm(detection.position_m))
             sight = camera_rotation @ detection.position_m / max(d, 1e-9)
-            view = np.arccos(min(1.0, max(0.0, -float(sight @ self._normal[detection.tag_id]))))
+            angle = np.arccos(min(1.0, max(0.0, -float(sight @ self._normal[detection.tag_id]))))
             if (
                 d > self.max_tag_range_m
-                or view > self.max_view_angle_rad
+                or angle > self.max_view_angle_rad
                 or detection.reprojection_px > self.max_reprojection_px
             ):
                 self.tags_refused += 1
@@ -772,17 +907,21 @@ class AprilLioSam(LioSam):
             if np.any(distortion):
                 corners = cv2.undistortPoints(corners, matrix, distortion, P=matrix)
             if not self._within_gate(
-                corners.reshape(4, 2), self._corners[detection.tag_id], viewer, calibration
+                corners.reshape(4, 2),
+                self._corners[detection.tag_id],
+                viewer,
+                calibration,
+                view.sigma_m,
             ):
                 self.tags_gated += 1
                 continue
             self._pending_tags.add(detection.tag_id)
             self._pending.append(
                 (
-                    self.keyframes,
+                    view.keyframe,
                     detection.tag_id,
                     corners.reshape(4, 2),
-                    keyframe_camera,
+                    view.keyframe_camera,
                     calibration,
                 )
             )
@@ -793,8 +932,9 @@ class AprilLioSam(LioSam):
         corners_m: np.ndarray,
         viewer: gtsam.Pose3,
         calibration: gtsam.Cal3_S2,
+        sigma_m: float,
     ) -> bool:
-        """Whether a sighting's corners lie where the current estimate expects them.
+        """Whether a sighting's corners lie where the estimate expects them.
 
         Within ``tag_gate_px``, or four times the pixel offset the estimate's own horizontal
         sigma makes at the tag's range, whichever is larger: a robot decimetres off (and
@@ -808,7 +948,6 @@ class AprilLioSam(LioSam):
         except RuntimeError:  # behind the camera
             return False
         range_m = float(np.linalg.norm(viewer.transformTo(corners_m.mean(axis=0))))
-        sigma_m = float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
         gate_px = max(self.tag_gate_px, 4.0 * calibration.fx() * sigma_m / max(range_m, 0.1))
         offset_px = float(np.mean(np.linalg.norm(expected - corners_px, axis=1)))
         return offset_px <= gate_px
@@ -816,6 +955,7 @@ class AprilLioSam(LioSam):
     def _extra_factors(
         self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
     ) -> None:
+        self._take_detected()
         corner_prior = gtsam.noiseModel.Isotropic.Sigma(3, self._corner_sd_m)
         for keyframe, tag_id, corners_px, keyframe_camera, calibration in self._pending:
             if tag_id not in self._landmarks:

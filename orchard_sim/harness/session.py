@@ -62,16 +62,24 @@ class Session:
         self.suite.reset(seed)
 
     def step(self, command: Twist) -> list[Delivery]:
-        """One control period; readings that arrived are kept in the sensor log and returned."""
+        """One control period; readings that arrived are kept in the sensor log and returned.
+
+        A reading still being made on another thread (the camera's) is waited for when the
+        consumer first reads ``delivery.reading``, and put in the log at the next step.
+        """
+        self.suite.settle()
         self.sim.step(command)
         deliveries = self.scheduler.ready(self.sim.clock.time_s)
         for delivery in deliveries:
-            self.suite.record(delivery.name, delivery.reading)
+            self.suite.record(delivery.name, delivery.made)
         return deliveries
 
     def close(self) -> None:
-        """Release the sensors' resources (the camera's renderer)."""
-        self.suite.close()
+        """Settle the sensor log and release the sensors' resources (the camera's renderer)."""
+        try:
+            self.suite.settle()
+        finally:
+            self.suite.close()
 
 
 def start_pose(layout: OrchardLayout, scenario: Scenario) -> tuple[float, float, float]:

@@ -20,11 +20,21 @@ the exposure, scaled by the exposure auto exposure chose from the frames before 
 scene gets a long exposure, more blur), saturated, and given read and shot noise. The frame
 carries the intrinsics the robot believes (its calibration: the distortion, focal lengths off
 by a small calibration error).
+
+A frame is made on a worker thread of the camera's own, which holds the renderer (its EGL
+context is current there): :meth:`Camera.begin` copies the scene at the frame's instant and
+hands it over; the worker rasterises and develops it (MuJoCo, OpenCV and NumPy release the
+GIL) while the LiDAR casts and the nav stack registers the scan before it, and the frame is
+waited for only when its consumer reads it (:class:`~orchard_sim.sim.scheduler.Later`).
+Frames are made in order on the one thread, so they are the same, to the bit, as made in
+line. The float buffers of the field pipeline are kept from frame to frame (a fresh 11 MB
+array per pass costs page faults, and a transparent-huge-page compaction stall now and then).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import cv2
 import mujoco
@@ -36,6 +46,7 @@ from orchard_sim.config import CameraConfig, CameraErrorSourceConfig
 from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
+from orchard_sim.sim.scheduler import Later
 from orchard_sim.world.build import geom_categories, towards_sun
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import OrchardLayout
@@ -86,7 +97,14 @@ class Camera(SensorBase):
         self.model = model
         self.camera_id = model.camera(f"{ROBOT_PREFIX}{cfg.mount}_camera").id
         model.cam_fovy[self.camera_id] = cfg.fovy_deg
-        self.renderer = mujoco.Renderer(model, cfg.height_px, cfg.width_px)
+        # The renderer is made, used and closed on its own thread (its GL context is current
+        # there), which also takes half of each field frame's per-pixel work.
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="camera")
+        self.renderer = self._worker.submit(
+            mujoco.Renderer, model, cfg.height_px, cfg.width_px
+        ).result()
+        self._rgb = np.empty((cfg.height_px, cfg.width_px, 3), np.uint8)
+        self._begun: tuple[float, Future | None] | None = None  # the frame begun: stamp, making
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = 1  # groups 3-5 (canopy, trellis, tags) are hidden by default
         self.intrinsics = intrinsics_for(cfg)
@@ -124,17 +142,25 @@ class Camera(SensorBase):
             self._towards_sun = towards_sun(layout.config.lighting)
             self._sun_intensity = layout.config.lighting.intensity
             self.exposure_s = field.exposure_s
+            self._buffers = FrameBuffers(cfg.height_px, cfg.width_px)
 
     def reset(self, rng: np.random.Generator) -> None:
         """Nothing random at power-on; auto exposure starts from ``exposure_s``."""
+        assert self._worker is not None, "the camera is closed"
+        self._worker.submit(int).result()  # the frames begun before are made (in order)
+        self._begun = None
         self.rendered = 0
         self.skipped = 0
         if self.field is not None:
             self.exposure_s = self.field.exposure_s
 
     def close(self) -> None:
-        """Release the EGL context (it can crash at interpreter exit otherwise)."""
-        self.renderer.close()
+        """Release the EGL context (it can crash at interpreter exit otherwise) and the thread."""
+        if self._worker is None:
+            return
+        self._worker.submit(self.renderer.close).result()
+        self._worker.shutdown()
+        self._worker = None
 
     def _camera_pose(self, state: SensorContext) -> tuple[np.ndarray, np.ndarray]:
         # mj_step leaves positions one step old; bring cameras up to the current state.
@@ -180,8 +206,30 @@ class Camera(SensorBase):
         # A positive span is a tag facing the camera (min_tag_pixels is positive).
         return np.flatnonzero((span_px >= self.cfg.min_tag_pixels) & visible)
 
+    def begin(self, state: SensorContext, rng: np.random.Generator) -> None:
+        """Start the frame of ``state``'s instant on the worker thread.
+
+        The suite calls this at the start of the physics step the frame is due in, so that
+        the worker renders and develops it while the other sensors sample and the nav stack
+        takes the readings delivered before it; :meth:`measure_later` hands it over.
+        """
+        self._begun = (state.stamp_s, self._start(state, rng))
+
+    def measure_later(self, state: SensorContext, rng: np.random.Generator) -> Later | None:
+        """The frame at ``state.stamp_s`` as it is being made, or None (:meth:`measure`)."""
+        if self._begun is None or self._begun[0] != state.stamp_s:
+            self.begin(state, rng)
+        assert self._begun is not None
+        making = self._begun[1]
+        self._begun = None
+        return None if making is None else Later(making.result)
+
     def measure(self, state: SensorContext, rng: np.random.Generator) -> CameraFrame | None:
         """The image at ``state.stamp_s``, or None when no tag can be in view (ideal camera)."""
+        later = self.measure_later(state, rng)
+        return None if later is None else later.result()
+
+    def _start(self, state: SensorContext, rng: np.random.Generator) -> Future | None:
         position, rotation = self._camera_pose(state)
         if (
             self.field is None
@@ -195,25 +243,39 @@ class Camera(SensorBase):
                 position, rotation, self._static_pos, self._static_radius, self.cfg.cull_distance_m
             )
             self.model.geom_rgba[self._static, 3] = np.where(shown, self._alpha, 0.0)
+        # The scene is a copy: the worker renders it while the simulation goes on.
         self.renderer.update_scene(state.data, camera=self.camera_id, scene_option=self.option)
-        image = self.renderer.render()
         if self.cfg.render_profile == "fast":
             self.model.geom_rgba[self._static, 3] = self._alpha
         self.rendered += 1
+        assert self._worker is not None, "the camera is closed"
         if self.field is None:
-            return CameraFrame(state.stamp_s, image.copy(), self.intrinsics, self.extrinsics)
+            return self._worker.submit(self._develop, state.stamp_s, rotation, 0.0, rng)
         yaw_rate = float(state.data.qvel[self._root_dof + 5])  # body z of the free joint
+        # The frame shows the physics state now: that instant is its stamp.
+        return self._worker.submit(self._develop, state.time_s, rotation, yaw_rate, rng)
+
+    def _develop(
+        self,
+        stamp_s: float,
+        rotation: np.ndarray,
+        yaw_rate_radps: float,
+        rng: np.random.Generator,
+    ) -> CameraFrame:
+        """Render the scene and make the frame (on the worker thread, frames in order)."""
+        image = self.renderer.render(out=self._rgb)
+        if self.field is None:
+            return CameraFrame(stamp_s, image.copy(), self.intrinsics, self.extrinsics)
         glare = sun_glare_dn(
             self._pixel_rays,
             self._towards_sun @ rotation,
             self._sun_intensity,
             self.field.lens_glare_coefficient,
         )
-        image = self.field_image(image, yaw_rate, rng, glare)
-        if self.field.auto_exposure:
+        image = self.field_image(image, yaw_rate_radps, rng, glare)
+        if self.field.auto_exposure:  # the next frame's exposure: frames are made in order
             self.exposure_s = next_exposure(self.exposure_s, float(image.mean()), self.field)
-        # The frame shows the physics state now: that instant is its stamp.
-        return CameraFrame(state.time_s, image, self.intrinsics, self.extrinsics)
+        return CameraFrame(stamp_s, image, self.intrinsics, self.extrinsics)
 
     def field_image(
         self,
@@ -222,7 +284,7 @@ class Camera(SensorBase):
         rng: np.random.Generator,
         glare_dn: np.ndarray | None = None,
     ) -> np.ndarray:
-        """A rendered pinhole image as the field camera gives it at today's exposure."""
+        """A rendered pinhole image as the field camera gives it at today's exposure (new)."""
         assert self.field is not None
         return field_image(
             image,
@@ -233,7 +295,31 @@ class Camera(SensorBase):
             rng,
             self.exposure_s,
             glare_dn,
+            buffers=self._buffers,
         )
+
+
+class FrameBuffers:
+    """The float32 buffers of one field frame (H, W, 3), kept from frame to frame."""
+
+    def __init__(self, height_px: int, width_px: int) -> None:
+        shape = (height_px, width_px, 3)
+        self.light = np.empty(shape, np.float32)
+        self.signal = np.empty(shape, np.float32)
+        self.sigma = np.empty(shape, np.float32)
+        self.noise = np.empty(shape, np.float32)
+
+
+def standard_noise(out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Fill ``out`` (float32, C-contiguous) with standard normals seeded from ``rng``.
+
+    OpenCV's generator (a third of the cost of NumPy's for a 1280x720x3 frame, and as
+    deterministic), seeded with one draw from ``rng``: a frame's noise is one draw of the
+    camera's stream whichever thread makes it.
+    """
+    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+    cv2.randn(out.reshape(len(out), -1), np.zeros(1), np.ones(1))
+    return out
 
 
 def field_image(
@@ -245,39 +331,46 @@ def field_image(
     rng: np.random.Generator,
     exposure_s: float | None = None,
     glare_dn: np.ndarray | None = None,
+    *,
+    buffers: FrameBuffers | None = None,
 ) -> np.ndarray:
-    """A pinhole image as the field camera gives it (uint8 like the input).
+    """A pinhole image as the field camera gives it (a new uint8 array like the input).
 
     The rendered image is linear light at ``field.exposure_s``; ``glare_dn`` (H, W), at that
     exposure too, is added to every channel (:func:`sun_glare_dn`). Through the lens (``maps``
     of :func:`lens_maps`), blurred horizontally by the turn within ``exposure_s`` (default
-    ``field.exposure_s``), scaled by it, saturated at 255, with read and shot noise.
+    ``field.exposure_s``), scaled by it, saturated at 255, with read and shot noise (one
+    draw of ``rng`` seeds the frame's, :func:`standard_noise`). ``buffers`` (reused from
+    frame to frame) are made when not given.
     """
     exposure_s = field.exposure_s if exposure_s is None else exposure_s
-    light = image.astype(np.float32)
+    height, width = image.shape[:2]
+    if buffers is None:
+        buffers = FrameBuffers(height, width)
+    light, signal, sigma = buffers.light, buffers.signal, buffers.sigma
+    np.copyto(light, image, casting="unsafe")
     if glare_dn is not None:
         light += glare_dn[..., None]
-    out = cv2.remap(light, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    cv2.remap(
+        light, maps[0], maps[1], cv2.INTER_LINEAR, dst=signal, borderMode=cv2.BORDER_REPLICATE
+    )
     blur_px = abs(yaw_rate_radps) * exposure_s * fx_px
     if blur_px >= 1.0:
         length = round(blur_px)
         kernel = np.full((1, length), 1.0 / length, np.float32)
-        out = cv2.filter2D(out, -1, kernel, borderType=cv2.BORDER_REPLICATE)
-    signal: np.ndarray = np.asarray(out, dtype=np.float32)
+        np.copyto(signal, cv2.filter2D(signal, -1, kernel, borderType=cv2.BORDER_REPLICATE))
     np.multiply(signal, np.float32(exposure_s / field.exposure_s), out=signal)
     np.minimum(signal, np.float32(255.0), out=signal)
-    sigma = signal * np.float32(field.shot_noise_dn2_per_dn)
+    np.multiply(signal, np.float32(field.shot_noise_dn2_per_dn), out=sigma)
     sigma += np.float32(field.read_noise_dn**2)
     np.sqrt(sigma, out=sigma)
-    # Standard normal noise from OpenCV's generator, seeded from ``rng`` (a third of the
-    # cost of NumPy's for a 1280x720x3 frame, and as deterministic).
-    noisy = np.empty(signal.shape, np.float32)
-    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randn(noisy.reshape(len(noisy), -1), np.zeros(1), np.ones(1))
+    noisy = standard_noise(buffers.noise, rng)
     noisy *= sigma
     noisy += signal
     np.maximum(noisy, np.float32(0.0), out=noisy)
-    return cv2.convertScaleAbs(noisy)  # rounded to the nearest, saturated at 255
+    out = np.empty(image.shape, np.uint8)
+    cv2.convertScaleAbs(noisy, dst=out)  # rounded to the nearest, saturated at 255
+    return out
 
 
 def next_exposure(exposure_s: float, mean_dn: float, field: CameraErrorSourceConfig) -> float:

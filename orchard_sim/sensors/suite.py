@@ -11,7 +11,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from nav_stack.messages import Extrinsics
+from nav_stack.messages import CameraFrame, Extrinsics
 from orchard_sim.config import Scenario
 from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng, sensor_rng
@@ -23,11 +23,20 @@ from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.sensors.wheel_odometry import WheelEncoders
-from orchard_sim.sim.scheduler import Scheduler
+from orchard_sim.sim.scheduler import Later, Scheduler, settled
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.magnetics import SteelPostField
 from orchard_sim.world.mesh import static_mesh
 from orchard_sim.world.wind import CanopySway
+
+_NO_PIXELS = np.zeros((0, 0, 3), np.uint8)
+
+
+def _loggable(reading: Any) -> Any:
+    """What the log keeps of a reading: all of it, but a camera frame's pixels."""
+    if isinstance(reading, CameraFrame) and reading.image_rgb.size:
+        return dataclasses.replace(reading, image_rgb=_NO_PIXELS)
+    return reading
 
 
 def site_extrinsics(model: mujoco.MjModel, site_name: str) -> Extrinsics:
@@ -153,11 +162,18 @@ class SensorSuite:
         self.rngs = self._streams(scenario.seed)
         self.log = SensorLog()
         self._truth_of: dict[int, Any] = {}
+        self._unsettled: list[tuple[list[Any], int]] = []
 
     def attach(self, scheduler: Scheduler) -> None:
         """Register every sensor with the scheduler."""
         for sensor in self.sensors:
-            scheduler.add(sensor.name, sensor.rate_hz, self._sampler(sensor), sensor.latency_s)
+            scheduler.add(
+                sensor.name,
+                sensor.rate_hz,
+                self._sampler(sensor),
+                sensor.latency_s,
+                begin=self._beginner(sensor) if hasattr(sensor, "begin") else None,
+            )
 
     def _streams(self, seed: int) -> dict[str, np.random.Generator]:
         streams = {s.name: sensor_rng(seed, s.name, self.day) for s in self.sensors}
@@ -168,24 +184,38 @@ class SensorSuite:
     def _sampler(self, sensor: Sensor) -> Callable[[float], Any]:
         name = sensor.name
 
+        measure = getattr(sensor, "measure_later", sensor.measure)
+
         def sample(stamp_s: float) -> Any:
             self.context.stamp_s = stamp_s
-            reading = sensor.measure(self.context, self.rngs[name])
+            reading = measure(self.context, self.rngs[name])
             if reading is None:
                 return None
             truth = sensor.truth()
             if name in self._clock_offset_s:
                 # The driver stamps late by its offset and jitter: the stamp says earlier than
                 # the instant measured, never later than the reading's delivery.
-                jitter = abs(self._clock_jitter_s[name] * self.rngs[f"{name} clock"].normal())
-                reading = dataclasses.replace(
-                    reading, stamp_s=reading.stamp_s - self._clock_offset_s[name] - jitter
-                )
+                offset_s = self._clock_offset_s[name]
+                jitter_s = abs(self._clock_jitter_s[name] * self.rngs[f"{name} clock"].normal())
+
+                def restamp(r: Any) -> Any:
+                    return dataclasses.replace(r, stamp_s=r.stamp_s - offset_s - jitter_s)
+
+                reading = reading.then(restamp) if isinstance(reading, Later) else restamp(reading)
             # Truth travels beside the reading, keyed by identity, never inside it.
             self._truth_of[id(reading)] = truth
             return reading
 
         return sample
+
+    def _beginner(self, sensor: Sensor) -> Callable[[float], None]:
+        name = sensor.name
+
+        def begin(stamp_s: float) -> None:
+            self.context.stamp_s = stamp_s
+            sensor.begin(self.context, self.rngs[name])  # type: ignore[attr-defined]
+
+        return begin
 
     def reset(self, seed: int | None = None) -> None:
         """Power-on every sensor with its own generator (re-seeded: runs repeat exactly).
@@ -200,11 +230,27 @@ class SensorSuite:
         self.context.reset(0.0)
         self.log = SensorLog()
         self._truth_of = {}
+        self._unsettled = []
 
     def record(self, name: str, reading: Any) -> None:
-        """Keep a delivered reading, and its truth side channel, in the log."""
-        self.log.readings[name].append(reading)
+        """Keep a delivered reading (or its :class:`Later`), and its truth, in the log.
+
+        A :class:`Later` is put in place by :meth:`settle`, once its consumer has had it.
+        Camera frames are logged without their pixels (``image_rgb`` of shape (0, 0, 3)): the
+        consumers have the images at delivery, and a 10-minute run at 10 Hz would keep
+        16 GB of them.
+        """
         self.log.truth[name].append(self._truth_of.pop(id(reading), None))
+        readings = self.log.readings[name]
+        if isinstance(reading, Later):
+            self._unsettled.append((readings, len(readings)))
+        readings.append(_loggable(reading))
+
+    def settle(self) -> None:
+        """Put the readings made since the last call in the log in place of their Laters."""
+        for readings, k in self._unsettled:
+            readings[k] = _loggable(settled(readings[k]))
+        self._unsettled.clear()
 
     def close(self) -> None:
         """Release what the sensors hold (the camera's renderer)."""

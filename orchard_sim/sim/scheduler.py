@@ -7,6 +7,12 @@ after an ideal time it is called with that ideal time (a 200 Hz IMU on 2 ms phys
 called at steps 3, 5, 8, 10, ... with stamps 5, 10, 15, 20 ms and interpolates its state).
 The reading is held until ``stamp + latency`` and readings are released in delivery order
 (ties by stamp, then by registration order), so a consumer never sees the future.
+
+A task may make its reading on another thread: it returns a :class:`Later`, which the
+:class:`Delivery` resolves when its reading is first read, and it may ``begin`` the work at
+the start of the physics step it is due in, before the tasks registered ahead of it sample.
+The camera does both, so that it renders while the LiDAR casts and the nav stack registers
+the scan it is delivered with; readings and their order are the same as without.
 """
 
 from __future__ import annotations
@@ -18,14 +24,48 @@ from dataclasses import dataclass, field
 from typing import Any
 
 
+class Later:
+    """A reading still being made (on another thread): :meth:`result` waits for it.
+
+    Args:
+        make: Returns the reading (e.g. a ``concurrent.futures.Future``'s ``result``); called
+            once, by the first :meth:`result`.
+    """
+
+    def __init__(self, make: Callable[[], Any]) -> None:
+        self._make: Callable[[], Any] | None = make
+        self._reading: Any = None
+
+    def result(self) -> Any:
+        """The reading (made, or waited for, on the first call)."""
+        if self._make is not None:
+            self._reading = self._make()
+            self._make = None
+        return self._reading
+
+    def then(self, change: Callable[[Any], Any]) -> Later:
+        """A :class:`Later` of ``change(reading)``."""
+        return Later(lambda: change(self.result()))
+
+
+def settled(reading: Any) -> Any:
+    """``reading``, or what it stands for if it is a :class:`Later`."""
+    return reading.result() if isinstance(reading, Later) else reading
+
+
 @dataclass(frozen=True)
 class Delivery:
-    """A reading released by the scheduler."""
+    """A reading released by the scheduler (``made``: the reading, or a :class:`Later`)."""
 
     name: str
     stamp_s: float
     delivered_s: float
-    reading: Any
+    made: Any
+
+    @property
+    def reading(self) -> Any:
+        """The reading (waits for it if it is still being made)."""
+        return settled(self.made)
 
 
 @dataclass(order=True)
@@ -44,6 +84,7 @@ class _Task:
     latency_s: float
     sample: Callable[[float], Any]
     phase_s: float
+    begin: Callable[[float], None] | None = None
     count: int = 0
 
     @property
@@ -72,6 +113,7 @@ class Scheduler:
         sample: Callable[[float], Any],
         latency_s: float = 0.0,
         phase_s: float | None = None,
+        begin: Callable[[float], None] | None = None,
     ) -> None:
         """Register a task that samples at ``rate_hz`` and is delivered ``latency_s`` later.
 
@@ -81,6 +123,8 @@ class Scheduler:
             sample: Called with the ideal sampling time; returns the reading (None: none).
             latency_s: Delay from sampling to delivery (>= 0).
             phase_s: Time of the first sample (default: one period after t = 0).
+            begin: Called with the ideal sampling time at the start of the physics step the
+                task is due in, before any task samples (work started ahead of ``sample``).
 
         Raises:
             ValueError: On a duplicate name, a rate above the physics rate, or a negative
@@ -97,12 +141,15 @@ class Scheduler:
             raise ValueError(f"{name}: latency must be >= 0, got {latency_s}")
         period = 1.0 / rate_hz
         self._tasks.append(
-            _Task(name, period, latency_s, sample, period if phase_s is None else phase_s)
+            _Task(name, period, latency_s, sample, period if phase_s is None else phase_s, begin)
         )
 
     def tick(self, physics_step: int) -> None:
         """Sample every task whose ideal time has come by this physics step."""
         t = physics_step * self.physics_step_s
+        for task in self._tasks:
+            if task.begin is not None and task.next_due_s <= t + 1e-9:
+                task.begin(task.next_due_s)
         for task in self._tasks:
             while task.next_due_s <= t + 1e-9:
                 stamp = task.next_due_s

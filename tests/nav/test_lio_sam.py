@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from nav_stack.localization.lio_sam import AprilLioSam
 from orchard_sim.config import Scenario
 from orchard_sim.harness import nav_setup
 from orchard_sim.harness.run import simulate
@@ -44,7 +45,11 @@ def test_without_gnss_it_says_lost_before_its_error_is_large() -> None:
 
 
 def tag_alley(
-    seed: int, localizer: str, camera: bool = True, tag_spacing_m: float = 5.0
+    seed: int,
+    localizer: str,
+    camera: bool = True,
+    tag_spacing_m: float = 5.0,
+    duration_s: float = 45.0,
 ) -> Scenario:
     """Down alley 0 of a 36 m row under field realism, no GNSS after the alignment, the left
     camera on the tags of row 1 (every 5 m; at 0.8 m, below the lowest leaves at 1 m)."""
@@ -58,7 +63,7 @@ def tag_alley(
             },
             "route": {"alleys": [0]},
             "nav": {"localizer": localizer},
-            "sim": {"max_duration_s": 45.0},
+            "sim": {"max_duration_s": duration_s},
             "sensors": {"camera": {"enabled": camera, "mount": "left", "rate_hz": 5.0}},
             "realism": {
                 "profile": "field",
@@ -130,3 +135,24 @@ def test_the_error_grows_with_the_tag_spacing() -> None:
         for spacing in (3.0, 10.0)
     }
     assert rmse[10.0] > 1.3 * rmse[3.0]
+
+
+def test_frames_made_on_threads_and_frames_not_detected_change_nothing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The camera makes its frames on a worker thread and the detector runs on its own; a
+    # frame in which every tag that could be sighted already was is not detected. The run
+    # must be the same, to the bit, as one that detects every frame; and the sensor log keeps
+    # the frames without their pixels.
+    scenario = tag_alley(0, "april_lio_sam", duration_s=20.0)
+    skipping = simulate(scenario)
+    monkeypatch.setattr(AprilLioSam, "_could_add", lambda self, view, w, h: True)
+    detecting_all = simulate(scenario)
+    graph, every = skipping.nav.localizer, detecting_all.nav.localizer
+    assert graph.frames_not_detected > 0.3 * len(graph.timings_s["tag_detection"])
+    assert every.frames_not_detected == 0
+    assert graph.tag_factors == every.tag_factors > 10
+    np.testing.assert_array_equal(skipping.estimate.position_m, detecting_all.estimate.position_m)
+    frames = skipping.sensor_log.readings["camera"]
+    assert len(frames) == skipping.metrics["camera_messages"].value >= 90  # 5 Hz, 20 s
+    assert all(frame.image_rgb.shape == (0, 0, 3) for frame in frames)
