@@ -99,7 +99,7 @@ class Camera(SensorBase):
         model.cam_fovy[self.camera_id] = cfg.fovy_deg
         # The renderer is made, used and closed on its own thread (its GL context is current
         # there), which also takes half of each field frame's per-pixel work.
-        self._worker = ThreadPoolExecutor(1, thread_name_prefix="camera")
+        self._worker: ThreadPoolExecutor | None = ThreadPoolExecutor(1, thread_name_prefix="camera")
         self.renderer = self._worker.submit(
             mujoco.Renderer, model, cfg.height_px, cfg.width_px
         ).result()
