@@ -97,9 +97,10 @@ class Camera(SensorBase):
         self.model = model
         self.camera_id = model.camera(f"{ROBOT_PREFIX}{cfg.mount}_camera").id
         model.cam_fovy[self.camera_id] = cfg.fovy_deg
-        # The renderer is made, used and closed on its own thread (its GL context is current
-        # there), which also takes half of each field frame's per-pixel work.
+        # The renderer is made, used and closed on the worker thread (its GL context is
+        # current there), where frames are made; a helper takes half a field frame's work.
         self._worker: ThreadPoolExecutor | None = ThreadPoolExecutor(1, thread_name_prefix="camera")
+        self._helper = ThreadPoolExecutor(1, thread_name_prefix="camera-helper")
         self.renderer = self._worker.submit(
             mujoco.Renderer, model, cfg.height_px, cfg.width_px
         ).result()
@@ -161,6 +162,7 @@ class Camera(SensorBase):
         self._worker.submit(self.renderer.close).result()
         self._worker.shutdown()
         self._worker = None
+        self._helper.shutdown()
 
     def _camera_pose(self, state: SensorContext) -> tuple[np.ndarray, np.ndarray]:
         # mj_step leaves positions one step old; bring cameras up to the current state.
@@ -296,6 +298,7 @@ class Camera(SensorBase):
             self.exposure_s,
             glare_dn,
             buffers=self._buffers,
+            helper=self._helper,
         )
 
 
@@ -310,18 +313,6 @@ class FrameBuffers:
         self.noise = np.empty(shape, np.float32)
 
 
-def standard_noise(out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Fill ``out`` (float32, C-contiguous) with standard normals seeded from ``rng``.
-
-    OpenCV's generator (a third of the cost of NumPy's for a 1280x720x3 frame, and as
-    deterministic), seeded with one draw from ``rng``: a frame's noise is one draw of the
-    camera's stream whichever thread makes it.
-    """
-    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randn(out.reshape(len(out), -1), np.zeros(1), np.ones(1))
-    return out
-
-
 def field_image(
     image: np.ndarray,
     maps: tuple[np.ndarray, np.ndarray],
@@ -333,6 +324,7 @@ def field_image(
     glare_dn: np.ndarray | None = None,
     *,
     buffers: FrameBuffers | None = None,
+    helper: ThreadPoolExecutor | None = None,
 ) -> np.ndarray:
     """A pinhole image as the field camera gives it (a new uint8 array like the input).
 
@@ -340,36 +332,63 @@ def field_image(
     exposure too, is added to every channel (:func:`sun_glare_dn`). Through the lens (``maps``
     of :func:`lens_maps`), blurred horizontally by the turn within ``exposure_s`` (default
     ``field.exposure_s``), scaled by it, saturated at 255, with read and shot noise (one
-    draw of ``rng`` seeds the frame's, :func:`standard_noise`). ``buffers`` (reused from
-    frame to frame) are made when not given.
+    draw of ``rng`` seeds the frame's). ``buffers`` (reused from frame to frame) are made
+    when not given; a ``helper`` thread draws the noise meanwhile and develops half the rows
+    (the same image, to the bit).
     """
     exposure_s = field.exposure_s if exposure_s is None else exposure_s
     height, width = image.shape[:2]
     if buffers is None:
         buffers = FrameBuffers(height, width)
-    light, signal, sigma = buffers.light, buffers.signal, buffers.sigma
+    light, signal, sigma, noise = buffers.light, buffers.signal, buffers.sigma, buffers.noise
+    seed = int(rng.integers(0, 2**31 - 1))  # the frame's noise: one draw of the stream
+    out = np.empty(image.shape, np.uint8)
+    blur_px = abs(yaw_rate_radps) * exposure_s * fx_px
+
+    top, bottom = slice(0, height // 2), slice(height // 2, None)
+
+    def draw_noise(rows: slice) -> None:
+        # OpenCV's generator is per thread: seeded where it draws, the top rows first (the
+        # frame's noise is the same stream in one call or in two).
+        if rows.start == 0:
+            cv2.setRNGSeed(seed)
+        cv2.randn(noise[rows].reshape(len(noise[rows]), -1), np.zeros(1), np.ones(1))
+
+    def develop(rows: slice) -> None:
+        band, sd, noisy = signal[rows], sigma[rows], noise[rows]
+        np.multiply(band, np.float32(exposure_s / field.exposure_s), out=band)
+        np.minimum(band, np.float32(255.0), out=band)
+        np.multiply(band, np.float32(field.shot_noise_dn2_per_dn), out=sd)
+        sd += np.float32(field.read_noise_dn**2)
+        np.sqrt(sd, out=sd)
+        noisy *= sd
+        noisy += band
+        np.maximum(noisy, np.float32(0.0), out=noisy)
+        cv2.convertScaleAbs(noisy, dst=out[rows])  # rounded to the nearest, saturated at 255
+
+    # The helper, if any, draws the noise (top rows, then bottom rows) while this thread
+    # lights and resamples the image; then each develops a half.
+    drawn = [helper.submit(draw_noise, rows) for rows in (top, bottom)] if helper else []
+    if not drawn:
+        draw_noise(top)
+        draw_noise(bottom)
     np.copyto(light, image, casting="unsafe")
     if glare_dn is not None:
         light += glare_dn[..., None]
     cv2.remap(
         light, maps[0], maps[1], cv2.INTER_LINEAR, dst=signal, borderMode=cv2.BORDER_REPLICATE
     )
-    blur_px = abs(yaw_rate_radps) * exposure_s * fx_px
-    if blur_px >= 1.0:
+    if blur_px >= 1.0:  # on the whole image: OpenCV picks its method by the image's size
         length = round(blur_px)
         kernel = np.full((1, length), 1.0 / length, np.float32)
         np.copyto(signal, cv2.filter2D(signal, -1, kernel, borderType=cv2.BORDER_REPLICATE))
-    np.multiply(signal, np.float32(exposure_s / field.exposure_s), out=signal)
-    np.minimum(signal, np.float32(255.0), out=signal)
-    np.multiply(signal, np.float32(field.shot_noise_dn2_per_dn), out=sigma)
-    sigma += np.float32(field.read_noise_dn**2)
-    np.sqrt(sigma, out=sigma)
-    noisy = standard_noise(buffers.noise, rng)
-    noisy *= sigma
-    noisy += signal
-    np.maximum(noisy, np.float32(0.0), out=noisy)
-    out = np.empty(image.shape, np.uint8)
-    cv2.convertScaleAbs(noisy, dst=out)  # rounded to the nearest, saturated at 255
+    if helper is None:
+        develop(slice(None))
+        return out
+    lower = helper.submit(develop, bottom)
+    drawn[0].result()
+    develop(top)
+    lower.result()
     return out
 
 
