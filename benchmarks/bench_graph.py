@@ -16,17 +16,52 @@ Run it alone.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from nav_stack.messages import CameraFrame, TagMap
+from nav_stack.perception.apriltag import AprilTagDetector
 from orchard_sim.harness.overrides import load_with_overrides
 from orchard_sim.harness.run import RunResult, simulate
 
 SCENARIO = Path(__file__).parent.parent / "scenarios/papers/april_lio_sam/orchard.yaml"
 
 
-def drive(camera_rate_hz: float) -> RunResult:
+class FrameKeeper:
+    """Keeps every 10th camera frame of a run (for timing the detector alone afterwards)."""
+
+    def __init__(self) -> None:
+        self.frames: list[CameraFrame] = []
+        self._seen = 0
+
+    def update(self, message: object) -> None:
+        if isinstance(message, CameraFrame):
+            if self._seen % 10 == 0:
+                self.frames.append(message)
+            self._seen += 1
+
+
+def detection_alone_ms(frames: list[CameraFrame], tags: TagMap) -> np.ndarray:
+    """The detector's time per frame on one core, the run over (the bar's; in the loop it has
+    a thread of its own and shares the cores with the simulation)."""
+    detector = AprilTagDetector(tags.size_m, tags.family)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    out = []
+    try:
+        for frame in frames:
+            tic = time.perf_counter()
+            detector.detect(frame)
+            out.append(1000.0 * (time.perf_counter() - tic))
+    finally:
+        cv2.setNumThreads(threads)
+    return np.array(out)
+
+
+def drive(camera_rate_hz: float, keeper: FrameKeeper | None = None) -> RunResult:
     """The benchmark's drive with the camera at ``camera_rate_hz``."""
     scenario = load_with_overrides(
         SCENARIO,
@@ -37,14 +72,15 @@ def drive(camera_rate_hz: float) -> RunResult:
             "sensors.camera.rate_hz": camera_rate_hz,
         },
     )
-    return simulate(scenario)
+    return simulate(scenario, observers=[lambda nav: keeper] if keeper else ())
 
 
 def main() -> None:
-    result = drive(10.0)
+    keeper = FrameKeeper()
+    result = drive(10.0, keeper)
     graph = result.nav.localizer
     print(f"{'step':>14} {'count':>6} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7}  bar")
-    for name, bar_ms in (("keyframe", 30.0), ("tag_detection", 20.0), ("loop_closure", None)):
+    for name, bar_ms in (("keyframe", 30.0), ("tag_detection", None), ("loop_closure", None)):
         ms = 1000.0 * np.array(graph.timings_s[name])
         if not len(ms):
             print(f"{name:>14} {0:>6}")
@@ -58,6 +94,14 @@ def main() -> None:
             f"{name:>14} {len(ms):>6} {np.median(ms):>7.1f} {np.percentile(ms, 95):>7.1f} "
             f"{ms.max():>7.1f}  {verdict}"
         )
+    tag_map = result.nav.context.tag_map
+    assert tag_map is not None, "the tag study's orchard has tags"
+    alone = detection_alone_ms(keeper.frames, tag_map)
+    print(
+        f"{'detection alone':>14} {len(alone):>6} {np.median(alone):>7.1f} "
+        f"{np.percentile(alone, 95):>7.1f} {alone.max():>7.1f}  p95 < 20 ms: "
+        f"{'ok' if np.percentile(alone, 95) < 20.0 else 'MISSED'} (one core, the run over)"
+    )
     frames = len(graph.timings_s["tag_detection"]) + graph.frames_not_detected
     print(
         f"{graph.frames_not_detected} of {frames} frames not detected (every tag that could "
