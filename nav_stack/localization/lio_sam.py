@@ -819,7 +819,9 @@ class AprilLioSam(LioSam):
         facing = -self._surveyed_normals @ rotation[:, 2] >= np.cos(
             min(self.max_view_angle_rad + half_angle, np.pi)
         )
-        unsighted = facing & np.array([t not in self._pending_tags for t in self._surveyed_ids])
+        unsighted = facing.copy()  # and not sighted yet (looked up for the facing ones only)
+        for index in np.flatnonzero(facing):
+            unsighted[index] = self._surveyed_ids[index] not in self._pending_tags
         if not unsighted.any():
             return False
         corners_c = (self._surveyed_corners[unsighted] - view.viewer.translation()) @ rotation
