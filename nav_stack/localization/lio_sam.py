@@ -835,9 +835,7 @@ class AprilLioSam(LioSam):
         du = np.maximum(np.maximum(u_lo - u, u - u_hi), 0.0)  # off the bounds, in pixels
         dv = np.maximum(np.maximum(v_lo - v, v - v_hi), 0.0)
         range_m = np.linalg.norm(corners_c.mean(axis=1), axis=1)
-        gate_px = np.maximum(
-            self.tag_gate_px, 4.0 * k.fx() * view.sigma_m / np.maximum(range_m, 0.1)
-        )
+        gate_px = self._gate_px(range_m, k.fx(), view.sigma_m)
         within_range = range_m <= self.max_tag_range_m + 0.5 + 4.0 * view.sigma_m
         return bool(np.any((np.hypot(du, dv).mean(axis=1) <= gate_px) & within_range))
 
@@ -928,6 +926,10 @@ class AprilLioSam(LioSam):
                 )
             )
 
+    def _gate_px(self, range_m: np.ndarray, fx_px: float, sigma_m: float) -> np.ndarray:
+        """The gate at ``range_m`` (:meth:`_within_gate`), element-wise."""
+        return np.maximum(self.tag_gate_px, 4.0 * fx_px * sigma_m / np.maximum(range_m, 0.1))
+
     def _within_gate(
         self,
         corners_px: np.ndarray,
@@ -950,7 +952,7 @@ class AprilLioSam(LioSam):
         except RuntimeError:  # behind the camera
             return False
         range_m = float(np.linalg.norm(viewer.transformTo(corners_m.mean(axis=0))))
-        gate_px = max(self.tag_gate_px, 4.0 * calibration.fx() * sigma_m / max(range_m, 0.1))
+        gate_px = float(self._gate_px(np.asarray(range_m), calibration.fx(), sigma_m))
         offset_px = float(np.mean(np.linalg.norm(expected - corners_px, axis=1)))
         return offset_px <= gate_px
 
