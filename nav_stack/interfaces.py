@@ -6,7 +6,9 @@ registry (:mod:`nav_stack.registry`) builds them by name, and the conformance he
 
 Data flow each control period: the simulator (or a robot driver) hands the localizer every
 sensor message that has arrived, in the order they arrived; asks it for its estimate; hands
-the estimate to the controller, which follows the path the planner made from the vector map.
+the messages and the estimate to the local planner, which answers the path to follow now (the
+planner's, or a detour from it) and a speed limit; the controller follows that path, and its
+command is held to the limit.
 
 Stamps and arrival: a message's ``stamp_s`` is the robot-clock time of what it measured (a
 LiDAR sweep's *start*, a fix's epoch), and it arrives ``latency`` later (a sweep: at its end,
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-from nav_stack.messages import Mission, NavContext, PoseEstimate, TwistCommand
+from nav_stack.messages import LocalPlan, Mission, NavContext, PoseEstimate, TwistCommand
 from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
 
@@ -80,6 +82,29 @@ class Controller(Protocol):
     @property
     def finished(self) -> bool:
         """True once the end of the path is reached."""
+
+
+@runtime_checkable
+class LocalPlanner(Protocol):
+    """Reacts to what is sensed: between the planner's path and the controller.
+
+    It is reset on the planner's path; each control period it is handed every sensor message
+    (:meth:`sense`, after the localizer) and asked for a :class:`LocalPlan` with the period's
+    estimate. The run loop resets the controller whenever the plan's ``path`` is a new
+    object, and scales the controller's command down to ``speed_limit_mps`` (keeping its
+    curvature, never reversing).
+    """
+
+    name: str
+
+    def reset(self, path: PlannedPath, vector_map: VectorMap) -> None:
+        """Start from the planner's ``path`` (the vector map gives the rows)."""
+
+    def sense(self, message: Any) -> None:
+        """Take one sensor message (it may ignore kinds it does not use)."""
+
+    def plan(self, estimate: PoseEstimate | None, stamp_s: float) -> LocalPlan:
+        """The path to follow and the speed limit now."""
 
 
 @runtime_checkable

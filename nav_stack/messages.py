@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Any
 
 import numpy as np
 
@@ -247,6 +248,51 @@ class TwistCommand:
 
 
 @dataclass(frozen=True)
+class ObstacleTrack:
+    """An obstacle the robot perceives (``nav_stack.perception.obstacles``), map frame.
+
+    Attributes:
+        track_id: Stable over the scans it is tracked in.
+        stamp_s: Time the track is predicted to.
+        position_m: (2,) x, y of its centre.
+        velocity_mps: (2,) estimated velocity (about zero for a standing obstacle).
+        radius_m: Horizontal radius of the points seen of it (about its centre).
+        top_m: Highest point seen, above the ground.
+        scans: Scans it was seen in.
+        last_seen_s: When it was last seen.
+        outline_xy_m: (M, 2) points seen of it (a standing one: over its last scans), x, y.
+    """
+
+    track_id: int
+    stamp_s: float
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    radius_m: float
+    top_m: float
+    scans: int
+    last_seen_s: float
+    outline_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class LocalPlan:
+    """What a local planner asks of the path follower this control period.
+
+    Attributes:
+        path: The path to follow (the global path, or it with a detour from where the robot
+            is); a new object whenever it changes, and the controller is reset on it.
+        speed_limit_mps: The fastest the robot may drive now (0: stop and wait).
+        state: ``clear``, ``detour`` or ``wait`` (what the planner is doing, for logs).
+        obstacles: The tracks it planned around.
+    """
+
+    path: Any
+    speed_limit_mps: float
+    state: str
+    obstacles: tuple[ObstacleTrack, ...] = ()
+
+
+@dataclass(frozen=True)
 class GroundTruthPose:
     """The true pose of base_link: **not a sensor reading**.
 
@@ -278,6 +324,8 @@ class NavContext:
         max_angular_rate_radps: Yaw-rate limit.
         max_accel_mps2: Linear acceleration limit.
         tag_map: Surveyed AprilTags, when the orchard has them.
+        footprint_length_m, footprint_width_m: The chassis outline (Scout 2.0 spec sheet:
+            930 x 699 mm), for keeping clear of obstacles.
     """
 
     geodetic_origin: tuple[float, float, float]
@@ -290,6 +338,8 @@ class NavContext:
     max_angular_rate_radps: float = 1.5
     max_accel_mps2: float = 1.0
     tag_map: TagMap | None = None
+    footprint_length_m: float = 0.93
+    footprint_width_m: float = 0.70
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,9 @@
 """Components by name: the scenario picks them, third-party packages add to them.
 
-Three kinds: ``localizer``, ``planner``, ``controller``. Built-ins are registered below; a
-package adds its own through the entry-point groups ``orchard_sim.localizers``,
-``orchard_sim.planners`` and ``orchard_sim.controllers`` (see the README), each entry point
+Four kinds: ``localizer``, ``planner``, ``controller``, ``local_planner``. Built-ins are
+registered below; a package adds its own through the entry-point groups
+``orchard_sim.localizers``, ``orchard_sim.planners``, ``orchard_sim.controllers`` and
+``orchard_sim.local_planners`` (see the README), each entry point
 naming a factory ``factory(context: NavContext, **params) -> component``.
 """
 
@@ -23,9 +24,10 @@ from nav_stack.localization.lio_sam import AprilLioSam, AprilLioSamGnss, LioSam,
 from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
 from nav_stack.localization.oracle import OracleLocalizer
 from nav_stack.messages import NavContext
+from nav_stack.planning.local import FollowPath, ObstacleAvoidance
 from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
 
-KINDS = ("localizer", "planner", "controller")
+KINDS = ("localizer", "planner", "controller", "local_planner")
 ENTRY_POINT_GROUPS = {kind: f"orchard_sim.{kind}s" for kind in KINDS}
 
 Factory = Callable[..., Any]
@@ -178,6 +180,8 @@ def _register_builtins() -> None:
     register("planner", "point_to_point", PointToPointPlanner)
     register("controller", "pure_pursuit", PurePursuit)
     register("controller", "lqr", LqrController)
+    register("local_planner", "follow_path", FollowPath)
+    register("local_planner", "obstacle_avoidance", ObstacleAvoidance)
 
 
 _register_builtins()

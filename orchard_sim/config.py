@@ -160,16 +160,57 @@ class TerrainConfig(_Section):
         )
 
 
-class ObstacleConfig(_Section):
-    """A static obstacle standing in an alley (a box or a standing cylinder)."""
+OBSTACLE_KINDS = ("bin", "branch", "trailer", "ladder", "person", "vehicle", "box", "cylinder")
+"""What an obstacle can be; each kind has a default size (``orchard_sim.world.obstacles.KINDS``)."""
 
+
+class WaypointConfig(_Section):
+    """A point of a moving obstacle's path, in its alley's frame."""
+
+    along_m: float = Field(description="Distance along the alley from the first tree.")
+    offset_m: float = Field(0.0, description="Lateral offset from the alley centre-line (left +).")
+
+
+class ObstacleConfig(_Section):
+    """Something in an alley today: a bin, a fallen branch, a trailer, a person walking.
+
+    Without ``path`` and ``remove_s`` it stands still for the whole run and is part of the
+    static world (physics, the ray-casting BVH, the camera). With either it is a kinematic
+    body: it stands at its position until ``start_s``, then walks ``path`` at ``speed_mps``
+    (pausing ``pause_s`` at each waypoint), and is gone from ``remove_s`` on.
+    """
+
+    kind: Literal[OBSTACLE_KINDS] = Field(  # type: ignore[valid-type]
+        "box", description="bin, branch, trailer, ladder, person, vehicle, box or cylinder."
+    )
     alley: Annotated[int, Field(ge=0)] = Field(description="Alley index (0 = between rows 0, 1).")
     along_m: float = Field(description="Distance along the alley from the first tree.")
     offset_m: float = Field(0.0, description="Lateral offset from the alley centre-line (left +).")
-    kind: Literal["box", "cylinder"] = "box"
-    size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
-        (0.5, 0.5, 1.0), description="Length, width, height (cylinder: diameter, -, height)."
+    yaw_deg: float | None = Field(
+        None, description="Heading relative to the alley (default: the kind's; 90 for a branch)."
     )
+    size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] | None = Field(
+        None,
+        description="Length, width, height (person, cylinder: diameter, -, height); default: "
+        "the kind's real size.",
+    )
+    path: tuple[WaypointConfig, ...] = Field(
+        (), description="Waypoints to walk after start_s, in the same alley's frame."
+    )
+    speed_mps: PositiveFloat | None = Field(
+        None, description="Speed along the path (default: person 1.2, vehicle 1.5, others 1.0)."
+    )
+    start_s: NonNegativeFloat = Field(0.0, description="When it starts along its path.")
+    pause_s: NonNegativeFloat = Field(0.0, description="Pause at each waypoint of the path.")
+    remove_s: PositiveFloat | None = Field(
+        None, description="When it is taken away (gone from then on); None: never."
+    )
+
+    @model_validator(mode="after")
+    def _cylinders_stand_still(self) -> ObstacleConfig:
+        if self.kind == "cylinder" and (self.path or self.remove_s is not None):
+            raise ValueError("a cylinder cannot move or be removed: use kind box or person")
+        return self
 
 
 class OrchardConfig(_Section):
@@ -201,7 +242,6 @@ class OrchardConfig(_Section):
     tags: TagConfig = TagConfig()
     terrain: TerrainConfig = TerrainConfig()
     lighting: LightingConfig = LightingConfig()
-    obstacles: tuple[ObstacleConfig, ...] = ()
 
     @field_validator("row_curvature_per_m")
     @classmethod
@@ -907,9 +947,15 @@ class NavConfig(_Section):
     localizer: str = Field("gnss_ins_ekf", description="A registered localizer.")
     planner: str = Field("serpentine", description="A registered planner.")
     controller: str = Field("pure_pursuit", description="A registered controller.")
+    local_planner: str = Field(
+        "follow_path",
+        description="A registered local planner between planner and controller "
+        "(obstacle_avoidance to avoid obstacles).",
+    )
     localizer_params: dict[str, ParamValue] = Field(default_factory=dict)
     planner_params: dict[str, ParamValue] = Field(default_factory=dict)
     controller_params: dict[str, ParamValue] = Field(default_factory=dict)
+    local_planner_params: dict[str, ParamValue] = Field(default_factory=dict)
     map_path: str | None = Field(
         None,
         description="A prior point-cloud map (PCD) for localizers that need one (ndt); when "
@@ -924,7 +970,7 @@ class NavConfig(_Section):
         0.02, description="SD per axis of the surveyed post positions the vector map is built on."
     )
 
-    @field_validator("localizer", "planner", "controller")
+    @field_validator("localizer", "planner", "controller", "local_planner")
     @classmethod
     def _registered(cls, value: str, info: Any) -> str:
         try:
@@ -933,7 +979,9 @@ class NavConfig(_Section):
             raise ValueError(str(error)) from None
         return value
 
-    @field_validator("localizer_params", "planner_params", "controller_params")
+    @field_validator(
+        "localizer_params", "planner_params", "controller_params", "local_planner_params"
+    )
     @classmethod
     def _known_params(cls, value: dict[str, ParamValue], info: Any) -> dict[str, ParamValue]:
         kind = info.field_name.removesuffix("_params")
@@ -958,6 +1006,9 @@ class Scenario(_Section):
     route: RouteConfig = RouteConfig()
     nav: NavConfig = NavConfig()
     realism: RealismConfig = RealismConfig()
+    obstacles: tuple[ObstacleConfig, ...] = Field(
+        (), description="Obstacles in the alleys today (not in the orchard's prior map)."
+    )
 
     @field_validator("route")
     @classmethod
@@ -970,6 +1021,21 @@ class Scenario(_Section):
                     raise ValueError(
                         f"alley {alley} does not exist: {orchard.n_rows} rows have alleys "
                         f"0..{n_alleys - 1}"
+                    )
+        return value
+
+    @field_validator("obstacles")
+    @classmethod
+    def _obstacle_alleys_exist(
+        cls, value: tuple[ObstacleConfig, ...], info: Any
+    ) -> tuple[ObstacleConfig, ...]:
+        orchard = info.data.get("orchard")
+        if orchard is not None and orchard.survey_path is None:
+            for obstacle in value:
+                if obstacle.alley >= orchard.n_rows - 1:
+                    raise ValueError(
+                        f"obstacle in alley {obstacle.alley}: {orchard.n_rows} rows have alleys "
+                        f"0..{orchard.n_rows - 2}"
                     )
         return value
 

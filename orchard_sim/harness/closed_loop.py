@@ -22,6 +22,7 @@ from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import Twist
 from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics
 from orchard_sim.scoring.navigation import EstimateTrack, navigation_metrics
+from orchard_sim.scoring.obstacles import obstacle_metrics
 from orchard_sim.seeding import orchard_change_rng, survey_rng, world_rng
 from orchard_sim.sensors.suite import SensorLog
 from orchard_sim.sim.scheduler import Delivery
@@ -119,11 +120,16 @@ def drive_closed_loop(
         session.close()
         raise
     sim, localizer, controller = session.sim, nav.localizer, nav.controller
+    local = nav.local_planner
+    layout = session.layout  # with today's static obstacles
     recorder.start(layout, nav.vector_map, nav.context.geodetic_origin)
     log = session.suite.log
     feed_truth = bool(getattr(localizer, "uses_ground_truth", False))
     path: PlannedPath | None = None
     update_s: list[float] = []
+    local_s: list[float] = []
+    followed: PlannedPath | None = None  # the local planner's path the controller follows
+    plan_states: list[str] = []
     est_rows: list[tuple[float, np.ndarray, np.ndarray, str]] = []
     modes: list[str] = []
     deliveries: list[Delivery] = []
@@ -140,6 +146,8 @@ def drive_closed_loop(
                 nav_s += update_s[-1]
                 for rider in riders:
                     rider.update(delivery.reading)
+                if path is not None:
+                    local.sense(delivery.reading)
                 recorder.reading(
                     sim.clock.time_s, delivery.name, delivery.reading, log.truth[delivery.name][-1]
                 )
@@ -165,12 +173,27 @@ def drive_closed_loop(
                     raise ScenarioError(
                         f"nav.planner = {scenario.nav.planner!r}: {error}"
                     ) from None
-                controller.reset(path)
+                local.reset(path, nav.vector_map)
                 recorder.planned(sim.clock.time_s, path)
+            limit = float("inf")
+            if path is not None:
+                tic_local = wall_clock()
+                local_plan = local.plan(estimate, sim.clock.time_s)
+                local_s.append(wall_clock() - tic_local)
+                limit = local_plan.speed_limit_mps
+                plan_states.append(local_plan.state)
+                if local_plan.path is not followed:
+                    followed = local_plan.path
+                    controller.reset(followed)
             if path is not None and controller.finished:
                 break
             command = controller.command(estimate, sim.clock.time_s) if path is not None else None
             twist = Twist(command.linear_mps, command.angular_radps) if command else Twist(0.0, 0.0)
+            if limit <= 0.0:  # wait: no creeping, no turning on the spot
+                twist = Twist(0.0, 0.0)
+            elif abs(twist.linear_mps) > limit:  # slow down on the same curve
+                scale = limit / abs(twist.linear_mps)
+                twist = Twist(twist.linear_mps * scale, twist.angular_radps * scale)
             if measured_delay:
                 nav_s += wall_clock() - tic
                 commands.push(sim.clock.time_s + scenario.sim.compute_time_scale * nav_s, twist)
@@ -190,6 +213,11 @@ def drive_closed_loop(
     finished = path is not None and controller.finished
     metrics = run_metrics(
         truth, sim.collisions, wall, path.length_m if path is not None else 0.0, finished
+    )
+    metrics.update(
+        obstacle_metrics(
+            truth, sim.collisions_by_kind, layout, session.course, np.array(local_s), plan_states
+        )
     )
     metrics.update(sensor_metrics(session.suite.log))
     metrics.update(

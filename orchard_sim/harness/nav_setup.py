@@ -39,6 +39,7 @@ class NavStack:
     localizer: Any
     planner: Any
     controller: Any
+    local_planner: Any = None
 
 
 def nav_context(scenario: Scenario, model: mujoco.MjModel, tag_map: TagMap | None) -> NavContext:
@@ -147,6 +148,7 @@ def build_nav_stack(
         parts["localizer"],
         parts["planner"],
         parts["controller"],
+        parts["local_planner"],
     )
 
 

@@ -11,24 +11,36 @@ from orchard_sim.sensors.suite import SensorSuite
 from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.scheduler import Delivery, Scheduler
-from orchard_sim.world.build import build_model
+from orchard_sim.world.build import build_model, hard_geom_kinds
 from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.obstacles import place_obstacles
 
 
 class Session:
     """The simulation and the sensors of a scenario, wired together and reset.
 
+    The scenario's ``obstacles:`` are placed here: :attr:`layout` is the orchard with today's
+    static obstacles, :attr:`course` the moving ones.
+
     Args:
         scenario: The scenario.
         layout: Its orchard.
         start_xy_yaw: Where the robot starts (world x, y in metres, yaw in radians).
+
+    Raises:
+        ScenarioError: If an obstacle names an alley the orchard does not have.
     """
 
     def __init__(
         self, scenario: Scenario, layout: OrchardLayout, start_xy_yaw: tuple[float, float, float]
     ) -> None:
         camera = scenario.sensors.camera
+        try:
+            layout, self.course = place_obstacles(layout, scenario.obstacles)
+        except ValueError as error:
+            raise ScenarioError(f"obstacles: {error}") from None
+        self.layout = layout
         model = build_model(
             layout,
             scenario.robot,
@@ -36,6 +48,7 @@ class Session:
             scenario.sim.physics_step_s,
             camera.render_profile,
             (camera.width_px, camera.height_px),
+            self.course,
         )
         clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
         self.scheduler = Scheduler(clock.physics_step_s)
@@ -49,8 +62,10 @@ class Session:
             ground=None
             if ground is None
             else GroundPatches(ground, layout.terrain.friction, scenario.seed),
+            course=self.course,
+            hard_kinds=hard_geom_kinds(model, layout, self.course),
         )
-        self.suite = SensorSuite(scenario, model, self.sim.data, layout)
+        self.suite = SensorSuite(scenario, model, self.sim.data, layout, course=self.course)
         self.suite.attach(self.scheduler)
         self.sim.on_physics_step = self.suite.context.record
         self.start_xy_yaw = start_xy_yaw

@@ -42,6 +42,12 @@ METRIC_PATTERNS = (
     "loc_mode_*_fraction",
     "localizer_update_p50",
     "localizer_update_p95",
+    "collisions_*",
+    "min_clearance_obstacles",
+    "stops",
+    "local_planner_p50",
+    "local_planner_p95",
+    "local_*_fraction",
 )
 """Every metric name a run can report (glob patterns where a family depends on the run)."""
 

@@ -112,8 +112,11 @@ class Camera(SensorBase):
         self._tan_half_v = np.tan(0.5 * np.radians(cfg.fovy_deg))
         self._tan_half_h = self._tan_half_v * cfg.width_px / cfg.height_px
         categories = geom_categories(model)
+        # World-body geoms only: moving obstacles (mocap bodies) are few and never culled.
         self._static = np.flatnonzero(
-            (categories != GeomCategory.ROBOT) & (categories != GeomCategory.GROUND)
+            (categories != GeomCategory.ROBOT)
+            & (categories != GeomCategory.GROUND)
+            & (model.geom_bodyid == 0)
         )
         self._static_pos = model.geom_pos[self._static].copy()
         self._static_radius = model.geom_rbound[self._static].copy()

@@ -247,9 +247,14 @@ class Gnss(SensorBase):
         if n == 0:
             return SkyView(0, 0, 0)
         if self.field is not None:
-            return self._look_by_signal(antenna_m, sky, rng)
+            return self._look_by_signal(antenna_m, sky, rng, time_s)
         hits = self.raycaster.cast(
-            np.tile(antenna_m, (n, 1)), sky.directions_enu(), SKY_RANGE_M, self.porosity, rng
+            np.tile(antenna_m, (n, 1)),
+            sky.directions_enu(),
+            SKY_RANGE_M,
+            self.porosity,
+            rng,
+            ray_time_s=np.full(n, time_s),
         )
         blocked = int(hits.hit.sum())
         attenuated = int((~hits.hit & (hits.leaf_layers > 0)).sum())
@@ -266,12 +271,20 @@ class Gnss(SensorBase):
             per_layer_db = -10.0 * np.log10(self.porosity) if self.porosity < 1.0 else 0.0
         return open_sky - np.where(leaf_layers > 0, leaf_layers * per_layer_db, 0.0)
 
-    def _look_by_signal(self, antenna_m: np.ndarray, sky: Sky, rng: np.random.Generator) -> SkyView:
+    def _look_by_signal(
+        self, antenna_m: np.ndarray, sky: Sky, rng: np.random.Generator, time_s: float
+    ) -> SkyView:
         assert self.field is not None
         n = len(sky.azimuth_rad)
-        # Through every leaf (porosity 1) to count the clusters each signal crosses.
+        # Through every leaf (porosity 1) to count the clusters each signal crosses; a person
+        # or vehicle beside the antenna blocks where it stands at the epoch.
         hits = self.raycaster.cast(
-            np.tile(antenna_m, (n, 1)), sky.directions_enu(), SKY_RANGE_M, 1.0, rng
+            np.tile(antenna_m, (n, 1)),
+            sky.directions_enu(),
+            SKY_RANGE_M,
+            1.0,
+            rng,
+            ray_time_s=np.full(n, time_s),
         )
         solid = hits.hit & (hits.leaf_layers < MAX_LEAF_LAYERS)
         cn0 = self.carrier_to_noise_dbhz(sky, hits.leaf_layers.astype(float))

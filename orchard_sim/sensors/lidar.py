@@ -246,7 +246,9 @@ class Lidar(SensorBase):
                 np.arange(self.raycaster.n_clusters), start + 0.5 * self.sweep_s
             )
 
-        def cast(ray_origins: np.ndarray, ray_dirs: np.ndarray) -> RayHits:
+        def cast(
+            ray_origins: np.ndarray, ray_dirs: np.ndarray, ray_time_s: np.ndarray | None = None
+        ) -> RayHits:
             return self.raycaster.cast(
                 ray_origins,
                 ray_dirs,
@@ -255,9 +257,11 @@ class Lidar(SensorBase):
                 rng,
                 canopy_cell_m=None if field is None else field.canopy_cell_m,
                 canopy_shift_m=None if sway is None or field is None else shift_m.__getitem__,
+                ray_time_s=ray_time_s,
             )
 
-        hits = cast(origins, world_dirs)
+        # Moving obstacles are met where they are when each ray fires.
+        hits = cast(origins, world_dirs, start + self.time_offset_s)
 
         intensity = None
         if field is None:

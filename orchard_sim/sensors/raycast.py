@@ -27,6 +27,7 @@ from nav_stack.geometry import quat_to_matrix, unit_quat
 from orchard_sim.seeding import place_uniform
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import StaticMesh
+from orchard_sim.world.obstacles import ObstacleCourse
 
 MAX_LEAF_LAYERS = 8
 """After this many leaf clusters a ray is taken as stopped by leaves."""
@@ -105,11 +106,21 @@ def coherent_pass(
 class SceneRaycaster:
     """Casts rays against a :class:`StaticMesh` (the robot is not in it: it never sees itself).
 
+    Moving obstacles are not in the BVH: with ``moving`` given, a cast that says when each ray
+    is cast (``ray_time_s``) also meets them where they are at that time (analytically,
+    :meth:`ObstacleCourse.cast`), nearest hit wins. Such a hit is reported as face
+    ``n_static_faces + ray`` (one slot per ray after the static faces, labelled and given its
+    normal by the cast that made it): read a :class:`RayHits`' labels before the next cast.
+
     Args:
         scene: The labelled triangle mesh of the orchard.
+        moving: Today's moving obstacles, or None.
+        max_rays: The most rays one cast with ``ray_time_s`` holds (slots for moving hits).
     """
 
-    def __init__(self, scene: StaticMesh) -> None:
+    def __init__(
+        self, scene: StaticMesh, moving: ObstacleCourse | None = None, max_rays: int = 65536
+    ) -> None:
         triangles = scene.mesh.vertices[scene.mesh.faces].astype(np.float32)
         self._embree = rtcore_scene.EmbreeScene()
         TriangleMesh(self._embree, triangles)
@@ -125,6 +136,17 @@ class SceneRaycaster:
         self._ellipsoid_radii = np.maximum(prims.size, 1e-9)
         self.n_clusters = len(prims.pos_m)
         """Number of leaf clusters (primitives), the range of ``face_primitive``."""
+        self.n_static_faces = len(self.face_category)
+        self.moving = moving if moving is not None and len(moving) else None
+        if self.moving is not None:
+            slots = max_rays
+            self.face_category = np.concatenate(
+                [self.face_category, np.full(slots, GeomCategory.OBSTACLE, np.int16)]
+            )
+            self.face_element = np.concatenate([self.face_element, np.zeros(slots, np.int32)])
+            self.face_normal = np.concatenate([self.face_normal, np.zeros((slots, 3), np.float32)])
+            self._is_leaf = np.concatenate([self._is_leaf, np.zeros(slots, bool)])
+            self.face_primitive = np.concatenate([self.face_primitive, np.zeros(slots, np.int32)])
         # Build the BVH now, not at the first scan.
         self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 
@@ -157,6 +179,7 @@ class SceneRaycaster:
         rng: np.random.Generator | None = None,
         canopy_cell_m: float | None = None,
         canopy_shift_m: Callable[[np.ndarray], np.ndarray] | None = None,
+        ray_time_s: np.ndarray | None = None,
     ) -> RayHits:
         """Cast rays from ``origins_m`` (N, 3) along unit ``directions`` (N, 3).
 
@@ -170,6 +193,8 @@ class SceneRaycaster:
                 this size where it enters (:func:`coherent_pass`) instead of drawn.
             canopy_shift_m: With ``canopy_cell_m``: how far each cluster (by index) has moved
                 (wind), so its gaps move with it; (K,) indices -> (K, 3) metres.
+            ray_time_s: (N,) when each ray is cast: moving obstacles are met where they are
+                then. None: the static orchard only.
 
         Returns:
             The first solid hit, or the leaf that stopped the ray.
@@ -225,4 +250,30 @@ class SceneRaycaster:
             distance[hit_rays] = travelled[hit_rays] + t_next[hit]
             face[hit_rays] = prim_next[hit]
             active = hit_rays[self._is_leaf[prim_next[hit]]]
+        if self.moving is not None and ray_time_s is not None:
+            self._meet_moving(origins, dirs, ray_time_s, max_range_m, distance, face)
         return RayHits(distance, face, layers, self.face_category, self.face_element)
+
+    def _meet_moving(
+        self,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        ray_time_s: np.ndarray,
+        max_range_m: float,
+        distance: np.ndarray,
+        face: np.ndarray,
+    ) -> None:
+        """Where a moving obstacle is nearer than the static hit, it is the hit (in place)."""
+        assert self.moving is not None
+        n = len(origins)
+        if n > len(self.face_category) - self.n_static_faces:
+            raise ValueError(f"{n} rays in one cast: the caster has slots for fewer")
+        d_moving, which, normal = self.moving.cast(origins, dirs, ray_time_s, max_range_m)
+        nearer = np.flatnonzero(d_moving < distance)
+        if len(nearer) == 0:
+            return
+        slot = self.n_static_faces + nearer
+        distance[nearer] = d_moving[nearer]
+        face[nearer] = slot
+        self.face_normal[slot] = normal[nearer]
+        self.face_element[slot] = [self.moving.movers[k].element for k in which[nearer]]

@@ -20,13 +20,14 @@ from orchard_sim.sensors.calibration import RobotCalibration, robot_calibration,
 from orchard_sim.sensors.camera import Camera
 from orchard_sim.sensors.gnss import Gnss
 from orchard_sim.sensors.imu import Imu
-from orchard_sim.sensors.lidar import Lidar
+from orchard_sim.sensors.lidar import PRESETS, Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.sensors.wheel_odometry import WheelEncoders
 from orchard_sim.sim.scheduler import Later, Scheduler, settled
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.magnetics import SteelPostField
 from orchard_sim.world.mesh import static_mesh
+from orchard_sim.world.obstacles import ObstacleCourse
 from orchard_sim.world.wind import CanopySway
 
 _NO_PIXELS = np.zeros((0, 0, 3), np.uint8)
@@ -76,6 +77,7 @@ class SensorSuite:
         data: Its data (shared with the simulation).
         layout: The orchard (for the ray-casting mesh and the camera's tags).
         raycaster: A prebuilt ray caster for this layout (built here when None).
+        course: Today's moving obstacles, for the ray caster built here.
     """
 
     def __init__(
@@ -85,6 +87,7 @@ class SensorSuite:
         data: mujoco.MjData,
         layout: OrchardLayout,
         raycaster: SceneRaycaster | None = None,
+        course: ObstacleCourse | None = None,
     ) -> None:
         cfg = scenario.sensors
         realism = scenario.realism
@@ -94,7 +97,11 @@ class SensorSuite:
         self.context = SensorContext(model, data, scenario.sim.physics_step_s)
         needs_rays = cfg.lidar.enabled or cfg.gnss.enabled
         if raycaster is None and needs_rays:
-            raycaster = SceneRaycaster(static_mesh(layout))
+            raycaster = SceneRaycaster(
+                static_mesh(layout),
+                course,
+                max_rays=max(PRESETS[cfg.lidar.preset].n_lasers * cfg.lidar.columns, 1024),
+            )
         self.raycaster = raycaster
         self.sensors: list[Sensor] = []
         canopy = scenario.orchard.canopy

@@ -17,6 +17,7 @@ from orchard_sim.sim.truth import GroundTruth, TruthRecorder
 from orchard_sim.world.build import geom_categories
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.ground import GroundPatches
+from orchard_sim.world.obstacles import ObstacleCourse
 from orchard_sim.world.terrain import Terrain
 
 
@@ -49,6 +50,10 @@ class Simulation:
             is ticked), e.g. ``SensorContext.record``. Optional.
         ground: Friction patches (field realism): each tyre grips with the friction of the
             patch under it, updated every control period. None: the model's one friction.
+        course: Moving obstacles (bound to this model), put where their paths have them
+            before every physics step.
+        hard_kinds: What each hard geom is (geom id -> ``tree``, ``post``, ``bin``, ...), to
+            count collisions by kind; by default every hard geom counts as ``obstacle``.
 
     Raises:
         ValueError: If the model's timestep differs from the clock's physics step.
@@ -63,6 +68,8 @@ class Simulation:
         scheduler: Scheduler | None = None,
         on_physics_step: Callable[[float], None] | None = None,
         ground: GroundPatches | None = None,
+        course: ObstacleCourse | None = None,
+        hard_kinds: dict[int, str] | None = None,
     ) -> None:
         if abs(model.opt.timestep - clock.physics_step_s) > 1e-12:
             raise ValueError(
@@ -93,6 +100,10 @@ class Simulation:
         )
         self._touching: set[int] = set()
         self.collisions = 0
+        self.course = course if course is not None and len(course) else None
+        self._hard_kinds = hard_kinds or {}
+        self.collisions_by_kind: dict[str, int] = {}
+        """Contacts begun with each kind of thing (``tree``, ``post``, ``person``, ...)."""
         self._recorder = TruthRecorder()
         self.ground = ground
         self._tyres = np.array(
@@ -134,6 +145,10 @@ class Simulation:
             self.scheduler.reset()
         self._touching.clear()
         self.collisions = 0
+        self.collisions_by_kind = {}
+        if self.course is not None:
+            self.course.place(self.data, 0.0)
+            mujoco.mj_forward(self.model, self.data)
         self._recorder = TruthRecorder()
         self._record()
 
@@ -157,16 +172,19 @@ class Simulation:
         self.data.ctrl[self._actuators] = self.drive.command(command)
         if self.ground is not None:
             self._grip()
-        if self.scheduler is None:
+        if self.scheduler is None and self.course is None:
             mujoco.mj_step(self.model, self.data, nstep=self.clock.steps_per_control)
             self.clock.advance(self.clock.steps_per_control)
         else:
             for _ in range(self.clock.steps_per_control):
+                if self.course is not None:
+                    self.course.place(self.data, self.clock.time_s)
                 mujoco.mj_step(self.model, self.data)
                 self.clock.advance()
                 if self.on_physics_step is not None:
                     self.on_physics_step(self.clock.time_s)
-                self.scheduler.tick(self.clock.physics_steps)
+                if self.scheduler is not None:
+                    self.scheduler.tick(self.clock.physics_steps)
         self._count_collisions()
         self._record()
 
@@ -182,7 +200,11 @@ class Simulation:
         other = np.where(robot_first, geoms[:, 1], geoms[:, 0])
         involved = robot_first | self._is_robot[geoms[:, 1]]
         hits = set(other[involved & self._is_hard[other]].tolist())
-        self.collisions += len(hits - self._touching)
+        begun = hits - self._touching
+        self.collisions += len(begun)
+        for geom in begun:
+            kind = self._hard_kinds.get(geom, "obstacle")
+            self.collisions_by_kind[kind] = self.collisions_by_kind.get(kind, 0) + 1
         self._touching = hits
 
     def _record(self) -> None:

@@ -19,6 +19,7 @@ from orchard_sim.config import LightingConfig, RobotConfig, ScenarioError
 from orchard_sim.robot.scout import RIDE_HEIGHT_M, ROBOT_PREFIX, robot_xml_path
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory, Primitives, static_primitives
 from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.obstacles import MOVER_PREFIX, ObstacleCourse
 from orchard_sim.world.tags import (
     BLACK_CELLS,
     CELLS_WITH_BORDER,
@@ -208,6 +209,7 @@ def build_spec(
     physics_step_s: float = 0.002,
     render_profile: str = "fast",
     offscreen_size: tuple[int, int] = (1280, 720),
+    course: ObstacleCourse | None = None,
 ) -> mujoco.MjSpec:
     """The orchard and the Scout as an editable ``MjSpec`` (see :func:`build_model`)."""
     del robot  # The robot's limits live in the drive; its geometry is in assets/scout.
@@ -232,6 +234,8 @@ def build_spec(
     _add_ground(spec, layout)
     _add_tag_assets(spec, layout)
     _add_static(spec, static_primitives(layout), textured_tags=True)
+    if course is not None:
+        course.add_to_spec(spec, RGBA[GeomCategory.OBSTACLE])
 
     if start_xy_yaw is None:
         lane = layout.lanes[0]
@@ -251,6 +255,7 @@ def build_model(
     physics_step_s: float = 0.002,
     render_profile: str = "fast",
     offscreen_size: tuple[int, int] = (1280, 720),
+    course: ObstacleCourse | None = None,
 ) -> mujoco.MjModel:
     """Compile the orchard with the Scout standing in it.
 
@@ -263,18 +268,23 @@ def build_model(
         render_profile: ``fast`` (coarse tessellation, no anti-aliasing or shadows) or
             ``quality`` (MuJoCo's defaults, sun shadows).
         offscreen_size: Largest (width, height) a camera will render at.
+        course: Moving obstacles: one mocap body each (:mod:`orchard_sim.world.obstacles`).
 
     Returns:
         The compiled model. Geom names encode their category (see :data:`GEOM_PREFIX`).
     """
-    return build_spec(
-        layout, robot, start_xy_yaw, physics_step_s, render_profile, offscreen_size
+    model = build_spec(
+        layout, robot, start_xy_yaw, physics_step_s, render_profile, offscreen_size, course
     ).compile()
+    if course is not None:
+        course.bind(model)
+    return model
 
 
 def geom_categories(model: mujoco.MjModel) -> np.ndarray:
     """:class:`GeomCategory` of every geom of a model built by :func:`build_model`."""
     by_prefix = {prefix: category for category, prefix in GEOM_PREFIX.items()}
+    by_prefix[MOVER_PREFIX] = GeomCategory.OBSTACLE
     out = np.empty(model.ngeom, dtype=int)
     for i in range(model.ngeom):
         name = model.geom(i).name
@@ -283,6 +293,30 @@ def geom_categories(model: mujoco.MjModel) -> np.ndarray:
         else:
             out[i] = by_prefix[name.split("_", 1)[0]]
     return out
+
+
+def hard_geom_kinds(
+    model: mujoco.MjModel, layout: OrchardLayout, course: ObstacleCourse | None = None
+) -> dict[int, str]:
+    """What each geom the robot can collide with is: ``tree``, ``post`` or the obstacle's kind.
+
+    For counting collisions by kind (:attr:`orchard_sim.sim.loop.Simulation.collisions_by_kind`).
+    """
+    categories = geom_categories(model)
+    kinds: dict[int, str] = {}
+    for geom in np.flatnonzero(np.isin(categories, list(COLLIDES))):
+        category = GeomCategory(int(categories[geom]))
+        name = model.geom(int(geom)).name
+        if category == GeomCategory.TREE:
+            kinds[int(geom)] = "tree"
+        elif category == GeomCategory.POST:
+            kinds[int(geom)] = "post"
+        elif name.startswith(f"{MOVER_PREFIX}_"):
+            assert course is not None
+            kinds[int(geom)] = course.movers[int(name.split("_")[1])].kind
+        else:
+            kinds[int(geom)] = layout.obstacles[int(name.split("_")[1])].kind
+    return kinds
 
 
 def export_mjcf(model_spec: mujoco.MjSpec, path: str | Path) -> None:

@@ -314,7 +314,7 @@ def static_primitives(layout: OrchardLayout) -> Primitives:
             )
 
     for i, obstacle in enumerate(layout.obstacles):
-        if obstacle.kind == "box":
+        if obstacle.shape == "box":
             b.add(
                 BOX,
                 [0.5 * obstacle.size_m],

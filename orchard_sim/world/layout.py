@@ -114,9 +114,19 @@ class Canopy:
 
 @dataclass(frozen=True, eq=False)
 class Obstacle:
-    """A static obstacle: box (size = full length, width, height) or standing cylinder."""
+    """A static obstacle (:mod:`orchard_sim.world.obstacles`).
+
+    Attributes:
+        kind: What it is (``bin``, ``branch``, ... :data:`orchard_sim.config.OBSTACLE_KINDS`).
+        shape: ``box`` (size = full length, width, height; length along ``yaw_rad``) or
+            ``cylinder`` (standing; size = diameter, -, height).
+        centre_xyz_m: Centre of the shape, world ENU.
+        size_m: (3,) see ``shape``.
+        yaw_rad: Heading of the box's length.
+    """
 
     kind: str
+    shape: str
     centre_xyz_m: np.ndarray
     size_m: np.ndarray
     yaw_rad: float
@@ -411,7 +421,7 @@ def _grow_canopy(
     )
 
 
-def _lane_point(lane: Lane, along_m: float, offset_m: float) -> tuple[np.ndarray, float]:
+def lane_point(lane: Lane, along_m: float, offset_m: float) -> tuple[np.ndarray, float]:
     """World x, y and heading at a distance along a lane, offset to its left."""
     along = float(np.clip(along_m, 0.0, lane.arc_length_m[-1]))
     x = np.interp(along, lane.arc_length_m, lane.points_xy_m[:, 0])
@@ -530,16 +540,6 @@ def assemble_layout(
         width = cfg.headland_width_m
         headlands.append(Headland(end, np.array([a, b, b + width * out_b, a + width * out_a])))
 
-    obstacles = []
-    for spec in cfg.obstacles:
-        if spec.alley >= len(lanes):
-            raise ValueError(f"obstacle in alley {spec.alley}, but there are {len(lanes)} alleys")
-        lane = lanes[spec.alley]
-        # along_m counts from the first tree, which stands half a tree gap after the lane start.
-        xy, yaw = _lane_point(lane, spec.along_m + 0.5 * cfg.tree_spacing_m, spec.offset_m)
-        z = float(terrain.height_at(xy)) + 0.5 * spec.size_m[2]
-        obstacles.append(Obstacle(spec.kind, np.array([*xy, z]), np.array(spec.size_m), yaw))
-
     canopy = _grow_canopy(
         cfg,
         tree_base,
@@ -563,6 +563,6 @@ def assemble_layout(
         canopy=canopy,
         lanes=lanes,
         headlands=tuple(headlands),
-        obstacles=tuple(obstacles),
+        obstacles=(),
         bounds_xy_m=bounds,
     )

@@ -1,0 +1,216 @@
+"""Obstacles in the alleys: in the world and every sensor, detected, avoided, scored."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from nav_stack.geometry import quat_to_matrix
+from nav_stack.messages import PoseEstimate
+from nav_stack.perception.obstacles import LidarObstacleDetector, ObstacleTracker, RowLines
+from orchard_sim.config import ScenarioError, scenario_from_dict
+from orchard_sim.harness.closed_loop import drive_closed_loop
+from orchard_sim.harness.session import Session, start_pose
+from orchard_sim.robot.drive import Twist
+from orchard_sim.seeding import world_rng
+from orchard_sim.world import make_layout
+from orchard_sim.world.geometry import GeomCategory
+
+ORCHARD = {"n_rows": 3, "trees_per_row": 12}
+
+
+def course(obstacles: list[dict[str, Any]], **extra: Any) -> dict[str, Any]:
+    """A one-alley run at 1.0 m/s with the obstacle-avoiding local planner."""
+    out: dict[str, Any] = {
+        "orchard": ORCHARD,
+        "route": {"alleys": [0]},
+        "robot": {"speed_mps": 1.0},
+        "sensors": {"camera": {"enabled": False}},
+        "nav": {"localizer": "gnss_ins_ekf", "local_planner": "obstacle_avoidance"},
+        "obstacles": obstacles,
+    }
+    out.update(extra)
+    return out
+
+
+def test_bad_obstacle_fields_are_named() -> None:
+    with pytest.raises(ScenarioError, match=r"obstacles\.0\.kind"):
+        scenario_from_dict(course([{"kind": "cow", "alley": 0, "along_m": 3.0}]), "s.yaml")
+    with pytest.raises(ScenarioError, match=r"obstacles = .*alley 5"):
+        scenario_from_dict(course([{"kind": "bin", "alley": 5, "along_m": 3.0}]), "s.yaml")
+    with pytest.raises(ScenarioError, match=r"obstacles\.0\.speed_mps"):
+        scenario_from_dict(
+            course([{"kind": "person", "alley": 0, "along_m": 3.0, "speed_mps": -1.0}]), "s.yaml"
+        )
+
+
+def test_a_crossing_person_is_in_each_lidar_ray_where_it_is_at_that_rays_time() -> None:
+    """A person walks across 6 m ahead of a standing robot at 1.5 m/s (15 cm per sweep)."""
+    scenario = scenario_from_dict(
+        course(
+            [
+                {
+                    "kind": "person",
+                    "alley": 0,
+                    "along_m": 4.5,
+                    "offset_m": -2.0,
+                    "path": [{"along_m": 4.5, "offset_m": 2.0}],
+                    "speed_mps": 1.5,
+                }
+            ],
+            sensors={"camera": {"enabled": False}, "gnss": {"enabled": False}},
+        )
+    )
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    mover = session.course.movers[0]
+    radius = 0.5 * mover.size_m[0]
+    exact, at_start, seen = [], [], 0
+    try:
+        for _ in range(15):
+            for delivery in session.step(Twist(0.0, 0.0)):
+                if delivery.name != "lidar":
+                    continue
+                scan = delivery.reading
+                labels = session.suite.log.truth["lidar"][-1]
+                person = labels.category == GeomCategory.OBSTACLE
+                if person.sum() < 20:
+                    continue
+                seen += 1
+                state = session.sim.state  # standing still: the pose of every firing
+                ext = scan.extrinsics
+                base = scan.points_m[person] @ quat_to_matrix(ext.quat_wxyz).T
+                world = (base + ext.translation_m) @ quat_to_matrix(state.quat_wxyz).T
+                world += state.position_m
+                fired = scan.stamp_s + scan.time_offset_s[person]
+                xy, _ = mover.xy_yaw_at(fired)
+                xy0, _ = mover.xy_yaw_at(np.full(len(fired), scan.stamp_s))
+                exact.append(np.abs(np.linalg.norm(world[:, :2] - xy, axis=1) - radius))
+                at_start.append(np.abs(np.linalg.norm(world[:, :2] - xy0, axis=1) - radius))
+    finally:
+        session.close()
+    assert seen >= 3
+    exact_err, start_err = np.concatenate(exact), np.concatenate(at_start)
+    # Range noise (2 cm SD) is all that is left at the ray's time; at the sweep's start the
+    # person is up to 15 cm off.
+    assert np.median(exact_err) < 0.03
+    assert np.median(start_err) > 2.0 * np.median(exact_err)
+
+
+def _estimate(session: Session) -> PoseEstimate:
+    state = session.sim.state
+    return PoseEstimate(
+        state.time_s, state.position_m, state.quat_wxyz, np.eye(6), "rtk", state.linear_velocity_mps
+    )
+
+
+def _detections(scenario_dict: dict[str, Any], seconds: float, speed: float) -> list[Any]:
+    """Confirmed tracks over a drive along alley 0 on the true pose (perception alone)."""
+    from orchard_sim.harness.nav_setup import vector_map_for
+    from orchard_sim.seeding import survey_rng
+
+    scenario = scenario_from_dict(scenario_dict)
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    vector_map = vector_map_for(scenario, layout, survey_rng(scenario.seed).spawn(2)[1])
+    detector = LidarObstacleDetector(RowLines(vector_map))
+    tracker = ObstacleTracker()
+    found = []
+    try:
+        while session.sim.clock.time_s < seconds:
+            for delivery in session.step(Twist(speed, 0.0)):
+                if delivery.name == "lidar":
+                    scan = delivery.reading
+                    clusters = detector.detect(scan, _estimate(session))
+                    tracks = tracker.update(scan.stamp_s + 0.5 * scan.sweep_duration_s, clusters)
+                    found.append((session.sim.state.position_m.copy(), tracks))
+    finally:
+        session.close()
+    return found
+
+
+def test_a_small_obstacle_8_m_ahead_is_detected() -> None:
+    """A 0.3 m crate (0.5 m tall) stands 8 m ahead of a standing robot."""
+    found = _detections(
+        course([{"kind": "box", "alley": 0, "along_m": 6.5, "size_m": [0.3, 0.3, 0.5]}]),
+        1.5,
+        0.0,
+    )
+    robot, tracks = found[-1]
+    centre = np.array([robot[0] + 8.0, robot[1]])
+    near = [t for t in tracks if np.linalg.norm(t.position_m - centre) < 0.4]
+    assert len(near) == 1
+    assert len(tracks) == 1  # and nothing else
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_no_obstacle_is_raised_on_trunks_posts_or_leaves(seed: int) -> None:
+    """Driving a whole alley with nothing in it: no track within the alley, at any scan."""
+    found = _detections({**course([]), "seed": seed}, 36.0, 1.0)
+    assert len(found) > 300
+    false = sum(len(tracks) for _, tracks in found)
+    assert false == 0
+
+
+def test_zero_collisions_passing_an_obstacle_with_room_beside_it() -> None:
+    result = drive_closed_loop(
+        scenario_from_dict(course([{"kind": "bin", "alley": 0, "along_m": 15.0, "offset_m": 0.6}]))
+    )
+    m = result.metrics
+    assert m["collisions"].value == 0
+    assert m["route_completed"].value == 1
+    assert m["local_detour_fraction"].value > 0.1
+    assert 0.3 < m["min_clearance_obstacles"].value < 1.2  # passed close, not far
+    assert m["min_clearance"].value > 0.3  # and clear of the trees
+
+
+BLOCK = {
+    "kind": "box",
+    "alley": 0,
+    "along_m": 15.0,
+    "size_m": [0.5, 4.6, 1.0],
+    "remove_s": 30.0,
+}
+
+
+def test_a_blocked_alley_stops_the_robot_until_the_obstacle_is_taken_away() -> None:
+    result = drive_closed_loop(scenario_from_dict(course([BLOCK])))
+    m = result.metrics
+    assert m["collisions"].value == 0
+    assert m["route_completed"].value == 1
+    assert m["stops"].value >= 1
+    assert m["local_wait_fraction"].value > 0.1
+    # It waited before the barrier, until it was taken away at 30 s.
+    truth = result.truth
+    barrier_x = result.layout.lanes[0].points_xy_m[0, 0] + 16.5
+    before = truth.time_s < 29.0
+    assert np.max(truth.position_m[before, 0]) < barrier_x - 0.25 - 0.465
+
+
+def test_without_the_local_planner_the_robot_runs_into_the_barrier() -> None:
+    """The check above can fail: the plain path follower drives into it."""
+    result = drive_closed_loop(
+        scenario_from_dict(
+            course([BLOCK], nav={"localizer": "gnss_ins_ekf"}, sim={"max_duration_s": 40.0})
+        )
+    )
+    assert result.metrics["collisions_box"].value >= 1
+
+
+def test_zero_collisions_with_a_person_crossing_ahead() -> None:
+    person = {
+        "kind": "person",
+        "alley": 0,
+        "along_m": 13.5,
+        "offset_m": -4.0,
+        "path": [{"along_m": 13.5, "offset_m": 4.0}],
+        "start_s": 12.0,
+    }
+    result = drive_closed_loop(scenario_from_dict(course([person])))
+    m = result.metrics
+    assert m["collisions"].value == 0
+    assert m["route_completed"].value == 1
+    assert m["stops"].value >= 1
+    assert m["min_clearance_obstacles"].value > 0.5
