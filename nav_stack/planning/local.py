@@ -343,5 +343,9 @@ class ObstacleAvoidance:
         """The global path from point ``start`` on with the detours taken."""
         path = self._global
         assert path is not None
-        shift = offset_profile(path.arc_length_m[start:], self._detours, self.ramp_m)
+        arc = path.arc_length_m[start:]
+        shift = offset_profile(arc, self._detours, self.ramp_m)
+        # The path still ends where the planner's does: the shift tapers off before the end.
+        to_end = np.clip((path.length_m - arc) / self.ramp_m, 0.0, 1.0)
+        shift *= 0.5 * (1.0 - np.cos(np.pi * to_end))
         return shifted_path(path, start, shift)

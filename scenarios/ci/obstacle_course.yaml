@@ -1,6 +1,6 @@
 # Obstacle avoidance on the gates' orchard at 1.0 m/s, under field realism, with the
 # obstacle-avoiding local planner over the GNSS/INS filter: a fruit bin beside the lane (passed
-# with room), then a barrier across the whole alley that is taken away at 30 s (the robot stops
+# with room), then a barrier across the whole alley that is taken away at 50 s (the robot stops
 # and waits), then a person crossing the alley ahead of the robot (it yields). The gate holds
 # what the issue asks: zero collisions with anything, the route completed, and the chassis
 # kept clear of every obstacle. Zero is zero; the clearance bound is the detour's own margin
