@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from nav_stack.messages import GroundTruthPose, PoseEstimate, TwistCommand
+from nav_stack.messages import GroundTruthPose, LocalPlan, PoseEstimate, TwistCommand
 from nav_stack.planning.path import PlannedPath
 
 
@@ -154,3 +154,56 @@ def check_controller(
         cmd = probe.command(odd, sample.stamp_s)
         if not np.isfinite([cmd.linear_mps, cmd.angular_radps]).all():
             raise ConformanceError(f"{probe.name}: non-finite command {cmd} for {position}")
+
+
+def check_local_planner(
+    make: Callable[[], Any],
+    path: PlannedPath,
+    vector_map: Any,
+    steps: Sequence[tuple[Sequence[Any], PoseEstimate]],
+) -> None:
+    """Check a local planner along a path with per-period messages and estimates.
+
+    Rules: every answer is a :class:`LocalPlan` with a path and a speed limit >= 0; a reset
+    returns it to its state after construction; two instances answer the same; no estimate, a
+    ``lost`` one or a non-finite one does not crash it.
+
+    Raises:
+        ConformanceError: The first rule broken.
+    """
+
+    def run(planner: Any) -> list[tuple[float, str, int]]:
+        planner.reset(path, vector_map)
+        out = []
+        for messages, estimate in steps:
+            for message in messages:
+                planner.sense(message)
+            plan = planner.plan(estimate, estimate.stamp_s)
+            if not isinstance(plan, LocalPlan) or not isinstance(plan.path, PlannedPath):
+                raise ConformanceError(f"{planner.name}: plan() returned {plan!r}")
+            if not plan.speed_limit_mps >= 0.0:
+                raise ConformanceError(
+                    f"{planner.name}: speed limit {plan.speed_limit_mps} (must be >= 0)"
+                )
+            out.append((plan.speed_limit_mps, plan.state, len(plan.path.points_xy_m)))
+        return out
+
+    planner = make()
+    first = run(planner)
+    if run(planner) != first:
+        raise ConformanceError(f"{planner.name}: a reset run differs from the first run")
+    if run(make()) != first:
+        raise ConformanceError(f"{planner.name}: two instances differ (not deterministic)")
+    probe = make()
+    probe.reset(path, vector_map)
+    sample = steps[len(steps) // 2][1]
+    lost = PoseEstimate(
+        sample.stamp_s, sample.position_m, sample.quat_wxyz, sample.covariance, "lost"
+    )
+    odd = PoseEstimate(
+        sample.stamp_s, np.full(3, np.nan), sample.quat_wxyz, sample.covariance, "rtk"
+    )
+    for estimate in (None, lost, odd):
+        plan = probe.plan(estimate, sample.stamp_s)
+        if not isinstance(plan, LocalPlan) or not plan.speed_limit_mps >= 0.0:
+            raise ConformanceError(f"{probe.name}: plan({estimate!r}) returned {plan!r}")

@@ -214,3 +214,34 @@ def test_zero_collisions_with_a_person_crossing_ahead() -> None:
     assert m["route_completed"].value == 1
     assert m["stops"].value >= 1
     assert m["min_clearance_obstacles"].value > 0.5
+
+
+@pytest.mark.parametrize("name", ["follow_path", "obstacle_avoidance"])
+def test_local_planners_pass_the_conformance_check(name: str) -> None:
+    from nav_stack import registry
+    from nav_stack.conformance import check_local_planner
+    from nav_stack.messages import Mission
+    from orchard_sim.harness.nav_setup import nav_context, vector_map_for
+    from orchard_sim.seeding import survey_rng
+
+    scenario = scenario_from_dict(
+        course([{"kind": "bin", "alley": 0, "along_m": 6.0, "offset_m": 0.6}])
+    )
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    vector_map = vector_map_for(scenario, layout, survey_rng(scenario.seed).spawn(2)[1])
+    context = nav_context(scenario, session.sim.model, None)
+    steps = []
+    try:
+        for _ in range(40):
+            deliveries = session.step(Twist(1.0, 0.0))
+            steps.append(([d.reading for d in deliveries], _estimate(session)))
+    finally:
+        session.close()
+    x, y, yaw = start_pose(layout, scenario)
+    path = registry.create("planner", "serpentine", context, {}).plan(
+        vector_map, (x, y, yaw), Mission(alleys=(0,))
+    )
+    check_local_planner(
+        lambda: registry.create("local_planner", name, context, {}), path, vector_map, steps
+    )
