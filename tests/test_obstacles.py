@@ -176,8 +176,13 @@ BLOCK = {
 
 
 def test_a_blocked_alley_stops_the_robot_until_the_obstacle_is_taken_away() -> None:
-    result = drive_closed_loop(scenario_from_dict(course([BLOCK])))
+    from orchard_sim.harness.run import simulate
+
+    result = simulate(scenario_from_dict(course([BLOCK])))
     m = result.metrics
+    # The same route without the barrier, driven beside it: the wait is the time lost.
+    assert m["clear_duration_s"].value < m["duration_s"].value
+    assert 10.0 < m["time_lost_s"].value < 25.0
     assert m["collisions"].value == 0
     assert m["route_completed"].value == 1
     assert m["stops"].value >= 1

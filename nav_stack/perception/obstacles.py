@@ -4,14 +4,17 @@ The detector works on one scan and the robot's estimated pose:
 
 1. The points go to base_link with the LiDAR's calibrated extrinsics; those within
    ``max_range_m`` are kept.
-2. Ground is fitted locally: a plane through the lowest point of each ``ground_cell_m`` cell
-   of the alley floor around the robot (points well away from the rows, :func:`ground_plane`),
-   so slopes and a tilted robot do not raise false alarms; only points ``min_height_m`` to
+2. Ground is fitted locally: a plane through a low point of each ``ground_cell_m`` cell
+   of the alley floor around the robot (points well away from the rows), and each cell's own
+   low point where it is near the plane (:func:`ground_height`), so slopes, a tilted robot
+   and a rough alley do not raise false alarms; only points ``min_height_m`` to
    ``max_height_m`` above it count. The band starts above mown grass (5-10 cm) and ends
    below the lowest leaves (the lowest clusters hang to about 0.6 m; the Scout with its LiDAR
    is 0.5 m tall), so what is left in an alley is trunks, posts and whatever stands there.
 3. The trellis comes from the vector map: points within ``row_clearance_m`` of a row line
-   (each alley's centre-line ± its free width) are trunks, posts and leaders.
+   (each alley's centre-line ± its free width) are trunks, posts and leaders, and points
+   beyond a row line (seen between the trunks) are in another alley: only the open space the
+   robot is in (its alley, or the headland) is looked at.
 4. What remains (map frame) is binned on a ``cell_m`` grid; 8-connected cells form a cluster
    (``scipy.ndimage.label``); clusters of fewer than ``min_points`` points are dropped.
 
@@ -57,29 +60,44 @@ GROUND_ROW_DISTANCE_M = 1.2
 """The ground is fitted to the alley floor: points at least this far from a row line."""
 
 GROUND_OUTLIER_M = 0.08
-"""A cell's lowest point this far off the plane is left out (an obstacle's, not the floor)."""
+"""A cell's lowest point this far off the plane is left out of its fit."""
+
+GROUND_PERCENTILE = 25.0
+"""A floor cell's ground sample is its point at this percentile of height."""
+
+GROUND_BUMP_M = 0.12
+"""A cell's lowest point within this of the plane is the ground there (farther: an obstacle's)."""
 
 
-def ground_plane(
-    points_m: np.ndarray, floor: np.ndarray, cell_m: float
-) -> tuple[float, float, float] | None:
-    """The alley floor around the robot as a plane ``z = a x + b y + c`` (base_link).
+def _cell_keys(xy_m: np.ndarray, cell_m: float) -> np.ndarray:
+    """One int64 per ``cell_m`` grid cell of each point."""
+    cells = np.floor(xy_m / cell_m).astype(np.int64) + (1 << 20)
+    return cells[:, 0] * (1 << 21) + cells[:, 1]
 
-    Fitted by least squares to the lowest point of each ``cell_m`` cell of the ``floor``
-    points near a first level guess, twice more with the cells within a tighter band
-    (at last :data:`GROUND_OUTLIER_M`). None with fewer than three cells.
+
+def ground_height(points_m: np.ndarray, floor: np.ndarray, cell_m: float) -> np.ndarray | None:
+    """Height of the alley floor under each point (base_link), or None without a floor.
+
+    A plane ``z = a x + b y + c`` is fitted by least squares to one sample per ``cell_m``
+    cell of the ``floor`` points (its point at :data:`GROUND_PERCENTILE` of height) near a
+    first level guess (a low percentile of
+    them: canopy-only cells over the alley are far above it), twice more with the cells
+    within a tighter band (at last :data:`GROUND_OUTLIER_M`), so slopes and a tilted robot are
+    followed. Under a point whose cell has a floor sample within :data:`GROUND_BUMP_M` of the
+    plane, the ground is that sample (bumps and grass of a rough alley); elsewhere the plane.
     """
     pts = points_m[floor]
     if len(pts) < 3:
         return None
-    keys = np.floor(pts[:, :2] / cell_m).astype(np.int64)
-    order = np.lexsort((pts[:, 2], keys[:, 1], keys[:, 0]))
+    keys = _cell_keys(pts[:, :2], cell_m)
+    order = np.lexsort((pts[:, 2], keys))
     keys, pts = keys[order], pts[order]
-    first = np.ones(len(pts), dtype=bool)
-    first[1:] = np.any(keys[1:] != keys[:-1], axis=1)
-    lowest = pts[first]  # sorted by z within each cell: the first is the lowest
-    # Start level at a low percentile of the cells' lowest points (canopy-only cells over the
-    # alley are far above it), then fit with the cells near the plane, tighter each time.
+    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+    counts = np.diff(np.append(starts, len(pts)))
+    # Each cell's sample: its point at the GROUND_PERCENTILE of z (sorted within the cell),
+    # not its lowest, which range noise and grass penetration pull below the ground.
+    pick = starts + np.floor(GROUND_PERCENTILE / 100.0 * (counts - 1)).astype(np.int64)
+    lowest, lowest_key = pts[pick], keys[pick]
     coef = np.array([0.0, 0.0, float(np.percentile(lowest[:, 2], 25))])
     for tolerance in (0.25, 2.0 * GROUND_OUTLIER_M, GROUND_OUTLIER_M):
         residual = lowest[:, 2] - (coef[0] * lowest[:, 0] + coef[1] * lowest[:, 1] + coef[2])
@@ -88,7 +106,16 @@ def ground_plane(
             return None
         design = np.column_stack([lowest[use, 0], lowest[use, 1], np.ones(use.sum())])
         coef = np.linalg.lstsq(design, lowest[use, 2], rcond=None)[0]
-    return float(coef[0]), float(coef[1]), float(coef[2])
+    plane = coef[0] * points_m[:, 0] + coef[1] * points_m[:, 1] + coef[2]
+    residual = lowest[:, 2] - (coef[0] * lowest[:, 0] + coef[1] * lowest[:, 1] + coef[2])
+    bump = np.abs(residual) <= GROUND_BUMP_M
+    sample_key, sample_z = lowest_key[bump], lowest[bump, 2]  # sorted by key
+    if len(sample_key) == 0:
+        return plane
+    point_key = _cell_keys(points_m[:, :2], cell_m)
+    at = np.clip(np.searchsorted(sample_key, point_key), 0, len(sample_key) - 1)
+    found = sample_key[at] == point_key
+    return np.where(found, sample_z[at], plane)
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,6 +186,19 @@ class RowLines:
         out[inside] = self._field[cells[inside, 0], cells[inside, 1]] * 0.01
         return out
 
+    def crosses(self, from_xy_m: np.ndarray, to_xy_m: np.ndarray) -> np.ndarray:
+        """(N,) whether the segment from ``from_xy_m`` (2,) to each of ``to_xy_m`` (N, 2) crosses
+        a row line (passes within a cell of one)."""
+        to = np.asarray(to_xy_m, dtype=float).reshape(-1, 2)
+        if self._field is None or len(to) == 0:
+            return np.zeros(len(to), dtype=bool)
+        length = np.linalg.norm(to - from_xy_m, axis=1)
+        steps = max(2, int(np.ceil(float(length.max(initial=0.0)) / (0.5 * ROW_GRID_M))) + 1)
+        t = np.linspace(0.0, 1.0, steps)
+        samples = from_xy_m + t[None, :, None] * (to - from_xy_m)[:, None, :]
+        near = self.distance_m(samples.reshape(-1, 2)).reshape(len(to), steps) <= ROW_GRID_M
+        return near.any(axis=1)
+
 
 class LidarObstacleDetector:
     """Clusters of a scan's points that are neither ground nor trellis (module docstring).
@@ -177,8 +217,8 @@ class LidarObstacleDetector:
     def __init__(
         self,
         rows: RowLines,
-        min_height_m: float = 0.15,
-        max_height_m: float = 0.55,
+        min_height_m: float = 0.2,
+        max_height_m: float = 0.4,
         row_clearance_m: float = 0.8,
         max_range_m: float = 15.0,
         cell_m: float = 0.25,
@@ -216,16 +256,19 @@ class LidarObstacleDetector:
         position = estimate.position_m - estimate.linear_velocity_mps * (estimate.stamp_s - mid_s)
         world = base @ quat_to_matrix(estimate.quat_wxyz).T + position
         row_distance = self.rows.distance_m(world[:, :2])
-        plane = ground_plane(base, row_distance > GROUND_ROW_DISTANCE_M, self.ground_cell_m)
-        if plane is None:
+        ground = ground_height(base, row_distance > GROUND_ROW_DISTANCE_M, self.ground_cell_m)
+        if ground is None:
             return []
-        height = base[:, 2] - (plane[0] * base[:, 0] + plane[1] * base[:, 1] + plane[2])
+        height = base[:, 2] - ground
         keep = (
             (height >= self.min_height_m)
             & (height <= self.max_height_m)
             & (row_distance > self.row_clearance_m)
         )
         world, height = world[keep], height[keep]
+        # Only the open space the robot is in: a point beyond a row line is another alley's.
+        same = ~self.rows.crosses(position[:2], world[:, :2])
+        world, height = world[same], height[same]
         if len(world) < self.min_points:
             return []
         cells = np.floor(world[:, :2] / self.cell_m).astype(np.int64)

@@ -144,8 +144,8 @@ class ObstacleAvoidance:
         moving_speed_mps: float = 0.3,
         yield_horizon_s: float = 4.0,
         decel_mps2: float = 0.5,
-        min_height_m: float = 0.15,
-        max_height_m: float = 0.55,
+        min_height_m: float = 0.2,
+        max_height_m: float = 0.4,
         row_clearance_m: float = 0.8,
         max_range_m: float = 15.0,
     ) -> None:

@@ -48,6 +48,8 @@ METRIC_PATTERNS = (
     "local_planner_p50",
     "local_planner_p95",
     "local_*_fraction",
+    "time_lost_s",
+    "clear_duration_s",
 )
 """Every metric name a run can report (glob patterns where a family depends on the run)."""
 

@@ -147,6 +147,7 @@ class SceneRaycaster:
             self.face_normal = np.concatenate([self.face_normal, np.zeros((slots, 3), np.float32)])
             self._is_leaf = np.concatenate([self._is_leaf, np.zeros(slots, bool)])
             self.face_primitive = np.concatenate([self.face_primitive, np.zeros(slots, np.int32)])
+            self._mover_element = np.array([m.element for m in self.moving.movers], np.int32)
         # Build the BVH now, not at the first scan.
         self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 
@@ -276,4 +277,4 @@ class SceneRaycaster:
         distance[nearer] = d_moving[nearer]
         face[nearer] = slot
         self.face_normal[slot] = normal[nearer]
-        self.face_element[slot] = [self.moving.movers[k].element for k in which[nearer]]
+        self.face_element[slot] = self._mover_element[which[nearer]]
