@@ -187,8 +187,9 @@ class RowLines:
         return out
 
     def crosses(self, from_xy_m: np.ndarray, to_xy_m: np.ndarray) -> np.ndarray:
-        """(N,) whether the segment from ``from_xy_m`` (2,) to each of ``to_xy_m`` (N, 2) crosses
-        a row line (passes within a cell of one).
+        """(N,) whether segments cross a row line (pass within a cell of one).
+
+        The segments run from ``from_xy_m`` (2,) to each of ``to_xy_m`` (N, 2).
         """
         to = np.asarray(to_xy_m, dtype=float).reshape(-1, 2)
         if self._field is None or len(to) == 0:
