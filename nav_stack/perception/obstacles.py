@@ -199,7 +199,7 @@ class RowLines:
         t = np.linspace(0.0, 1.0, steps)
         samples = from_xy_m + t[None, :, None] * (to - from_xy_m)[:, None, :]
         near = self.distance_m(samples.reshape(-1, 2)).reshape(len(to), steps) <= ROW_GRID_M
-        return near.any(axis=1)
+        return np.asarray(near.any(axis=1), dtype=bool)
 
 
 class LidarObstacleDetector:

@@ -188,7 +188,13 @@ class ObstacleAvoidance:
         """Plan around obstacles on ``path`` from its start; the vector map gives the rows."""
         self._global = self._path = path
         self._rows = RowLines(vector_map)
-        self.detector = LidarObstacleDetector(self._rows, **self._detector_params)
+        self.detector = LidarObstacleDetector(
+            self._rows,
+            min_height_m=self._detector_params["min_height_m"],
+            max_height_m=self._detector_params["max_height_m"],
+            row_clearance_m=self._detector_params["row_clearance_m"],
+            max_range_m=self._detector_params["max_range_m"],
+        )
         self.tracker.reset()
         self._scans = []
         self._detours = []

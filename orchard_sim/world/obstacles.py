@@ -192,7 +192,7 @@ def place_obstacles(
         yaw = heading + np.radians(kind.yaw_deg if spec.yaw_deg is None else spec.yaw_deg)
         z = float(layout.terrain.height_at(xy)) + 0.5 * size[2]
         static.append(Obstacle(spec.kind, kind.shape, np.array([*xy, z]), size, float(yaw)))
-    moving = []
+    moving: list[MovingObstacle] = []
     for spec, kind in movers:
         lane = layout.lanes[spec.alley]
         xy, heading = alley_point(lane, spec.along_m + 0.5 * spacing, spec.offset_m)
