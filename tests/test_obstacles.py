@@ -250,3 +250,45 @@ def test_local_planners_pass_the_conformance_check(name: str) -> None:
     check_local_planner(
         lambda: registry.create("local_planner", name, context, {}), path, vector_map, steps
     )
+
+
+def _camera_frame(obstacles: list[dict[str, Any]]) -> np.ndarray:
+    scenario = scenario_from_dict(
+        course(
+            obstacles,
+            sensors={"camera": {"enabled": True}, "gnss": {"enabled": False}},
+            # No tags: the ideal camera renders only frames that can show one.
+            orchard={**ORCHARD, "tags": {"enabled": False}},
+        )
+    )
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    try:
+        session.step(Twist(0.0, 0.0))
+        camera = next(s for s in session.suite.sensors if s.name == "camera")
+        context = session.suite.context
+        context.stamp_s = session.sim.clock.time_s
+        frame = camera.measure(context, np.random.default_rng(0))
+        assert frame is not None
+        return frame.image_rgb.astype(float)
+    finally:
+        session.close()
+
+
+def test_the_camera_renders_a_moving_obstacle() -> None:
+    """A person (a mocap body, kept out of the static view-cone culling) 4 m ahead is seen."""
+    person = {
+        "kind": "person",
+        "alley": 0,
+        "along_m": 2.5,
+        "path": [{"along_m": 2.5, "offset_m": 3.0}],
+        "start_s": 100.0,
+    }
+    with_person, without = _camera_frame([person]), _camera_frame([])
+    h, w, _ = with_person.shape
+    centre = (slice(h // 2 - 20, h // 2 + 20), slice(w // 2 - 10, w // 2 + 10))
+    # The person (blue-grey, 0.20, 0.30, 0.75) stands where the image shows the sky and the
+    # far alley without it: it darkens the middle; the corner (ground, trees) is unchanged.
+    assert np.abs(with_person[centre] - without[centre]).mean() > 30.0
+    outside = (slice(0, 40), slice(0, 40))
+    assert abs(with_person[outside].mean() - without[outside].mean()) < 3.0

@@ -316,18 +316,31 @@ class ObstacleCourse:
         times = np.asarray(time_s, dtype=float)
         t_mid = 0.5 * (float(times.min()) + float(times.max()))
         span_s = float(times.max()) - float(times.min())
-        for index, mover in enumerate(self.movers):
-            # Rays near the sphere that holds it over the whole cast, then the exact test.
+        # A cone per mover from the rays' mean origin that holds it over the whole cast (its
+        # bounding sphere, grown by its travel and by how far the origins spread): one small
+        # matrix product picks the candidate rays for all movers at once.
+        origin = origins.mean(axis=0)
+        spread = float(np.sqrt(np.max(np.sum((origins - origin) ** 2, axis=1))))
+        centres, reaches = [], []
+        for mover in self.movers:
             xy_mid, _ = mover.xy_yaw_at(t_mid)
             ground = float(self.terrain.height_at(xy_mid)[0])
-            centre = np.array([xy_mid[0, 0], xy_mid[0, 1], ground + 0.5 * mover.size_m[2]])
-            reach = mover.bound_radius_m + mover.max_speed_mps * 0.5 * span_s + 1e-3
-            to_centre = centre - origins
-            along = np.einsum("ij,ij->i", to_centre, dirs)
-            miss_sq = np.einsum("ij,ij->i", to_centre, to_centre) - along * along
-            near = np.flatnonzero(
-                (miss_sq < reach * reach) & (along > -reach) & (along < max_range_m + reach)
+            centres.append([xy_mid[0, 0], xy_mid[0, 1], ground + 0.5 * mover.size_m[2]])
+            reaches.append(
+                mover.bound_radius_m + mover.max_speed_mps * 0.5 * span_s + spread + 1e-3
             )
+        offset = np.array(centres) - origin
+        distance_to = np.linalg.norm(offset, axis=1)
+        cos_cone = np.sqrt(
+            np.clip(1.0 - (np.array(reaches) / np.maximum(distance_to, 1e-9)) ** 2, 0.0, 1.0)
+        )
+        cos_cone[distance_to <= np.array(reaches)] = -1.0  # the origin is inside: every ray
+        cosine = dirs @ (offset / np.maximum(distance_to, 1e-9)[:, None]).T  # (N, movers)
+        for index, mover in enumerate(self.movers):
+            if distance_to[index] - reaches[index] > max_range_m:
+                continue
+            ground = centres[index][2] - 0.5 * mover.size_m[2]
+            near = np.flatnonzero(cosine[:, index] >= cos_cone[index])
             near = near[mover.present_at(times[near])]
             if len(near) == 0:
                 continue
