@@ -38,7 +38,13 @@ nav:
   localizer: oracle
 """
 
-WALL_CLOCK = ("rtf", "localizer_update_p50", "localizer_update_p95")
+WALL_CLOCK = (
+    "rtf",
+    "localizer_update_p50",
+    "localizer_update_p95",
+    "local_planner_p50",
+    "local_planner_p95",
+)
 
 
 def write(folder: Path, name: str, text: str) -> Path:

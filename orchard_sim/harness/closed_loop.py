@@ -52,6 +52,10 @@ class RunResult:
 wall_clock = time.perf_counter
 """The clock nav work is timed by (a test may replace it)."""
 
+local_planner_clock = time.perf_counter
+"""The clock of the local planner's own timing metric (its time is nav work: ``wall_clock``
+times it as part of planning and control)."""
+
 
 class CommandQueue:
     """Commands in flight from the nav stack to the drive, each due at its ready time.
@@ -177,9 +181,9 @@ def drive_closed_loop(
                 recorder.planned(sim.clock.time_s, path)
             limit = float("inf")
             if path is not None:
-                tic_local = wall_clock()
+                tic_local = local_planner_clock()
                 local_plan = local.plan(estimate, sim.clock.time_s)
-                local_s.append(wall_clock() - tic_local)
+                local_s.append(local_planner_clock() - tic_local)
                 limit = local_plan.speed_limit_mps
                 plan_states.append(local_plan.state)
                 if local_plan.path is not followed:

@@ -6,11 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from orchard_sim.config import RobotConfig, ScenarioError
+from orchard_sim.config import ObstacleConfig, RobotConfig, ScenarioError
 from orchard_sim.robot.scout import ROBOT_PREFIX, scene_xml_path
 from orchard_sim.world.build import build_model, build_spec, geom_categories
 from orchard_sim.world.geometry import MUJOCO_GROUP, GeomCategory
 from orchard_sim.world.layout import generate_layout
+from orchard_sim.world.obstacles import place_obstacles
 from tests.conftest import small_orchard
 
 ORCHARDS = {
@@ -19,8 +20,12 @@ ORCHARDS = {
     "sloped": {"terrain": {"slope_along_rows_deg": 4.0, "slope_across_rows_deg": -2.0}},
     "curved": {"row_curvature_per_m": 0.01, "row_heading_deg": 35.0},
     "sparse": {"missing_tree_probability": 0.3, "tags": {"enabled": False}},
-    "obstacle": {"obstacles": [{"alley": 0, "along_m": 9.0, "kind": "cylinder"}]},
 }
+
+OBSTACLES = [
+    {"alley": 0, "along_m": 9.0, "kind": "cylinder"},
+    {"alley": 1, "along_m": 3.0, "kind": "person", "path": [{"along_m": 9.0}]},
+]
 
 
 def step_randomly(model: mujoco.MjModel, seconds: float, seed: int) -> mujoco.MjData:
@@ -47,10 +52,14 @@ def test_scout_scene_compiles_and_steps_without_warnings() -> None:
     assert np.all(np.isfinite(data.qpos))
 
 
-@pytest.mark.parametrize("name", sorted(ORCHARDS))
+@pytest.mark.parametrize("name", [*sorted(ORCHARDS), "obstacles"])
 def test_generated_orchards_compile_and_step_without_warnings(name: str) -> None:
-    layout = generate_layout(small_orchard(**ORCHARDS[name]), np.random.default_rng(3))
-    model = build_model(layout, RobotConfig())
+    layout = generate_layout(small_orchard(**ORCHARDS.get(name, {})), np.random.default_rng(3))
+    course = None
+    if name == "obstacles":  # a standing cylinder and a walking person (a mocap body)
+        specs = tuple(ObstacleConfig.model_validate(o) for o in OBSTACLES)
+        layout, course = place_obstacles(layout, specs)
+    model = build_model(layout, RobotConfig(), course=course)
     data = step_randomly(model, 1.0, seed=1)
     assert_no_warnings(data)
     base = model.body(f"{ROBOT_PREFIX}base_link").id

@@ -143,7 +143,12 @@ def test_headlands_extend_beyond_both_row_ends(small_layout: OrchardLayout) -> N
 
 
 def test_obstacle_stands_in_its_alley() -> None:
-    cfg = small_orchard(obstacles=[{"alley": 1, "along_m": 6.0, "size_m": [0.4, 0.4, 1.2]}])
-    layout = generate_layout(cfg, np.random.default_rng(0))
+    from orchard_sim.config import ObstacleConfig
+    from orchard_sim.world.obstacles import place_obstacles
+
+    layout = generate_layout(small_orchard(), np.random.default_rng(0))
+    spec = ObstacleConfig(alley=1, along_m=6.0, size_m=(0.4, 0.4, 1.2))
+    layout, course = place_obstacles(layout, (spec,))
     (obstacle,) = layout.obstacles
     np.testing.assert_allclose(obstacle.centre_xyz_m, [6.0, 9.0, 0.6], atol=1e-9)
+    assert len(course) == 0  # it stands still: static geometry, not a mover
