@@ -91,6 +91,10 @@ icp-study: $(STAMP)
 	  $(PY) -m orchard_sim.viz.error_growth results/icp_$$s $(ICP)/tables/$${s}_error_growth.csv \
 	    --every 10 --plot $(ICP)/$${s}_error_growth.png || exit 1; \
 	done
+	ORCHARD_SIM_CACHE=results/map-cache $(VENV)/bin/orchard-sim sweep $(ICP)/obstacles.yaml \
+	  --out results/icp_obstacles --resume || exit 1
+	cp results/icp_obstacles/aggregate.csv $(ICP)/tables/obstacles.csv
+	cp results/icp_obstacles/results.csv $(ICP)/tables/obstacles_runs.csv
 	$(PY) -m orchard_sim.viz.icp_study_tables $(ICP)/tables > $(ICP)/tables/report_tables.md
 
 # The tag study (scenarios/papers/april_lio_sam/REPORT.md): the spacing (orchard and

@@ -7,7 +7,8 @@ the report reproducible from the repo::
 
 The folder holds ``<sweep>.csv`` (a sweep's ``aggregate.csv``), ``<sweep>_runs.csv`` (its
 ``results.csv``) and ``<sweep>_error_growth.csv`` (:mod:`orchard_sim.viz.error_growth`) for
-the sweeps ``comparison`` and ``speed``.
+the sweeps ``comparison`` and ``speed``, and ``obstacles.csv`` / ``obstacles_runs.csv`` for the
+obstacle course.
 """
 
 from __future__ import annotations
@@ -55,6 +56,41 @@ SPEED = (
     ("duration accuracy (%)", "duration_accuracy", 1.0, 1),
     ("tracking error, mean (cm)", "tracking_lateral_mean", 100.0, 1),
 )
+
+
+OBSTACLE_LOCALIZERS = ("kiss_icp_ins", "sift_icp_ins", "ndt", "lio_sam")
+
+OBSTACLES = (
+    # label, metric, scale, digits
+    ("collisions with anything (per run)", "collisions", 1.0, 2),
+    ("collisions with obstacles (per run)", "collisions_obstacles", 1.0, 2),
+    ("clearance to obstacles, smallest (m)", "min_clearance_obstacles", 1.0, 2),
+    ("clearance to trunks and posts, smallest (m)", "min_clearance", 1.0, 2),
+    ("stops (per run)", "stops", 1.0, 1),
+    ("time lost to the obstacles (s)", "time_lost_s", 1.0, 1),
+    ("route completed (share of runs)", "route_completed", 1.0, 2),
+    ("completion (fraction of the path)", "completion", 1.0, 3),
+    ("horizontal error, RMS (m)", "loc_ate_horizontal_rmse", 1.0, 2),
+    ("local planning p95 (ms)", "local_planner_p95", 1.0, 1),
+)
+
+
+def obstacles_table(tables: Path) -> str:
+    """The obstacle course per LiDAR localizer: mean ± SD over the seeds, and the worst."""
+    rows = read_table(tables / "obstacles.csv")
+    columns = [(n, find_row(rows, **{"nav.localizer": n})) for n in OBSTACLE_LOCALIZERS]
+    body = []
+    for label, metric, scale, digits in OBSTACLES:
+        cells = [label]
+        for _, row in columns:
+            cell = mean_sd(row, metric, scale, digits)
+            worst = "min" if "clearance" in metric or "completed" in metric else "max"
+            value = None if row is None else row.get(f"{metric}_{worst}")
+            if value not in (None, ""):
+                cell += f" ({worst} {float(value) * scale:.{digits}f})"
+            cells.append(cell)
+        body.append(cells)
+    return markdown_table([""] + [name for name, _ in columns], body)
 
 
 def comparison_table(tables: Path) -> str:
@@ -129,6 +165,8 @@ def main(argv: list[str]) -> int:
         ),
         ("Speed", speed_table(tables)),
     ]
+    if (tables / "obstacles.csv").exists():
+        sections.append(("Obstacle avoidance (1.0 m/s)", obstacles_table(tables)))
     for title, text in sections:
         print(f"### {title}\n\n{text}\n")
     return 0

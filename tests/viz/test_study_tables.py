@@ -72,3 +72,23 @@ def test_the_icp_study_tables_show_each_localizer_and_the_error_over_time(tmp_pa
     assert growth[0].split("|")[1:-1] == [" localizer ", " 0 s ", " 20 s ", " 40 s "]
     assert "| sift_icp_ins | 0.00 | 0.20 | 0.40 |" in growth
     assert icp_study_tables.main([str(tmp_path / "nothing")]) == 2
+
+
+def test_the_icp_obstacle_table_shows_mean_sd_and_the_worst_run(tmp_path) -> None:
+    write_csv(
+        tmp_path / "obstacles.csv",
+        [
+            {"nav.localizer": "ndt", "collisions_mean": 0.0, "collisions_sd": 0.0,
+             "collisions_max": 0.0, "min_clearance_obstacles_mean": 0.51,
+             "min_clearance_obstacles_sd": 0.05, "min_clearance_obstacles_min": 0.43},
+        ],
+    )  # fmt: skip
+    lines = icp_study_tables.obstacles_table(tmp_path).splitlines()
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = {
+        cells[0]: dict(zip(header[1:], cells[1:], strict=True))
+        for cells in ([c.strip() for c in line.strip("|").split("|")] for line in lines[2:])
+    }
+    assert rows["collisions with anything (per run)"]["ndt"] == "0.00 ± 0.00 (max 0.00)"
+    assert rows["clearance to obstacles, smallest (m)"]["ndt"] == "0.51 ± 0.05 (min 0.43)"
+    assert rows["clearance to obstacles, smallest (m)"]["lio_sam"] == "—"
