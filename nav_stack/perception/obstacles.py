@@ -3,16 +3,20 @@
 The detector works on one scan and the robot's estimated pose:
 
 1. The points go to base_link with the LiDAR's calibrated extrinsics; those within
-   ``max_range_m`` are kept.
-2. Ground is fitted locally: a plane through a low point of each ``ground_cell_m`` cell
-   of the alley floor around the robot (points well away from the rows), and each cell's own
-   low point where it is near the plane (:func:`ground_height`), so slopes, a tilted robot
-   and a rough alley do not raise false alarms; only points ``min_height_m`` to
-   ``max_height_m`` above it count. The band starts above mown grass (5-10 cm) and ends
-   below the lowest leaves (the lowest clusters hang to about 0.6 m; the Scout with its LiDAR
-   is 0.5 m tall), so what is left in an alley is trunks, posts and whatever stands there.
+   ``max_range_m`` and not more than :data:`BEHIND_M` behind the robot are kept (it never
+   reverses).
+2. Ground is fitted locally: a plane through a low point (the 25th percentile) of each
+   ``ground_cell_m`` cell of the alley floor around the robot (points off the trellis band),
+   and each cell's own low point where it is near the plane (:func:`ground_height`), so
+   slopes, a tilted robot and a rough alley do not raise false alarms; only points
+   ``min_height_m`` to ``max_height_m`` above it count. The band starts above the grass (8 cm
+   on the mapping day, 13 cm two weeks later) and ends below the lowest leaves (the default
+   orchard's lowest clusters hang to 0.6 m, the ICP study's closed canopy to 0.5 m; the Scout
+   with its LiDAR is 0.5 m tall). Measured over obstacle-free drives with the sweep's own
+   pitch on rough ground: 0.15 m still let one ground patch a run through 6-8 m ahead in the
+   ICP orchard, 0.18 m none (3 seeds).
 3. The trellis comes from the vector map: points within ``row_clearance_m`` of a row line
-   (each alley's centre-line ± its free width) are trunks, posts and leaders, and points
+   (each alley's centre-line ± its free width) are trunks, posts and leaders, and clusters
    beyond a row line (seen between the trunks) are in another alley: only the open space the
    robot is in (its alley, or the headland) is looked at.
 4. What remains (map frame) is binned on a ``cell_m`` grid; 8-connected cells form a cluster
@@ -20,12 +24,13 @@ The detector works on one scan and the robot's estimated pose:
 
 :class:`ObstacleTracker` associates clusters with tracks scan to scan (nearest predicted
 track within a gate) and estimates each track's velocity with an alpha-beta filter; a track
-is reported once it was seen in ``confirm_scans`` scans and is dropped ``coast_s`` after it was
-last seen.
+is reported once it was seen in ``confirm_scans`` (3) scans and is dropped ``coast_s`` after
+it was last seen.
 
 The sweep is not deskewed: at 1 m/s the robot moves 10 cm during a sweep, which the
 obstacle clearance absorbs; the pose is taken back from the estimate's stamp to the sweep's
-middle with the estimated velocity.
+middle with the estimated velocity. What the body's pitch and roll do within a sweep on rough
+ground is what limits the band's floor (above).
 """
 
 from __future__ import annotations
@@ -50,13 +55,18 @@ ROW_GRID_M = 0.1
 ROW_DISTANCE_CAP_M = 2.5
 """Distances to the rows beyond this are reported as this."""
 
+BEHIND_M = 1.0
+"""Points farther behind base_link than this are not looked at (the robot never reverses;
+the rear half of a sweep, fired 50 ms from the front, carries the most of the body's pitch
+on rough ground)."""
+
 OUTLINE_CELL_M = 0.1
 """A cluster's (and a track's) points are kept one per cell of this size."""
 
 OUTLINE_SCANS = 10
 """A standing track's outline is the union of its clusters' points over this many scans."""
 
-GROUND_ROW_DISTANCE_M = 1.2
+GROUND_ROW_DISTANCE_M = 0.8
 """The ground is fitted to the alley floor: points at least this far from a row line."""
 
 GROUND_OUTLIER_M = 0.08
@@ -141,8 +151,7 @@ class ObstacleCluster:
 
 def thinned(points_xy_m: np.ndarray) -> np.ndarray:
     """One point per :data:`OUTLINE_CELL_M` cell (the first in each)."""
-    cells = np.floor(points_xy_m / OUTLINE_CELL_M).astype(np.int64)
-    _, first = np.unique(cells, axis=0, return_index=True)
+    _, first = np.unique(_cell_keys(points_xy_m, OUTLINE_CELL_M), return_index=True)
     return points_xy_m[np.sort(first)]
 
 
@@ -219,7 +228,7 @@ class LidarObstacleDetector:
     def __init__(
         self,
         rows: RowLines,
-        min_height_m: float = 0.2,
+        min_height_m: float = 0.18,
         max_height_m: float = 0.4,
         row_clearance_m: float = 0.8,
         max_range_m: float = 15.0,
@@ -254,6 +263,7 @@ class LidarObstacleDetector:
             return []
         ext = scan.extrinsics
         base = scan.points_m[near] @ quat_to_matrix(ext.quat_wxyz).T + ext.translation_m
+        base = base[base[:, 0] >= -BEHIND_M]  # the robot never reverses: ahead and beside
         # The pose at mid-sweep, taken back from the estimate's stamp with its velocity.
         position = estimate.position_m - estimate.linear_velocity_mps * (estimate.stamp_s - mid_s)
         world = base @ quat_to_matrix(estimate.quat_wxyz).T + position
@@ -268,9 +278,6 @@ class LidarObstacleDetector:
             & (row_distance > self.row_clearance_m)
         )
         world, height = world[keep], height[keep]
-        # Only the open space the robot is in: a point beyond a row line is another alley's.
-        same = ~self.rows.crosses(position[:2], world[:, :2])
-        world, height = world[same], height[same]
         if len(world) < self.min_points:
             return []
         cells = np.floor(world[:, :2] / self.cell_m).astype(np.int64)
@@ -281,8 +288,17 @@ class LidarObstacleDetector:
         labels, n_labels = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
         point_label = labels[cells[:, 0], cells[:, 1]] - 1
         counts = np.bincount(point_label, minlength=n_labels)
-        out = []
-        for k in np.flatnonzero(counts >= self.min_points):
+        out: list[ObstacleCluster] = []
+        big = np.flatnonzero(counts >= self.min_points)
+        if len(big) == 0:
+            return out
+        # Only the open space the robot is in: a cluster beyond a row line (seen between the
+        # trunks) is another alley's. Clusters never straddle a row (its band is cut out).
+        sums = np.zeros((n_labels, 2))
+        np.add.at(sums, point_label, world[:, :2])
+        centres = sums[big] / counts[big, None]
+        big = big[~self.rows.crosses(position[:2], centres)]
+        for k in big:
             members = point_label == k
             xy = world[members, :2]
             centre = xy.mean(axis=0)
@@ -332,7 +348,7 @@ class ObstacleTracker:
         gate_m: float = 1.0,
         alpha: float = 0.6,
         beta: float = 0.2,
-        confirm_scans: int = 2,
+        confirm_scans: int = 3,
         coast_s: float = 1.0,
         max_speed_mps: float = 3.0,
         standing_mps: float = 0.3,

@@ -144,7 +144,7 @@ class ObstacleAvoidance:
         moving_speed_mps: float = 0.3,
         yield_horizon_s: float = 4.0,
         decel_mps2: float = 0.5,
-        min_height_m: float = 0.2,
+        min_height_m: float = 0.18,
         max_height_m: float = 0.4,
         row_clearance_m: float = 0.8,
         max_range_m: float = 15.0,

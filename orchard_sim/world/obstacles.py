@@ -311,16 +311,18 @@ class ObstacleCourse:
         normal = np.zeros((n, 3))
         if n == 0:
             return distance, which, normal
-        origins = np.asarray(origins_m, dtype=float)
-        dirs = np.asarray(directions, dtype=float)
+        # Kept in their own precision (float32 from the LiDAR) for the cone test over every
+        # ray; the candidates are taken to float64 for the exact test.
+        origins = np.asarray(origins_m)
+        dirs = np.asarray(directions)
         times = np.asarray(time_s, dtype=float)
         t_mid = 0.5 * (float(times.min()) + float(times.max()))
         span_s = float(times.max()) - float(times.min())
         # A cone per mover from the rays' mean origin that holds it over the whole cast (its
         # bounding sphere, grown by its travel and by how far the origins spread): one small
         # matrix product picks the candidate rays for all movers at once.
-        origin = origins.mean(axis=0)
-        spread = float(np.sqrt(np.max(np.sum((origins - origin) ** 2, axis=1))))
+        origin = origins.mean(axis=0, dtype=float)
+        spread = float(np.sqrt(np.max(np.sum((origins - origin) ** 2, axis=1)))) + 1e-4
         centres, reaches = [], []
         for mover in self.movers:
             xy_mid, _ = mover.xy_yaw_at(t_mid)
@@ -335,7 +337,9 @@ class ObstacleCourse:
             np.clip(1.0 - (np.array(reaches) / np.maximum(distance_to, 1e-9)) ** 2, 0.0, 1.0)
         )
         cos_cone[distance_to <= np.array(reaches)] = -1.0  # the origin is inside: every ray
-        cosine = dirs @ (offset / np.maximum(distance_to, 1e-9)[:, None]).T  # (N, movers)
+        towards = offset / np.maximum(distance_to, 1e-9)[:, None]
+        cosine = dirs @ towards.T.astype(dirs.dtype)  # (N, movers)
+        cos_cone -= 1e-5  # float32 rounding of the directions
         for index, mover in enumerate(self.movers):
             if distance_to[index] - reaches[index] > max_range_m:
                 continue
@@ -346,10 +350,12 @@ class ObstacleCourse:
                 continue
             xy, yaw = mover.xy_yaw_at(times[near])
             base = np.column_stack([xy, np.full(len(near), ground)])
+            o_near = origins[near].astype(float)
+            d_near = dirs[near].astype(float)
             if mover.shape == "capsule":
-                t, nrm = _ray_capsule(origins[near], dirs[near], base, mover.size_m)
+                t, nrm = _ray_capsule(o_near, d_near, base, mover.size_m)
             else:
-                t, nrm = _ray_box(origins[near], dirs[near], base, yaw, mover.size_m)
+                t, nrm = _ray_box(o_near, d_near, base, yaw, mover.size_m)
             closer = (t < distance[near]) & (t <= max_range_m)
             rays = near[closer]
             distance[rays] = t[closer]
