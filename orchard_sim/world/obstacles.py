@@ -11,8 +11,9 @@ BVH stays static.
 Sizes by kind (length, width, height), from what stands in a pear orchard:
 
 - ``bin``: a plastic fruit bin, 1.2 x 1.1 x 0.75 m (the 47 x 44 x 30 in. standard);
-- ``branch``: a fallen scaffold limb, 2.0 m long, 0.25 m thick, lying across the alley (a
-  square beam);
+- ``branch``: a fallen scaffold limb with its side shoots, 2.0 m long, 0.35 m high and wide,
+  lying across the alley (a square beam; a bare 0.25 m limb shows 12 cm above two weeks'
+  grass, under the detector's band);
 - ``trailer``: a bin trailer, 3.0 x 1.6 x 1.1 m;
 - ``ladder``: a tripod orchard ladder's footprint and height, 1.2 x 0.6 x 2.4 m (as a solid
   box: the real one is mostly air, so the simulated one is easier to see);
@@ -48,7 +49,7 @@ class ObstacleKind:
 
 KINDS: dict[str, ObstacleKind] = {
     "bin": ObstacleKind("box", (1.2, 1.1, 0.75)),
-    "branch": ObstacleKind("box", (2.0, 0.25, 0.25), yaw_deg=90.0),
+    "branch": ObstacleKind("box", (2.0, 0.35, 0.35), yaw_deg=90.0),
     "trailer": ObstacleKind("box", (3.0, 1.6, 1.1)),
     "ladder": ObstacleKind("box", (1.2, 0.6, 2.4)),
     "person": ObstacleKind("capsule", (0.45, 0.45, 1.75), speed_mps=1.2),
