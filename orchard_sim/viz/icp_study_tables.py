@@ -84,7 +84,11 @@ def obstacles_table(tables: Path) -> str:
         cells = [label]
         for _, row in columns:
             cell = mean_sd(row, metric, scale, digits)
-            worst = "min" if "clearance" in metric or "completed" in metric else "max"
+            worst = (
+                "min"
+                if metric.startswith(("min_clearance", "route_completed", "completion"))
+                else "max"
+            )
             value = None if row is None else row.get(f"{metric}_{worst}")
             if value not in (None, ""):
                 cell += f" ({worst} {float(value) * scale:.{digits}f})"
