@@ -364,6 +364,20 @@ def completion(truth: GroundTruth, path: PlannedPath | None, tolerance_m: float 
     return reached / path.length_m if path.length_m > 0 else 0.0
 
 
+def chassis_gaps_m(
+    offsets_xy_m: np.ndarray, yaw_rad: float, length_m: float, width_m: float
+) -> np.ndarray:
+    """Distance of points to the chassis rectangle turned by ``yaw_rad`` (0 inside it).
+
+    The points are offsets from the chassis centre, world x, y (N, 2).
+    """
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    d = offsets_xy_m
+    local_x = np.abs(c * d[:, 0] + s * d[:, 1]) - 0.5 * length_m
+    local_y = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.5 * width_m
+    return np.hypot(np.maximum(local_x, 0.0), np.maximum(local_y, 0.0))
+
+
 def min_clearance_m(
     truth: GroundTruth, layout: OrchardLayout, length_m: float, width_m: float
 ) -> float:
@@ -396,11 +410,7 @@ def min_clearance_m(
         idx = tree.query_ball_point(p, reach)
         if not idx:
             continue
-        d = xy[idx] - p
-        c, s = np.cos(yaw[k]), np.sin(yaw[k])
-        local_x = np.abs(c * d[:, 0] + s * d[:, 1]) - 0.5 * length_m
-        local_y = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.5 * width_m
-        gap = np.hypot(np.maximum(local_x, 0.0), np.maximum(local_y, 0.0)) - radius[idx]
+        gap = chassis_gaps_m(xy[idx] - p, float(yaw[k]), length_m, width_m) - radius[idx]
         best = min(best, float(gap.min()))
     return best
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.scoring.metrics import Metric
+from orchard_sim.scoring.navigation import chassis_gaps_m
 from orchard_sim.sim.truth import GroundTruth
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.obstacles import ObstacleCourse
@@ -45,11 +46,9 @@ def _outline(shape: str, size_m: np.ndarray) -> np.ndarray:
 
 def _gap_to_chassis(points_xy: np.ndarray, centre_xy: np.ndarray, yaw_rad: float) -> float:
     """Smallest distance from points to the chassis rectangle (0 where one is inside)."""
-    d = points_xy - centre_xy
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    local_x = np.abs(c * d[:, 0] + s * d[:, 1]) - 0.5 * SCOUT.length_m
-    local_y = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.5 * SCOUT.width_m
-    return float(np.min(np.hypot(np.maximum(local_x, 0.0), np.maximum(local_y, 0.0))))
+    return float(
+        np.min(chassis_gaps_m(points_xy - centre_xy, yaw_rad, SCOUT.length_m, SCOUT.width_m))
+    )
 
 
 def obstacle_clearance_m(
