@@ -4,9 +4,11 @@ Issue 12's bars: moving obstacles cost at most 10 % of a LiDAR scan; detection +
 planning under 10 ms per scan on one core.
 
 1. LiDAR: the robot stands in alley 0 of the gates' obstacle course (field realism) with a
-   person and a vehicle walking/driving in front of it; ``Lidar.measure`` is timed with the
-   movers and, in the same run, with the same world without them (the ray caster built
-   without the course). Ratio of the medians.
+   person and a vehicle walking/driving in front of it; each scan ``Lidar.measure`` is timed
+   twice in a row, once with the movers cast and once with the ray caster told there are
+   none (the static cast, the same work either way, comes first; the movers are merged
+   after it). Ratio of the medians. (Comparing with a world without movers would not do: the
+   movers hide part of the porous canopy behind them, so the static cast gets cheaper.)
 2. Perception + local planning: the gates' obstacle course (``scenarios/ci/base/
    obstacle_course.yaml``) driven closed loop; the wall time of every ``plan`` call that took
    a scan (detection, tracking, the detour/stop decision) is collected. OpenCV and BLAS are
@@ -51,27 +53,32 @@ MOVERS = [
 ]
 
 
-def lidar_scan_ms(with_movers: bool, scans: int = 60) -> np.ndarray:
-    """Times (ms) of ``scans`` LiDAR scans of a standing robot, with or without movers."""
+def lidar_scan_ms(scans: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Times (ms) of ``scans`` LiDAR scans of a standing robot: movers cast, and not."""
     base = load_scenario(COURSE).model_dump(mode="json")
-    base["obstacles"] = MOVERS if with_movers else []
+    base["obstacles"] = MOVERS
     scenario = scenario_from_dict(base)
     layout = make_layout(scenario.orchard, world_rng(scenario.seed))
     session = Session(scenario, layout, start_pose(layout, scenario))
     lidar = next(s for s in session.suite.sensors if s.name == "lidar")
+    caster = lidar.raycaster  # type: ignore[attr-defined]
+    course = caster.moving
     rng = np.random.default_rng(0)
-    out = []
+    with_movers, without = [], []
     try:
         for _ in range(scans):
             session.step(Twist(0.0, 0.0))
             context = session.suite.context
             context.stamp_s = session.sim.clock.time_s
-            tic = time.perf_counter()
-            lidar.measure(context, rng)
-            out.append(time.perf_counter() - tic)
+            for out, moving in ((with_movers, course), (without, None)):
+                caster.moving = moving
+                tic = time.perf_counter()
+                lidar.measure(context, rng)
+                out.append(time.perf_counter() - tic)
     finally:
+        caster.moving = course
         session.close()
-    return 1e3 * np.array(out)
+    return 1e3 * np.array(with_movers), 1e3 * np.array(without)
 
 
 def planning_ms() -> tuple[np.ndarray, dict[str, float]]:
@@ -98,12 +105,11 @@ def planning_ms() -> tuple[np.ndarray, dict[str, float]]:
 
 def main() -> None:
     """Print both measurements."""
-    without = lidar_scan_ms(False)
-    with_movers = lidar_scan_ms(True)
+    with_movers, without = lidar_scan_ms()
     a, b = float(np.median(without)), float(np.median(with_movers))
-    print("LiDAR scan, standing robot, field realism (60 scans each, one run):")
-    print(f"  without movers  p50 {a:6.2f} ms")
-    print(f"  with 2 movers   p50 {b:6.2f} ms   (+{100.0 * (b / a - 1.0):.1f} %; bar: <= 10 %)")
+    print("LiDAR scan, standing robot, field realism (60 scans, each timed both ways):")
+    print(f"  movers not cast p50 {a:6.2f} ms")
+    print(f"  2 movers cast   p50 {b:6.2f} ms   (+{100.0 * (b / a - 1.0):.1f} %; bar: <= 10 %)")
     times, metrics = planning_ms()
     p50, p95, worst = np.percentile(times, [50, 95, 100])
     print(f"Detection + tracking + local planning per scan ({len(times)} scans, gates' course):")

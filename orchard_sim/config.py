@@ -177,7 +177,8 @@ class ObstacleConfig(_Section):
     Without ``path`` and ``remove_s`` it stands still for the whole run and is part of the
     static world (physics, the ray-casting BVH, the camera). With either it is a kinematic
     body: it stands at its position until ``start_s``, then walks ``path`` at ``speed_mps``
-    (pausing ``pause_s`` at each waypoint), and is gone from ``remove_s`` on.
+    (pausing ``pause_s`` at each waypoint, and waiting while the robot is in its way: see
+    ``yield_m``), and is gone from ``remove_s`` on.
     """
 
     kind: Literal[OBSTACLE_KINDS] = Field(  # type: ignore[valid-type]
@@ -204,6 +205,12 @@ class ObstacleConfig(_Section):
     pause_s: NonNegativeFloat = Field(0.0, description="Pause at each waypoint of the path.")
     remove_s: PositiveFloat | None = Field(
         None, description="When it is taken away (gone from then on); None: never."
+    )
+    yield_m: NonNegativeFloat | None = Field(
+        None,
+        description="A mover stops walking while the robot's chassis is within this distance "
+        "ahead on its path, and walks on once it is clear (someone who sees the robot and lets "
+        "it pass; 0: walks on blind). Default: person 1.0, vehicle 3.0, others 0.",
     )
 
     @model_validator(mode="after")

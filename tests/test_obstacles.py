@@ -292,3 +292,52 @@ def test_the_camera_renders_a_moving_obstacle() -> None:
     assert np.abs(with_person[centre] - without[centre]).mean() > 30.0
     outside = (slice(0, 40), slice(0, 40))
     assert abs(with_person[outside].mean() - without[outside].mean()) < 3.0
+
+
+def _walk_at_standing_robot(yield_m: float | None) -> tuple[float, int]:
+    """A person walks head-on down the lane at a robot standing in it, for 8 s.
+
+    Returns the smallest gap between the person and the chassis, and the collisions.
+    """
+    from orchard_sim.robot.scout import SCOUT, chassis_gaps_m
+
+    person: dict[str, Any] = {
+        "kind": "person",
+        "alley": 0,
+        "along_m": 5.0,
+        "path": [{"along_m": -8.0, "offset_m": 0.0}],
+    }
+    if yield_m is not None:
+        person["yield_m"] = yield_m
+    scenario = scenario_from_dict(
+        course([person], sensors={"camera": {"enabled": False}, "gnss": {"enabled": False}})
+    )
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    mover = session.course.movers[0]
+    gaps = []
+    try:
+        while session.sim.clock.time_s < 8.0:
+            session.step(Twist(0.0, 0.0))
+            state = session.sim.state
+            xy, _ = mover.xy_yaw_at(state.time_s)
+            gap = chassis_gaps_m(
+                xy - state.position_m[:2], state.yaw_rad, SCOUT.length_m, SCOUT.width_m
+            )
+            gaps.append(float(gap[0]) - mover.half_width_m)
+    finally:
+        session.close()
+    return min(gaps), session.sim.collisions
+
+
+def test_a_person_does_not_walk_into_a_standing_robot() -> None:
+    """People see the robot: the person stops yield_m (1.0 m) short of it and waits."""
+    gap, collisions = _walk_at_standing_robot(None)
+    assert collisions == 0
+    # It stops when its body would come within 1.0 m of the chassis; one control period of
+    # reaction (20 ms at 1.2 m/s: 2.4 cm).
+    assert 0.95 < gap <= 1.0
+    # A blind walker (yield_m: 0) walks into it: the check above can fail.
+    gap, collisions = _walk_at_standing_robot(0.0)
+    assert collisions >= 1
+    assert gap < 0.05

@@ -96,18 +96,29 @@ def ground_height(points_m: np.ndarray, floor: np.ndarray, cell_m: float) -> np.
     followed. Under a point whose cell has a floor sample within :data:`GROUND_BUMP_M` of the
     plane, the ground is that sample (bumps and grass of a rough alley); elsewhere the plane.
     """
-    pts = points_m[floor]
-    if len(pts) < 3:
+    if int(np.count_nonzero(floor)) < 3:
         return None
-    keys = _cell_keys(pts[:, :2], cell_m)
-    order = np.lexsort((pts[:, 2], keys))
-    keys, pts = keys[order], pts[order]
+    # Cells as a small dense grid over the scan (column by column: NumPy is slow over an
+    # (N, 3) array's short rows), so a cell's sample is found by one index per point.
+    cx = np.floor(points_m[:, 0] * (1.0 / cell_m)).astype(np.int64)
+    cy = np.floor(points_m[:, 1] * (1.0 / cell_m)).astype(np.int64)
+    cx -= cx.min()
+    cy -= cy.min()
+    n_y = int(cy.max()) + 1
+    cell = cx * n_y + cy
+    idx = np.flatnonzero(floor)
+    keys, z = cell[idx], points_m[idx, 2]
+    # Sorted by cell, then height within it: one argsort of the cell with the height in
+    # millimetres in the low bits (2.5x faster than a lexsort of the two).
+    height_mm = np.clip(np.round(z * 1000.0).astype(np.int64) + (1 << 19), 0, (1 << 20) - 1)
+    order = np.argsort((keys << 20) | height_mm)
+    keys, idx = keys[order], idx[order]
     starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
-    counts = np.diff(np.append(starts, len(pts)))
+    counts = np.diff(np.append(starts, len(keys)))
     # Each cell's sample: its point at the GROUND_PERCENTILE of z (sorted within the cell),
     # not its lowest, which range noise and grass penetration pull below the ground.
-    pick = starts + np.floor(GROUND_PERCENTILE / 100.0 * (counts - 1)).astype(np.int64)
-    lowest, lowest_key = pts[pick], keys[pick]
+    pick = idx[starts + np.floor(GROUND_PERCENTILE / 100.0 * (counts - 1)).astype(np.int64)]
+    lowest, lowest_key = points_m[pick], keys[starts]
     coef = np.array([0.0, 0.0, float(np.percentile(lowest[:, 2], 25))])
     for tolerance in (0.25, 2.0 * GROUND_OUTLIER_M, GROUND_OUTLIER_M):
         residual = lowest[:, 2] - (coef[0] * lowest[:, 0] + coef[1] * lowest[:, 1] + coef[2])
@@ -119,13 +130,12 @@ def ground_height(points_m: np.ndarray, floor: np.ndarray, cell_m: float) -> np.
     plane = coef[0] * points_m[:, 0] + coef[1] * points_m[:, 1] + coef[2]
     residual = lowest[:, 2] - (coef[0] * lowest[:, 0] + coef[1] * lowest[:, 1] + coef[2])
     bump = np.abs(residual) <= GROUND_BUMP_M
-    sample_key, sample_z = lowest_key[bump], lowest[bump, 2]  # sorted by key
-    if len(sample_key) == 0:
+    if not bump.any():
         return plane
-    point_key = _cell_keys(points_m[:, :2], cell_m)
-    at = np.clip(np.searchsorted(sample_key, point_key), 0, len(sample_key) - 1)
-    found = sample_key[at] == point_key
-    return np.where(found, sample_z[at], plane)
+    sample = np.full(int(cell.max()) + 1, np.nan)
+    sample[lowest_key[bump]] = lowest[bump, 2]
+    under = sample[cell]
+    return np.where(np.isnan(under), plane, under)
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,11 +199,15 @@ class RowLines:
         xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
         if self._field is None:
             return np.full(len(xy), ROW_DISTANCE_CAP_M)
-        cells = np.floor((xy - self._origin) / ROW_GRID_M).astype(np.int64)
-        inside = np.all((cells >= 0) & (cells < self._field.shape), axis=1)
-        out = np.full(len(xy), ROW_DISTANCE_CAP_M)
-        out[inside] = self._field[cells[inside, 0], cells[inside, 1]] * 0.01
-        return out
+        # Column by column (NumPy is slow over an (N, 2) array's short rows). Truncation
+        # puts points up to a cell outside the low edges into the edge cells: those hold the
+        # cap (the margin), as every point outside does.
+        n_x, n_y = self._field.shape
+        cx = ((xy[:, 0] - self._origin[0]) * (1.0 / ROW_GRID_M)).astype(np.int64)
+        cy = ((xy[:, 1] - self._origin[1]) * (1.0 / ROW_GRID_M)).astype(np.int64)
+        inside = (cx >= 0) & (cx < n_x) & (cy >= 0) & (cy < n_y)
+        flat = np.take(self._field.ravel(), cx * n_y + cy, mode="clip")
+        return np.where(inside, flat * 0.01, ROW_DISTANCE_CAP_M)
 
     def crosses(self, from_xy_m: np.ndarray, to_xy_m: np.ndarray) -> np.ndarray:
         """(N,) whether segments cross a row line (pass within a cell of one).
@@ -258,15 +272,19 @@ class LidarObstacleDetector:
     def detect(self, scan: LidarScan, estimate: PoseEstimate) -> list[ObstacleCluster]:
         """The obstacle clusters of ``scan`` seen from the estimated pose."""
         mid_s = scan.stamp_s + 0.5 * scan.sweep_duration_s
-        near = scan.range_m <= self.max_range_m
-        if not near.any():
-            return []
         ext = scan.extrinsics
-        base = scan.points_m[near] @ quat_to_matrix(ext.quat_wxyz).T + ext.translation_m
-        base = base[base[:, 0] >= -BEHIND_M]  # the robot never reverses: ahead and beside
+        mount = quat_to_matrix(ext.quat_wxyz)
+        # Near enough, and ahead or beside (the robot never reverses): one selection.
+        forward_m = scan.points_m @ mount[0] + ext.translation_m[0]
+        near = np.flatnonzero((scan.range_m <= self.max_range_m) & (forward_m >= -BEHIND_M))
+        if len(near) == 0:
+            return []
+        base = scan.points_m[near] @ mount.T
+        base += ext.translation_m
         # The pose at mid-sweep, taken back from the estimate's stamp with its velocity.
         position = estimate.position_m - estimate.linear_velocity_mps * (estimate.stamp_s - mid_s)
-        world = base @ quat_to_matrix(estimate.quat_wxyz).T + position
+        world = base @ quat_to_matrix(estimate.quat_wxyz).T
+        world += position
         row_distance = self.rows.distance_m(world[:, :2])
         ground = ground_height(base, row_distance > GROUND_ROW_DISTANCE_M, self.ground_cell_m)
         if ground is None:
@@ -294,8 +312,9 @@ class LidarObstacleDetector:
             return out
         # Only the open space the robot is in: a cluster beyond a row line (seen between the
         # trunks) is another alley's. Clusters never straddle a row (its band is cut out).
-        sums = np.zeros((n_labels, 2))
-        np.add.at(sums, point_label, world[:, :2])
+        sums = np.column_stack(
+            [np.bincount(point_label, world[:, k], minlength=n_labels) for k in range(2)]
+        )
         centres = sums[big] / counts[big, None]
         big = big[~self.rows.crosses(position[:2], centres)]
         for k in big:

@@ -10,6 +10,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 ROBOT_PREFIX = "scout/"
 """Prefix of every robot element's name once attached to an orchard model."""
 
@@ -55,3 +57,17 @@ def robot_xml_path() -> Path:
 def scene_xml_path() -> Path:
     """Path of the stand-alone ``scene.xml`` (flat ground, light, robot)."""
     return assets_dir() / "scout" / "scene.xml"
+
+
+def chassis_gaps_m(
+    offsets_xy_m: np.ndarray, yaw_rad: float, length_m: float, width_m: float
+) -> np.ndarray:
+    """Distance of points to the chassis rectangle turned by ``yaw_rad`` (0 inside it).
+
+    The points are offsets from the chassis centre, world x, y (N, 2).
+    """
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    d = offsets_xy_m
+    local_x = np.abs(c * d[:, 0] + s * d[:, 1]) - 0.5 * length_m
+    local_y = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.5 * width_m
+    return np.hypot(np.maximum(local_x, 0.0), np.maximum(local_y, 0.0))

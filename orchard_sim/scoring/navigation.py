@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from nav_stack.geometry import polyline_arc_length, project_on_polyline, quat_yaw_rad, wrap_angle
 from nav_stack.planning.path import PlannedPath
-from orchard_sim.robot.scout import SCOUT
+from orchard_sim.robot.scout import SCOUT, chassis_gaps_m
 from orchard_sim.scoring.metrics import Metric
 from orchard_sim.sim.truth import GroundTruth
 from orchard_sim.world.layout import OrchardLayout
@@ -362,20 +362,6 @@ def completion(truth: GroundTruth, path: PlannedPath | None, tolerance_m: float 
     if end_gap.min() < 0.3:
         reached = path.length_m
     return reached / path.length_m if path.length_m > 0 else 0.0
-
-
-def chassis_gaps_m(
-    offsets_xy_m: np.ndarray, yaw_rad: float, length_m: float, width_m: float
-) -> np.ndarray:
-    """Distance of points to the chassis rectangle turned by ``yaw_rad`` (0 inside it).
-
-    The points are offsets from the chassis centre, world x, y (N, 2).
-    """
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    d = offsets_xy_m
-    local_x = np.abs(c * d[:, 0] + s * d[:, 1]) - 0.5 * length_m
-    local_y = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.5 * width_m
-    return np.hypot(np.maximum(local_x, 0.0), np.maximum(local_y, 0.0))
 
 
 def min_clearance_m(

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchard_sim.robot.scout import SCOUT
+from orchard_sim.robot.scout import SCOUT, chassis_gaps_m
 from orchard_sim.scoring.metrics import Metric
-from orchard_sim.scoring.navigation import chassis_gaps_m
 from orchard_sim.sim.truth import GroundTruth
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.obstacles import ObstacleCourse

@@ -147,6 +147,7 @@ class Simulation:
         self.collisions = 0
         self.collisions_by_kind = {}
         if self.course is not None:
+            self.course.reset()
             self.course.place(self.data, 0.0)
             mujoco.mj_forward(self.model, self.data)
         self._recorder = TruthRecorder()
@@ -164,12 +165,20 @@ class Simulation:
             angular_velocity_radps=d.qvel[self._qvel + 3 : self._qvel + 6].copy(),
         )
 
+    def _give_way(self) -> None:
+        """Let the movers that yield see where the robot is (its true pose)."""
+        assert self.course is not None
+        q = self.data.qpos[self._qpos : self._qpos + 7]
+        self.course.give_way(self.clock.time_s, q[:2].copy(), float(yaw_of(q[3:7])))
+
     def step(self, command: Twist) -> None:
         """Apply a command for one control period (several physics steps).
 
         Contacts with trunks, posts and brackets are checked once per control period.
         """
         self.data.ctrl[self._actuators] = self.drive.command(command)
+        if self.course is not None and self.course.yields:
+            self._give_way()  # once a control period: a person's reaction is no quicker
         if self.ground is not None:
             self._grip()
         if self.scheduler is None and self.course is None:

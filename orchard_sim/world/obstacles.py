@@ -20,6 +20,15 @@ Sizes by kind (length, width, height), from what stands in a pear orchard:
 - ``person``: a capsule 0.45 m across, 1.75 m tall, walking at 1.2 m/s;
 - ``vehicle``: a utility vehicle, 2.6 x 1.4 x 1.6 m, at 1.5 m/s.
 
+People and drivers are not blind: a mover stops on its path while the robot's chassis is
+within ``yield_m`` ahead of it (person 1.0 m, vehicle 3.0 m: the gap it keeps from the
+chassis; looked at once a control period) and goes on once the robot is
+out of its way, so a robot that stands still is not walked into (a robot that drives into a
+person's side still is). Its path is then walked on a :class:`PathClock` that stands still
+while it waits; everything that asks where a mover is (the physics, the LiDAR and GNSS rays,
+the scoring) asks through that clock. A mover and the robot waiting for each other wait for
+good (a person walking head-on at a robot that stops for them): such a run times out.
+
 A moving shape's base follows the terrain height at its position (at mid-sweep for a LiDAR
 scan: its few centimetres of travel within a sweep do not change the ground under it).
 """
@@ -27,12 +36,14 @@ scan: its few centimetres of travel within a sweep do not change the ground unde
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from orchard_sim.config import ObstacleConfig
+from orchard_sim.robot.scout import SCOUT, chassis_gaps_m
 from orchard_sim.world.layout import Lane, Obstacle, OrchardLayout
 from orchard_sim.world.terrain import Terrain
 
@@ -45,6 +56,7 @@ class ObstacleKind:
     size_m: tuple[float, float, float]
     speed_mps: float = 1.0
     yaw_deg: float = 0.0
+    yield_m: float = 0.0
 
 
 KINDS: dict[str, ObstacleKind] = {
@@ -52,8 +64,8 @@ KINDS: dict[str, ObstacleKind] = {
     "branch": ObstacleKind("box", (2.0, 0.35, 0.35), yaw_deg=90.0),
     "trailer": ObstacleKind("box", (3.0, 1.6, 1.1)),
     "ladder": ObstacleKind("box", (1.2, 0.6, 2.4)),
-    "person": ObstacleKind("capsule", (0.45, 0.45, 1.75), speed_mps=1.2),
-    "vehicle": ObstacleKind("box", (2.6, 1.4, 1.6), speed_mps=1.5),
+    "person": ObstacleKind("capsule", (0.45, 0.45, 1.75), speed_mps=1.2, yield_m=1.0),
+    "vehicle": ObstacleKind("box", (2.6, 1.4, 1.6), speed_mps=1.5, yield_m=3.0),
     "box": ObstacleKind("box", (0.5, 0.5, 1.0)),
     "cylinder": ObstacleKind("cylinder", (0.3, 0.3, 1.0)),
 }
@@ -83,6 +95,49 @@ def alley_point(lane: Lane, along_m: float, offset_m: float) -> tuple[np.ndarray
     return np.array([x, y]) + beyond * forward + offset_m * left, heading
 
 
+class PathClock:
+    """A mover's path time: the simulation time less the time it has waited so far.
+
+    Piecewise linear in the simulation time (slope 1 walking, 0 waiting), kept as the
+    breakpoints where the slope changed, so where a mover was at any past time is exact.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """No waiting yet: path time = simulation time."""
+        self._sim_s = np.array([0.0])
+        self._path_s = np.array([0.0])
+        self._rate = 1.0
+
+    @property
+    def waiting(self) -> bool:
+        """Whether the mover is waiting now."""
+        return self._rate == 0.0
+
+    def path_time_s(self, time_s: np.ndarray) -> np.ndarray:
+        """Path time at each simulation time (after the last change: at the current rate)."""
+        out = np.interp(time_s, self._sim_s, self._path_s)
+        last = self._sim_s[-1]
+        beyond = time_s > last
+        if np.any(beyond):
+            out[beyond] = self._path_s[-1] + self._rate * (time_s[beyond] - last)
+        before = time_s < self._sim_s[0]
+        out[before] = time_s[before]
+        return out
+
+    def set_waiting(self, time_s: float, waiting: bool) -> None:
+        """From ``time_s`` on, wait (path time stands) or walk."""
+        rate = 0.0 if waiting else 1.0
+        if rate == self._rate:
+            return
+        now = float(self.path_time_s(np.array([time_s]))[0])
+        self._sim_s = np.append(self._sim_s, time_s)
+        self._path_s = np.append(self._path_s, now)
+        self._rate = rate
+
+
 @dataclass(frozen=True, eq=False)
 class MovingObstacle:
     """A kinematic obstacle: where it is at any time, from its timed path.
@@ -97,6 +152,8 @@ class MovingObstacle:
         interval_yaw_rad: (K + 1,) heading before the first knot, between knots, after the last.
         remove_s: When it is taken away (inf: never).
         element: Its label in the LiDAR's hits (after the static obstacles).
+        yield_m: It waits while the robot is within this distance ahead on its path.
+        clock: Its path time (knot times are path times), which stands while it waits.
     """
 
     kind: str
@@ -107,13 +164,20 @@ class MovingObstacle:
     interval_yaw_rad: np.ndarray
     remove_s: float
     element: int
+    yield_m: float = 0.0
+    clock: PathClock = dataclasses.field(default_factory=PathClock)
 
     @property
+    def half_width_m(self) -> float:
+        """Half its width across its heading (a capsule's radius)."""
+        return 0.5 * float(self.size_m[0] if self.shape == "capsule" else self.size_m[1])
+
+    @functools.cached_property
     def bound_radius_m(self) -> float:
         """Radius of a sphere about its centre that holds it."""
         return 0.5 * float(np.linalg.norm(self.size_m))
 
-    @property
+    @functools.cached_property
     def max_speed_mps(self) -> float:
         """Its fastest speed along its path."""
         dt = np.diff(self.knot_time_s)
@@ -124,13 +188,23 @@ class MovingObstacle:
         return float(np.max(step[moving] / dt[moving]))
 
     def xy_yaw_at(self, time_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """Position (N, 2) and heading (N,) at each time."""
-        t = np.atleast_1d(np.asarray(time_s, dtype=float))
-        xy = np.column_stack(
-            [np.interp(t, self.knot_time_s, self.knot_xy_m[:, k]) for k in range(2)]
-        )
+        """Position (N, 2) and heading (N,) at each simulation time."""
+        t = self.clock.path_time_s(np.atleast_1d(np.asarray(time_s, dtype=float)))
+        xy = np.empty((len(t), 2))
+        xy[:, 0] = np.interp(t, self.knot_time_s, self.knot_xy_m[:, 0])
+        xy[:, 1] = np.interp(t, self.knot_time_s, self.knot_xy_m[:, 1])
         yaw = self.interval_yaw_rad[np.searchsorted(self.knot_time_s, t, side="right")]
         return xy, yaw
+
+    def heading_now(self, time_s: float) -> np.ndarray | None:
+        """Unit direction it walks at ``time_s`` had it not been waiting; None if standing."""
+        t = float(self.clock.path_time_s(np.array([time_s]))[0])
+        k = int(np.searchsorted(self.knot_time_s, t, side="right"))
+        if k == 0 or k >= len(self.knot_time_s):
+            return None
+        step = self.knot_xy_m[k] - self.knot_xy_m[k - 1]
+        length = float(np.linalg.norm(step))
+        return step / length if length > 1e-9 else None
 
     def present_at(self, time_s: np.ndarray | float) -> np.ndarray:
         """Whether it is in the world at each time (not yet removed)."""
@@ -213,6 +287,7 @@ def place_obstacles(
                 yaws,
                 np.inf if spec.remove_s is None else float(spec.remove_s),
                 len(static) + len(moving),
+                kind.yield_m if spec.yield_m is None else float(spec.yield_m),
             )
         )
     placed = dataclasses.replace(layout, obstacles=tuple(static))
@@ -276,6 +351,37 @@ class ObstacleCourse:
             dtype=int,
         )
 
+    @property
+    def yields(self) -> bool:
+        """Whether any mover waits for the robot (it needs the robot's pose each step)."""
+        return any(m.yield_m > 0.0 for m in self.movers)
+
+    def reset(self) -> None:
+        """Every mover at the start of its path, no waiting yet."""
+        for mover in self.movers:
+            mover.clock.reset()
+
+    def give_way(self, time_s: float, robot_xy_m: np.ndarray, robot_yaw_rad: float) -> None:
+        """Let each yielding mover wait while the robot's chassis is in its way, or walk on.
+
+        Args:
+            time_s: Now.
+            robot_xy_m: The robot's true position (2,).
+            robot_yaw_rad: Its true heading (the chassis is the Scout's rectangle).
+        """
+        for mover in self.movers:
+            if mover.yield_m <= 0.0:
+                continue
+            walking = mover.heading_now(time_s)
+            blocked = False
+            if walking is not None and bool(mover.present_at(time_s)[0]):
+                xy, _ = mover.xy_yaw_at(time_s)
+                ahead = np.linspace(0.0, mover.yield_m, max(2, int(mover.yield_m / 0.1) + 1))
+                offsets = xy[0] + ahead[:, None] * walking - robot_xy_m
+                gap = chassis_gaps_m(offsets, robot_yaw_rad, SCOUT.length_m, SCOUT.width_m)
+                blocked = float(gap.min()) < mover.half_width_m  # its body within yield_m
+            mover.clock.set_waiting(time_s, blocked)
+
     def place(self, data: mujoco.MjData, time_s: float) -> None:
         """Put every mover's body where its path has it at ``time_s``."""
         if self._mocap is None or len(self._mocap) == 0:
@@ -319,11 +425,15 @@ class ObstacleCourse:
         times = np.asarray(time_s, dtype=float)
         t_mid = 0.5 * (float(times.min()) + float(times.max()))
         span_s = float(times.max()) - float(times.min())
-        # A cone per mover from the rays' mean origin that holds it over the whole cast (its
+        # A cone per mover from the rays' central origin that holds it over the whole cast (its
         # bounding sphere, grown by its travel and by how far the origins spread): one small
         # matrix product picks the candidate rays for all movers at once.
-        origin = origins.mean(axis=0, dtype=float)
-        spread = float(np.sqrt(np.max(np.sum((origins - origin) ** 2, axis=1)))) + 1e-4
+        # The origins' bounding box: its centre, and half its diagonal holds every origin.
+        # Column by column: NumPy's axis-0 reduction over an (N, 3) array is ~20x slower.
+        low = np.array([float(origins[:, k].min()) for k in range(3)])
+        high = np.array([float(origins[:, k].max()) for k in range(3)])
+        origin = 0.5 * (low + high)
+        spread = 0.5 * float(np.linalg.norm(high - low)) + 1e-4
         centres, reaches = [], []
         for mover in self.movers:
             xy_mid, _ = mover.xy_yaw_at(t_mid)
