@@ -341,3 +341,76 @@ def test_a_person_does_not_walk_into_a_standing_robot() -> None:
     gap, collisions = _walk_at_standing_robot(0.0)
     assert collisions >= 1
     assert gap < 0.05
+
+
+def test_a_person_hides_the_trellis_wire_behind_them() -> None:
+    """Field LiDAR (beam footprints catch wires, edges mix): no return through a person.
+
+    The person stands 0.4 m in front of the left row, 6 m ahead, a mover (it starts walking
+    only at 1000 s). The wires' visibility rays are cast against the static world only; a
+    wire behind the person still competes with the person's return by power, and loses (it
+    is farther and covers a sliver of the footprint): nothing behind the person is returned.
+    """
+    person = {
+        "kind": "person",
+        "alley": 0,
+        "along_m": 6.0,
+        "offset_m": 2.6,
+        "path": [{"along_m": 6.0, "offset_m": 0.0}],
+        "start_s": 1000.0,
+    }
+    scenario = scenario_from_dict(
+        course(
+            [person],
+            sensors={"camera": {"enabled": False}, "gnss": {"enabled": False}},
+            realism={"profile": "field"},
+        )
+    )
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    lidar = next(s for s in session.suite.sensors if s.name == "lidar")
+    mover = session.course.movers[0]
+    behind = hidden = aimed = 0
+    try:
+        for _ in range(3):
+            session.step(Twist(0.0, 0.0))
+        context = session.suite.context
+        context.stamp_s = session.sim.clock.time_s
+        for k in range(5):
+            scan, labels = lidar.measure_labelled(context, np.random.default_rng(k))
+            state = session.sim.state
+            ext = scan.extrinsics
+            origin = state.position_m + quat_to_matrix(state.quat_wxyz) @ ext.translation_m
+            dirs = scan.points_m @ quat_to_matrix(ext.quat_wxyz).T
+            dirs = dirs @ quat_to_matrix(state.quat_wxyz).T
+            dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+            xy, _ = mover.xy_yaw_at(state.time_s)
+            # Rays whose line passes through the person's body (below its top) before the hit.
+            to = xy[0] - origin[:2]
+            along = dirs[:, :2] @ to / np.maximum(np.linalg.norm(dirs[:, :2], axis=1) ** 2, 1e-9)
+            closest = origin[:2] + along[:, None] * dirs[:, :2]
+            z_there = origin[2] + along * dirs[:, 2]
+            on_line = (
+                (along > 0.0)
+                & (np.linalg.norm(closest - xy[0], axis=1) < 0.5 * mover.size_m[0] - 0.05)
+                & (z_there > 0.3)
+                & (z_there < 1.6)
+            )
+            through = (
+                (along > 0.0)
+                & (np.linalg.norm(closest - xy[0], axis=1) < 0.5 * mover.size_m[0] - 0.05)
+                & (z_there > 0.3)
+                & (z_there < 1.6)
+                & (scan.range_m > along + 0.3)
+            )
+            wire = labels.category == GeomCategory.WIRE
+            behind += int(np.sum(through & wire))
+            hidden += int(np.sum(through))
+            aimed += int(np.sum(on_line))
+            on_person = labels.category == GeomCategory.OBSTACLE
+            assert np.all(labels.element[on_person] == mover.element)
+    finally:
+        session.close()
+    assert aimed > 100  # the person is in view
+    assert behind == 0
+    assert hidden == 0  # nothing at all is seen through the person
