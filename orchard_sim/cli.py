@@ -393,14 +393,21 @@ def gate(
         _fail(str(error))
     if junit is not None and junit.is_dir():  # before the runs, not after them
         _fail(f"{junit}: --junit: is a folder; name a file")
-    results = _guard(lambda: gates.run_gates(paths, out, workers or default_workers()))
+    gate_results = _guard(lambda: gates.run_gates(paths, out, workers or default_workers()))
     if junit is not None:
-        _guard(lambda: gates.write_junit(results, junit))
+        _guard(lambda: gates.write_junit(gate_results, junit))
+    results = [case for g in gate_results for case in g.cases]
     table = Table(title="gates")
     for column in ("gate", "grid point", "criterion", "actual", "status"):
         table.add_column(column)
     for r in results:
-        status = "[green]pass[/green]" if r.passed else "[red]FAIL[/red]"
+        status = (
+            "[green]pass[/green]"
+            if r.passed
+            else "[red]ERROR[/red]"
+            if r.errored
+            else "[red]FAIL[/red]"
+        )
         actual = f"{r.actual:.4g}" if r.actual == r.actual else "-"
         table.add_row(escape(r.gate), escape(r.point), r.criterion.describe(), actual, status)
     console.print(table)

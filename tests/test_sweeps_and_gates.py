@@ -12,11 +12,22 @@ from typer.testing import CliRunner
 
 from orchard_sim.cli import app
 from orchard_sim.config import ScenarioError
-from orchard_sim.harness.gate import GateError, load_gate
+from orchard_sim.harness.gate import (
+    CaseResult,
+    Criterion,
+    GateError,
+    GateResult,
+    evaluate,
+    load_gate,
+    write_junit,
+)
 from orchard_sim.harness.overrides import load_with_overrides
 from orchard_sim.harness.sweep import (
+    STATUS_OK,
+    STATUS_TIMEOUT,
     LocalExecutor,
     RayExecutor,
+    RunOutcome,
     load_sweep,
     read_results,
     run_sweep,
@@ -229,6 +240,103 @@ def test_gate_passes_fails_and_writes_junit(tmp_path: Path, base: Path) -> None:
     assert root.get("failures") == "1"
     failure = root.find(".//testcase/failure")
     assert failure is not None and "expected < 0.0001" in failure.get("message", "")
+    check_junit_10(root)
+
+
+# The Jenkins xUnit plugin's junit-10.xsd (what Jenkins, GitLab and most CI readers accept),
+# as rules: the elements each may hold, and the attributes it must have.
+JUNIT_10_CHILDREN = {
+    "testsuites": {"testsuite"},
+    "testsuite": {"testsuite", "properties", "testcase", "system-out", "system-err"},
+    "testcase": {"skipped", "error", "failure", "system-out", "system-err"},
+}
+JUNIT_10_REQUIRED = {
+    "testsuite": {"name", "tests", "failures", "errors"},
+    "testcase": {"name"},
+}
+SUREFIRE_TIME = r"(([0-9]{0,3},)*[0-9]{3}|[0-9]{0,3})*(\.[0-9]*)?"
+
+
+def check_junit_10(root: ET.Element) -> None:
+    """Fail if ``root`` breaks junit-10.xsd (structure, required attributes, time format)."""
+    import re
+
+    assert root.tag == "testsuites"
+    for element in root.iter():
+        allowed = JUNIT_10_CHILDREN.get(element.tag)
+        if allowed is not None:
+            for child in element:
+                assert child.tag in allowed, f"<{child.tag}> inside <{element.tag}>"
+        missing = JUNIT_10_REQUIRED.get(element.tag, set()) - set(element.attrib)
+        assert not missing, f"<{element.tag}> lacks {sorted(missing)}"
+        if element.tag in ("testsuites", "testsuite") and "time" in element.attrib:
+            assert re.fullmatch(SUREFIRE_TIME, element.attrib["time"]), element.attrib["time"]
+    # The counts agree with the cases.
+    for suite in root.iter("testsuite"):
+        cases = suite.findall("testcase")
+        assert int(suite.attrib["tests"]) == len(cases)
+        assert int(suite.attrib["failures"]) == sum(c.find("failure") is not None for c in cases)
+        assert int(suite.attrib["errors"]) == sum(c.find("error") is not None for c in cases)
+
+
+def test_junit_has_errors_for_runs_that_did_not_finish_and_sane_names_and_times(
+    tmp_path: Path, base: Path
+) -> None:
+    """junit-10.xsd; a timed-out point is an error; classnames one dot; times add up."""
+    write(tmp_path, "a.yaml", GATE.replace("BOUND", "0.05"))
+    gate = load_gate(tmp_path / "a.yaml")
+    assert len(gate.sweep.runs) == 2  # seeds 0, 1: one grid point
+    ok = [
+        RunOutcome(
+            gate.sweep.runs[0].run_id,
+            STATUS_OK,
+            "",
+            {"completion": 1.0, "tracking_lateral_mean": 0.01},
+            40.0,
+        ),
+        RunOutcome(gate.sweep.runs[1].run_id, STATUS_TIMEOUT, "timed out after 30 s", {}, 30.0),
+    ]
+    cases = evaluate(gate, ok)
+    assert [c.errored for c in cases] == [True, True]
+    assert sum(c.seconds for c in cases) == pytest.approx(70.0)  # the runs' time, shared
+    passed = CaseResult(
+        "other gate",
+        "nav.localizer=ndt, seed=0",
+        Criterion("completion", ">=", 1.0, "each"),
+        1.0,
+        True,
+        "all 1 runs pass; worst 1",
+        12.5,
+    )
+    failed = CaseResult(
+        "other gate",
+        "nav.localizer=ndt, seed=0",
+        Criterion("rtf", ">", 2.0, "mean"),
+        1.5,
+        False,
+        "actual 1.5, expected > 2",
+        12.5,
+    )
+    path = tmp_path / "junit.xml"
+    write_junit([GateResult(gate, cases, 41.0), GateResult(gate, [passed, failed], 25.0)], path)
+    root = ET.parse(path).getroot()
+    check_junit_10(root)
+    assert (root.get("tests"), root.get("failures"), root.get("errors")) == ("4", "1", "2")
+    suites = root.findall("testsuite")
+    assert [s.get("time") for s in suites] == ["41.000", "25.000"]
+    errors = root.findall(".//testcase/error")
+    assert len(errors) == 2 and "timed out after 30 s" in errors[0].get("message", "")
+    assert all(c.find("failure") is None for c in suites[0].findall("testcase"))
+    names = [c.get("classname", "") for c in root.iter("testcase")]
+    assert names[-1] == "other_gate.nav_localizer=ndt_seed=0"
+    assert all(n.count(".") == 1 and " " not in n and "," not in n for n in names)
+    # A case's time is its point's run time over the point's criteria, not the gate's.
+    assert [c.get("time") for c in root.iter("testcase")] == [
+        "35.000",
+        "35.000",
+        "12.500",
+        "12.500",
+    ]
 
 
 def test_a_gate_name_cannot_write_outside_out(tmp_path: Path, base: Path) -> None:

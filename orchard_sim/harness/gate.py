@@ -94,7 +94,19 @@ class Gate:
 
 @dataclass(frozen=True)
 class CaseResult:
-    """One criterion at one grid point."""
+    """One criterion at one grid point.
+
+    Attributes:
+        gate: The gate's name.
+        point: The grid point's overrides (``all`` for a gate over seeds alone).
+        criterion: What was checked.
+        actual: The runs' value the bound was compared with (NaN if none).
+        passed: Whether the criterion holds.
+        message: One line saying why.
+        seconds: The point's share of run time: its runs' wall time over its criteria.
+        errored: The point's runs did not all finish (crashed or timed out): the criterion
+            could not be checked (a JUnit ``<error>``, not a ``<failure>``).
+    """
 
     gate: str
     point: str
@@ -103,6 +115,7 @@ class CaseResult:
     passed: bool
     message: str
     seconds: float
+    errored: bool = False
 
 
 def load_gate(path: str | Path) -> Gate:
@@ -194,7 +207,7 @@ def gate_files(paths: list[Path]) -> list[Path]:
     return out
 
 
-def evaluate(gate: Gate, outcomes: list[RunOutcome], seconds: float) -> list[CaseResult]:
+def evaluate(gate: Gate, outcomes: list[RunOutcome]) -> list[CaseResult]:
     """Check every criterion at every grid point of the gate's runs."""
     specs = {s.run_id: s for s in gate.sweep.runs}
     points: dict[str, list[RunOutcome]] = {}
@@ -205,11 +218,16 @@ def evaluate(gate: Gate, outcomes: list[RunOutcome], seconds: float) -> list[Cas
     results = []
     for label, members in points.items():
         bad = [m for m in members if m.status not in (STATUS_OK, STATUS_RESUMED)]
+        # Every criterion at a point shares its runs: each gets an equal share of their time,
+        # so the cases' times add up to the runs'.
+        seconds = sum(m.wall_s for m in members) / len(gate.criteria)
         for criterion in gate.criteria:
             if bad:
                 message = f"{len(bad)} of {len(members)} runs did not finish: {bad[0].error}"
                 results.append(
-                    CaseResult(gate.name, label, criterion, math.nan, False, message, seconds)
+                    CaseResult(
+                        gate.name, label, criterion, math.nan, False, message, seconds, True
+                    )
                 )
                 continue
             values = np.array([m.metrics.get(criterion.metric, math.nan) for m in members])
@@ -246,43 +264,79 @@ def evaluate(gate: Gate, outcomes: list[RunOutcome], seconds: float) -> list[Cas
     return results
 
 
-def run_gates(paths: list[Path], out_dir: Path, workers: int) -> list[CaseResult]:
+def run_gates(paths: list[Path], out_dir: Path, workers: int) -> list[GateResult]:
     """Load every gate (all validated before any runs), run them, evaluate them."""
     gates = [load_gate(p) for p in gate_files(paths)]
     results = []
     for gate in gates:
         start = time.perf_counter()
         outcomes = run_sweep(gate.sweep, out_dir / gate.folder_name, LocalExecutor(workers))
-        results += evaluate(gate, outcomes, time.perf_counter() - start)
+        results.append(GateResult(gate, evaluate(gate, outcomes), time.perf_counter() - start))
     return results
 
 
-def write_junit(results: list[CaseResult], path: Path) -> None:
-    """One ``<testsuite>`` per gate, one ``<testcase>`` per criterion and grid point."""
+@dataclass(frozen=True)
+class GateResult:
+    """A gate's cases and how long its runs took, start to end."""
+
+    gate: Gate
+    cases: list[CaseResult]
+    seconds: float
+
+
+def junit_name(text: str) -> str:
+    """A JUnit class-name part: letters, digits, ``_``, ``-`` and ``=`` kept, the rest ``_``.
+
+    Tools read dots in a ``classname`` as package separators, and spaces and commas break
+    their links: a grid point ``nav.localizer=ndt, seed=0`` becomes ``nav_localizer=ndt_seed=0``.
+    """
+    return re.sub(r"[^A-Za-z0-9_=-]+", "_", text).strip("_") or "_"
+
+
+def write_junit(results: list[GateResult], path: Path) -> None:
+    """JUnit XML (the Jenkins xUnit ``junit-10.xsd``): a ``<testsuite>`` per gate.
+
+    One ``<testcase>`` per criterion and grid point, ``classname`` ``GATE.POINT`` (one dot:
+    package and class); a criterion that does not hold is a ``<failure>``, one whose runs
+    did not finish an ``<error>``. A suite's ``time`` is the gate's wall time; a case's is
+    its point's run time shared among the point's criteria.
+    """
     root = ET.Element("testsuites", name="orchard-sim gates")
-    suites: dict[str, ET.Element] = {}
+    all_cases = [c for r in results for c in r.cases]
     for result in results:
-        suite = suites.get(result.gate)
-        if suite is None:
-            suite = ET.SubElement(root, "testsuite", name=result.gate)
-            suites[result.gate] = suite
-        case = ET.SubElement(
-            suite,
-            "testcase",
-            classname=f"{result.gate}.{result.point}",
-            name=result.criterion.describe(),
-            time=f"{result.seconds:.1f}",
+        cases = result.cases
+        suite = ET.SubElement(
+            root,
+            "testsuite",
+            name=result.gate.name,
+            tests=str(len(cases)),
+            failures=str(sum(not c.passed and not c.errored for c in cases)),
+            errors=str(sum(c.errored for c in cases)),
+            skipped="0",
+            time=f"{result.seconds:.3f}",
+            file=str(result.gate.source),
         )
-        ET.SubElement(case, "system-out").text = result.message
-        if not result.passed:
-            failure = ET.SubElement(case, "failure", message=result.message)
-            failure.text = f"expected {result.criterion.describe()}, actual {result.actual:.6g}"
-    for name, suite in suites.items():
-        members = [r for r in results if r.gate == name]
-        suite.set("tests", str(len(members)))
-        suite.set("failures", str(sum(not r.passed for r in members)))
-    root.set("tests", str(len(results)))
-    root.set("failures", str(sum(not r.passed for r in results)))
+        for c in cases:
+            case = ET.SubElement(
+                suite,
+                "testcase",
+                classname=f"{junit_name(c.gate)}.{junit_name(c.point)}",
+                name=c.criterion.describe(),
+                time=f"{c.seconds:.3f}",
+            )
+            if c.errored:
+                ET.SubElement(case, "error", message=c.message, type="RunError").text = (
+                    f"{c.criterion.describe()} could not be checked: {c.message}"
+                )
+            elif not c.passed:
+                ET.SubElement(case, "failure", message=c.message, type="CriterionFailed").text = (
+                    f"expected {c.criterion.describe()}, actual {c.actual:.6g}"
+                )
+            ET.SubElement(case, "system-out").text = c.message
+    root.set("tests", str(len(all_cases)))
+    root.set("failures", str(sum(not c.passed and not c.errored for c in all_cases)))
+    root.set("errors", str(sum(c.errored for c in all_cases)))
+    root.set("time", f"{sum(r.seconds for r in results):.3f}")
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(path) as tmp:
         ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)

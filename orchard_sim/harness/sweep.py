@@ -227,7 +227,12 @@ class LocalExecutor:
                         proc.join()
                         running.pop(run_id)
                         on_done(
-                            RunOutcome(run_id, STATUS_TIMEOUT, f"timed out after {timeout_s:g} s")
+                            RunOutcome(
+                                run_id,
+                                STATUS_TIMEOUT,
+                                f"timed out after {timeout_s:g} s",
+                                wall_s=now - started,
+                            )
                         )
                     elif not proc.is_alive() and proc.exitcode not in (None, 0):
                         # Died without a word (a segfault, the OOM killer): give any result
@@ -242,7 +247,10 @@ class LocalExecutor:
                         running.pop(run_id)
                         on_done(
                             RunOutcome(
-                                run_id, STATUS_FAILED, f"process exited with code {proc.exitcode}"
+                                run_id,
+                                STATUS_FAILED,
+                                f"process exited with code {proc.exitcode}",
+                                wall_s=now - started,
                             )
                         )
         finally:
