@@ -9,13 +9,22 @@
   (``2 * route_points``), as a robot is given its map. No ground truth is in the
   observation (the reward and ``info`` use it).
 - **Action**: a twist ``(v m/s, ω rad/s)``, clipped to the Scout's limits, held for
-  ``action_period_s``.
+  ``action_period_s``; with ``normalize_actions=True`` the action space is ``[-1, 1]^2``, the
+  limits' fractions (what most RL libraries expect).
+- **Bounds**: every part has its physical range: the LiDAR's maximum range, the IMU's full
+  scale (its spec sheet's setting, ``realism.imu``), the fix and the route within
+  ``POSITION_MARGIN_M`` of the orchard's ground; an observation outside is clipped to it
+  (a saturated sensor).
 - **Reward**: metres of progress along the route, minus ``lateral_weight`` × the true lateral
   deviation (m) × the step's duration, minus ``collision_penalty`` per collision begun.
 - **Termination**: a collision, or the end of the route; **truncation** at
   ``sim.max_duration_s``.
 - ``reset(seed=...)`` re-seeds the sensors' noise (the orchard is the scenario's); the same
-  seed gives the same episode. ``render_mode="rgb_array"`` renders a chase camera.
+  seed gives the same episode. ``reset(options={"new_orchard": True})`` (or
+  ``new_orchard_each_episode=True``) grows a new orchard first: the scenario's with a seed
+  drawn from the episode's generator (so the same reset seed gives the same orchard); it
+  costs a world build (``benchmarks/bench_env.py``). ``render_mode="rgb_array"`` renders a
+  chase camera.
 """
 
 from __future__ import annotations
@@ -28,7 +37,7 @@ import numpy as np
 from gymnasium import spaces
 
 from nav_stack.geometry import geodetic_to_enu
-from nav_stack.messages import GnssFix, ImuSample, LidarScan
+from nav_stack.messages import FixQuality, GnssFix, ImuSample, LidarScan
 from orchard_sim.config import Scenario, load_scenario
 from orchard_sim.harness.nav_setup import build_nav_stack
 from orchard_sim.harness.session import Session, start_pose
@@ -36,7 +45,9 @@ from orchard_sim.robot.drive import Twist
 from orchard_sim.robot.scout import SCOUT
 from orchard_sim.scoring.navigation import project_on_path
 from orchard_sim.seeding import survey_rng, world_rng
+from orchard_sim.sensors.imu import GRAVITY_MPS2
 from orchard_sim.world import make_layout
+from orchard_sim.world.layout import OrchardLayout
 
 DEFAULT_SCENARIO = {
     "orchard": {"n_rows": 3, "trees_per_row": 8},
@@ -44,6 +55,10 @@ DEFAULT_SCENARIO = {
     "sim": {"max_duration_s": 120.0},
 }
 OBSERVATIONS = ("lidar", "imu", "gnss", "route")
+POSITION_MARGIN_M = 200.0
+"""Fixes and route points lie within this of the orchard's ground (a single-point fix errs
+by metres, a multipath outlier by tens)."""
+MAX_QUALITY = max(int(q) for q in FixQuality)
 
 
 class OrchardNavEnv(gymnasium.Env):
@@ -58,6 +73,8 @@ class OrchardNavEnv(gymnasium.Env):
         lateral_weight: Reward per metre-second of lateral deviation (subtracted).
         collision_penalty: Reward per collision (subtracted).
         render_mode: None or ``rgb_array``.
+        normalize_actions: Actions as fractions of the limits, in ``[-1, 1]``.
+        new_orchard_each_episode: Every reset grows a new orchard (see the module docstring).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's)
@@ -72,6 +89,8 @@ class OrchardNavEnv(gymnasium.Env):
         lateral_weight: float = 1.0,
         collision_penalty: float = 10.0,
         render_mode: str | None = None,
+        normalize_actions: bool = False,
+        new_orchard_each_episode: bool = False,
     ) -> None:
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -87,37 +106,72 @@ class OrchardNavEnv(gymnasium.Env):
         self.lateral_weight = lateral_weight
         self.collision_penalty = collision_penalty
         self.render_mode = render_mode
-
-        self.layout = make_layout(self.scenario.orchard, world_rng(self.scenario.seed))
-        self.session = Session(self.scenario, self.layout, start_pose(self.layout, self.scenario))
-        nav = build_nav_stack(
-            self.scenario, self.session.sim.model, self.layout, survey_rng(self.scenario.seed)
-        )
-        self.context = nav.context
-        start = self.session.start_xy_yaw
-        self.route = nav.planner.plan(nav.vector_map, start, nav.mission)
-        period = self.session.sim.clock.control_period_s
-        self.steps_per_action = max(1, round(action_period_s / period))
-        self.max_range_m = float(self.scenario.sensors.lidar.max_range_m)
+        self.normalize_actions = normalize_actions
+        self.new_orchard_each_episode = new_orchard_each_episode
+        self._action_period_s = action_period_s
+        self._renderer: mujoco.Renderer | None = None
+        self._camera = mujoco.MjvCamera()
+        self.session: Session
+        self.layout: OrchardLayout
+        self.max_range_m: float
+        self._build(self.scenario)
 
         limits = np.array(
             [SCOUT.top_speed_mps, self.scenario.robot.max_angular_rate_radps], dtype=np.float32
         )
         self._limits = limits
-        self.action_space = spaces.Box(-limits, limits, dtype=np.float32)
-        parts: dict[str, spaces.Space] = {}
-        if "lidar" in self.parts:
-            parts["lidar"] = spaces.Box(0.0, self.max_range_m, (lidar_bins,), np.float32)
-        if "imu" in self.parts:
-            parts["imu"] = spaces.Box(-np.inf, np.inf, (6,), np.float32)
-        if "gnss" in self.parts:
-            parts["gnss"] = spaces.Box(-np.inf, np.inf, (4,), np.float32)
-        if "route" in self.parts:
-            parts["route"] = spaces.Box(-np.inf, np.inf, (2 * route_points,), np.float32)
-        self.observation_space = spaces.Dict(parts)
-        self._renderer: mujoco.Renderer | None = None
-        self._camera = mujoco.MjvCamera()
+        unit = np.ones(2, dtype=np.float32)
+        self.action_space = (
+            spaces.Box(-unit, unit, dtype=np.float32)
+            if normalize_actions
+            else spaces.Box(-limits, limits, dtype=np.float32)
+        )
+        imu = self.scenario.realism.imu
+        accel = imu.accel_full_scale_g * GRAVITY_MPS2
+        gyro = np.radians(imu.gyro_full_scale_dps)
+        # Positions: the orchard's ground, widened by the margin (fixed at construction, so a
+        # new orchard each episode keeps the space: the scenario's size is the same).
+        low_xy = self.layout.bounds_xy_m[0] - POSITION_MARGIN_M
+        high_xy = self.layout.bounds_xy_m[1] + POSITION_MARGIN_M
+        bounds: dict[str, tuple[np.ndarray, np.ndarray]] = {
+            "lidar": (np.zeros(lidar_bins), np.full(lidar_bins, self.max_range_m)),
+            "imu": (
+                np.array([-accel] * 3 + [-gyro] * 3),
+                np.array([accel] * 3 + [gyro] * 3),
+            ),
+            "gnss": (
+                np.array([*low_xy, -POSITION_MARGIN_M, 0.0]),
+                np.array([*high_xy, POSITION_MARGIN_M, float(MAX_QUALITY)]),
+            ),
+            "route": (np.tile(low_xy, route_points), np.tile(high_xy, route_points)),
+        }
+        self._bounds = {
+            k: (lo.astype(np.float32), hi.astype(np.float32)) for k, (lo, hi) in bounds.items()
+        }
+        self.observation_space = spaces.Dict(
+            {k: spaces.Box(*self._bounds[k], dtype=np.float32) for k in self.parts}
+        )
         self._reset_state()
+
+    def _build(self, scenario: Scenario) -> None:
+        """The world, its sensors and the route of ``scenario`` (closing any earlier one)."""
+        if hasattr(self, "session"):  # a new orchard: the old world goes
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
+            self.session.close()
+        self.scenario = scenario
+        self.layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+        self.session = Session(scenario, self.layout, start_pose(self.layout, scenario))
+        nav = build_nav_stack(
+            scenario, self.session.sim.model, self.layout, survey_rng(scenario.seed)
+        )
+        self.context = nav.context
+        start = self.session.start_xy_yaw
+        self.route = nav.planner.plan(nav.vector_map, start, nav.mission)
+        period = self.session.sim.clock.control_period_s
+        self.steps_per_action = max(1, round(self._action_period_s / period))
+        self.max_range_m = float(scenario.sensors.lidar.max_range_m)
 
     def _reset_state(self) -> None:
         self._lidar = np.full(self.lidar_bins, self.max_range_m, dtype=np.float32)
@@ -131,8 +185,15 @@ class OrchardNavEnv(gymnasium.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Back to the start; ``seed`` seeds the sensors' noise."""
+        """Back to the start; ``seed`` seeds the sensors' noise (and a new orchard's layout).
+
+        ``options={"new_orchard": True}`` grows a new orchard first (see the module docstring).
+        """
         super().reset(seed=seed)
+        new_orchard = (options or {}).get("new_orchard", self.new_orchard_each_episode)
+        if new_orchard:
+            orchard_seed = int(self.np_random.integers(0, 2**31 - 1))
+            self._build(self.scenario.model_copy(update={"seed": orchard_seed}))
         noise_seed = int(self.np_random.integers(0, 2**31 - 1))
         self.session.reset(noise_seed)
         self._reset_state()
@@ -143,7 +204,10 @@ class OrchardNavEnv(gymnasium.Env):
         self, action: np.ndarray
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """Hold the twist for ``action_period_s``."""
-        action = np.clip(np.asarray(action, dtype=float), -self._limits, self._limits)
+        action = np.asarray(action, dtype=float)
+        if self.normalize_actions:
+            action = np.clip(action, -1.0, 1.0) * self._limits
+        action = np.clip(action, -self._limits, self._limits)
         sim = self.session.sim
         before = sim.collisions
         for _ in range(self.steps_per_action):
@@ -234,7 +298,8 @@ class OrchardNavEnv(gymnasium.Env):
                 ]
             )
             out["route"] = pts.reshape(-1).astype(np.float32)
-        return out
+        # A reading beyond its range is what the sensor gives at full scale.
+        return {k: np.clip(v, *self._bounds[k]) for k, v in out.items()}
 
     def _info(self, lateral_m: float) -> dict[str, Any]:
         sim = self.session.sim

@@ -225,9 +225,7 @@ def evaluate(gate: Gate, outcomes: list[RunOutcome]) -> list[CaseResult]:
             if bad:
                 message = f"{len(bad)} of {len(members)} runs did not finish: {bad[0].error}"
                 results.append(
-                    CaseResult(
-                        gate.name, label, criterion, math.nan, False, message, seconds, True
-                    )
+                    CaseResult(gate.name, label, criterion, math.nan, False, message, seconds, True)
                 )
                 continue
             values = np.array([m.metrics.get(criterion.metric, math.nan) for m in members])
@@ -325,13 +323,13 @@ def write_junit(results: list[GateResult], path: Path) -> None:
                 time=f"{c.seconds:.3f}",
             )
             if c.errored:
-                ET.SubElement(case, "error", message=c.message, type="RunError").text = (
-                    f"{c.criterion.describe()} could not be checked: {c.message}"
-                )
+                ET.SubElement(
+                    case, "error", message=c.message, type="RunError"
+                ).text = f"{c.criterion.describe()} could not be checked: {c.message}"
             elif not c.passed:
-                ET.SubElement(case, "failure", message=c.message, type="CriterionFailed").text = (
-                    f"expected {c.criterion.describe()}, actual {c.actual:.6g}"
-                )
+                ET.SubElement(
+                    case, "failure", message=c.message, type="CriterionFailed"
+                ).text = f"expected {c.criterion.describe()}, actual {c.actual:.6g}"
             ET.SubElement(case, "system-out").text = c.message
     root.set("tests", str(len(all_cases)))
     root.set("failures", str(sum(not c.passed and not c.errored for c in all_cases)))

@@ -76,3 +76,92 @@ def test_make_by_id_and_render() -> None:
     frame = env.render()
     env.close()
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 5
+
+
+def test_make_by_module_id_in_a_fresh_interpreter() -> None:
+    """No import first: gymnasium imports ``orchard_sim.envs`` from the id itself."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium\n"
+        "env = gymnasium.make('orchard_sim.envs:OrchardNav-v0', observation=('imu',))\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(env.spec.id, env.spec.max_episode_steps, obs['imu'].shape)\n"
+        "env.close()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["OrchardNav-v0", "1200", "(6,)"]
+
+
+def test_normalized_actions_and_bounded_observations_pass_the_checker_without_warnings() -> None:
+    import warnings
+
+    env = OrchardNavEnv(SMALL, normalize_actions=True)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env, skip_render_check=True)
+        messages = [str(w.message) for w in caught]
+        assert not [m for m in messages if "normali" in m or "unbounded" in m.lower()], messages
+        assert env.action_space.low.tolist() == [-1.0, -1.0]
+        for name, space in env.observation_space.spaces.items():
+            assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high)), name
+        # Full throttle, normalised, is the Scout's top speed (1.5 m/s).
+        env.reset(seed=0)
+        for _ in range(30):
+            env.step(np.array([1.0, 0.0], dtype=np.float32))
+        speed = float(np.linalg.norm(env.session.sim.state.linear_velocity_mps[:2]))
+        assert speed == pytest.approx(1.5, abs=0.1)
+        # The IMU part is bounded by the unit's full scale (4 g, 500 deg/s by default).
+        imu = env.observation_space["imu"]
+        assert imu.high[0] == pytest.approx(4 * 9.81, rel=1e-6)
+        assert imu.high[3] == pytest.approx(np.radians(500.0), rel=1e-6)
+    finally:
+        env.close()
+
+
+def test_a_new_orchard_each_episode_and_the_same_one_for_the_same_seed() -> None:
+    env = OrchardNavEnv(SMALL, observation=("route",))
+    try:
+        env.reset(seed=0)
+        first = env.layout.tree_base_xyz_m.copy()
+        env.reset(seed=0, options={"new_orchard": True})
+        grown = env.layout.tree_base_xyz_m.copy()
+        env.reset(seed=5, options={"new_orchard": True})
+        other = env.layout.tree_base_xyz_m.copy()
+        env.reset(seed=0, options={"new_orchard": True})
+        again = env.layout.tree_base_xyz_m.copy()
+        env.reset(seed=1)  # no option: the orchard stays
+        kept = env.layout.tree_base_xyz_m.copy()
+    finally:
+        env.close()
+    assert not np.array_equal(first, grown)  # planting jitter differs
+    assert not np.array_equal(grown, other)
+    np.testing.assert_array_equal(grown, again)
+    np.testing.assert_array_equal(again, kept)
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_steps_two_orchards(mode: str) -> None:
+    envs = gymnasium.make_vec(
+        "orchard_sim.envs:OrchardNav-v0",
+        num_envs=2,
+        vectorization_mode=mode,
+        scenario=SMALL,
+        observation=("imu", "gnss"),
+        normalize_actions=True,
+    )
+    try:
+        obs, _ = envs.reset(seed=[0, 1])
+        assert obs["imu"].shape == (2, 6)
+        for _ in range(5):
+            obs, reward, terminated, _, _ = envs.step(np.array([[0.5, 0.0], [0.5, 0.0]]))
+        assert reward.shape == (2,) and not terminated.any()
+        # Each moved forward: more progress than the lateral cost of standing.
+        assert np.all(reward > 0.0)
+    finally:
+        envs.close()
