@@ -28,6 +28,12 @@ from orchard_sim.world.tags import (
     tag_image,
 )
 
+NEAR_PLANE_M = 0.05
+"""The cameras' near clipping plane: nearer than any ground or leaf a mount can see."""
+
+FAR_PLANE_M = 1000.0
+"""Their far plane: past the farthest corner of a 20 ha block."""
+
 TAG_HALF_THICKNESS_M = 0.004
 """Half the thickness of a tag plate (the box primitive of geometry.py has the same)."""
 
@@ -225,11 +231,15 @@ def build_spec(
         spec.visual.quality.offsamples = 0
         spec.visual.quality.numslices = 12
         spec.visual.quality.numstacks = 6
-    spec.visual.map.znear = 0.01
-    spec.visual.map.zfar = 500.0
     spec.visual.global_.offwidth = max(offscreen_size[0], 640)
     spec.visual.global_.offheight = max(offscreen_size[1], 480)
-    spec.stat.extent = float(np.max(layout.terrain.size_xy_m))
+    extent_m = float(np.max(layout.terrain.size_xy_m))
+    spec.stat.extent = extent_m
+    # MuJoCo's clipping planes are fractions of the extent: set from the cameras, not the
+    # scene (1 % of a 56 m orchard put the near plane 0.56 m out, and the ground in front
+    # of a camera 0.28 m up was clipped to sky).
+    spec.visual.map.znear = NEAR_PLANE_M / extent_m
+    spec.visual.map.zfar = FAR_PLANE_M / extent_m
     _add_lighting(spec, layout, render_profile)
     _add_ground(spec, layout)
     _add_tag_assets(spec, layout)

@@ -208,3 +208,45 @@ def test_a_detection_carries_a_covariance_that_grows_with_range_and_viewing_angl
             camera.close()
     assert sigmas[2.0, 0.0][2] > 2.0 * sigmas[1.0, 0.0][2]
     assert sigmas[2.0, 1.0][0] > 5.0 * sigmas[2.0, 0.0][0]
+
+
+def test_the_near_plane_does_not_clip_the_ground_in_front() -> None:
+    """The front camera, 0.28 m up: its bottom rows see the ground just ahead, not the sky.
+
+    The depth MuJoCo renders at the bottom centre pixel is the ray's planar depth to the flat
+    ground (with the scene's near plane, 1 % of a 56 m orchard, the ground nearer than
+    0.56 m was clipped away and the sky showed through).
+    """
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {"n_rows": 3, "trees_per_row": 14, "terrain": {"roughness_m": 0.0}},
+            "sensors": {"camera": {"enabled": True}},
+        }
+    )
+    layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+    # In the headland, facing away from the rows: nothing but ground ahead.
+    camera, context = camera_at(scenario, layout, (-3.0, 3.0, np.pi))
+    model, data = context.model, context.data
+    mujoco.mj_step(model, data, nstep=500)  # settle on its wheels (1 s)
+    cam = camera.camera_id
+    height, width = 240, 320
+    renderer = mujoco.Renderer(model, height, width)
+    try:
+        renderer.enable_depth_rendering()
+        renderer.update_scene(data, camera=cam)
+        depth = renderer.render()
+    finally:
+        renderer.close()
+        camera.close()
+    # The bottom centre pixel's ray, in the world (MuJoCo cameras look along their -z).
+    tan_half = np.tan(0.5 * np.radians(model.cam_fovy[cam]))
+    y_ndc = -(1.0 - 1.0 / height)  # the bottom row's centre
+    ray_cam = np.array([0.0, y_ndc * tan_half, -1.0])
+    rotation = data.cam_xmat[cam].reshape(3, 3)
+    ray = rotation @ ray_cam
+    origin = data.cam_xpos[cam]
+    ground_z = float(layout.terrain.height_at(origin[None, :2])[0])
+    assert origin[2] - ground_z < 0.35  # the camera is low
+    t = (ground_z - origin[2]) / ray[2]  # ray_cam has unit depth: t is the planar depth
+    assert 0.0 < t < 0.6
+    assert float(depth[-1, width // 2]) == pytest.approx(t, rel=0.05)
