@@ -48,12 +48,20 @@ TABLE_METRICS = (
     ("rtf", "x", 1.0, "x"),
 )
 FIX_COLOURS = {
-    4: ("tab:green", "RTK fixed"),
-    5: ("gold", "RTK float"),
-    2: ("orange", "DGPS"),
+    4: ("tab:blue", "RTK fixed"),
+    5: ("tab:cyan", "RTK float"),
+    2: ("tab:purple", "DGPS"),
     1: ("tab:red", "single"),
-    0: ("grey", "none"),
+    0: ("black", "none"),
 }
+"""Fix states by GGA quality: none of them the trees' green or the posts' grey."""
+
+TREE_COLOUR, POST_COLOUR = "tab:green", "0.55"
+
+
+def _legend_outside(ax: plt.Axes) -> None:
+    """The axes' legend to their right, off the data."""
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
 
 
 class ReportError(ScenarioError):
@@ -143,7 +151,10 @@ def _plan(ax: plt.Axes, run: RunData) -> None:
     if survey.exists():
         with survey.open(newline="") as handle:
             rows = list(csv.DictReader(handle))
-        for kind, colour, size, marker in (("tree", "tab:green", 10, "o"), ("post", "k", 6, "s")):
+        for kind, colour, size, marker in (
+            ("tree", TREE_COLOUR, 10, "o"),
+            ("post", POST_COLOUR, 6, "s"),
+        ):
             xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows if r["kind"] == kind])
             if len(xy):
                 ax.scatter(xy[:, 0], xy[:, 1], c=colour, s=size, marker=marker, label=f"{kind}s")
@@ -151,99 +162,13 @@ def _plan(ax: plt.Axes, run: RunData) -> None:
         ax.plot(*run.path.points_xy_m.T, color="tab:orange", lw=1, ls="--", label="planned path")
 
 
-def write_report(folder: str | Path, reference: str | Path | None = None) -> Path:
-    """Write the plots and ``report.md`` into ``folder``; returns the report's path.
-
-    ``reference`` is a YAML file of a study's figures (see
-    ``scenarios/papers/ndt_trellis/study.yaml``): the report then puts the simulated means
-    beside them, grid point by grid point.
-
-    Raises:
-        ReportError: If the folder is neither a sweep's nor a run's.
-    """
-    folder = Path(folder)
-    if (folder / "results.csv").exists():
-        rows, points = _sweep_runs(folder)
-        runs = {
-            label: [load_run(folder / "runs" / rid, label) for rid in ids]
-            for label, ids in points.items()
-        }
-        title = f"Sweep {folder.name}: {len(rows)} runs, {len(points)} grid points"
-    elif (folder / "metrics.json").exists():
-        rows, runs = [], {"run": [load_run(folder, "run")]}
-        title = f"Run {folder.name}"
-    else:
-        raise ReportError(f"{folder}: neither a sweep (results.csv) nor a run (metrics.json)")
-    if not runs:
-        raise ReportError(f"{folder}: no finished run to report on")
-    errors = {label: [_errors(r) for r in members] for label, members in runs.items()}
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-
-    # Trajectories over the plan: the first seed of each grid point.
-    fig, ax = plt.subplots(figsize=(9, 6))
-    first = next(iter(runs.values()))[0]
-    _plan(ax, first)
-    for i, (label, members) in enumerate(runs.items()):
-        run = members[0]
-        colour = colours[i % len(colours)]
-        ax.plot(*run.truth.position_m[:, :2].T, color=colour, lw=1.5, label=f"truth {label}")
-        if len(run.est_time_s):
-            ax.plot(
-                *run.est_position_m[:, :2].T,
-                color=colour,
-                lw=0.8,
-                ls=":",
-                label=f"estimate {label}",
-            )
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.set_title("Truth (solid) and estimate (dotted) over the orchard plan")
-    ax.legend(fontsize=7, loc="best")
-    _save(fig, folder / "trajectories.png")
-
-    # Errors over distance.
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for i, (label, errs) in enumerate(errors.items()):
-        e = errs[0]
-        if "distance_m" in e:
-            colour = colours[i % len(colours)]
-            ax1.plot(e["distance_m"], 100 * e["loc_lateral_m"], color=colour, lw=0.8, label=label)
-            ax2.plot(e["distance_m"], e["heading_deg"], color=colour, lw=0.8, label=label)
-    ax1.set_ylabel("lateral error (cm)")
-    ax2.set_ylabel("heading error (°)")
-    ax2.set_xlabel("distance travelled (m)")
-    ax1.set_title("Localization error along the run (first seed of each grid point)")
-    ax1.legend(fontsize=7)
-    _save(fig, folder / "errors_over_distance.png")
-
-    # Box plots per grid point, seeds pooled.
-    fig, axes = plt.subplots(1, 3, figsize=(12, 4.5))
-    labels = list(errors)
-    for ax, key, scale, unit, name in (
-        (axes[0], "loc_lateral_m", 100.0, "cm", "|lateral localization error|"),
-        (axes[1], "tracking_m", 100.0, "cm", "|tracking error|"),
-        (axes[2], "heading_deg", 1.0, "°", "|heading error|"),
-    ):
-        data = [
-            np.abs(np.concatenate([e[key] for e in errors[label] if key in e] or [np.zeros(0)]))
-            * scale
-            for label in labels
-        ]
-        ax.boxplot(data, showfliers=False)
-        ax.set_xticks(range(1, len(labels) + 1), labels, rotation=30, ha="right", fontsize=7)
-        ax.set_ylabel(unit)
-        ax.set_title(name, fontsize=9)
-    fig.suptitle("Error distributions per grid point (all seeds)")
-    _save(fig, folder / "error_boxplots.png")
-
-    # GNSS fix state along the route (first run).
-    fig, ax = plt.subplots(figsize=(9, 6))
-    _plan(ax, first)
-    gnss = first.folder / "gnss.csv"
+def _gnss_panel(ax: plt.Axes, run: RunData) -> None:
+    """One run's fixes over its orchard plan, coloured by fix state (share in the legend)."""
+    _plan(ax, run)
+    gnss = run.folder / "gnss.csv"
     if gnss.exists():
         table = np.atleast_2d(np.loadtxt(gnss, delimiter=",", skiprows=1))
-        origin = first.config["sensors"]["gnss"]
+        origin = run.config["sensors"]["gnss"]
         fix_enu = geodetic_to_enu(
             table[:, 1],
             table[:, 2],
@@ -265,8 +190,109 @@ def write_report(folder: str | Path, reference: str | Path | None = None) -> Pat
                     east[mask], north[mask], s=8, c=colour, label=f"{name} ({mask.mean():.0%})"
                 )
     ax.set_aspect("equal")
-    ax.set_title(f"GNSS fix state along the route ({first.label})")
-    ax.legend(fontsize=7)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+
+
+def write_report(folder: str | Path, reference: str | Path | None = None) -> Path:
+    """Write the plots and ``report.md`` into ``folder``; returns the report's path.
+
+    ``reference`` is a YAML file of a study's figures (see
+    ``scenarios/papers/ndt_trellis/study.yaml``): the report then puts the simulated means
+    beside them, grid point by grid point.
+
+    Raises:
+        ReportError: If the folder is neither a sweep's nor a run's.
+    """
+    folder = Path(folder)
+    if (folder / "results.csv").exists():
+        rows, points = _sweep_runs(folder)
+        runs = {
+            label: [load_run(folder / "runs" / rid, label) for rid in ids]
+            for label, ids in points.items()
+        }
+        name = json.loads((folder / "sweep.json").read_text()).get("name", folder.name)
+        title = f"Sweep {name}: {len(rows)} runs, {len(points)} grid points"
+    elif (folder / "metrics.json").exists():
+        rows, runs = [], {"run": [load_run(folder, "run")]}
+        only = runs["run"][0].config
+        title = f"Run {only.get('name', folder.name)} (seed {only.get('seed', 0)})"
+    else:
+        raise ReportError(f"{folder}: neither a sweep (results.csv) nor a run (metrics.json)")
+    if not runs:
+        raise ReportError(f"{folder}: no finished run to report on")
+    errors = {label: [_errors(r) for r in members] for label, members in runs.items()}
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+    # Trajectories over the plan: the first seed of each grid point.
+    fig, ax = plt.subplots(figsize=(11, 6), layout="constrained")
+    first = next(iter(runs.values()))[0]
+    _plan(ax, first)
+    for i, (label, members) in enumerate(runs.items()):
+        run = members[0]
+        colour = colours[i % len(colours)]
+        ax.plot(*run.truth.position_m[:, :2].T, color=colour, lw=1.5, label=f"truth {label}")
+        if len(run.est_time_s):
+            ax.plot(
+                *run.est_position_m[:, :2].T,
+                color=colour,
+                lw=0.8,
+                ls=":",
+                label=f"estimate {label}",
+            )
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"{title}\ntruth (solid) and estimate (dotted) over the orchard plan")
+    _legend_outside(ax)
+    _save(fig, folder / "trajectories.png")
+
+    # Errors over distance.
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 6), sharex=True, layout="constrained")
+    for i, (label, errs) in enumerate(errors.items()):
+        e = errs[0]
+        if "distance_m" in e:
+            colour = colours[i % len(colours)]
+            ax1.plot(e["distance_m"], 100 * e["loc_lateral_m"], color=colour, lw=0.8, label=label)
+            ax2.plot(e["distance_m"], e["heading_deg"], color=colour, lw=0.8, label=label)
+    ax1.set_ylabel("lateral error (cm)")
+    ax2.set_ylabel("heading error (°)")
+    ax2.set_xlabel("distance travelled (m)")
+    ax1.set_title(f"{title}\nlocalization error along the run (first seed of each grid point)")
+    _legend_outside(ax1)
+    _save(fig, folder / "errors_over_distance.png")
+
+    # Box plots per grid point, seeds pooled.
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4.5), layout="constrained")
+    labels = list(errors)
+    for ax, key, scale, unit, name in (
+        (axes[0], "loc_lateral_m", 100.0, "|lateral localization error| (cm)", "localization"),
+        (axes[1], "tracking_m", 100.0, "|tracking error| (cm)", "path tracking"),
+        (axes[2], "heading_deg", 1.0, "|heading error| (°)", "heading"),
+    ):
+        data = [
+            np.abs(np.concatenate([e[key] for e in errors[label] if key in e] or [np.zeros(0)]))
+            * scale
+            for label in labels
+        ]
+        ax.boxplot(data, showfliers=False)
+        ax.set_xticks(range(1, len(labels) + 1), labels, rotation=30, ha="right", fontsize=7)
+        ax.set_xlabel("grid point")
+        ax.set_ylabel(unit)
+        ax.set_title(name, fontsize=9)
+    fig.suptitle(f"{title}: error distributions per grid point (all seeds)")
+    _save(fig, folder / "error_boxplots.png")
+
+    # GNSS fix state along the route: one panel per grid point (its first seed).
+    fig, axes = plt.subplots(
+        1, len(runs), figsize=(5.5 * len(runs) + 2.0, 6), squeeze=False, layout="constrained"
+    )
+    for ax, (label, members) in zip(axes[0], runs.items(), strict=True):
+        _gnss_panel(ax, members[0])
+        ax.set_title(f"{label}, seed {members[0].config.get('seed', 0)}", fontsize=9)
+        # Each panel's own shares, below it (off the data).
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3)
+    fig.suptitle(f"{title}: GNSS fix state along the route")
     _save(fig, folder / "gnss_fix_state.png")
 
     report = folder / "report.md"
@@ -374,7 +400,6 @@ def _reference_table(path: Path, runs: dict[str, list[RunData]]) -> list[str]:
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
-    fig.tight_layout()
     with atomic_file(path) as tmp:
         fig.savefig(tmp, dpi=110)
         plt.close(fig)
