@@ -98,7 +98,7 @@ def test_lidar_odometry_bounds_the_inertial_drift_under_the_canopy(seed: int) ->
     # 12.1-14.3 cm. RTK comes and goes under the canopy (each run's own path sees its own
     # sky: the LiDAR carried 1-71 % of the runs); whichever it is, the filter is never lost
     # or dead reckoning once aligned (lost 3.6 %: the receiver's first seconds). The same
-    # packages on another machine's CPU (other SIMD paths in Embree and BLAS) give another
+    # code on another machine (a fresh install; other CPU paths in Embree and BLAS) gives another
     # closed loop: SIFT-ICP + INS on seed 2 28 cm RMS there, 0.78 m along the row at the end,
     # so it stops 0.78 m short of the 24 m path (completion 0.968): the bound is 0.95.
     for localizer in ("kiss_icp_ins", "sift_icp_ins"):
