@@ -211,6 +211,13 @@ def run(
     rerun_spawn: Annotated[
         bool, typer.Option("--rerun-spawn", help="Open the Rerun viewer and stream to it.")
     ] = False,
+    rerun_lidar: Annotated[
+        str,
+        typer.Option(
+            "--rerun-lidar",
+            help="LiDAR scans in the recording: every, 1-in-N (default 1-in-20) or off.",
+        ),
+    ] = "1-in-20",
 ) -> None:
     """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
     from orchard_sim.harness.overrides import load_with_overrides
@@ -221,7 +228,13 @@ def run(
     _check_out_folder(out, "run")
     if rerun is not None:
         _check_writable(rerun, "--rerun")
-    recorder = _make_recorder(rerun, rerun_spawn, cfg.name)
+    from orchard_sim.viz.recorder import lidar_every
+
+    try:
+        lidar_every(rerun_lidar)
+    except ValueError as error:
+        _fail(f"--rerun-lidar {error}")
+    recorder = _make_recorder(rerun, rerun_spawn, cfg.name, rerun_lidar)
     result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
     _print_metrics(f"{cfg.name} (seed {cfg.seed}) -> {out}", result.metrics, "{:.3f}")
     for note in result.notes:
@@ -274,12 +287,14 @@ def map_(
         _print_metrics(title, result.metrics, "{:.4g}")
 
 
-def _make_recorder(path: Path | None, spawn: bool, name: str) -> NullRecorder | None:
+def _make_recorder(
+    path: Path | None, spawn: bool, name: str, lidar: str = "1-in-20"
+) -> NullRecorder | None:
     if path is None and not spawn:
         return None
     from orchard_sim.viz.recorder import RerunRecorder
 
-    return RerunRecorder(name, path=path, spawn=spawn)
+    return RerunRecorder(name, path=path, spawn=spawn, lidar=lidar)
 
 
 @app.command()

@@ -202,6 +202,7 @@ def drive_closed_loop(
                 nav_s += wall_clock() - tic
                 commands.push(sim.clock.time_s + scenario.sim.compute_time_scale * nav_s, twist)
                 twist = commands.due(sim.clock.time_s)
+            recorder.command(sim.clock.time_s, twist.linear_mps, twist.angular_radps)
             deliveries = session.step(twist)
     finally:
         session.close()

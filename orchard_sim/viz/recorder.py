@@ -7,12 +7,21 @@ recorder unconditionally and a run without Rerun pays nothing. :class:`RerunReco
 - ``world/vector_map`` (static): the lanes of the map the robot was given;
 - ``world/path``: the planned path, when it is planned;
 - ``world/truth`` and ``world/estimate``: the true and estimated base_link poses, with
-  ``.../trail`` line strips of the way so far (10 Hz);
-- ``world/truth/lidar``: each LiDAR scan in the sensor frame, coloured by what it hit;
+  ``world/<name>_trail/<k>`` line strips of the way so far (10 Hz), a strip per
+  :data:`TRAIL_CHUNK_S`, so a long run is not re-logged whole at every point;
+- ``world/truth/lidar/points``: LiDAR scans in the sensor frame (every scan, one in N, or
+  none: ``lidar``), coloured by what each point hit (class ids and an annotation context);
 - ``world/gnss``: the fixes in the map frame, coloured by fix quality;
-- ``camera/image`` and ``camera/tags``: each camera frame with the detected tag corners
-  and ids;
-- ``metrics/<name>``: every metric of the run as a scalar at the end.
+- ``world/truth/camera/image``: each camera frame as a ``Pinhole`` at the camera's mount on
+  the robot (the frame's extrinsics), so the image sits in 3D, with ``.../tags`` the
+  detected tag corners and ids;
+- ``errors/...`` and ``state/...`` scalars at 10 Hz: the estimate's lateral, along-track
+  and heading error, the true tracking error to the planned path, the speed, the command,
+  the localizer's mode (``state/localizer_mode``: its index in :data:`MODES`, and a text
+  entry when it changes) and the GNSS fix quality;
+- ``metrics/<name>``: every metric of the run as a scalar at the end;
+
+and a default blueprint: the 3D view beside the camera, the errors and the state.
 """
 
 from __future__ import annotations
@@ -22,11 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from nav_stack.geometry import geodetic_to_enu
+from nav_stack.geometry import geodetic_to_enu, quat_yaw_rad, wrap_angle
 from nav_stack.messages import CameraFrame, FixQuality, GnssFix, LidarScan, PoseEstimate
 from nav_stack.perception.apriltag import AprilTagDetector
 from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
+from orchard_sim.scoring.navigation import project_on_path
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import static_mesh
 
@@ -49,6 +59,29 @@ FIX_RGB = {
     int(FixQuality.NONE): (90, 90, 90),
 }
 TRAIL_PERIOD_S = 0.1
+"""Trails and scalars are logged at this period."""
+
+TRAIL_CHUNK_S = 10.0
+"""Each trail strip covers this long (the next starts where it ended)."""
+
+MODES = ("lost", "dead_reckoning", "gnss", "rtk", "lidar", "tag")
+"""Localizer modes by their index in ``state/localizer_mode`` (-1: another mode)."""
+
+
+def lidar_every(option: str) -> int:
+    """Scans per logged scan from ``every``, ``1-in-N`` or ``off`` (0: none).
+
+    Raises:
+        ValueError: For anything else.
+    """
+    if option == "every":
+        return 1
+    if option == "off":
+        return 0
+    head, _, tail = option.partition("-in-")
+    if head == "1" and tail.isdigit() and int(tail) >= 1:
+        return int(tail)
+    raise ValueError(f"{option!r}: must be every, off or 1-in-N (N a positive integer)")
 
 
 class NullRecorder:
@@ -65,6 +98,9 @@ class NullRecorder:
 
     def poses(self, time_s: float, truth_state: Any, estimate: PoseEstimate | None) -> None:
         """True and estimated pose at a control period."""
+
+    def command(self, time_s: float, linear_mps: float, angular_radps: float) -> None:
+        """The twist sent to the drive at a control period."""
 
     def metrics(self, time_s: float, metrics: dict[str, Any]) -> None:
         """The run's metrics."""
@@ -87,13 +123,33 @@ class RerunRecorder(NullRecorder):
         name: Recording name (the scenario's).
         path: ``.rrd`` file to write.
         spawn: Also start the Rerun viewer and stream to it.
+        lidar: Which LiDAR scans to log: ``every``, ``1-in-N`` (the default, one in 20: a
+            scan every 2 s at 10 Hz, 7 MB per minute) or ``off``.
+
+    Raises:
+        ValueError: For a ``lidar`` that is none of those.
     """
 
-    def __init__(self, name: str, path: str | Path | None = None, spawn: bool = False) -> None:
+    def __init__(
+        self,
+        name: str,
+        path: str | Path | None = None,
+        spawn: bool = False,
+        lidar: str = "1-in-20",
+    ) -> None:
         import rerun as rr
+        import rerun.blueprint as rrb
 
+        self._lidar_every = lidar_every(lidar)
         self.rr = rr
-        self.rec = rr.RecordingStream("orchard-sim", recording_id=name)
+        # To a file alone, chunks are cut every 5 s of wall time (or 8 MB), not 0.2 s: each
+        # chunk carries its own schema, and at 0.2 s that overhead was 40 % of a recording.
+        batching = (
+            rr.ChunkBatcherConfig(flush_tick=5.0, flush_num_bytes=8 << 20)
+            if path is not None and not spawn
+            else None
+        )
+        self.rec = rr.RecordingStream("orchard-sim", recording_id=name, batcher_config=batching)
         if path is not None and spawn:
             self.rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink())
             rr.spawn(connect=False)
@@ -101,11 +157,29 @@ class RerunRecorder(NullRecorder):
             self.rec.save(str(path))
         elif spawn:
             self.rec.spawn()
+        self.rec.send_blueprint(
+            rrb.Blueprint(
+                rrb.Horizontal(
+                    rrb.Spatial3DView(origin="/world", name="orchard"),
+                    rrb.Vertical(
+                        rrb.Spatial2DView(origin="/world/truth/camera/image", name="camera"),
+                        rrb.TimeSeriesView(origin="/errors", name="errors"),
+                        rrb.TimeSeriesView(origin="/state", name="state"),
+                    ),
+                    column_shares=[3, 2],
+                ),
+                collapse_panels=True,
+            )
+        )
         self._origin: tuple = (0.0, 0.0, 0.0)
         self._trail: dict[str, list[np.ndarray]] = {"truth": [], "estimate": []}
+        self._chunk: dict[str, int] = {"truth": 0, "estimate": 0}
         self._last_trail_s = -np.inf
         self._detector: Any = None
         self._tag_size_m = 0.16
+        self._scans = 0
+        self._path: PlannedPath | None = None
+        self._mode = ""
 
     def _time(self, time_s: float) -> None:
         self.rec.set_time("sim_time", duration=float(time_s))
@@ -121,6 +195,17 @@ class RerunRecorder(NullRecorder):
         # Per-vertex colours from the faces (a vertex takes the colour of its last face).
         vertex_rgb = np.zeros((len(mesh.vertices), 3), dtype=np.uint8)
         vertex_rgb[mesh.faces.reshape(-1)] = np.repeat(face_rgb, 3, axis=0)
+        self.rec.log(
+            "world/truth/lidar/points",
+            rr.AnnotationContext(
+                [
+                    (key, GeomCategory(key).name.lower(), rgb)
+                    for key, rgb in CATEGORY_RGB.items()
+                    if key >= 0
+                ]
+            ),
+            static=True,
+        )
         self.rec.log(
             "world/orchard",
             rr.Mesh3D(
@@ -151,6 +236,7 @@ class RerunRecorder(NullRecorder):
     def planned(self, time_s: float, path: PlannedPath) -> None:
         """Log the planned path."""
         self._time(time_s)
+        self._path = path
         xyz = np.column_stack([path.points_xy_m, np.full(len(path.points_xy_m), 0.05)])
         self.rec.log("world/path", self.rr.LineStrips3D([xyz], colors=(255, 140, 0)))
 
@@ -159,12 +245,10 @@ class RerunRecorder(NullRecorder):
         rr = self.rr
         self._time(reading.stamp_s)
         if isinstance(reading, LidarScan):
+            self._scans += 1
+            if self._lidar_every == 0 or (self._scans - 1) % self._lidar_every:
+                return
             category = getattr(truth, "category", None)
-            colors = (
-                _colors(np.asarray(category), CATEGORY_RGB)
-                if category is not None
-                else (200, 200, 200)
-            )
             ext = reading.extrinsics
             self.rec.log(
                 "world/truth/lidar",
@@ -173,11 +257,23 @@ class RerunRecorder(NullRecorder):
                     quaternion=rr.Quaternion(xyzw=np.roll(ext.quat_wxyz, -1)),
                 ),
             )
-            self.rec.log(
-                "world/truth/lidar/points",
-                rr.Points3D(reading.points_m, colors=colors, radii=0.02),
-            )
-        elif isinstance(reading, GnssFix) and reading.quality != FixQuality.NONE:
+            points = np.asarray(reading.points_m, dtype=np.float32)
+            if category is not None:
+                self.rec.log(
+                    "world/truth/lidar/points",
+                    rr.Points3D(
+                        points, class_ids=np.asarray(category, dtype=np.uint16), radii=0.02
+                    ),
+                )
+            else:
+                self.rec.log(
+                    "world/truth/lidar/points",
+                    rr.Points3D(points, colors=(200, 200, 200), radii=0.02),
+                )
+        elif isinstance(reading, GnssFix):
+            self.rec.log("state/gnss_quality", rr.Scalars(float(int(reading.quality))))
+            if reading.quality == FixQuality.NONE:
+                return
             enu = geodetic_to_enu(
                 reading.latitude_deg, reading.longitude_deg, reading.height_m, self._origin
             )
@@ -190,11 +286,29 @@ class RerunRecorder(NullRecorder):
         elif isinstance(reading, CameraFrame):
             if self._detector is None:
                 self._detector = AprilTagDetector(self._tag_size_m)
-            self.rec.log("camera/image", rr.Image(reading.image_rgb))
+            ext, k = reading.extrinsics, reading.intrinsics
+            self.rec.log(
+                "world/truth/camera",
+                rr.Transform3D(
+                    translation=ext.translation_m,
+                    quaternion=rr.Quaternion(xyzw=np.roll(ext.quat_wxyz, -1)),
+                ),
+            )
+            self.rec.log(
+                "world/truth/camera/image",
+                rr.Pinhole(
+                    focal_length=[k.fx_px, k.fy_px],
+                    principal_point=[k.cx_px, k.cy_px],
+                    width=k.width_px,
+                    height=k.height_px,
+                    camera_xyz=rr.ViewCoordinates.RDF,  # the optical frame
+                ),
+            )
+            self.rec.log("world/truth/camera/image", rr.Image(reading.image_rgb))
             detections = self._detector.detect(reading)
             strips = [np.vstack([d.corners_px, d.corners_px[:1]]) for d in detections]
             self.rec.log(
-                "camera/tags",
+                "world/truth/camera/image/tags",
                 rr.LineStrips2D(
                     strips, labels=[str(d.tag_id) for d in detections], colors=(255, 0, 255)
                 ),
@@ -214,15 +328,58 @@ class RerunRecorder(NullRecorder):
                     translation=position, quaternion=rr.Quaternion(xyzw=np.roll(quat, -1))
                 ),
             )
-        if time_s - self._last_trail_s >= TRAIL_PERIOD_S:
-            self._last_trail_s = time_s
-            for name, position, _ in entries:
-                trail = self._trail[name]
-                trail.append(np.array(position, dtype=float))
-                color = (255, 255, 255) if name == "truth" else (255, 60, 60)
-                self.rec.log(
-                    f"world/{name}_trail", rr.LineStrips3D([np.array(trail)], colors=color)
-                )
+        if time_s - self._last_trail_s < TRAIL_PERIOD_S:
+            return
+        self._last_trail_s = time_s
+        for name, position, _ in entries:
+            self._extend_trail(name, time_s, np.array(position, dtype=float))
+        self._log_state(truth_state, estimate)
+
+    def _extend_trail(self, name: str, time_s: float, position: np.ndarray) -> None:
+        """Add a point to ``name``'s trail strip of this chunk (a new strip each chunk)."""
+        trail = self._trail[name]
+        chunk = int(time_s // TRAIL_CHUNK_S)
+        if chunk != self._chunk[name]:
+            self._chunk[name] = chunk
+            self._trail[name] = trail = trail[-1:]  # the new strip starts where one ended
+        trail.append(position)
+        color = (255, 255, 255) if name == "truth" else (255, 60, 60)
+        self.rec.log(
+            f"world/{name}_trail/{chunk}", self.rr.LineStrips3D([np.array(trail)], colors=color)
+        )
+
+    def _log_state(self, truth: Any, estimate: PoseEstimate | None) -> None:
+        """The error and state scalars (10 Hz)."""
+        rr = self.rr
+        speed = float(np.linalg.norm(np.asarray(truth.linear_velocity_mps)[:2]))
+        self.rec.log("state/speed_mps", rr.Scalars(speed))
+        xy = np.asarray(truth.position_m, dtype=float)[:2]
+        if self._path is not None:
+            _, lateral, _ = project_on_path(self._path, xy[None])
+            self.rec.log("errors/tracking_lateral_cm", rr.Scalars(100.0 * float(lateral[0])))
+        if estimate is None:
+            return
+        yaw = float(quat_yaw_rad(np.asarray(truth.quat_wxyz)))
+        error = np.asarray(estimate.position_m, dtype=float)[:2] - xy
+        along = error[0] * np.cos(yaw) + error[1] * np.sin(yaw)
+        across = -error[0] * np.sin(yaw) + error[1] * np.cos(yaw)
+        heading = np.degrees(wrap_angle(estimate.yaw_rad - yaw))
+        self.rec.log("errors/loc_lateral_cm", rr.Scalars(100.0 * float(across)))
+        self.rec.log("errors/loc_along_track_cm", rr.Scalars(100.0 * float(along)))
+        self.rec.log("errors/loc_heading_deg", rr.Scalars(float(heading)))
+        mode = estimate.mode
+        index = MODES.index(mode) if mode in MODES else -1
+        self.rec.log("state/localizer_mode", rr.Scalars(float(index)))
+        if mode != self._mode:
+            self._mode = mode
+            self.rec.log("state/localizer_mode_changes", rr.TextLog(f"localizer mode: {mode}"))
+
+    def command(self, time_s: float, linear_mps: float, angular_radps: float) -> None:
+        """Log the command, at the trails' 10 Hz."""
+        if time_s != self._last_trail_s:
+            return  # between trail periods
+        self.rec.log("state/command_linear_mps", self.rr.Scalars(float(linear_mps)))
+        self.rec.log("state/command_angular_radps", self.rr.Scalars(float(angular_radps)))
 
     def metrics(self, time_s: float, metrics: dict[str, Any]) -> None:
         """Log every finite metric as a scalar at the end of the run."""
