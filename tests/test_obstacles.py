@@ -414,3 +414,58 @@ def test_a_person_hides_the_trellis_wire_behind_them() -> None:
     assert aimed > 100  # the person is in view
     assert behind == 0
     assert hidden == 0  # nothing at all is seen through the person
+
+
+def test_detours_that_meet_become_one_that_clears_both() -> None:
+    """Two views 2.5 m apart that alone would pass on opposite sides (a far view of a limb's
+    tip, and something beside the lane before it): the path must clear both at once.
+
+    (Kept as two, the larger shift won station by station and led into the first one: the
+    ICP study's kiss_icp_ins seed 2 drove into the fallen limb that way.)
+    """
+    from nav_stack import registry
+    from nav_stack.messages import Mission
+    from nav_stack.planning.local import offset_profile
+    from orchard_sim.harness.nav_setup import nav_context, vector_map_for
+    from orchard_sim.seeding import survey_rng
+
+    scenario = scenario_from_dict(course([]))
+    layout = make_layout(scenario.orchard, world_rng(scenario.seed))
+    session = Session(scenario, layout, start_pose(layout, scenario))
+    try:
+        context = nav_context(scenario, session.sim.model, None)
+    finally:
+        session.close()
+    vector_map = vector_map_for(scenario, layout, survey_rng(scenario.seed).spawn(2)[1])
+    x, y, yaw = start_pose(layout, scenario)
+    path = registry.create("planner", "serpentine", context, {}).plan(
+        vector_map, (x, y, yaw), Mission(alleys=(0,))
+    )
+    planner = registry.create("local_planner", "obstacle_avoidance", context, {})
+    planner.reset(path, vector_map)
+    tip = planner._detour_around(20.0, 20.4, -0.85, -0.45)  # right of the lane: pass left
+    other = planner._detour_around(17.5, 17.9, 0.4, 0.6)  # left of it: pass right
+    assert tip is not None and other is not None
+    assert tip.offset_m > 0.0 > other.offset_m
+    changed, blocked = planner._commit([tip], 0.0)
+    assert changed and blocked == np.inf
+    changed, blocked = planner._commit([other], 0.0)
+    assert changed and blocked == np.inf
+    assert len(planner._detours) == 1
+    stations = np.linspace(17.5, 20.4, 30)
+    shift = offset_profile(stations, planner._detours, planner.ramp_m)
+    band = 0.5 * context.footprint_width_m + planner.clearance_m
+    # Left of everything (the side taken first), the chassis and its clearance included.
+    assert np.all(shift >= 0.6 + band - 1e-9)
+    # Something across the left half as well: no room left any more, the pass goes right.
+    left = planner._detour_around(18.0, 18.4, 1.0, 2.4)
+    assert left is not None
+    changed, blocked = planner._commit([left], 0.0)
+    assert changed and blocked == np.inf and len(planner._detours) == 1
+    shift = offset_profile(stations, planner._detours, planner.ramp_m)
+    assert np.all(shift <= -0.85 - band + 1e-9)
+    # And across the right half too: neither side clears it all, the robot stops before it.
+    right = planner._detour_around(18.0, 18.4, -2.4, -1.2)
+    assert right is not None
+    changed, blocked = planner._commit([right], 0.0)
+    assert blocked == pytest.approx(17.5)

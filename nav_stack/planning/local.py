@@ -23,6 +23,9 @@ kept).
 
   The robot never reverses: the limit only ever slows it. A detour, once taken, is kept until
   the robot is past it, also when the obstacle is out of the LiDAR's view beside the robot.
+  Detours whose ramps meet (two obstacles, or one seen differently from afar and from near)
+  become one around everything both passed, on the side taken if that still clears it all,
+  else on the other; if neither side clears it, the robot stops before it.
 """
 
 from __future__ import annotations
@@ -65,17 +68,21 @@ class FollowPath:
 
 @dataclass(frozen=True)
 class Detour:
-    """A sideways shift of the path around a standing obstacle.
+    """A sideways shift of the path around standing obstacles.
 
     Attributes:
         station_m: Where the obstacle is along the global path.
         offset_m: Shift of the path (left positive) while beside it.
         half_length_m: Half the stretch held at the full shift (obstacle and chassis).
+        extent_m: (s_min, s_max, l_min, l_max): the stations and lateral offsets (left
+            positive) the obstacles it passes span along the global path, so detours that
+            meet can be merged into one that clears them all.
     """
 
     station_m: float
     offset_m: float
     half_length_m: float
+    extent_m: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 def offset_profile(station_m: np.ndarray, detours: list[Detour], ramp_m: float) -> np.ndarray:
@@ -249,7 +256,8 @@ class ObstacleAvoidance:
                 block_station = min(block_station, s_min)
             else:
                 seen.append(detour)
-        changed = self._commit(seen, s_robot)
+        changed, blocked = self._commit(seen, s_robot)
+        block_station = min(block_station, blocked)
         if changed:
             self._path = self._rebuilt(self._index)
         limit = float("inf")
@@ -290,11 +298,22 @@ class ObstacleAvoidance:
         The obstacle spans stations ``s_min..s_max`` and lateral offsets ``l_min..l_max``
         along the global path.
         """
+        return self._detour_on_side(s_min, s_max, l_min, l_max, None)
+
+    def _detour_on_side(
+        self, s_min: float, s_max: float, l_min: float, l_max: float, side: float | None
+    ) -> Detour | None:
+        """The least shift clearing the extent, on ``side`` first (its sign) if given."""
         band = 0.5 * self.context.footprint_width_m + self.clearance_m
         half_length = 0.5 * (s_max - s_min) + 0.5 * self.context.footprint_length_m
         half_length += self.clearance_m
-        for offset in sorted((l_max + band, l_min - band), key=abs):
-            detour = Detour(0.5 * (s_min + s_max), offset, half_length)
+        options = sorted((l_max + band, l_min - band), key=abs)
+        if side is not None:
+            options.sort(key=lambda offset: np.sign(offset) != np.sign(side))
+        for offset in options:
+            detour = Detour(
+                0.5 * (s_min + s_max), offset, half_length, (s_min, s_max, l_min, l_max)
+            )
             if self._clear_of_rows(detour):
                 return detour
         return None
@@ -316,34 +335,56 @@ class ObstacleAvoidance:
         needed = 0.5 * self.context.footprint_width_m + self.tree_clearance_m
         return bool(np.all(self._rows.distance_m(xy) >= needed))
 
-    def _commit(self, seen: list[Detour], s_robot: float) -> bool:
-        """Merge this period's detours into the ones taken; True if the path must change."""
+    def _commit(self, seen: list[Detour], s_robot: float) -> tuple[bool, float]:
+        """Merge this period's detours into the ones taken.
+
+        Returns:
+            Whether the path must change, and the station of an obstacle no detour can
+            pass (inf if none): detours that meet are merged, and a merged one may find no
+            side that clears everything.
+        """
         changed = False  # a detour passed needs no new path: the rest of it is unshifted
         kept = [d for d in self._detours if d.station_m + d.half_length_m + self.ramp_m > s_robot]
+        blocked = np.inf
         for new in seen:
-            match = [
+            # Detours meet when one's plateau and ramps reach the other's plateau.
+            meeting = [
                 k
                 for k, d in enumerate(kept)
-                if abs(d.station_m - new.station_m) < d.half_length_m + new.half_length_m
+                if abs(d.station_m - new.station_m)
+                < d.half_length_m + new.half_length_m + self.ramp_m
             ]
-            if not match:
+            if not meeting:
                 kept.append(new)
                 changed = True
                 continue
-            old = kept[match[0]]
-            if np.sign(old.offset_m) != np.sign(new.offset_m):
-                continue  # keep to the side taken
-            low = min(old.station_m - old.half_length_m, new.station_m - new.half_length_m)
-            high = max(old.station_m + old.half_length_m, new.station_m + new.half_length_m)
-            wider = abs(new.offset_m) > abs(old.offset_m) + 0.1
-            longer = high - low > 2.0 * old.half_length_m + 0.2
-            if wider or longer:
-                # The obstacle turned out bigger than first seen: widen or lengthen, never shrink.
-                offset = new.offset_m if wider else old.offset_m
-                kept[match[0]] = Detour(0.5 * (low + high), offset, 0.5 * (high - low))
-                changed = True
+            first = kept[meeting[0]]
+            extents = [new.extent_m] + [kept[k].extent_m for k in meeting]
+            union = (
+                min(e[0] for e in extents),
+                max(e[1] for e in extents),
+                min(e[2] for e in extents),
+                max(e[3] for e in extents),
+            )
+            merged = self._detour_on_side(*union, side=first.offset_m)
+            if merged is None:
+                blocked = min(blocked, union[0])
+                continue  # keep the detours taken; the robot stops before the obstacle
+            same = (
+                len(meeting) == 1
+                and np.sign(merged.offset_m) == np.sign(first.offset_m)
+                and abs(merged.offset_m) <= abs(first.offset_m) + 0.1
+                and merged.half_length_m <= first.half_length_m + 0.1
+                and abs(merged.station_m - first.station_m) <= 0.1
+            )
+            if same:
+                continue  # nothing new: keep the path (never shrink a detour taken)
+            for k in sorted(meeting, reverse=True):
+                kept.pop(k)
+            kept.append(merged)
+            changed = True
         self._detours = kept
-        return changed
+        return changed, blocked
 
     def _rebuilt(self, start: int) -> PlannedPath:
         """The global path from point ``start`` on with the detours taken."""
