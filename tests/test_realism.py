@@ -150,8 +150,11 @@ def ideal_and_field_runs(tmp_path_factory):
 
 def test_ideal_profile_gives_the_numbers_of_before(ideal_and_field_runs) -> None:
     _, ideal, _ = ideal_and_field_runs
+    # Bit for bit on the machine they were recorded on; the same code on another machine (a
+    # fresh install, other CPU paths in BLAS and MuJoCo) differs by up to 1.3e-9 relative
+    # (measured 2026-12-17). A change to what the ideal profile simulates moves them far more.
     for name, value in IDEAL_BEFORE_FIELD_REALISM.items():
-        assert ideal.metrics[name].value == pytest.approx(value, rel=1e-12, abs=1e-15), name
+        assert ideal.metrics[name].value == pytest.approx(value, rel=1e-7, abs=1e-12), name
 
 
 def test_field_realism_is_worse_than_ideal_and_the_run_still_completes(
