@@ -291,19 +291,14 @@ class ObstacleAvoidance:
         return best
 
     def _detour_around(
-        self, s_min: float, s_max: float, l_min: float, l_max: float
+        self, s_min: float, s_max: float, l_min: float, l_max: float, side: float | None = None
     ) -> Detour | None:
-        """The least sideways shift that passes a standing obstacle within the alley, if any.
+        """The least sideways shift that passes standing obstacles within the alley, if any.
 
-        The obstacle spans stations ``s_min..s_max`` and lateral offsets ``l_min..l_max``
-        along the global path.
+        The obstacles span stations ``s_min..s_max`` and lateral offsets ``l_min..l_max``
+        along the global path. With ``side`` given, a shift to its side (its sign) is tried
+        first.
         """
-        return self._detour_on_side(s_min, s_max, l_min, l_max, None)
-
-    def _detour_on_side(
-        self, s_min: float, s_max: float, l_min: float, l_max: float, side: float | None
-    ) -> Detour | None:
-        """The least shift clearing the extent, on ``side`` first (its sign) if given."""
         band = 0.5 * self.context.footprint_width_m + self.clearance_m
         half_length = 0.5 * (s_max - s_min) + 0.5 * self.context.footprint_length_m
         half_length += self.clearance_m
@@ -366,7 +361,7 @@ class ObstacleAvoidance:
                 min(e[2] for e in extents),
                 max(e[3] for e in extents),
             )
-            merged = self._detour_on_side(*union, side=first.offset_m)
+            merged = self._detour_around(*union, side=first.offset_m)
             if merged is None:
                 blocked = min(blocked, union[0])
                 continue  # keep the detours taken; the robot stops before the obstacle

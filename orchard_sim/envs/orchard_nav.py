@@ -206,7 +206,7 @@ class OrchardNavEnv(gymnasium.Env):
         """Hold the twist for ``action_period_s``."""
         action = np.asarray(action, dtype=float)
         if self.normalize_actions:
-            action = np.clip(action, -1.0, 1.0) * self._limits
+            action = action * self._limits  # fractions of the limits, clipped below
         action = np.clip(action, -self._limits, self._limits)
         sim = self.session.sim
         before = sim.collisions

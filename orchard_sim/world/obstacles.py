@@ -111,11 +111,6 @@ class PathClock:
         self._path_s = np.array([0.0])
         self._rate = 1.0
 
-    @property
-    def waiting(self) -> bool:
-        """Whether the mover is waiting now."""
-        return self._rate == 0.0
-
     def path_time_s(self, time_s: np.ndarray) -> np.ndarray:
         """Path time at each simulation time (after the last change: at the current rate)."""
         out = np.interp(time_s, self._sim_s, self._path_s)
