@@ -218,6 +218,14 @@ def run(
             help="LiDAR scans in the recording: every, 1-in-N (default 1-in-20) or off.",
         ),
     ] = "1-in-20",
+    rerun_lidar_colour: Annotated[
+        str,
+        typer.Option(
+            "--rerun-lidar-colour",
+            help="Colour LiDAR points by what they hit (class, the default) or by the scan's "
+            "intensity (the field LiDAR's; the ideal one has none and keeps the class).",
+        ),
+    ] = "class",
 ) -> None:
     """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
     from orchard_sim.harness.overrides import load_with_overrides
@@ -228,13 +236,15 @@ def run(
     _check_out_folder(out, "run")
     if rerun is not None:
         _check_writable(rerun, "--rerun")
-    from orchard_sim.viz.recorder import lidar_every
+    from orchard_sim.viz.recorder import LIDAR_COLOURS, lidar_every
 
     try:
         lidar_every(rerun_lidar)
     except ValueError as error:
         _fail(f"--rerun-lidar {error}")
-    recorder = _make_recorder(rerun, rerun_spawn, cfg.name, rerun_lidar)
+    if rerun_lidar_colour not in LIDAR_COLOURS:
+        _fail(f"--rerun-lidar-colour {rerun_lidar_colour!r}: must be class or intensity")
+    recorder = _make_recorder(rerun, rerun_spawn, cfg.name, rerun_lidar, rerun_lidar_colour)
     result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
     _print_metrics(f"{cfg.name} (seed {cfg.seed}) -> {out}", result.metrics, "{:.3f}")
     for note in result.notes:
@@ -288,13 +298,17 @@ def map_(
 
 
 def _make_recorder(
-    path: Path | None, spawn: bool, name: str, lidar: str = "1-in-20"
+    path: Path | None,
+    spawn: bool,
+    name: str,
+    lidar: str = "1-in-20",
+    lidar_colour: str = "class",
 ) -> NullRecorder | None:
     if path is None and not spawn:
         return None
     from orchard_sim.viz.recorder import RerunRecorder
 
-    return RerunRecorder(name, path=path, spawn=spawn, lidar=lidar)
+    return RerunRecorder(name, path=path, spawn=spawn, lidar=lidar, lidar_colour=lidar_colour)
 
 
 @app.command()

@@ -10,7 +10,10 @@ recorder unconditionally and a run without Rerun pays nothing. :class:`RerunReco
   ``world/<name>_trail/<k>`` line strips of the way so far (10 Hz), a strip per
   :data:`TRAIL_CHUNK_S`, so a long run is not re-logged whole at every point;
 - ``world/truth/lidar/points``: LiDAR scans in the sensor frame (every scan, one in N, or
-  none: ``lidar``), coloured by what each point hit (class ids and an annotation context);
+  none: ``lidar``), coloured by what each point hit (class ids and an annotation context)
+  or, with ``lidar_colour="intensity"``, by the scan's intensity (matplotlib's turbo over
+  0-255; the class ids stay, so hovering a point still names what it hit; a scan without
+  intensity, from the ideal LiDAR, keeps the class colours);
 - ``world/gnss``: the fixes in the map frame, coloured by fix quality;
 - ``world/truth/camera/image``: each camera frame as a ``Pinhole`` at the camera's mount on
   the robot (the frame's extrinsics), so the image sits in 3D, with ``.../tags`` the
@@ -29,6 +32,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 
 from nav_stack.geometry import geodetic_to_enu, quat_yaw_rad, wrap_angle
@@ -63,6 +67,12 @@ TRAIL_PERIOD_S = 0.1
 
 TRAIL_CHUNK_S = 10.0
 """Each trail strip covers this long (the next starts where it ended)."""
+
+INTENSITY_RGB = (255.0 * matplotlib.colormaps["turbo"](np.arange(256))[:, :3]).astype(np.uint8)
+"""Colour of each LiDAR intensity 0-255 (matplotlib's turbo, as LiDAR viewers draw it)."""
+
+LIDAR_COLOURS = ("class", "intensity")
+"""What LiDAR points are coloured by: what each hit, or the scan's intensity."""
 
 MODES = ("lost", "dead_reckoning", "gnss", "rtk", "lidar", "tag")
 """Localizer modes by their index in ``state/localizer_mode`` (-1: another mode)."""
@@ -125,9 +135,10 @@ class RerunRecorder(NullRecorder):
         spawn: Also start the Rerun viewer and stream to it.
         lidar: Which LiDAR scans to log: ``every``, ``1-in-N`` (the default, one in 20: a
             scan every 2 s at 10 Hz, 7 MB per minute) or ``off``.
+        lidar_colour: ``class`` (what each point hit) or ``intensity``.
 
     Raises:
-        ValueError: For a ``lidar`` that is none of those.
+        ValueError: For a ``lidar`` or ``lidar_colour`` that is none of those.
     """
 
     def __init__(
@@ -136,11 +147,15 @@ class RerunRecorder(NullRecorder):
         path: str | Path | None = None,
         spawn: bool = False,
         lidar: str = "1-in-20",
+        lidar_colour: str = "class",
     ) -> None:
         import rerun as rr
         import rerun.blueprint as rrb
 
         self._lidar_every = lidar_every(lidar)
+        if lidar_colour not in LIDAR_COLOURS:
+            raise ValueError(f"{lidar_colour!r}: must be one of {', '.join(LIDAR_COLOURS)}")
+        self._by_intensity = lidar_colour == "intensity"
         self.rr = rr
         # To a file alone, chunks are cut every 5 s of wall time (or 8 MB), not 0.2 s: each
         # chunk carries its own schema, and at 0.2 s that overhead was 40 % of a recording.
@@ -258,18 +273,14 @@ class RerunRecorder(NullRecorder):
                 ),
             )
             points = np.asarray(reading.points_m, dtype=np.float32)
-            if category is not None:
-                self.rec.log(
-                    "world/truth/lidar/points",
-                    rr.Points3D(
-                        points, class_ids=np.asarray(category, dtype=np.uint16), radii=0.02
-                    ),
-                )
-            else:
-                self.rec.log(
-                    "world/truth/lidar/points",
-                    rr.Points3D(points, colors=(200, 200, 200), radii=0.02),
-                )
+            colours: Any = None if category is not None else (200, 200, 200)
+            if self._by_intensity and reading.intensity is not None:
+                colours = INTENSITY_RGB[reading.intensity]
+            class_ids = None if category is None else np.asarray(category, dtype=np.uint16)
+            self.rec.log(
+                "world/truth/lidar/points",
+                rr.Points3D(points, class_ids=class_ids, colors=colours, radii=0.02),
+            )
         elif isinstance(reading, GnssFix):
             self.rec.log("state/gnss_quality", rr.Scalars(float(int(reading.quality))))
             if reading.quality == FixQuality.NONE:

@@ -158,3 +158,53 @@ def test_a_bad_lidar_option_exits_2_naming_it(tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert "--rerun-lidar 'half'" in result.stderr
     assert not (tmp_path / "out").exists() and not (tmp_path / "r.rrd").exists()
+
+
+def test_lidar_points_can_be_coloured_by_intensity(tmp_path: Path) -> None:
+    """With the field LiDAR and ``--rerun-lidar-colour intensity``: every logged point's
+    colour is the turbo colour of an intensity, and the scan's colours vary (they are not
+    the class colours, which are a handful)."""
+    import numpy as np
+
+    from orchard_sim.viz.recorder import INTENSITY_RGB
+
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(SCENARIO + "realism: {profile: field}\n")
+    rrd = tmp_path / "r.rrd"
+    result = runner.invoke(
+        app,
+        [
+            "run", str(scenario), "--out", str(tmp_path / "out"), "--rerun", str(rrd),
+            "--rerun-lidar", "every", "--rerun-lidar-colour", "intensity",
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    colours = []
+    for chunk in rc.RrdReader(str(rrd)).stream():
+        if chunk.entity_path != "/world/truth/lidar/points" or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        (name,) = [n for n in batch.schema.names if n.endswith("colors")]
+        for row in batch.column(name).to_pylist():
+            colours += row
+    packed = np.array(colours, dtype=np.uint64)  # 0xRRGGBBAA
+    rgb = np.column_stack([(packed >> s) & 0xFF for s in (24, 16, 8)]).astype(np.uint8)
+    lut = {tuple(c) for c in INTENSITY_RGB}
+    assert len(rgb) > 10_000
+    assert all(tuple(c) in lut for c in rgb[:: max(1, len(rgb) // 2000)])
+    assert len({tuple(c) for c in rgb}) > 20
+
+
+def test_a_bad_lidar_colour_exits_2_naming_it(tmp_path: Path) -> None:
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(SCENARIO)
+    result = runner.invoke(
+        app,
+        [
+            "run", str(scenario), "--out", str(tmp_path / "out"), "--rerun",
+            str(tmp_path / "r.rrd"), "--rerun-lidar-colour", "rainbow",
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 2
+    assert "--rerun-lidar-colour" in result.output and "rainbow" in result.output
+    assert not (tmp_path / "out").exists()
