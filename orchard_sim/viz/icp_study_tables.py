@@ -13,6 +13,7 @@ obstacle course.
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -90,7 +91,7 @@ def obstacles_table(tables: Path) -> str:
                 else "max"
             )
             value = None if row is None else row.get(f"{metric}_{worst}")
-            if value not in (None, ""):
+            if value not in (None, "") and not math.isnan(float(value)):
                 cell += f" ({worst} {float(value) * scale:.{digits}f})"
             cells.append(cell)
         body.append(cells)
