@@ -28,7 +28,12 @@ ORCHARD = {"n_rows": 10, "trees_per_row": 40}
 
 def render_rate(profile: str) -> tuple[float, int]:
     scenario = Scenario.model_validate(
-        {"orchard": ORCHARD, "sensors": {"camera": {"enabled": True, "render_profile": profile}}}
+        {
+            "orchard": ORCHARD,
+            # The left camera sees the tags beside it; the front one sees them edge-on, and
+            # frames with no decodable tag in view are skipped, not rendered.
+            "sensors": {"camera": {"enabled": True, "render_profile": profile, "mount": "left"}},
+        }
     )
     layout = generate_layout(scenario.orchard, np.random.default_rng(0))
     lane = layout.lanes[4]
@@ -48,10 +53,11 @@ def render_rate(profile: str) -> tuple[float, int]:
             context.reset(0.0)
             t = time.perf_counter()
             frame = camera.measure(context, rng)
-            times.append(time.perf_counter() - t)
-            assert frame is not None
+            if frame is not None:
+                times.append(time.perf_counter() - t)
     finally:
         camera.close()
+    assert len(times) >= 10, f"only {len(times)} of 20 frames rendered"
     return 1.0 / float(np.median(times[2:])), model.ngeom
 
 
