@@ -243,7 +243,7 @@ def run(
     except ValueError as error:
         _fail(f"--rerun-lidar {error}")
     if rerun_lidar_colour not in LIDAR_COLOURS:
-        _fail(f"--rerun-lidar-colour {rerun_lidar_colour!r}: must be class or intensity")
+        _fail(f"--rerun-lidar-colour {rerun_lidar_colour!r}: must be {' or '.join(LIDAR_COLOURS)}")
     recorder = _make_recorder(rerun, rerun_spawn, cfg.name, rerun_lidar, rerun_lidar_colour)
     result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
     _print_metrics(f"{cfg.name} (seed {cfg.seed}) -> {out}", result.metrics, "{:.3f}")
