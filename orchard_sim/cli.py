@@ -236,14 +236,16 @@ def run(
     _check_out_folder(out, "run")
     if rerun is not None:
         _check_writable(rerun, "--rerun")
-    from orchard_sim.viz.recorder import LIDAR_COLOURS, lidar_every
+    from orchard_sim.viz.recorder import colour_by_intensity, lidar_every
 
-    try:
-        lidar_every(rerun_lidar)
-    except ValueError as error:
-        _fail(f"--rerun-lidar {error}")
-    if rerun_lidar_colour not in LIDAR_COLOURS:
-        _fail(f"--rerun-lidar-colour {rerun_lidar_colour!r}: must be {' or '.join(LIDAR_COLOURS)}")
+    for option, value, check in (
+        ("--rerun-lidar", rerun_lidar, lidar_every),
+        ("--rerun-lidar-colour", rerun_lidar_colour, colour_by_intensity),
+    ):
+        try:
+            check(value)
+        except ValueError as error:
+            _fail(f"{option} {error}")
     recorder = _make_recorder(rerun, rerun_spawn, cfg.name, rerun_lidar, rerun_lidar_colour)
     result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
     _print_metrics(f"{cfg.name} (seed {cfg.seed}) -> {out}", result.metrics, "{:.3f}")

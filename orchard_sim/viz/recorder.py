@@ -94,6 +94,17 @@ def lidar_every(option: str) -> int:
     raise ValueError(f"{option!r}: must be every, off or 1-in-N (N a positive integer)")
 
 
+def colour_by_intensity(option: str) -> bool:
+    """Whether ``option`` (one of :data:`LIDAR_COLOURS`) colours LiDAR points by intensity.
+
+    Raises:
+        ValueError: For anything else.
+    """
+    if option not in LIDAR_COLOURS:
+        raise ValueError(f"{option!r}: must be {' or '.join(LIDAR_COLOURS)}")
+    return option == "intensity"
+
+
 class NullRecorder:
     """Records nothing (the default)."""
 
@@ -153,9 +164,7 @@ class RerunRecorder(NullRecorder):
         import rerun.blueprint as rrb
 
         self._lidar_every = lidar_every(lidar)
-        if lidar_colour not in LIDAR_COLOURS:
-            raise ValueError(f"{lidar_colour!r}: must be one of {', '.join(LIDAR_COLOURS)}")
-        self._by_intensity = lidar_colour == "intensity"
+        self._by_intensity = colour_by_intensity(lidar_colour)
         self.rr = rr
         # To a file alone, chunks are cut every 5 s of wall time (or 8 MB), not 0.2 s: each
         # chunk carries its own schema, and at 0.2 s that overhead was 40 % of a recording.
