@@ -105,6 +105,8 @@ def _check_writable(path: Path, what: str) -> None:
 RESULT_MARKERS = {
     "run": ("config.yaml", "metrics.json"),
     "map": ("trellis.pcd", "metadata.json"),
+    "bag": ("metadata.yaml",),
+    "replay": ("replay.yaml", "metrics.json"),
 }
 """Files whose presence marks a folder as an earlier results folder of ours (replaceable)."""
 
@@ -226,6 +228,15 @@ def run(
             "intensity (the field LiDAR's; the ideal one has none and keeps the class).",
         ),
     ] = "class",
+    bag: Annotated[
+        Path | None,
+        typer.Option(
+            "--bag",
+            help="Also write the run as a ROS 2 bag: a rosbag2 folder (metadata.yaml and an "
+            "MCAP file) that ros2 bag play and rosbags read; topics from the scenario's bag "
+            "section.",
+        ),
+    ] = None,
 ) -> None:
     """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
     from orchard_sim.harness.overrides import load_with_overrides
@@ -246,8 +257,25 @@ def run(
             check(value)
         except ValueError as error:
             _fail(f"{option} {error}")
+    if bag is not None:
+        _check_out_folder(bag, "bag")
+        inside = bag.resolve()
+        if inside == out.resolve() or out.resolve() in inside.parents:
+            _fail(f"--bag {bag}: is inside --out {out}, which the run replaces; name another")
     recorder = _make_recorder(rerun, rerun_spawn, cfg.name, rerun_lidar, rerun_lidar_colour)
-    result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
+    if bag is None:
+        result = _guard(lambda: run_scenario(cfg, out, recorder=recorder), scenario)
+    else:
+        from orchard_sim.bag.writer import BagRecorder
+        from orchard_sim.viz.recorder import RecorderGroup
+
+        with BagRecorder(bag, cfg.bag) as bag_recorder:
+            both = RecorderGroup([r for r in (recorder, bag_recorder) if r is not None])
+            result = _guard(lambda: run_scenario(cfg, out, recorder=both), scenario)
+        console.print(
+            f"wrote the ROS 2 bag {escape(str(bag))} ({sum(bag_recorder.messages.values())} "
+            f"messages on {len(bag_recorder.messages)} topics)"
+        )
     _print_metrics(f"{cfg.name} (seed {cfg.seed}) -> {out}", result.metrics, "{:.3f}")
     for note in result.notes:
         console.print(escape(note))
@@ -311,6 +339,100 @@ def _make_recorder(
     from orchard_sim.viz.recorder import RerunRecorder
 
     return RerunRecorder(name, path=path, spawn=spawn, lidar=lidar, lidar_colour=lidar_colour)
+
+
+@app.command()
+def replay(
+    bag: Annotated[
+        Path,
+        typer.Argument(
+            help="A rosbag2 folder (MCAP or sqlite3) or an .mcap file.", show_default=False
+        ),
+    ],
+    out: Annotated[
+        Path,
+        typer.Option("--out", help="Results folder (new, empty, or an earlier replay's)."),
+    ],
+    nav: Annotated[
+        str, typer.Option("--nav", help="A registered localizer, e.g. gnss_ins_ekf or ndt.")
+    ] = "gnss_ins_ekf",
+    param: Annotated[
+        list[str] | None,
+        typer.Option("--param", help="A localizer parameter, NAME=VALUE (YAML; repeatable)."),
+    ] = None,
+    map_path: Annotated[
+        Path | None,
+        typer.Option("--map", help="Prior map (PCD) for a localizer that needs one (ndt)."),
+    ] = None,
+    robot: Annotated[
+        Path | None,
+        typer.Option(
+            "--robot",
+            help="Robot description (YAML: geodetic_origin, magnetic_field_enu_t, wheels, "
+            "lidar, ...) for a bag that has none (one not written by orchard-sim).",
+        ),
+    ] = None,
+    topic: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--topic", help="Map a topic, KIND=NAME, e.g. lidar=/velodyne_points (repeatable)."
+        ),
+    ] = None,
+    rate_hz: Annotated[
+        float,
+        typer.Option("--rate-hz", help="Estimates per second in a bag without /clock.", min=0.1),
+    ] = 50.0,
+) -> None:
+    """Run a localizer on a recorded ROS 2 bag; write estimate.tum and metrics to --out."""
+    import yaml
+    from pydantic import ValidationError
+
+    from nav_stack import registry
+    from orchard_sim.bag.replay import BagError, write_replay
+    from orchard_sim.bag.replay import replay as replay_bag
+    from orchard_sim.config import BagTopicsConfig
+
+    params: dict[str, Any] = {}
+    for text in param or []:
+        name, sep, value = text.partition("=")
+        if not sep or not name:
+            _fail(f"--param {text!r}: expected NAME=VALUE")
+        try:
+            params[name] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            _fail(f"--param {text!r}: the value is not YAML")
+    if map_path is not None:
+        if not map_path.is_file():
+            _fail(f"--map {map_path}: no such file")
+        params["map_path"] = str(map_path)
+    mapping: dict[str, str] = {}
+    for text in topic or []:
+        kind, sep, name = text.partition("=")
+        if not sep:
+            kinds = ", ".join(BagTopicsConfig.model_fields)
+            _fail(f"--topic {text!r}: expected KIND=NAME (kinds: {kinds})")
+        mapping[kind] = name
+    try:
+        topics = BagTopicsConfig.model_validate(mapping)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        _fail(f"--topic {where} = {first.get('input')!r}: {first['msg']}")
+    _check_out_folder(out, "replay")
+    try:
+        registry.check_params("localizer", nav, params)
+        result = replay_bag(bag, nav, params, topics, robot, rate_hz)
+    except (BagError, registry.RegistryError) as error:
+        _fail(str(error))
+    description = {
+        "bag": str(bag),
+        "localizer": nav,
+        "params": params,
+        "topics": topics.model_dump(),
+        "robot": str(robot) if robot is not None else "bag metadata",
+    }
+    _guard(lambda: write_replay(result, out, description))
+    _print_metrics(f"{nav} on {bag} -> {out}", result.metrics, "{:.4g}")
 
 
 @app.command()

@@ -305,6 +305,13 @@ class SimConfig(_Section):
         description="How many times slower the robot's computer runs the nav stack than this "
         "one (measured mode).",
     )
+    stamps_in_whole_ns: bool = Field(
+        False,
+        description="Round every sensor stamp to a whole nanosecond, as a ROS driver's stamps "
+        "are: a run's ROS 2 bag then replays bit for bit (without it, the bag's stamps are "
+        "within 0.5 ns of the run's). Off by default: the committed study tables were made "
+        "without it.",
+    )
 
     @field_validator("control_rate_hz")
     @classmethod
@@ -1001,6 +1008,73 @@ class NavConfig(_Section):
         return value
 
 
+ROS_NAME = r"^/(?:[A-Za-z_][A-Za-z0-9_]*)(?:/[A-Za-z_][A-Za-z0-9_]*)*$"
+"""An absolute ROS 2 topic name: ``/`` then tokens of letters, digits and ``_`` (not
+starting with a digit), separated by single ``/``, no trailing ``/``."""
+
+TopicName = Annotated[str, Field(pattern=ROS_NAME)]
+
+
+class BagTopicsConfig(_Section):
+    """Topic names of a run's ROS 2 bag (``orchard-sim run --bag``) and of a replayed one."""
+
+    clock: TopicName = Field("/clock", description="rosgraph_msgs/Clock, every control period.")
+    lidar: TopicName = Field("/points_raw", description="sensor_msgs/PointCloud2, each sweep.")
+    imu: TopicName = Field("/imu/data", description="sensor_msgs/Imu (no orientation).")
+    magnetic_field: TopicName = Field("/imu/mag", description="sensor_msgs/MagneticField.")
+    gnss: TopicName = Field("/gnss/fix", description="sensor_msgs/NavSatFix.")
+    gnss_nmea: TopicName = Field(
+        "/gnss/nmea_sentence",
+        description="nmea_msgs/Sentence: the receiver's GGA (fix quality and satellites, "
+        "which NavSatFix cannot carry), as nmea_navsat_driver publishes it.",
+    )
+    camera_image: TopicName = Field("/camera/image_raw", description="sensor_msgs/Image, rgb8.")
+    camera_info: TopicName = Field("/camera/camera_info", description="sensor_msgs/CameraInfo.")
+    wheels: TopicName = Field(
+        "/wheel/joint_states",
+        description="sensor_msgs/JointState: each wheel's encoder angle (ticks x 2 pi / CPR).",
+    )
+    odometry_truth: TopicName = Field(
+        "/ground_truth/odom", description="nav_msgs/Odometry of the true base_link."
+    )
+    odometry_estimate: TopicName = Field(
+        "/localization/odom", description="nav_msgs/Odometry of the localizer's estimate."
+    )
+    plan: TopicName = Field("/plan", description="nav_msgs/Path: the planned path, once.")
+    tf: TopicName = "/tf"
+    tf_static: TopicName = "/tf_static"
+
+    @model_validator(mode="after")
+    def _distinct(self) -> BagTopicsConfig:
+        seen: dict[str, str] = {}
+        for name, topic in self.model_dump().items():
+            if topic in seen:
+                raise ValueError(f"{name} and {seen[topic]} are both {topic!r}")
+            seen[topic] = name
+        return self
+
+
+class BagConfig(_Section):
+    """What a run's ROS 2 bag holds and how (``orchard-sim run --bag DIR``)."""
+
+    topics: BagTopicsConfig = BagTopicsConfig()
+    sensor_qos: Literal["sensor_data", "reliable"] = Field(
+        "sensor_data",
+        description="QoS offered on the sensor topics: sensor_data (best effort, keep last "
+        "5: rclcpp's SensorDataQoS, what drivers use) or reliable (keep last 10).",
+    )
+    point_type: Literal["float32", "float64"] = Field(
+        "float32",
+        description="x, y, z and time of each LiDAR point: float32 as Velodyne and Leishen "
+        "drivers publish them (what PCL-based stacks such as LIO-SAM read), or float64 for a "
+        "bag that replays bit for bit.",
+    )
+    camera: Literal["raw", "off"] = Field(
+        "raw", description="Camera frames as sensor_msgs/Image (rgb8) + CameraInfo, or none."
+    )
+    compression: Literal["zstd", "none"] = Field("zstd", description="MCAP chunk compression.")
+
+
 class Scenario(_Section):
     """A whole scenario: what orchard, what robot, how long, what route."""
 
@@ -1016,6 +1090,7 @@ class Scenario(_Section):
     obstacles: tuple[ObstacleConfig, ...] = Field(
         (), description="Obstacles in the alleys today (not in the orchard's prior map)."
     )
+    bag: BagConfig = BagConfig()
 
     @field_validator("route")
     @classmethod

@@ -127,6 +127,7 @@ def drive_closed_loop(
     local = nav.local_planner
     layout = session.layout  # with today's static obstacles
     recorder.start(layout, nav.vector_map, nav.context.geodetic_origin)
+    recorder.robot(nav.context, session.suite.mounts())
     log = session.suite.log
     feed_truth = bool(getattr(localizer, "uses_ground_truth", False))
     path: PlannedPath | None = None
@@ -155,6 +156,7 @@ def drive_closed_loop(
                 recorder.reading(
                     sim.clock.time_s, delivery.name, delivery.reading, log.truth[delivery.name][-1]
                 )
+            deliveries = []  # handed over
             if feed_truth:
                 localizer.update(ground_truth_message(sim.state))
             tic = wall_clock()
@@ -204,6 +206,10 @@ def drive_closed_loop(
                 twist = commands.due(sim.clock.time_s)
             recorder.command(sim.clock.time_s, twist.linear_mps, twist.angular_radps)
             deliveries = session.step(twist)
+        for delivery in deliveries:  # made in the last period, never handed over: recorded
+            recorder.reading(
+                sim.clock.time_s, delivery.name, delivery.reading, log.truth[delivery.name][-1]
+            )
     finally:
         session.close()
     wall = wall_clock() - wall_start

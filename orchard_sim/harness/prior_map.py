@@ -203,12 +203,13 @@ def _write_map(
 def map_hash(scenario: Scenario) -> str:
     """What the map depends on: the whole mapping drive and the mapper's code version.
 
-    Every field of :func:`mapping_scenario` but the name (orchard, robot at the mapping
-    speed, every sensor, realism, route, the planner and controller that drive it, the seed)
-    and :data:`~nav_stack.mapping.ndt_mapping.MAPPER_VERSION`.
+    Every field of :func:`mapping_scenario` but the name and the bag section (orchard, robot
+    at the mapping speed, every sensor, realism, route, the planner and controller that drive
+    it, the seed) and :data:`~nav_stack.mapping.ndt_mapping.MAPPER_VERSION`.
     """
     drive = mapping_scenario(scenario).model_dump(mode="json")
     drive.pop("name")
+    drive.pop("bag")  # how a run is recorded changes nothing on the drive
     key = {
         "drive": drive,
         "mapper": MAPPER_VERSION,

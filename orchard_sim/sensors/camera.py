@@ -129,6 +129,8 @@ class Camera(SensorBase):
         body_pos = model.cam_pos[self.camera_id]
         body_rot = quat_to_matrix(unit_quat(model.cam_quat[self.camera_id])) @ MUJOCO_TO_OPTICAL
         self.extrinsics = Extrinsics(body_pos.copy(), matrix_to_quat(body_rot))
+        self.true_extrinsics = self.extrinsics
+        """The optical frame's true mount (``extrinsics`` becomes the robot's belief)."""
         self.rendered = 0
         self.skipped = 0
         self._root_dof = int(model.joint(f"{ROBOT_PREFIX}root").dofadr[0])

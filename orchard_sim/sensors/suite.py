@@ -93,6 +93,7 @@ class SensorSuite:
         realism = scenario.realism
         self.scenario = scenario
         self.calibration: RobotCalibration = robot_calibration(scenario)
+        self.stamps_in_whole_ns = scenario.sim.stamps_in_whole_ns
         serial = robot_serial(scenario)
         self.context = SensorContext(model, data, scenario.sim.physics_step_s)
         needs_rays = cfg.lidar.enabled or cfg.gnss.enabled
@@ -171,6 +172,24 @@ class SensorSuite:
         self._truth_of: dict[int, Any] = {}
         self._unsettled: list[tuple[list[Any], int]] = []
 
+    def mounts(self) -> dict[str, tuple[Extrinsics, Extrinsics]]:
+        """Each enabled sensor's mount as the robot believes it and as it is: (belief, truth).
+
+        Keys ``lidar``, ``imu``, ``gnss_antenna``, ``camera`` (its optical frame: OpenCV's
+        x right, y down, z forward); wheel encoders have no mount.
+        """
+        model = self.context.model
+        out: dict[str, tuple[Extrinsics, Extrinsics]] = {}
+        for sensor in self.sensors:
+            if isinstance(sensor, Camera):
+                out["camera"] = (sensor.extrinsics, sensor.true_extrinsics)
+                continue
+            site = {"lidar": "lidar", "imu": "imu", "gnss": "gnss_antenna"}.get(sensor.name)
+            if site is not None:
+                truth = site_extrinsics(model, site)
+                out[site] = (self.calibration.believed(site, truth), truth)
+        return out
+
     def attach(self, scheduler: Scheduler) -> None:
         """Register every sensor with the scheduler."""
         for sensor in self.sensors:
@@ -192,6 +211,7 @@ class SensorSuite:
         name = sensor.name
 
         measure = getattr(sensor, "measure_later", sensor.measure)
+        whole_ns = self.stamps_in_whole_ns
 
         def sample(stamp_s: float) -> Any:
             self.context.stamp_s = stamp_s
@@ -199,14 +219,19 @@ class SensorSuite:
             if reading is None:
                 return None
             truth = sensor.truth()
+            offset_s = jitter_s = 0.0
             if name in self._clock_offset_s:
                 # The driver stamps late by its offset and jitter: the stamp says earlier than
                 # the instant measured, never later than the reading's delivery.
                 offset_s = self._clock_offset_s[name]
                 jitter_s = abs(self._clock_jitter_s[name] * self.rngs[f"{name} clock"].normal())
+            if offset_s or jitter_s or whole_ns:
 
                 def restamp(r: Any) -> Any:
-                    return dataclasses.replace(r, stamp_s=r.stamp_s - offset_s - jitter_s)
+                    stamp_s = r.stamp_s - offset_s - jitter_s
+                    if whole_ns:
+                        stamp_s = round(stamp_s * 1e9) / 1e9
+                    return dataclasses.replace(r, stamp_s=stamp_s)
 
                 reading = reading.then(restamp) if isinstance(reading, Later) else restamp(reading)
             # Truth travels beside the reading, keyed by identity, never inside it.

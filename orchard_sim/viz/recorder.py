@@ -36,7 +36,15 @@ import matplotlib
 import numpy as np
 
 from nav_stack.geometry import geodetic_to_enu, quat_yaw_rad, wrap_angle
-from nav_stack.messages import CameraFrame, FixQuality, GnssFix, LidarScan, PoseEstimate
+from nav_stack.messages import (
+    CameraFrame,
+    Extrinsics,
+    FixQuality,
+    GnssFix,
+    LidarScan,
+    NavContext,
+    PoseEstimate,
+)
 from nav_stack.perception.apriltag import AprilTagDetector
 from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
@@ -111,6 +119,9 @@ class NullRecorder:
     def start(self, layout: Any, vector_map: VectorMap, geodetic_origin: tuple) -> None:
         """The static scene."""
 
+    def robot(self, context: NavContext, mounts: dict[str, tuple[Extrinsics, Extrinsics]]) -> None:
+        """What the robot was given of itself, and each sensor's mount: (believed, true)."""
+
     def planned(self, time_s: float, path: PlannedPath) -> None:
         """The planned path."""
 
@@ -128,6 +139,53 @@ class NullRecorder:
 
     def close(self) -> None:
         """Flush and release."""
+
+
+class RecorderGroup(NullRecorder):
+    """Hands every call to each of several recorders in turn (e.g. Rerun and a ROS bag)."""
+
+    def __init__(self, recorders: list[NullRecorder]) -> None:
+        self.recorders = recorders
+
+    def start(self, layout: Any, vector_map: VectorMap, geodetic_origin: tuple) -> None:
+        """The static scene."""
+        for recorder in self.recorders:
+            recorder.start(layout, vector_map, geodetic_origin)
+
+    def robot(self, context: NavContext, mounts: dict[str, tuple[Extrinsics, Extrinsics]]) -> None:
+        """What the robot was given of itself, and each sensor's mount."""
+        for recorder in self.recorders:
+            recorder.robot(context, mounts)
+
+    def planned(self, time_s: float, path: PlannedPath) -> None:
+        """The planned path."""
+        for recorder in self.recorders:
+            recorder.planned(time_s, path)
+
+    def reading(self, time_s: float, name: str, reading: Any, truth: Any) -> None:
+        """A sensor reading as delivered."""
+        for recorder in self.recorders:
+            recorder.reading(time_s, name, reading, truth)
+
+    def poses(self, time_s: float, truth_state: Any, estimate: PoseEstimate | None) -> None:
+        """True and estimated pose at a control period."""
+        for recorder in self.recorders:
+            recorder.poses(time_s, truth_state, estimate)
+
+    def command(self, time_s: float, linear_mps: float, angular_radps: float) -> None:
+        """The twist sent to the drive."""
+        for recorder in self.recorders:
+            recorder.command(time_s, linear_mps, angular_radps)
+
+    def metrics(self, time_s: float, metrics: dict[str, Any]) -> None:
+        """The run's metrics."""
+        for recorder in self.recorders:
+            recorder.metrics(time_s, metrics)
+
+    def close(self) -> None:
+        """Flush and release each."""
+        for recorder in self.recorders:
+            recorder.close()
 
 
 def _colors(categories: np.ndarray, table: dict[int, tuple[int, int, int]]) -> np.ndarray:

@@ -249,7 +249,8 @@ def build_spec(
 
     if start_xy_yaw is None:
         lane = layout.lanes[0]
-        start_xy_yaw = (*lane.points_xy_m[0], float(lane.heading_rad[0]))
+        x0, y0 = lane.points_xy_m[0]
+        start_xy_yaw = (float(x0), float(y0), float(lane.heading_rad[0]))
     x, y, yaw = start_xy_yaw
     z = float(layout.terrain.height_at(np.array([x, y]))) + RIDE_HEIGHT_M + 0.01
     robot_spec = mujoco.MjSpec.from_file(str(robot_xml_path()))
