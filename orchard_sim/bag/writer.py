@@ -31,10 +31,8 @@ leaves nothing behind.
 from __future__ import annotations
 
 import json
-import queue
 import shutil
 import tempfile
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -56,10 +54,12 @@ from nav_stack.messages import (
     WheelOdometry,
 )
 from nav_stack.planning.path import PlannedPath
-from orchard_sim.bag import ros
+from orchard_sim.bag import cdr, ros
 from orchard_sim.config import BagConfig
 from orchard_sim.viz.recorder import NullRecorder
 
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 ROBOT_KEY = "orchard_sim.robot"
 """``custom_data`` key of the robot description in ``metadata.yaml``."""
 
@@ -78,6 +78,11 @@ def _qos(depth: int, reliable: bool, latched: bool = False) -> Qos:
         _ZERO,
         False,
     )
+
+
+_RELIABLE = _qos(10, True)
+_LATCHED = _qos(1, True, latched=True)
+_CLOCK = _qos(1, True)
 
 
 def context_dict(context: NavContext) -> dict[str, Any]:
@@ -127,17 +132,17 @@ class BagRecorder(NullRecorder):
         self.target = Path(path)
         self.config = config
         self.topics = config.topics
+        reliable = config.sensor_qos == "reliable"
+        self._sensor_qos = _qos(10 if reliable else 5, reliable)
         self._staged = staged_bag(self.target)
-        self._writer = Writer(self._staged, version=9, storage_plugin=StoragePlugin.MCAP)
-        if config.compression == "zstd":
-            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        self._writer.open()
-        # The MCAP writer (record framing, zstd chunk compression: most of the bag's cost)
-        # runs on a thread of its own, off the simulation's; zstd releases the GIL.
-        self._queue: queue.Queue[tuple[str, str, Qos, int, Any] | None] = queue.Queue(256)
-        self._failure: BaseException | None = None
-        self._thread = threading.Thread(target=self._drain, name="bag-writer", daemon=True)
-        self._thread.start()
+        try:
+            self._writer = Writer(self._staged, version=9, storage_plugin=StoragePlugin.MCAP)
+            if config.compression == "zstd":
+                self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            self._writer.open()
+        except BaseException:
+            self.abort()
+            raise
         self._connections: dict[str, Any] = {}
         self._last_ns = -1
         self._robot: dict[str, Any] = {}
@@ -151,7 +156,9 @@ class BagRecorder(NullRecorder):
     def _connection(self, topic: str, msgtype: str, qos: Qos) -> Any:
         """The topic's connection, added on its first message.
 
-        Called on the writer thread only: adding one writes records into the open chunk.
+        (Adding one writes records into the open chunk: the writer must have one thread. A
+        writer thread was tried and measured: it made the run slower, the MCAP writer and
+        zstd holding the GIL against the simulation.)
         """
         connection = self._connections.get(topic)
         if connection is None:
@@ -161,39 +168,20 @@ class BagRecorder(NullRecorder):
             self._connections[topic] = connection
         return connection
 
-    def _sensor_qos(self) -> Qos:
-        reliable = self.config.sensor_qos == "reliable"
-        return _qos(10 if reliable else 5, reliable)
-
     def _write(self, topic: str, message: Any, time_s: float, qos: Qos | None = None) -> None:
         """Serialise and write at log time ``time_s`` (strictly after the last message)."""
         msgtype = message.__msgtype__
+        self._write_raw(topic, msgtype, ros.TYPESTORE.serialize_cdr(message, msgtype), time_s, qos)
+
+    def _write_raw(
+        self, topic: str, msgtype: str, data: Any, time_s: float, qos: Qos | None = None
+    ) -> None:
+        """Write CDR bytes at log time ``time_s`` (strictly after the last message)."""
         log_ns = max(round(time_s * 1e9), self._last_ns + 1)
         self._last_ns = log_ns
-        data = ros.TYPESTORE.serialize_cdr(message, msgtype)
-        if self._failure is not None:
-            raise self._failure
-        self._queue.put((topic, msgtype, qos or _qos(10, True), log_ns, data))
+        self._writer.write(self._connection(topic, msgtype, qos or _RELIABLE), log_ns, data)
         self.messages[topic] = self.messages.get(topic, 0) + 1
         self.bytes_written += len(data)
-
-    def _drain(self) -> None:
-        """The writer thread: hand queued messages to the MCAP writer until the sentinel."""
-        while (item := self._queue.get()) is not None:
-            if self._failure is None:
-                topic, msgtype, qos, log_ns, data = item
-                try:
-                    self._writer.write(self._connection(topic, msgtype, qos), log_ns, data)
-                except BaseException as error:  # raised in the run's thread at its next write
-                    self._failure = error
-
-    def _finish(self) -> None:
-        """Wait for the writer thread to write everything queued."""
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
-        if self._failure is not None:
-            raise self._failure
 
     # -- the recorder interface --------------------------------------------------------------
 
@@ -214,7 +202,7 @@ class BagRecorder(NullRecorder):
                 )
             )
         message = ros.T["tf2_msgs/msg/TFMessage"](transforms=transforms)
-        self._write(self.topics.tf_static, message, 0.0, _qos(1, True, latched=True))
+        self._write(self.topics.tf_static, message, 0.0, _LATCHED)
 
     def planned(self, time_s: float, path: PlannedPath) -> None:
         """``/plan``: the planned path as ``nav_msgs/Path`` (latched)."""
@@ -231,16 +219,18 @@ class BagRecorder(NullRecorder):
                 )
             )
         message = ros.T["nav_msgs/msg/Path"](header=ros.header(time_s, ros.MAP_FRAME), poses=poses)
-        self._write(self.topics.plan, message, time_s, _qos(1, True, latched=True))
+        self._write(self.topics.plan, message, time_s, _LATCHED)
 
     def reading(self, time_s: float, name: str, reading: Any, truth: Any) -> None:
         """A sensor message, as the nav stack was handed it at ``time_s``."""
-        topics, qos = self.topics, self._sensor_qos()
+        topics, qos = self.topics, self._sensor_qos
         frames = ros.SENSOR_FRAMES
         if isinstance(reading, ImuSample):
-            imu, magnetic = ros.imu_messages(reading, frames["imu"])
-            self._write(topics.imu, imu, time_s, qos)
-            self._write(topics.magnetic_field, magnetic, time_s, qos)
+            imu, magnetic = cdr.imu(reading, frames["imu"])
+            self._write_raw(topics.imu, "sensor_msgs/msg/Imu", imu, time_s, qos)
+            self._write_raw(
+                topics.magnetic_field, "sensor_msgs/msg/MagneticField", magnetic, time_s, qos
+            )
         elif isinstance(reading, GnssFix):
             navsat, gga = ros.gnss_messages(reading, frames["gnss_antenna"])
             self._write(topics.gnss, navsat, time_s, qos)
@@ -266,10 +256,11 @@ class BagRecorder(NullRecorder):
 
     def poses(self, time_s: float, truth_state: Any, estimate: PoseEstimate | None) -> None:
         """Close the control period: ``/clock``, the truth and the estimate, ``/tf``."""
-        clock = ros.T["rosgraph_msgs/msg/Clock"](clock=ros.ros_time(time_s))
-        self._write(self.topics.clock, clock, time_s, _qos(1, True))
+        self._write_raw(
+            self.topics.clock, "rosgraph_msgs/msg/Clock", cdr.clock(time_s), time_s, _CLOCK
+        )
         truth_frame = ros.TRUTH_PREFIX + ros.BASE_FRAME
-        truth = ros.odometry(
+        truth = cdr.odometry(
             time_s,
             truth_frame,
             truth_state.position_m,
@@ -277,9 +268,9 @@ class BagRecorder(NullRecorder):
             truth_state.linear_velocity_mps,
             truth_state.angular_velocity_radps,
         )
-        self._write(self.topics.odometry_truth, truth, time_s)
+        self._write_raw(self.topics.odometry_truth, ODOMETRY, truth, time_s)
         transforms = [
-            ros.transform(
+            (
                 time_s,
                 ros.MAP_FRAME,
                 truth_frame,
@@ -287,23 +278,30 @@ class BagRecorder(NullRecorder):
             )
         ]
         if estimate is not None:
-            self._write(self.topics.odometry_estimate, ros.estimate_odometry(estimate), time_s)
+            odometry = cdr.odometry(
+                estimate.stamp_s,
+                ros.BASE_FRAME,
+                estimate.position_m,
+                estimate.quat_wxyz,
+                estimate.linear_velocity_mps,
+                covariance=estimate.covariance,
+            )
+            self._write_raw(self.topics.odometry_estimate, ODOMETRY, odometry, time_s)
             transforms.append(
-                ros.transform(
+                (
                     estimate.stamp_s,
                     ros.ODOM_FRAME,
                     ros.BASE_FRAME,
                     Extrinsics(estimate.position_m, estimate.quat_wxyz),
                 )
             )
-        self._write(self.topics.tf, ros.T["tf2_msgs/msg/TFMessage"](transforms=transforms), time_s)
+        self._write_raw(self.topics.tf, TF_MESSAGE, cdr.tf_message(transforms), time_s)
 
     def close(self) -> None:
         """Write ``metadata.yaml`` (with the robot description) and close the MCAP file."""
         if self._closed:
             return
         self._closed = True
-        self._finish()
         self._writer.set_custom_data(ROBOT_KEY, json.dumps(self._robot))
         self._writer.close()
 
@@ -329,9 +327,6 @@ class BagRecorder(NullRecorder):
             try:
                 if not self._closed:
                     self._closed = True
-                    try:
-                        self._finish()
-                    finally:
-                        self._writer.close()
+                    self._writer.close()
             finally:
                 self.abort()

@@ -20,9 +20,10 @@ from nav_stack.messages import (
     Extrinsics,
     FixQuality,
     GnssFix,
+    ImuSample,
     LidarScan,
 )
-from orchard_sim.bag import ros
+from orchard_sim.bag import cdr, ros
 from orchard_sim.bag.replay import BagError, replay
 from orchard_sim.bag.writer import BagRecorder
 from orchard_sim.cli import app
@@ -416,3 +417,35 @@ def test_run_bag_writes_the_bag_and_refuses_a_user_folder(tmp_path) -> None:
     )
     assert again.exit_code == 0, again.output  # an earlier bag of ours is replaced
     assert sorted(os.listdir(tmp_path)) == ["b", "mine", "r", "s.yaml"]
+
+
+def test_the_packed_messages_are_the_bytes_rosbags_serialises() -> None:
+    rng = np.random.default_rng(3)
+    sample = ImuSample(12.345678901, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3))
+    imu, magnetic = ros.imu_messages(sample, "imu_link")
+    packed_imu, packed_magnetic = cdr.imu(sample, "imu_link")
+    serialise = ros.TYPESTORE.serialize_cdr
+    assert packed_imu == bytes(serialise(imu, imu.__msgtype__))
+    assert packed_magnetic == bytes(serialise(magnetic, magnetic.__msgtype__))
+    clock = ros.T["rosgraph_msgs/msg/Clock"](clock=ros.ros_time(7.02))
+    assert cdr.clock(7.02) == bytes(serialise(clock, clock.__msgtype__))
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    position, velocity, omega = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+    covariance = rng.normal(size=(6, 6))
+    for child, angular, cov in (
+        ("ground_truth/base_link", omega, None),
+        ("base_link", None, covariance),
+    ):
+        message = ros.odometry(3.5, child, position, q, velocity, angular, cov)
+        packed = cdr.odometry(3.5, child, position, q, velocity, angular, cov)
+        assert packed == bytes(serialise(message, message.__msgtype__)), child
+    poses = [
+        (1.25, "map", "ground_truth/base_link", Extrinsics(position, q)),
+        (1.23456789, "odom", "base_link", Extrinsics(velocity, q[::-1] / np.linalg.norm(q))),
+    ]
+    for transforms in (poses[:1], poses):
+        message = ros.T["tf2_msgs/msg/TFMessage"](
+            transforms=[ros.transform(t, p, c, e) for t, p, c, e in transforms]
+        )
+        assert cdr.tf_message(transforms) == bytes(serialise(message, message.__msgtype__))
