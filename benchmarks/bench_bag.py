@@ -25,7 +25,7 @@ from orchard_sim.config import load_scenario
 from orchard_sim.harness.run import simulate
 
 REPO = Path(__file__).resolve().parents[1]
-REPEATS = 3
+REPEATS = 2
 
 
 def main() -> None:
