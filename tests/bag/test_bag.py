@@ -449,3 +449,21 @@ def test_the_packed_messages_are_the_bytes_rosbags_serialises() -> None:
             transforms=[ros.transform(t, p, c, e) for t, p, c, e in transforms]
         )
         assert cdr.tf_message(transforms) == bytes(serialise(message, message.__msgtype__))
+
+
+def test_a_sqlite3_bag_replays_as_its_mcap_twin(ekf_bag, tmp_path) -> None:
+    _, result, _, folder = ekf_bag
+    twin = tmp_path / "sqlite"
+    with AnyReader([folder]) as reader, Writer(twin, version=9) as writer:  # sqlite3 storage
+        for key, value in reader.readers[0].storage.metadata.custom.items():
+            writer.set_custom_data(key, value)
+        out = {}
+        for connection in reader.connections:
+            out[connection.id] = writer.add_connection(
+                connection.topic, connection.msgtype, typestore=ros.TYPESTORE
+            )
+        for connection, log_ns, raw in reader.messages():
+            writer.write(out[connection.id], log_ns, raw)
+    assert any(p.suffix == ".db3" for p in twin.iterdir())
+    replayed = replay(twin, "gnss_ins_ekf")
+    assert np.array_equal(replayed.estimate.position_m, result.estimate.position_m)
