@@ -39,7 +39,6 @@ from nav_stack.messages import (
     GnssFix,
     ImuSample,
     LidarScan,
-    PoseEstimate,
     WheelOdometry,
 )
 
@@ -193,18 +192,6 @@ def odometry(
             ),
             covariance=twist_cov,
         ),
-    )
-
-
-def estimate_odometry(estimate: PoseEstimate) -> Any:
-    """The localizer's estimate as ``nav_msgs/Odometry`` of ``base_link`` in ``map``."""
-    return odometry(
-        estimate.stamp_s,
-        BASE_FRAME,
-        estimate.position_m,
-        estimate.quat_wxyz,
-        estimate.linear_velocity_mps,
-        covariance=estimate.covariance,
     )
 
 
