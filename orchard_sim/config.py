@@ -1122,8 +1122,11 @@ class Scenario(_Section):
         return value
 
 
-def _format_validation_error(source: str, error: ValidationError) -> str:
-    """One line: the file, the first failing field as a dotted path, its value, the rule."""
+def format_validation_error(source: str, error: ValidationError) -> str:
+    """One line: the file, the first failing field as a dotted path, its value, the rule.
+
+    A value whose repr passes 200 characters (a long list) is cut there.
+    """
     first = error.errors()[0]
     location = ".".join(str(part) for part in first["loc"]) or "(top level)"
     message = first["msg"].removeprefix("Value error, ")
@@ -1131,6 +1134,8 @@ def _format_validation_error(source: str, error: ValidationError) -> str:
         message = "unknown field"
     value = first.get("input")
     shown = repr(value) if not isinstance(value, dict) else "{...}"
+    if len(shown) > 200:
+        shown = shown[:200] + "..."
     return f"{source}: {location} = {shown}: {message}"
 
 
@@ -1152,7 +1157,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
     try:
         return Scenario.model_validate(data)
     except ValidationError as error:
-        raise ScenarioError(_format_validation_error(source, error)) from None
+        raise ScenarioError(format_validation_error(source, error)) from None
 
 
 class _StrictYamlLoader(yaml.SafeLoader):
@@ -1186,15 +1191,17 @@ class _StrictYamlLoader(yaml.SafeLoader):
 
 
 def read_yaml_file(path: Path, what: str) -> Any:
-    """Parse a YAML file (a scenario, sweep or gate: ``what``, for the message).
+    """Parse a YAML file (a scenario, sweep, gate or robot description: ``what``).
 
     Raises:
         ScenarioError: One line naming the file, and the line of a YAML syntax error.
     """
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise ScenarioError(f"{path}: cannot read the {what}: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"{path}: the {what} is not UTF-8 text (byte {error.start})") from None
     try:
         return yaml.load(text, Loader=_StrictYamlLoader)
     except yaml.constructor.ConstructorError as error:

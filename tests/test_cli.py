@@ -144,6 +144,15 @@ def test_bad_scenarios_exit_2_with_one_line(tmp_path: Path, text: str, fragment:
     assert not out.exists()
 
 
+def test_a_scenario_that_is_not_utf8_exits_2_naming_the_byte(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(b"name: x\norchard: {n_rows: \xff}\n")
+    result = runner.invoke(app, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines == [f"orchard-sim: error: {path}: the scenario is not UTF-8 text (byte 26)"]
+
+
 def test_bad_survey_and_unwritable_export_exit_2(tmp_path: Path, scenario: Path) -> None:
     bad = tmp_path / "bad.csv"
     bad.write_text("kind,row,index,x_m,y_m\npost,0,0,0,zero\n")

@@ -47,7 +47,12 @@ from nav_stack.messages import Extrinsics, FixQuality, NavContext, TagMap
 from nav_stack.planning.path import PlannedPath
 from orchard_sim.bag import ros
 from orchard_sim.bag.writer import ROBOT_KEY
-from orchard_sim.config import BagTopicsConfig
+from orchard_sim.config import (
+    BagTopicsConfig,
+    ScenarioError,
+    format_validation_error,
+    read_yaml_file,
+)
 from orchard_sim.scoring.metrics import Metric, write_metrics
 from orchard_sim.scoring.navigation import (
     EstimateTrack,
@@ -158,36 +163,24 @@ class RobotFile(_Strict):
 
 def _robot_file(data: Any, source: str) -> RobotFile:
     if not isinstance(data, dict):
-        raise BagError(
-            f"{source}: a robot description must be a mapping, not {type(data).__name__}"
-        )
+        kind = type(data).__name__
+        raise BagError(f"{source}: a robot description must be a mapping, not a {kind}")
     try:
         return RobotFile.model_validate(data)
     except ValidationError as error:
-        first = error.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "(top)"
-        value = repr(first.get("input"))[:60]
-        raise BagError(f"{source}: {where} = {value}: {first['msg']}") from None
+        raise BagError(format_validation_error(source, error)) from None
 
 
 def load_robot_file(path: Path) -> RobotFile:
-    """Read a robot file (YAML or JSON).
+    """Read a robot file (YAML or JSON), as strictly as a scenario (no aliases, no repeats).
 
     Raises:
         BagError: Naming the file, the field and the value.
     """
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as error:
-        raise BagError(f"{path}: not UTF-8 text (byte {error.start})") from None
-    except OSError as error:
-        raise BagError(f"{path}: {error.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        raise BagError(f"{path}: {where}not YAML ({getattr(error, 'problem', error)})") from None
+        data = read_yaml_file(path, "robot description")
+    except ScenarioError as error:
+        raise BagError(str(error)) from None
     return _robot_file(data, str(path))
 
 

@@ -24,7 +24,7 @@ from nav_stack.messages import (
     LidarScan,
 )
 from orchard_sim.bag import cdr, ros
-from orchard_sim.bag.replay import BagError, replay
+from orchard_sim.bag.replay import BagError, load_robot_file, replay
 from orchard_sim.bag.writer import BagRecorder
 from orchard_sim.cli import app
 from orchard_sim.config import BagTopicsConfig, Scenario
@@ -467,3 +467,13 @@ def test_a_sqlite3_bag_replays_as_its_mcap_twin(ekf_bag, tmp_path) -> None:
     assert any(p.suffix == ".db3" for p in twin.iterdir())
     replayed = replay(twin, "gnss_ins_ekf")
     assert np.array_equal(replayed.estimate.position_m, result.estimate.position_m)
+
+
+def test_a_robot_file_is_read_as_strictly_as_a_scenario(tmp_path) -> None:
+    robot = tmp_path / "robot.yaml"
+    robot.write_text("geodetic_origin: &o [34.3, 108.0, 450.0]\nmagnetic_field_enu_t: *o\n")
+    with pytest.raises(BagError, match=r"robot\.yaml:2: aliases \(\*name\) are not allowed"):
+        load_robot_file(robot)
+    robot.write_bytes(b"geodetic_origin: [34.3, 108.0, 450.0]\nname: \xff\n")
+    with pytest.raises(BagError, match=r"robot\.yaml: the robot description is not UTF-8"):
+        load_robot_file(robot)
