@@ -1075,6 +1075,157 @@ class BagConfig(_Section):
     compression: Literal["zstd", "none"] = Field("zstd", description="MCAP chunk compression.")
 
 
+SENSOR_NAMES = ("lidar", "imu", "gnss", "wheel_odometry", "camera")
+"""The sensors a fault can name (the scheduler's task names)."""
+
+WHEEL_NAMES_IN_ORDER = ("front_left", "front_right", "rear_left", "rear_right")
+"""The wheels in the order of a :class:`~nav_stack.messages.WheelOdometry`'s ``ticks``."""
+
+
+class _FaultBase(_Section):
+    """When a fault acts: from ``start_s`` for ``duration_s`` (simulated time)."""
+
+    start_s: NonNegativeFloat = Field(description="When the fault begins (simulated seconds).")
+    duration_s: PositiveFloat = Field(
+        10.0, description="How long it lasts; the fault acts on readings sampled in the window."
+    )
+
+    @property
+    def end_s(self) -> float:
+        """When the fault ends."""
+        return self.start_s + self.duration_s
+
+
+class GnssOutageFault(_FaultBase):
+    """Every satellite lost (a jammer, a shed): fixes of quality NONE, then RTK to re-fix."""
+
+    kind: Literal["gnss_outage"]
+
+
+class RtkLostFault(_FaultBase):
+    """The RTK correction link is lost (radio, NTRIP): standalone fixes, then RTK to re-fix."""
+
+    kind: Literal["rtk_lost"]
+
+
+class LidarBlackoutFault(_FaultBase):
+    """The LiDAR keeps publishing sweeps with no returns (window covered, laser fault)."""
+
+    kind: Literal["lidar_blackout"]
+
+
+class LidarSectorFault(_FaultBase):
+    """Part of the LiDAR's window is blocked (mud): no returns within the sector."""
+
+    kind: Literal["lidar_sector"]
+    azimuth_deg: float = Field(
+        0.0, description="Centre of the blocked sector, counter-clockwise from the LiDAR's x axis."
+    )
+    width_deg: Annotated[float, Field(gt=0.0, le=360.0)] = Field(
+        90.0, description="Width of the blocked sector."
+    )
+
+
+class ImuSpikeFault(_FaultBase):
+    """Something hits the IMU (a knock, a loose mount): an offset added to its readings."""
+
+    kind: Literal["imu_spike"]
+    duration_s: PositiveFloat = Field(0.1, description="How long the spike lasts.")
+    accel_mps2: tuple[float, float, float] = Field(
+        (20.0, 0.0, 0.0), description="Added to the specific force (IMU frame)."
+    )
+    gyro_radps: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="Added to the angular rate (IMU frame)."
+    )
+
+
+class ImuBiasStepFault(_FaultBase):
+    """The IMU's biases jump (a temperature step, a shock) and stay for ``duration_s``."""
+
+    kind: Literal["imu_bias_step"]
+    duration_s: PositiveFloat = Field(1e9, description="How long the step lasts (default: on).")
+    accel_mps2: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="Accelerometer bias step (IMU frame)."
+    )
+    gyro_radps: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.01), description="Gyro bias step (IMU frame)."
+    )
+
+
+class EncoderStuckFault(_FaultBase):
+    """One wheel's encoder stops counting; the counts it missed stay missed."""
+
+    kind: Literal["encoder_stuck"]
+    wheel: Literal[WHEEL_NAMES_IN_ORDER] = Field(  # type: ignore[valid-type]
+        "front_left", description="front_left, front_right, rear_left or rear_right."
+    )
+
+
+class FrozenStreamFault(_FaultBase):
+    """A driver hangs and republishes its last message with fresh stamps (stale content)."""
+
+    kind: Literal["frozen"]
+    sensor: Literal[SENSOR_NAMES] = Field(  # type: ignore[valid-type]
+        description="lidar, imu, gnss, wheel_odometry or camera."
+    )
+
+
+class KidnapFault(_Section):
+    """The robot is moved at ``start_s`` (lifted and put down, a slide on wet ground)."""
+
+    kind: Literal["kidnap"]
+    start_s: NonNegativeFloat = Field(description="When the robot is moved.")
+    offset_m: tuple[float, float] = Field(
+        description="How far it is moved, in its own frame at that moment (forward, left)."
+    )
+    yaw_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = Field(
+        0.0, description="How far it is turned (counter-clockwise)."
+    )
+
+    @property
+    def duration_s(self) -> float:
+        """A kidnap is instantaneous."""
+        return 0.0
+
+    @property
+    def end_s(self) -> float:
+        """The instant it is moved."""
+        return self.start_s
+
+
+FaultConfig = Annotated[
+    GnssOutageFault
+    | RtkLostFault
+    | LidarBlackoutFault
+    | LidarSectorFault
+    | ImuSpikeFault
+    | ImuBiasStepFault
+    | EncoderStuckFault
+    | FrozenStreamFault
+    | KidnapFault,
+    Field(discriminator="kind"),
+]
+"""One scheduled fault (``faults:`` in a scenario; ``kind`` says which)."""
+
+FAULT_SENSOR: dict[str, str | None] = {
+    "gnss_outage": "gnss",
+    "rtk_lost": "gnss",
+    "lidar_blackout": "lidar",
+    "lidar_sector": "lidar",
+    "imu_spike": "imu",
+    "imu_bias_step": "imu",
+    "encoder_stuck": "wheel_odometry",
+    "frozen": None,
+    "kidnap": None,
+}
+"""The sensor each kind of fault acts on (None: named by the fault, or none)."""
+
+
+def fault_sensor(fault: Any) -> str | None:
+    """The sensor a fault acts on (None for a kidnap)."""
+    return getattr(fault, "sensor", None) or FAULT_SENSOR[fault.kind]
+
+
 class Scenario(_Section):
     """A whole scenario: what orchard, what robot, how long, what route."""
 
@@ -1091,6 +1242,12 @@ class Scenario(_Section):
         (), description="Obstacles in the alleys today (not in the orchard's prior map)."
     )
     bag: BagConfig = BagConfig()
+    faults: tuple[FaultConfig, ...] = Field(
+        (),
+        description="Scheduled faults (GNSS outage, RTK lost, LiDAR blackout or blocked "
+        "sector, IMU spike or bias step, encoder stuck, a frozen stream, a kidnap); the "
+        "mapping drive of a prior map has none.",
+    )
 
     @field_validator("route")
     @classmethod
@@ -1119,6 +1276,21 @@ class Scenario(_Section):
                         f"obstacle in alley {obstacle.alley}: {orchard.n_rows} rows have alleys "
                         f"0..{orchard.n_rows - 2}"
                     )
+        return value
+
+    @field_validator("faults")
+    @classmethod
+    def _faults_name_enabled_sensors(
+        cls, value: tuple[FaultConfig, ...], info: Any
+    ) -> tuple[FaultConfig, ...]:
+        sensors = info.data.get("sensors")
+        for fault in value:
+            sensor = fault_sensor(fault)
+            if sensors is not None and sensor is not None and not getattr(sensors, sensor).enabled:
+                raise ValueError(
+                    f"a {fault.kind} fault on {sensor}, which is not enabled "
+                    f"(sensors.{sensor}.enabled)"
+                )
         return value
 
 

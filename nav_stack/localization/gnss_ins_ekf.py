@@ -28,10 +28,27 @@ error-state Kalman filter", 2017, local-angle form).
   covariance says 1 degree), and the gyro bias starts at zero with the datasheet's zero-rate
   uncertainty ``gyro_bias_sd``, for the GNSS and wheel updates to estimate.
 
-Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``), ``gnss`` (a float,
-DGPS or single solution accepted), ``dead_reckoning`` (no fix accepted lately; IMU and wheels
-carry the estimate while its horizontal sigma stays under ``lost_sigma_m``), ``lost`` (not
-aligned yet, no fix ever, or the sigma grew past ``lost_sigma_m``).
+**The covariance an estimate states** is the filter's, plus what the filter leaves out: a
+fixed solution's error is mostly time-correlated (multipath and residual atmosphere decay
+over minutes), so ten fixes a second do not average it down as the filter's white-noise
+model assumes, and receivers report an SD smaller than their error. The stated position
+covariance adds, per axis, ``gnss_correlated_fraction * (gnss_sigma_scale * sigma)^2`` of
+the last accepted fix (a "consider" term: the estimate itself is the filter's) and the
+antenna lever arm's calibration uncertainty ``lever_arm_sd_m``, and, since the last accepted
+fix, ``odometry_scale_sd`` of the distance driven (a wheel's radius and its load deflection
+are a scale error, which the filter's white wheel-speed noise does not grow like). Without
+them the filter claimed 3 mm while 2-5 cm off under field realism (NEES 80).
+
+**Integrity**: a fix of quality NONE (the receiver has no solution) ends the GNSS modes at
+once; an accelerometer sample more than ``accel_spike_mps2`` from the mean of the last
+``spike_window_s`` (a knock, a loose connector: nothing the Scout's drive can do) is replaced
+by that mean, and the velocity's covariance takes the velocity it could have carried.
+
+Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``, and no fix refused
+since), ``gnss`` (the same of a float, DGPS or single solution), ``dead_reckoning`` (no fix
+accepted lately, or the latest refused: IMU and wheels carry the estimate while its
+horizontal sigma stays under ``lost_sigma_m``), ``lost`` (not aligned yet, no fix ever, or
+the sigma grew past ``lost_sigma_m``).
 """
 
 from __future__ import annotations
@@ -102,6 +119,16 @@ class GnssInsEkf:
         motion_alignment_window_s: The track's fixes must lie within this time.
         gyro_bias_sd: Initial gyro bias uncertainty when aligning in motion, rad/s (the
             ICM-20948's ±5 deg/s zero-rate tolerance taken as 2 sigma).
+        gnss_sigma_scale: The receiver's true SD over the SD it reports (receivers are
+            optimistic; this robot's receiver against a survey point), for the stated
+            covariance.
+        gnss_correlated_fraction: Share of a fix's error variance that is correlated over
+            minutes, for the stated covariance.
+        lever_arm_sd_m: SD per axis of the antenna lever arm's calibration.
+        odometry_scale_sd: Relative scale uncertainty of the odometry (tyre radius and
+            deflection: 1-2 % for pneumatic tyres), for the stated covariance.
+        accel_spike_mps2: An accelerometer sample this far from the recent mean is a spike.
+        spike_window_s: Time constant of that mean.
         rtk_wait_s: How long after the first fix the filter waits for an RTK-fixed one to
             align on (an operator waits for the fixed light before driving off); after it, any
             fix will do.
@@ -132,6 +159,12 @@ class GnssInsEkf:
         motion_alignment_window_s: float = 3.0,
         gyro_bias_sd: float = 0.0436,
         rtk_wait_s: float = 60.0,
+        gnss_sigma_scale: float = 2.0,
+        gnss_correlated_fraction: float = 0.8,
+        lever_arm_sd_m: float = 0.01,
+        odometry_scale_sd: float = 0.02,
+        accel_spike_mps2: float = 10.0,
+        spike_window_s: float = 0.05,
         gravity_mps2: float = 9.81,
     ) -> None:
         require_positive(
@@ -146,8 +179,21 @@ class GnssInsEkf:
             motion_alignment_m=motion_alignment_m,
             motion_alignment_window_s=motion_alignment_window_s,
             gyro_bias_sd=gyro_bias_sd,
+            gnss_sigma_scale=gnss_sigma_scale,
+            accel_spike_mps2=accel_spike_mps2,
+            spike_window_s=spike_window_s,
             gravity_mps2=gravity_mps2,
         )
+        if not 0.0 <= gnss_correlated_fraction <= 1.0:
+            raise ValueError(
+                f"gnss_correlated_fraction must be within 0..1, got {gnss_correlated_fraction}"
+            )
+        for name, value in (
+            ("lever_arm_sd_m", lever_arm_sd_m),
+            ("odometry_scale_sd", odometry_scale_sd),
+        ):
+            if not value >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
         self.context = context
         self.accel_noise_density = accel_noise_density
         self.gyro_noise_density = gyro_noise_density
@@ -167,6 +213,12 @@ class GnssInsEkf:
         self.motion_alignment_window_s = motion_alignment_window_s
         self.gyro_bias_sd = gyro_bias_sd
         self.rtk_wait_s = rtk_wait_s
+        self.gnss_sigma_scale = gnss_sigma_scale
+        self.gnss_correlated_fraction = gnss_correlated_fraction
+        self.lever_arm_sd_m = lever_arm_sd_m
+        self.odometry_scale_sd = odometry_scale_sd
+        self.accel_spike_mps2 = accel_spike_mps2
+        self.spike_window_s = spike_window_s
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
         self.lever_arm_m = np.asarray(context.gnss_antenna.translation_m, dtype=float)
         self.field_enu = np.asarray(context.magnetic_field_enu_t, dtype=float)
@@ -197,6 +249,10 @@ class GnssInsEkf:
         self._last_fix_quality = FixQuality.NONE
         self._rejections = 0
         self._first_fix_s: float | None = None
+        self._fix_sigma_m = np.zeros(3)  # of the last accepted fix (or the aligning one)
+        self._travel_since_fix_m = 0.0
+        self._mean_force_mps2: np.ndarray | None = None
+        self.imu_spikes = 0
         self.accepted_fixes = 0
         self.rejected_fixes = 0
 
@@ -213,21 +269,41 @@ class GnssInsEkf:
         """The current estimate, or None before alignment."""
         if not self.aligned:
             return None
+        return PoseEstimate(
+            float(self.stamp_s),
+            self.p.copy(),
+            self.q.copy(),
+            self.stated_covariance(),
+            self.mode,
+            self.v.copy(),
+        )
+
+    def stated_covariance(self) -> np.ndarray:
+        """(6, 6) over x, y, z, roll, pitch, yaw: the filter's, plus the consider terms.
+
+        The module docstring says what is added to the position block and why.
+        """
         cov = np.zeros((6, 6))
         cov[:3, :3] = self.P[_P, _P]
         cov[3:, 3:] = self.P[_TH, _TH]
         cov[:3, 3:] = self.P[_P, _TH]
         cov[3:, :3] = self.P[_TH, _P]
-        return PoseEstimate(
-            float(self.stamp_s), self.p.copy(), self.q.copy(), cov, self.mode, self.v.copy()
+        correlated = (
+            self.gnss_correlated_fraction * (self.gnss_sigma_scale * self._fix_sigma_m) ** 2
         )
+        scale = self.odometry_scale_sd * self._travel_since_fix_m
+        cov[np.diag_indices(3)] += correlated + self.lever_arm_sd_m**2
+        cov[0, 0] += scale**2
+        cov[1, 1] += scale**2
+        return cov
 
     @property
     def mode(self) -> str:
         """``rtk``, ``gnss``, ``dead_reckoning`` or ``lost`` (module docstring)."""
         if not self.aligned:
             return "lost"
-        if self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s:
+        recent = self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s
+        if recent and self._rejections == 0:
             return "rtk" if self._last_fix_quality == FixQuality.RTK_FIXED else "gnss"
         horizontal_sigma = float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
         return "dead_reckoning" if horizontal_sigma <= self.lost_sigma_m else "lost"
@@ -259,8 +335,25 @@ class GnssInsEkf:
             return
         dt = min(sample.stamp_s - self.stamp_s, 0.1)
         self.stamp_s = sample.stamp_s
+        f = self._despiked(f, dt)
         self.gyro_radps, self.accel_mps2 = w, f
         self._predict(f - self.ba, w - self.bg, dt)
+        self._travel_since_fix_m += float(np.hypot(self.v[0], self.v[1])) * dt
+
+    def _despiked(self, f: np.ndarray, dt: float) -> np.ndarray:
+        """``f``, or the recent mean if ``f`` is a spike (module docstring, Integrity)."""
+        mean = self._mean_force_mps2
+        if mean is None:
+            self._mean_force_mps2 = f.copy()
+            return f
+        jump = float(np.linalg.norm(f - mean))
+        if jump > self.accel_spike_mps2:
+            self.imu_spikes += 1
+            self.P[_V, _V] += np.eye(3) * (jump * dt) ** 2
+            return mean.copy()
+        alpha = min(dt / self.spike_window_s, 1.0)
+        self._mean_force_mps2 = mean + alpha * (f - mean)
+        return f
 
     def _predict(self, f_b: np.ndarray, w_b: np.ndarray, dt: float) -> None:
         R = quat_to_matrix(self.q)
@@ -317,6 +410,7 @@ class GnssInsEkf:
         )
         self.stamp_s = self._static[-1].stamp_s
         self.aligned = True
+        self._fix_sigma_m = np.maximum(sigma, self.gnss_sigma_floor_m)
         self._static.clear()
         return True
 
@@ -372,6 +466,7 @@ class GnssInsEkf:
         )
         self.stamp_s = max(stamp_s, self._recent_imu[-1].stamp_s)
         self.aligned = True
+        self._fix_sigma_m = np.maximum(np.maximum(sigma, sigma0), self.gnss_sigma_floor_m)
         self._static.clear()
         self._recent_imu.clear()
         self._track.clear()
@@ -418,6 +513,8 @@ class GnssInsEkf:
 
     def _on_gnss(self, fix: GnssFix) -> None:
         if fix.quality == FixQuality.NONE:
+            if self.aligned and fix.stamp_s >= self._last_fix_accepted_s:
+                self._last_fix_accepted_s = -np.inf  # the receiver says it has no solution
             return
         enu = geodetic_to_enu(
             fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
@@ -455,6 +552,8 @@ class GnssInsEkf:
             self.accepted_fixes += 1
             self._last_fix_accepted_s = self.stamp_s
             self._last_fix_quality = FixQuality(fix.quality)
+            self._fix_sigma_m = sigma
+            self._travel_since_fix_m = 0.0
         else:
             self._rejections += 1
             self.rejected_fixes += 1

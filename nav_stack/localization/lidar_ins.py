@@ -116,7 +116,8 @@ class LidarInsEkf(GnssInsEkf):
         """``rtk``, ``lidar``, ``dead_reckoning`` or ``lost`` (module docstring)."""
         if not self.aligned:
             return "lost"
-        if self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s:
+        recent = self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s
+        if recent and self._rejections == 0:
             return "rtk"
         if self._failures_in_a_row >= self.max_failed_registrations:
             return "lost"
@@ -132,8 +133,8 @@ class LidarInsEkf(GnssInsEkf):
             super()._on_wheels(message)  # standstill detection for the alignment only
 
     def _on_gnss(self, fix: GnssFix) -> None:
-        if self.aligned and fix.quality != FixQuality.RTK_FIXED:
-            return
+        if self.aligned and fix.quality not in (FixQuality.RTK_FIXED, FixQuality.NONE):
+            return  # RTK-fixed fixes only (NONE: the receiver says it has none)
         super()._on_gnss(fix)
 
     # ---------------------------------------------------------------------------------------

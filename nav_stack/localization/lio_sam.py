@@ -330,7 +330,7 @@ class LioSam(GnssInsEkf):
         assert self._pim is not None
         dt = min(self.stamp_s - before, 0.1)
         self._pim.integrateMeasurement(
-            np.asarray(sample.specific_force_mps2, float),
+            np.asarray(self.accel_mps2, float),  # the filter's, spikes replaced
             np.asarray(sample.angular_velocity_radps, float),
             dt,
         )

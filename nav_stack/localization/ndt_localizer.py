@@ -13,20 +13,43 @@ initialised its NDT from RTK.
 - ``ndt_only``: initialised once from RTK, then NDT and odometry alone; a failed match is
   reported as ``lost`` and never rescued.
 
-Modes: ``lidar`` (the last match held), ``rtk`` / ``gnss`` / ``dead_reckoning`` (NDT lost,
-what carries the estimate), ``lost``.
+What an estimate claims (its mode and covariance) follows what it rests on:
+
+- ``lidar`` while a match was accepted within ``match_timeout_s``: the covariance is the
+  map's georeferencing error ``map_sd_m`` (a map built on RTK carries that day's RTK error),
+  a match's own ``match_sd_m``, and the odometry's drift since the match;
+- ``rtk`` from an RTK (re-)initialisation until the first match;
+- ``dead_reckoning`` when no match was accepted within ``match_timeout_s`` (sweeps with too
+  few points, matches refused): odometry alone, its sigma growing by
+  ``odometry_drift_per_m`` of the distance travelled, until it passes ``lost_sigma_m``;
+  then ``ndt`` falls back to the embedded GNSS/INS filter and re-initialises from RTK, and
+  ``ndt_only`` says ``lost``.
+- A refused match (score, correction): ``ndt`` re-initialises from RTK at once, as the study
+  does; ``ndt_only`` is lost for good. ``ndt`` without a match lately re-initialises from RTK
+  as soon as the filter is RTK-fixed.
+- ``ndt`` checks its pose against every RTK-fixed fix: while a fix is outside the 99.9 %
+  region of the two (the fix's reported SD times the filter's ``gnss_sigma_scale``), the
+  stated covariance covers the disagreement; held for ``rtk_disagreement_s`` (the robot was
+  moved, or NDT locked onto the next tree of a periodic row), the pose moves onto the fix
+  (mode ``rtk``) for the next match to take up. If that match moves it most of the way back,
+  the fix was the wrong one (a wrong integer ambiguity) and fixes are not believed over NDT
+  for ``rtk_distrust_s``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from nav_stack.geometry import quat_to_matrix
+from nav_stack.geometry import geodetic_to_enu, quat_to_matrix
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
 from nav_stack.mapping.pcd import read_pcd
-from nav_stack.messages import LidarScan, NavContext, PoseEstimate
+from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, PoseEstimate
+from nav_stack.params import require_positive
+
+GATE_CHI2_2DOF = 13.816
+"""99.9 % quantile of chi-square with 2 degrees of freedom."""
 
 
 class NdtLocalizer(RtkAnchoredScans):
@@ -43,6 +66,16 @@ class NdtLocalizer(RtkAnchoredScans):
         rescue_with_rtk: Re-initialise from RTK after a failure (``ndt``) or not (``ndt_only``).
         z_roll_pitch_weight: Prior weight holding z (1/m²), roll and pitch (1/rad²) to the
             odometry's guess, per scan point: a trellis map constrains them weakly.
+        min_points: A sweep with fewer points (after the range cut) is not matched.
+        match_timeout_s: A match older than this no longer holds the mode ``lidar``.
+        map_sd_m: SD per horizontal axis of the map's georeferencing (its RTK day's error).
+        match_sd_m: SD per axis of a match on the map.
+        odometry_drift_per_m: Growth of the sigma per metre driven without a match.
+        lost_sigma_m: Horizontal sigma beyond which odometry alone is lost.
+        rtk_disagreement_s: How long NDT and RTK-fixed fixes must disagree before RTK is
+            believed.
+        rtk_distrust_s: How long RTK is not believed over NDT after the first match from a
+            fix moved the pose back (the fix was wrong).
     """
 
     name = "ndt"
@@ -60,7 +93,24 @@ class NdtLocalizer(RtkAnchoredScans):
         max_correction_m: float = 1.0,
         rescue_with_rtk: bool = True,
         z_roll_pitch_weight: float = 0.0,
+        min_points: int = 50,
+        match_timeout_s: float = 0.35,
+        map_sd_m: float = 0.05,
+        match_sd_m: float = 0.02,
+        odometry_drift_per_m: float = 0.03,
+        lost_sigma_m: float = 1.0,
+        rtk_disagreement_s: float = 0.5,
+        rtk_distrust_s: float = 10.0,
     ) -> None:
+        require_positive(
+            match_timeout_s=match_timeout_s,
+            map_sd_m=map_sd_m,
+            match_sd_m=match_sd_m,
+            odometry_drift_per_m=odometry_drift_per_m,
+            lost_sigma_m=lost_sigma_m,
+            rtk_disagreement_s=rtk_disagreement_s,
+            rtk_distrust_s=rtk_distrust_s,
+        )
         if map_path is None:
             raise ValueError("map_path: the NDT localizer needs a prior map (a PCD file)")
         self.context = context
@@ -72,6 +122,14 @@ class NdtLocalizer(RtkAnchoredScans):
         self.max_correction_m = max_correction_m
         self.rescue_with_rtk = rescue_with_rtk
         self.z_roll_pitch_weight = z_roll_pitch_weight
+        self.min_points = min_points
+        self.match_timeout_s = match_timeout_s
+        self.map_sd_m = map_sd_m
+        self.match_sd_m = match_sd_m
+        self.odometry_drift_per_m = odometry_drift_per_m
+        self.lost_sigma_m = lost_sigma_m
+        self.rtk_disagreement_s = rtk_disagreement_s
+        self.rtk_distrust_s = rtk_distrust_s
         self.reset()
 
     def reset(self) -> None:
@@ -85,21 +143,47 @@ class NdtLocalizer(RtkAnchoredScans):
         self.matches = 0
         self.failures = 0
         self.reinitialisations = 0
+        self.anchor = "rtk"  # what the pose was last put on: an RTK fix or a match
+        self.anchor_s = -np.inf
+        self.anchor_var_m2 = 0.0  # horizontal variance per axis when anchored
+        self._anchor_travel_m = 0.0
+        self._disagree_since_s: float | None = None
+        self._disagreement_var_m2 = 0.0
+        self._jump_m: np.ndarray | None = None  # the last move onto an RTK fix
+        self._distrust_rtk_until_s = -np.inf
 
     def _try_initialise(self) -> None:
         if not (self.rescue_with_rtk or not self.ever_initialised):
             return
         if not self._rtk_start():
             return
+        fix = self.ekf.estimate()
+        assert fix is not None  # _rtk_start had an RTK-fixed estimate
         self.matched = False
+        self._anchor("rtk", fix.stamp_s, float(max(fix.covariance[0, 0], fix.covariance[1, 1])))
+        self._disagree_since_s = None
+        self._disagreement_var_m2 = 0.0
         if self.ever_initialised:
             self.reinitialisations += 1
         self.ever_initialised = True
 
+    def _anchor(self, what: str, stamp_s: float, variance_m2: float) -> None:
+        self.anchor, self.anchor_s, self.anchor_var_m2 = what, stamp_s, variance_m2
+        self._anchor_travel_m = self.odometry.travel_m
+
+    def _lose(self) -> None:
+        """NDT no longer knows where it is: RTK re-initialises it when allowed."""
+        self.matched = False
+        self.initialised = False
+
     def _scan(self, scan: LidarScan) -> None:
-        if not self.initialised or len(scan.points_m) < 50:
+        if not self.initialised:
             return
-        points = voxel_downsample(self._body_points(scan, self.max_range_m), self.scan_voxel_m)
+        body = self._body_points(scan, self.max_range_m)
+        if len(body) < self.min_points:
+            self.matched = False  # nothing to match: odometry carries the pose
+            return
+        points = voxel_downsample(body, self.scan_voxel_m)
         end = scan.stamp_s + scan.sweep_duration_s
         guess_t, guess_q = self.odometry.pose_at(end)
         guess_r = quat_to_matrix(guess_q)
@@ -110,17 +194,80 @@ class NdtLocalizer(RtkAnchoredScans):
         correction = float(np.linalg.norm(result.translation_m - guess_t))
         if result.score < self.min_score or correction > self.max_correction_m:
             self.failures += 1
-            self.matched = False
-            self.initialised = False  # lost: rescued from RTK when allowed
+            self._lose()  # ndt: re-initialised from RTK, the study's cure; ndt_only: lost
             return
+        if self._jump_m is not None:
+            # The first match after believing RTK over NDT: if it moves back most of the way,
+            # the map was right and the fix wrong (a wrong integer ambiguity): distrust RTK.
+            back = -(result.translation_m - guess_t)[:2]
+            if float(back @ self._jump_m) > 0.5 * float(self._jump_m @ self._jump_m):
+                self._distrust_rtk_until_s = end + self.rtk_distrust_s
+            self._jump_m = None
         self.matches += 1
         self.matched = True
         self.odometry.correct(end, result.rotation, result.translation_m)
+        self._anchor("lidar", end, self.map_sd_m**2 + self.match_sd_m**2)
+
+    def update(self, message: object) -> None:
+        """As :class:`RtkAnchoredScans`, then the integrity checks (module docstring)."""
+        super().update(message)
+        if not self.initialised:
+            return
+        if self._horizontal_var_m2(disagreement=False) > self.lost_sigma_m**2:
+            if self.rescue_with_rtk:
+                self._lose()
+            return
+        if self.rescue_with_rtk and isinstance(message, GnssFix):
+            self._check_against(message)
+        if self.rescue_with_rtk and not self._held():
+            fallback = self.ekf.estimate()
+            if fallback is not None and fallback.mode == "rtk":
+                self._lose()  # no match lately, RTK at hand: take it
+
+    def _horizontal_var_m2(self, disagreement: bool = True) -> float:
+        """Per-axis horizontal variance: the anchor's, the drift since, an RTK disagreement."""
+        drift = self.odometry_drift_per_m * (self.odometry.travel_m - self._anchor_travel_m)
+        return self.anchor_var_m2 + drift**2 + (self._disagreement_var_m2 if disagreement else 0)
+
+    def _held(self) -> bool:
+        """Whether the anchor still holds the mode (a match or an RTK start, recently)."""
+        return self.odometry.stamp_s - self.anchor_s <= self.match_timeout_s
+
+    def _check_against(self, fix: GnssFix) -> None:
+        """An RTK-fixed fix that NDT's pose does not explain: believe it once it persists."""
+        if fix.quality != FixQuality.RTK_FIXED or fix.stamp_s < self._distrust_rtk_until_s:
+            return
+        enu = geodetic_to_enu(
+            fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
+        )
+        lever = quat_to_matrix(self.odometry.quat_wxyz) @ self.ekf.lever_arm_m
+        off = (enu - lever - self.odometry.position_m)[:2]
+        fix_var = float(np.max(fix.sigma_enu_m[:2]) * self.ekf.gnss_sigma_scale) ** 2
+        var = self._horizontal_var_m2(disagreement=False) + fix_var + self.ekf.lever_arm_sd_m**2
+        if not np.all(np.isfinite(off)) or float(off @ off) / var <= GATE_CHI2_2DOF:
+            self._disagree_since_s = None
+            self._disagreement_var_m2 = 0.0
+            return
+        # Until it is resolved, the estimate vouches for no less than the disagreement.
+        self._disagreement_var_m2 = 0.5 * float(off @ off)
+        if self._disagree_since_s is None:
+            self._disagree_since_s = fix.stamp_s
+        if fix.stamp_s - self._disagree_since_s < self.rtk_disagreement_s:
+            return
+        # The robot was moved, or NDT locked onto the next tree of a periodic row.
+        self.failures += 1
+        self.reinitialisations += 1
+        self._jump_m = off.copy()
+        self.odometry.shift(np.array([off[0], off[1], 0.0]))
+        self.matched = False
+        self._disagree_since_s = None
+        self._disagreement_var_m2 = 0.0
+        self._anchor("rtk", fix.stamp_s, fix_var)
 
     def estimate(self) -> PoseEstimate | None:
         """The NDT pose (carried by odometry since the last sweep), or the fallback's."""
         if self.initialised:
-            cov = np.diag([0.02**2] * 3 + [np.radians(0.5) ** 2] * 3)
+            cov = np.diag([self._horizontal_var_m2()] * 2 + [0.05**2] + [np.radians(0.5) ** 2] * 3)
             return PoseEstimate(
                 float(self.odometry.stamp_s),
                 self.odometry.position_m.copy(),
@@ -143,9 +290,13 @@ class NdtLocalizer(RtkAnchoredScans):
 
     @property
     def mode(self) -> str:
-        """``lidar``, ``rtk``, ``gnss``, ``dead_reckoning`` or ``lost``."""
+        """``lidar``, ``rtk``, ``gnss``, ``dead_reckoning`` or ``lost`` (module docstring)."""
         if self.initialised:
-            return "lidar" if self.matched or self.matches == 0 else "dead_reckoning"
+            if self._held():
+                return self.anchor
+            if self._horizontal_var_m2(disagreement=False) > self.lost_sigma_m**2:
+                return "lost"
+            return "dead_reckoning"
         if self.rescue_with_rtk:
             return self.ekf.mode
         return "lost"
@@ -169,6 +320,12 @@ class NdtOnlyLocalizer(NdtLocalizer):
         min_score: float = 0.15,
         max_correction_m: float = 1.0,
         z_roll_pitch_weight: float = 0.0,
+        min_points: int = 50,
+        match_timeout_s: float = 0.35,
+        map_sd_m: float = 0.05,
+        match_sd_m: float = 0.02,
+        odometry_drift_per_m: float = 0.03,
+        lost_sigma_m: float = 1.0,
     ) -> None:
         super().__init__(
             context,
@@ -180,4 +337,10 @@ class NdtOnlyLocalizer(NdtLocalizer):
             max_correction_m,
             False,
             z_roll_pitch_weight,
+            min_points,
+            match_timeout_s,
+            map_sd_m,
+            match_sd_m,
+            odometry_drift_per_m,
+            lost_sigma_m,
         )

@@ -26,6 +26,8 @@ class ScanOdometry:
         self.position_m = np.zeros(3)
         self.quat_wxyz = np.array([1.0, 0.0, 0.0, 0.0])
         self.speed_mps = 0.0
+        self.travel_m = 0.0
+        """Distance driven (by the wheels) since construction."""
         self.stamp_s = -np.inf
         self._last_wheels: WheelOdometry | None = None
         self.imu: deque[ImuSample] = deque(maxlen=60)
@@ -37,6 +39,14 @@ class ScanOdometry:
         self.quat_wxyz = np.array(quat_wxyz, dtype=float)
         self.stamp_s = max(self.stamp_s, stamp_s)
 
+    def shift(self, offset_m: np.ndarray) -> None:
+        """Move the pose (and the poses it carried since the last sweep) by ``offset_m``."""
+        self.position_m = self.position_m + offset_m
+        self.history = deque(
+            ((stamp, position + offset_m, quat) for stamp, position, quat in self.history),
+            maxlen=self.history.maxlen,
+        )
+
     def imu_sample(self, sample: ImuSample, gyro_bias_radps: np.ndarray) -> None:
         """Rotate by the gyro and move by the wheel speed over the sample's interval."""
         if sample.stamp_s <= self.stamp_s and np.isfinite(self.stamp_s):
@@ -47,6 +57,7 @@ class ScanOdometry:
             rate = np.asarray(sample.angular_velocity_radps) - gyro_bias_radps
             rotation = quat_to_matrix(self.quat_wxyz)
             self.position_m = self.position_m + rotation @ np.array([self.speed_mps * dt, 0, 0])
+            self.travel_m += abs(self.speed_mps) * dt
             self.quat_wxyz = quat_multiply(self.quat_wxyz, quat_from_rotvec(rate * dt))
             self.quat_wxyz /= np.linalg.norm(self.quat_wxyz)
         self.stamp_s = sample.stamp_s

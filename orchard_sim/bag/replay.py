@@ -53,6 +53,7 @@ from orchard_sim.config import (
     format_validation_error,
     read_yaml_file,
 )
+from orchard_sim.scoring.integrity import integrity_metrics
 from orchard_sim.scoring.metrics import Metric, write_metrics
 from orchard_sim.scoring.navigation import (
     EstimateTrack,
@@ -566,7 +567,7 @@ def _replay(
     next_tick_ns: int | None = None
     imu_pairs, gnss_pairs, camera_pairs = _Pairs(), _Pairs(), _Pairs()
     update_s: list[float] = []
-    rows: list[tuple[float, np.ndarray, np.ndarray, str]] = []
+    rows: list[tuple[float, np.ndarray, np.ndarray, str, np.ndarray]] = []
     modes: list[str] = []
     truth_rows: list[tuple[float, Any]] = []
     fixes: list[Any] = []
@@ -615,7 +616,15 @@ def _replay(
         estimate = localizer.estimate()
         modes.append(localizer.mode)
         if estimate is not None:
-            rows.append((estimate.stamp_s, estimate.position_m, estimate.quat_wxyz, estimate.mode))
+            rows.append(
+                (
+                    estimate.stamp_s,
+                    estimate.position_m,
+                    estimate.quat_wxyz,
+                    estimate.mode,
+                    estimate.covariance,
+                )
+            )
 
     wall = time.perf_counter()
     first_ns = last_ns = None
@@ -677,11 +686,13 @@ def _replay(
         np.array([r[1] for r in rows]).reshape(-1, 3),
         np.array([r[2] for r in rows]).reshape(-1, 4),
         np.array([r[3] for r in rows], dtype=object),
+        np.array([r[4] for r in rows], dtype=float).reshape(-1, 6, 6),
     )
     metrics: dict[str, Metric] = {}
     truth = _truth(truth_rows) if len(truth_rows) >= 2 else None
     if truth is not None:
         metrics.update(localization_metrics(truth, track, plan))
+        metrics.update(integrity_metrics(truth, track))
     metrics.update(_rtk_metric(fixes, track, context))
     metrics.update(mode_fractions(np.array(modes)))
     metrics.update(timing_metrics(np.array(update_s)))

@@ -20,6 +20,7 @@ from orchard_sim.config import Scenario, ScenarioError
 from orchard_sim.harness.nav_setup import NavStack, build_nav_stack, ground_truth_message
 from orchard_sim.harness.session import Session, start_pose
 from orchard_sim.robot.drive import Twist
+from orchard_sim.scoring.integrity import integrity_metrics
 from orchard_sim.scoring.metrics import Metric, run_metrics, sensor_metrics
 from orchard_sim.scoring.navigation import EstimateTrack, navigation_metrics
 from orchard_sim.scoring.obstacles import obstacle_metrics
@@ -135,7 +136,7 @@ def drive_closed_loop(
     local_s: list[float] = []
     followed: PlannedPath | None = None  # the local planner's path the controller follows
     plan_states: list[str] = []
-    est_rows: list[tuple[float, np.ndarray, np.ndarray, str]] = []
+    est_rows: list[tuple[float, np.ndarray, np.ndarray, str, np.ndarray]] = []
     modes: list[str] = []
     deliveries: list[Delivery] = []
     measured_delay = scenario.sim.compute_delay == "measured"
@@ -166,7 +167,13 @@ def drive_closed_loop(
             recorder.poses(sim.clock.time_s, sim.state, estimate)
             if estimate is not None:
                 est_rows.append(
-                    (estimate.stamp_s, estimate.position_m, estimate.quat_wxyz, estimate.mode)
+                    (
+                        estimate.stamp_s,
+                        estimate.position_m,
+                        estimate.quat_wxyz,
+                        estimate.mode,
+                        estimate.covariance,
+                    )
                 )
             tic = wall_clock()
             if path is None and estimate is not None and estimate.mode != "lost":
@@ -220,6 +227,7 @@ def drive_closed_loop(
         np.array([r[1] for r in est_rows]).reshape(-1, 3),
         np.array([r[2] for r in est_rows]).reshape(-1, 4),
         np.array([r[3] for r in est_rows], dtype=object),
+        np.array([r[4] for r in est_rows], dtype=float).reshape(-1, 6, 6),
     )
     finished = path is not None and controller.finished
     metrics = run_metrics(
@@ -234,6 +242,7 @@ def drive_closed_loop(
     metrics.update(
         navigation_metrics(truth, track, path, layout, np.array(modes), np.array(update_s))
     )
+    metrics.update(integrity_metrics(truth, track, scenario.faults))
     recorder.metrics(sim.clock.time_s, metrics)
     recorder.close()
     return RunResult(

@@ -73,7 +73,7 @@ def mapping_scenario(scenario: Scenario) -> Scenario:
 
     Under ``realism.mapping_day`` the drive is the next day of the robot's work: its own sky,
     turn-on biases and noise, in the same orchard with the same robot. The orchard is mapped
-    as it was before ``realism.orchard_changes``.
+    as it was before ``realism.orchard_changes``, and without the run's ``faults``.
     """
     nav = scenario.nav.model_copy(
         update={"localizer": "gnss_ins_ekf", "localizer_params": {}, "map_path": None}
@@ -88,7 +88,13 @@ def mapping_scenario(scenario: Scenario) -> Scenario:
         unchanged = realism.orchard_changes.model_copy(update={"enabled": False})
         realism = realism.model_copy(update={"orchard_changes": unchanged})
     return scenario.model_copy(
-        update={"nav": nav, "sensors": sensors, "robot": robot, "realism": realism}
+        update={
+            "nav": nav,
+            "sensors": sensors,
+            "robot": robot,
+            "realism": realism,
+            "faults": (),  # the map was made on a day without them
+        }
     )
 
 

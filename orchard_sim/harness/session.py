@@ -5,6 +5,8 @@ A run, the Gymnasium environment and the conformance tests all step a :class:`Se
 
 from __future__ import annotations
 
+import numpy as np
+
 from orchard_sim.config import Scenario, ScenarioError
 from orchard_sim.robot.drive import SkidSteerDrive, Twist
 from orchard_sim.sensors.suite import SensorSuite
@@ -69,20 +71,28 @@ class Session:
         self.suite.attach(self.scheduler)
         self.sim.on_physics_step = self.suite.context.record
         self.start_xy_yaw = start_xy_yaw
+        self.kidnaps = sorted(
+            (f for f in scenario.faults if f.kind == "kidnap"), key=lambda f: f.start_s
+        )
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
         """Back to t = 0 at the start pose, the sensors powered on with ``seed``'s noise."""
         self.sim.reset(self.start_xy_yaw)
         self.suite.reset(seed)
+        self._kidnaps_left = list(self.kidnaps)
 
     def step(self, command: Twist) -> list[Delivery]:
         """One control period; readings that arrived are kept in the sensor log and returned.
 
         A reading still being made on another thread (the camera's) is waited for when the
-        consumer first reads ``delivery.reading``, and put in the log at the next step.
+        consumer first reads ``delivery.reading``, and put in the log at the next step. A
+        kidnap (``faults``) due by now moves the robot before the period is stepped.
         """
         self.suite.settle()
+        while self._kidnaps_left and self._kidnaps_left[0].start_s <= self.sim.clock.time_s:
+            kidnap = self._kidnaps_left.pop(0)
+            self.sim.displace(kidnap.offset_m, np.radians(kidnap.yaw_deg))
         self.sim.step(command)
         deliveries = self.scheduler.ready(self.sim.clock.time_s)
         for delivery in deliveries:

@@ -40,12 +40,14 @@ class EstimateTrack:
         position_m: (N, 3) estimated base_link positions.
         quat_wxyz: (N, 4) estimated orientations.
         mode: (N,) the localizer's mode at each.
+        covariance: (N, 6, 6) the covariance each stated (x, y, z, roll, pitch, yaw), or None.
     """
 
     time_s: np.ndarray
     position_m: np.ndarray
     quat_wxyz: np.ndarray
     mode: np.ndarray
+    covariance: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.time_s)

@@ -206,6 +206,10 @@ class Gnss(SensorBase):
         self.last_view: SkyView | None = None
         self.last_error_enu_m = np.zeros(3)
         self.last_true_sigma_m = np.zeros(3)
+        self.sky_lost = False
+        """A fault (``gnss_outage``): no satellite reaches the antenna."""
+        self.corrections_lost = False
+        """A fault (``rtk_lost``): no RTK corrections arrive."""
 
     def reset(self, rng: np.random.Generator) -> None:
         """Power-on: a new sky, a converged fix if conditions allow (ideal) or none yet."""
@@ -370,6 +374,11 @@ class Gnss(SensorBase):
 
     def _quality(self, view: SkyView, rng: np.random.Generator, time_s: float = 0.0) -> FixQuality:
         quality = self._unlimited_quality(view, rng)
+        if self.corrections_lost:  # a fault: a standalone solution, the fix to be found again
+            if self._fixed:
+                self._lose_fix(rng)
+            self._good_for_s = 0.0  # no fixing without corrections
+            return FixQuality.SINGLE if quality != FixQuality.NONE else quality
         if self.field is None:
             return quality
         f = self.field
@@ -409,6 +418,8 @@ class Gnss(SensorBase):
         antenna, _ = state.site_poses("gnss_antenna", np.array([state.stamp_s]))
         antenna = antenna[0]
         view = self.look(antenna, rng, state.stamp_s)
+        if self.sky_lost:
+            view = SkyView(0, 0, view.usable + view.blocked)
         self.last_view = view
         quality = self._quality(view, rng, state.stamp_s)
         crowding = view.blocked_fraction / 0.5

@@ -18,6 +18,7 @@ from orchard_sim.seeding import robot_rng, sensor_rng
 from orchard_sim.sensors.base import Sensor, SensorContext
 from orchard_sim.sensors.calibration import RobotCalibration, robot_calibration, robot_serial
 from orchard_sim.sensors.camera import Camera
+from orchard_sim.sensors.faults import SensorFaults
 from orchard_sim.sensors.gnss import Gnss
 from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import PRESETS, Lidar
@@ -167,6 +168,7 @@ class SensorSuite:
                 error = getattr(clocks, sensor.name)
                 self._clock_offset_s[sensor.name] = abs(error.offset_sd_s * rng.normal())
                 self._clock_jitter_s[sensor.name] = error.jitter_sd_s
+        self.faults = SensorFaults(scenario.faults)
         self.rngs = self._streams(scenario.seed)
         self.log = SensorLog()
         self._truth_of: dict[int, Any] = {}
@@ -213,12 +215,15 @@ class SensorSuite:
         measure = getattr(sensor, "measure_later", sensor.measure)
         whole_ns = self.stamps_in_whole_ns
 
+        faults = self.faults
+
         def sample(stamp_s: float) -> Any:
             self.context.stamp_s = stamp_s
+            faults.before(sensor, stamp_s)
             reading = measure(self.context, self.rngs[name])
             if reading is None:
                 return None
-            truth = sensor.truth()
+            reading, truth = faults.after(name, stamp_s, reading, sensor.truth())
             offset_s = jitter_s = 0.0
             if name in self._clock_offset_s:
                 # The driver stamps late by its offset and jitter: the stamp says earlier than
@@ -260,6 +265,7 @@ class SensorSuite:
         for sensor in self.sensors:
             sensor.reset(self.rngs[sensor.name])
         self.context.reset(0.0)
+        self.faults.reset()
         self.log = SensorLog()
         self._truth_of = {}
         self._unsettled = []

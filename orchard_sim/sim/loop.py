@@ -165,6 +165,35 @@ class Simulation:
             angular_velocity_radps=d.qvel[self._qvel + 3 : self._qvel + 6].copy(),
         )
 
+    def displace(self, offset_m: tuple[float, float], yaw_rad: float) -> None:
+        """Move the robot now, as someone lifting it and putting it down (a kidnap).
+
+        Args:
+            offset_m: How far, in the robot's own frame (forward, left).
+            yaw_rad: How far it is turned about the vertical (counter-clockwise).
+
+        It keeps its height above the ground and its velocity in its own frame; no sensor
+        feels the move (the IMU's readings come from MuJoCo's accelerometer and gyro, which
+        a change of ``qpos`` does not touch).
+        """
+        q = self.data.qpos[self._qpos : self._qpos + 7]
+        yaw = float(yaw_of(q[3:7]))
+        c, s = np.cos(yaw), np.sin(yaw)
+        forward, left = offset_m
+        old_xy = q[:2].copy()
+        new_xy = old_xy + np.array([c * forward - s * left, s * forward + c * left])
+        lift = float(self.terrain.height_at(new_xy)) - float(self.terrain.height_at(old_xy))
+        turn = np.array([np.cos(yaw_rad / 2), 0.0, 0.0, np.sin(yaw_rad / 2)])
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, turn, q[3:7].copy())
+        q[:2] = new_xy
+        q[2] += lift
+        q[3:7] = quat
+        v = self.data.qvel[self._qvel : self._qvel + 2]
+        cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
+        v[:] = [cy * v[0] - sy * v[1], sy * v[0] + cy * v[1]]
+        mujoco.mj_forward(self.model, self.data)
+
     def _give_way(self) -> None:
         """Let the movers that yield see where the robot is (its true pose)."""
         assert self.course is not None
