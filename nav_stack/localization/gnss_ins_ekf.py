@@ -40,9 +40,12 @@ are a scale error, which the filter's white wheel-speed noise does not grow like
 them the filter claimed 3 mm while 2-5 cm off under field realism (NEES 80).
 
 **Integrity**: a fix of quality NONE (the receiver has no solution) ends the GNSS modes at
-once; an accelerometer sample more than ``accel_spike_mps2`` from the mean of the last
-``spike_window_s`` (a knock, a loose connector: nothing the Scout's drive can do) is replaced
-by that mean, and the velocity's covariance takes the velocity it could have carried.
+once; while the latest fix is refused by the gate, the stated covariance also covers the
+horizontal disagreement with it (the filter cannot tell a wrong fix from a robot that was
+moved: it says how far off it may be); an accelerometer sample more than
+``accel_spike_mps2`` from the mean of the last ``spike_window_s`` (a knock, a loose
+connector: nothing the Scout's drive can do) is replaced by that mean, and the velocity's
+covariance takes the velocity it could have carried.
 
 Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``, and no fix refused
 since), ``gnss`` (the same of a float, DGPS or single solution), ``dead_reckoning`` (no fix
@@ -251,6 +254,7 @@ class GnssInsEkf:
         self._first_fix_s: float | None = None
         self._fix_sigma_m = np.zeros(3)  # of the last accepted fix (or the aligning one)
         self._travel_since_fix_m = 0.0
+        self._disputed_var_m2 = 0.0  # half the squared disagreement with a refused fix
         self._mean_force_mps2: np.ndarray | None = None
         self.imu_spikes = 0
         self.accepted_fixes = 0
@@ -293,8 +297,8 @@ class GnssInsEkf:
         )
         scale = self.odometry_scale_sd * self._travel_since_fix_m
         cov[np.diag_indices(3)] += correlated + self.lever_arm_sd_m**2
-        cov[0, 0] += scale**2
-        cov[1, 1] += scale**2
+        cov[0, 0] += scale**2 + self._disputed_var_m2
+        cov[1, 1] += scale**2 + self._disputed_var_m2
         return cov
 
     @property
@@ -554,9 +558,11 @@ class GnssInsEkf:
             self._last_fix_quality = FixQuality(fix.quality)
             self._fix_sigma_m = sigma
             self._travel_since_fix_m = 0.0
+            self._disputed_var_m2 = 0.0
         else:
             self._rejections += 1
             self.rejected_fixes += 1
+            self._disputed_var_m2 = 0.5 * float(residual[:2] @ residual[:2])
 
     def _correct(
         self, H: np.ndarray, residual: np.ndarray, noise: np.ndarray, gate: float | None

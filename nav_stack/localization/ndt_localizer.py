@@ -27,13 +27,13 @@ What an estimate claims (its mode and covariance) follows what it rests on:
 - A refused match (score, correction): ``ndt`` re-initialises from RTK at once, as the study
   does; ``ndt_only`` is lost for good. ``ndt`` without a match lately re-initialises from RTK
   as soon as the filter is RTK-fixed.
-- ``ndt`` checks its pose against every RTK-fixed fix: while a fix is outside the 99.9 %
-  region of the two (the fix's reported SD times the filter's ``gnss_sigma_scale``), the
-  stated covariance covers the disagreement; held for ``rtk_disagreement_s`` (the robot was
-  moved, or NDT locked onto the next tree of a periodic row), the pose moves onto the fix
-  (mode ``rtk``) for the next match to take up. If that match moves it most of the way back,
-  the fix was the wrong one (a wrong integer ambiguity) and fixes are not believed over NDT
-  for ``rtk_distrust_s``.
+- ``ndt`` checks its pose against every RTK fix, fixed or float: while a fix is outside the
+  99.9 % region of the two (the fix's reported SD times the filter's ``gnss_sigma_scale``),
+  the stated covariance covers the disagreement; held for ``rtk_disagreement_s`` (the robot
+  was moved, or NDT locked onto the next tree of a periodic row), the pose moves onto the
+  fix (mode ``rtk``, or ``gnss`` for a float fix) for the next match to take up. If that
+  match moves it most of the way back, the fix was the wrong one (a wrong integer ambiguity,
+  a reflected satellite) and fixes are not believed over NDT for ``rtk_distrust_s``.
 """
 
 from __future__ import annotations
@@ -234,8 +234,9 @@ class NdtLocalizer(RtkAnchoredScans):
         return self.odometry.stamp_s - self.anchor_s <= self.match_timeout_s
 
     def _check_against(self, fix: GnssFix) -> None:
-        """An RTK-fixed fix that NDT's pose does not explain: believe it once it persists."""
-        if fix.quality != FixQuality.RTK_FIXED or fix.stamp_s < self._distrust_rtk_until_s:
+        """An RTK fix that NDT's pose does not explain: believe it once it persists."""
+        carrier = (FixQuality.RTK_FIXED, FixQuality.RTK_FLOAT)
+        if fix.quality not in carrier or fix.stamp_s < self._distrust_rtk_until_s:
             return
         enu = geodetic_to_enu(
             fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
@@ -262,7 +263,7 @@ class NdtLocalizer(RtkAnchoredScans):
         self.matched = False
         self._disagree_since_s = None
         self._disagreement_var_m2 = 0.0
-        self._anchor("rtk", fix.stamp_s, fix_var)
+        self._anchor("rtk" if fix.quality == FixQuality.RTK_FIXED else "gnss", fix.stamp_s, fix_var)
 
     def estimate(self) -> PoseEstimate | None:
         """The NDT pose (carried by odometry since the last sweep), or the fallback's."""

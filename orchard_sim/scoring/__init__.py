@@ -50,6 +50,13 @@ METRIC_PATTERNS = (
     "local_*_fraction",
     "time_lost_s",
     "clear_duration_s",
+    "loc_nees",
+    "loc_misleading_fraction",
+    "loc_silent_error",
+    "fault*_detect_s",
+    "fault*_recover_s",
+    "fault*_silent_error",
+    "fault*_misleading_s",
 )
 """Every metric name a run can report (glob patterns where a family depends on the run)."""
 

@@ -21,7 +21,9 @@ For each scheduled fault (``faults:``) of a run:
   honest, not recovered); NaN if never;
 - *silent error*: the largest horizontal error of a misleading estimate from the fault's
   start until it recovered (0 if none): what the fault cost while the localizer claimed a
-  mode it did not have.
+  mode it did not have; and *misleading time*, how long its estimates were misleading
+  meanwhile (a kidnap is misleading until the first measurement that contradicts it, and
+  no localizer can do better than that).
 
 Estimates are compared with the truth interpolated at their own stamps (as in
 :mod:`orchard_sim.scoring.navigation`).
@@ -146,6 +148,7 @@ def _fault_metrics(
             f"{prefix}_detect_s": Metric(nan, "s", f"{what}: no estimate after it began"),
             f"{prefix}_recover_s": Metric(nan, "s", f"{what}: no estimate after it began"),
             f"{prefix}_silent_error": Metric(nan, "m", f"{what}: no estimate after it began"),
+            f"{prefix}_misleading_s": Metric(nan, "s", f"{what}: no estimate after it began"),
         }
     held = track.mode[before[-1]] if len(before) else track.mode[after_start[0]]
     looked = after_start[t[after_start] <= fault.end_s + DETECT_WITHIN_S]
@@ -162,6 +165,7 @@ def _fault_metrics(
     else:
         recover, recovered_at = nan, float("inf")
     window = (t >= fault.start_s) & (t <= recovered_at) & misleading
+    held_for = np.diff(t, append=t[-1])  # each estimate stands until the next one
     return {
         f"{prefix}_detect_s": Metric(
             detect, "s", f"{what}: until the localizer's mode changed (NaN: it never did)"
@@ -177,5 +181,11 @@ def _fault_metrics(
             "m",
             f"{what}: largest horizontal error outside the estimate's own 99.9 % region "
             "while not lost, until recovered",
+        ),
+        f"{prefix}_misleading_s": Metric(
+            float(held_for[window].sum()),
+            "s",
+            f"{what}: time the estimates were outside their own 99.9 % region while not "
+            "lost, until recovered",
         ),
     }

@@ -98,6 +98,20 @@ def test_a_fault_is_detected_at_the_mode_change_and_recovered_when_consistent_ag
     # Silent: the error before detection (up to 0.3 m at 6.5 s) and after returning to lidar
     # (up to 1.1 m at 10.5 s); not the dead-reckoning stretch, whose sigma covered it.
     assert metrics["fault0_lidar_blackout_silent_error"].value == pytest.approx(1.1, abs=1e-6)
+    # Misleading from the first epoch the error passed 3.72 x 5 cm (5.93 s) until detected at
+    # 6.5 s, and from 9.5 s until recovered.
+    first = 5.0 + bound / 0.2
+    assert metrics["fault0_lidar_blackout_misleading_s"].value == pytest.approx(
+        (6.5 - first) + (10.5 + 1.1 - bound - 9.5), abs=0.05
+    )
+    # Back in lidar and consistent, but stating ten times the sigma it had: not recovered.
+    inflated = sd.copy()
+    inflated[t >= 9.5] = 1.5
+    assert np.isnan(
+        integrity_metrics(truth, _track(truth, error, inflated, modes), [fault])[
+            "fault0_lidar_blackout_recover_s"
+        ].value
+    )
     # A mode change 10 s after a fault's end is not its detection.
     late = SimpleNamespace(kind="gnss_outage", start_s=1.0, end_s=2.0)
     assert integrity_metrics(truth, _track(truth, error, sd, modes), [late])[

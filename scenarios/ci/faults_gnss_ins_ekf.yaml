@@ -1,0 +1,29 @@
+# gnss_ins_ekf under scheduled faults, on the gates' open-sky orchard under field realism: a
+# 10 s GNSS outage in alley 0 (the receiver publishes fixes without a solution), then the
+# robot lifted 2 m forward in alley 1 (a kidnap: no sensor feels it). What the gate holds
+# is what issue 17 asks of a localizer that knows when it is wrong: it says so at once
+# (the mode leaves rtk within 0.3 s), it never states a covariance its error breaks for
+# longer than it takes the next fix to arrive (misleading <= 0.25 s: a kidnap is invisible
+# until then), it drives on without touching anything and finishes the route. The outage
+# is covered by dead reckoning with a sigma that grows with the distance driven, so its
+# silent error is held at 5 cm; the kidnap's first 0.1 s cannot be (the silent error there
+# is the kidnap itself), so it is bounded by the misleading time instead. Bounds from the
+# field runs (seeds 0, 1: detect 0.02 / 0.12 s, misleading 0 / 0.1 s, recover 9.1 / 1.0 s).
+name: faults_gnss_ins_ekf
+scenario: base/small_open_sky.yaml
+seeds: [0, 1]
+set:
+  nav.localizer: gnss_ins_ekf
+  faults:
+    - {kind: gnss_outage, start_s: 20.0, duration_s: 10.0}
+    - {kind: kidnap, start_s: 55.0, offset_m: [2.0, 0.0]}
+timeout_s: 300
+criteria:
+  - {metric: collisions, op: "==", bound: 0, over: max}
+  - {metric: completion, op: ">=", bound: 0.999, over: each}
+  - {metric: fault0_gnss_outage_detect_s, op: "<", bound: 0.3, over: each}
+  - {metric: fault0_gnss_outage_silent_error, op: "<", bound: 0.05, over: each}
+  - {metric: fault0_gnss_outage_recover_s, op: "<", bound: 20.0, over: each}
+  - {metric: fault1_kidnap_detect_s, op: "<", bound: 0.3, over: each}
+  - {metric: fault1_kidnap_misleading_s, op: "<=", bound: 0.25, over: each}
+  - {metric: fault1_kidnap_recover_s, op: "<", bound: 3.0, over: each}
