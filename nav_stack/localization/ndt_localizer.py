@@ -245,9 +245,16 @@ class NdtLocalizer(RtkAnchoredScans):
         off = (enu - lever - self.odometry.position_m)[:2]
         fix_var = float(np.max(fix.sigma_enu_m[:2]) * self.ekf.gnss_sigma_scale) ** 2
         var = self._horizontal_var_m2(disagreement=False) + fix_var + self.ekf.lever_arm_sd_m**2
-        if not np.all(np.isfinite(off)) or float(off @ off) / var <= GATE_CHI2_2DOF:
-            self._disagree_since_s = None
-            self._disagreement_var_m2 = 0.0
+        if not np.all(np.isfinite(off)):
+            return
+        if float(off @ off) / var <= GATE_CHI2_2DOF:
+            # It agrees; it settles a dispute only if it could have seen one that large.
+            if (
+                var * GATE_CHI2_2DOF < 2.0 * self._disagreement_var_m2
+                or not self._disagreement_var_m2
+            ):
+                self._disagree_since_s = None
+                self._disagreement_var_m2 = 0.0
             return
         # Until it is resolved, the estimate vouches for no less than the disagreement.
         self._disagreement_var_m2 = 0.5 * float(off @ off)

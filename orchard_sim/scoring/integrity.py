@@ -25,7 +25,9 @@ For each scheduled fault (``faults:``) of a run:
   meanwhile (a kidnap is misleading until the first measurement that contradicts it, and
   no localizer can do better than that).
 
-Estimates are compared with the truth interpolated at their own stamps (as in
+A fault's silent error and misleading time stop where the next fault begins (the errors from
+then on are the next fault's). Estimates are compared with the truth interpolated at their
+own stamps (as in
 :mod:`orchard_sim.scoring.navigation`).
 """
 
@@ -131,12 +133,21 @@ def integrity_metrics(
         ),
     }
     for k, fault in enumerate(faults):
-        out.update(_fault_metrics(f"fault{k}_{fault.kind}", fault, track, error, misleading))
+        later = [f.start_s for f in faults if f.start_s > fault.start_s]
+        until_s = min(later, default=float("inf"))
+        out.update(
+            _fault_metrics(f"fault{k}_{fault.kind}", fault, track, error, misleading, until_s)
+        )
     return out
 
 
 def _fault_metrics(
-    prefix: str, fault: Any, track: EstimateTrack, error: np.ndarray, misleading: np.ndarray
+    prefix: str,
+    fault: Any,
+    track: EstimateTrack,
+    error: np.ndarray,
+    misleading: np.ndarray,
+    until_s: float,
 ) -> dict[str, Metric]:
     nan = float("nan")
     t = track.time_s
@@ -164,7 +175,7 @@ def _fault_metrics(
         recovered_at = float(t[first])
     else:
         recover, recovered_at = nan, float("inf")
-    window = (t >= fault.start_s) & (t <= recovered_at) & misleading
+    window = (t >= fault.start_s) & (t <= min(recovered_at, until_s)) & misleading
     held_for = np.diff(t, append=t[-1])  # each estimate stands until the next one
     return {
         f"{prefix}_detect_s": Metric(

@@ -108,6 +108,10 @@ def test_lidar_odometry_bounds_the_inertial_drift_under_the_canopy(seed: int) ->
         assert lidar["loc_mode_dead_reckoning_fraction"].value < 0.02, localizer
         assert lidar["loc_ate_horizontal_rmse"].value < 0.4, localizer
         assert ins["loc_ate_horizontal_rmse"].value > 50 * lidar["loc_ate_horizontal_rmse"].value
+        # The stated covariance holds the errors (horizontal NEES 2 when right; measured,
+        # seeds 0-2: KISS-ICP + INS 1.2-2.2, SIFT-ICP + INS 1.9-2.4, never misleading).
+        assert lidar["loc_nees"].value < 4.0, localizer
+        assert lidar["loc_misleading_fraction"].value < 0.01, localizer
 
 
 def moving_start_stream(seed: int) -> tuple[NavContext, list, list]:

@@ -23,6 +23,9 @@ def test_with_gnss_factors_the_graph_holds_rtk_accuracy_in_the_open(seed: int) -
     assert metrics["route_completed"].value == 1.0
     assert metrics["loc_ate_horizontal_rmse"].value < 0.05
     assert metrics["loc_mode_rtk_fraction"].value > 0.85
+    # Its marginal covariances hold the errors (horizontal NEES, measured 0.14-0.21).
+    assert metrics["loc_nees"].value < 4.0
+    assert metrics["loc_misleading_fraction"].value < 0.01
 
 
 def test_without_gnss_it_says_lost_before_its_error_is_large() -> None:
@@ -85,6 +88,11 @@ def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> No
     alone = simulate(tag_alley(seed, "lio_sam", camera=False)).metrics
     assert tags["route_completed"].value == 1.0
     assert tags["loc_ate_horizontal_rmse"].value < 0.1
+    # Neither states a covariance its errors break (horizontal NEES 2 when right; measured,
+    # seeds 0-2: with tags 0.15-0.55, alone 0.43-0.53, never misleading).
+    for metrics in (tags, alone):
+        assert metrics["loc_nees"].value < 4.0
+        assert metrics["loc_misleading_fraction"].value < 0.01
     assert tags["loc_mode_tag_fraction"].value > 0.75
     assert tags["loc_mode_lost_fraction"].value < 0.05
     assert alone["route_completed"].value == 0.0

@@ -79,6 +79,15 @@ def test_under_dense_canopy_the_ekf_leaves_rtk_and_its_error_grows(ekf_runs) -> 
     assert mean["dense"] > 2.0 * mean["open"]
 
 
+def test_the_ekf_states_a_covariance_its_errors_respect(ekf_runs) -> None:
+    # NEES of the horizontal position: 2 when the stated covariance is right. These runs are
+    # ideal (white RTK errors), so the consider terms meant for the field over-cover: what is
+    # held here is that the filter is never over-confident, in the open or under the canopy.
+    for m in ekf_runs["open"] + ekf_runs["dense"]:
+        assert m["loc_nees"].value < 4.0
+        assert m["loc_misleading_fraction"].value < 0.01
+
+
 def test_same_scenario_same_estimate() -> None:
     short = scenario(4, sim={"max_duration_s": 8.0})
     a, b = simulate(short), simulate(short)

@@ -68,6 +68,44 @@ def test_ndt_holds_the_study_band_under_dense_canopy(runs) -> None:
             assert m["loc_mode_lidar_fraction"].value > 0.9
 
 
+def test_ndt_states_a_covariance_its_errors_respect(runs) -> None:
+    # The stated covariance (map georeferencing, match, drift since the last match) against
+    # the errors: NEES of the horizontal position 2 when right; never over-confident here.
+    for results in runs[0].values():
+        for result in results:
+            m = result.metrics
+            assert m["loc_nees"].value < 4.0
+            assert m["loc_misleading_fraction"].value < 0.01
+
+
+def test_ndt_says_so_when_the_lidar_goes_dark_and_when_it_is_moved(runs, monkeypatch) -> None:
+    # The LiDAR blacked out for 5 s, then the robot lifted 3 m forward: one tree spacing,
+    # where NDT matches the next trees as well as these (a periodic row).
+    _, cache = runs
+    monkeypatch.setenv("ORCHARD_SIM_CACHE", str(cache))  # the map the first run built
+    faults = [
+        {"kind": "lidar_blackout", "start_s": 6.0, "duration_s": 5.0},
+        {"kind": "kidnap", "start_s": 16.0, "offset_m": [3.0, 0.0]},
+    ]
+    plain = scenario(0, "ndt")
+    result = simulate(plain.model_validate({**plain.model_dump(), "faults": faults}))
+    assert not any("built" in n for n in result.notes)
+    m = result.metrics
+    assert m["collisions"].value == 0
+    assert m["completion"].value > 0.95
+    # Without sweeps for 0.35 s it says dead_reckoning; its sigma grows with the distance.
+    assert m["fault0_lidar_blackout_detect_s"].value < 0.5
+    assert m["fault0_lidar_blackout_silent_error"].value < 0.3
+    # RTK fixes it cannot explain for 0.5 s move it onto them; the next match takes it up.
+    # Under this canopy the receiver is mostly float after the kidnap: a float fix's stated
+    # 0.4-0.5 m (0.9 m as believed) cannot tell 3 m apart at 99.9 %, and the one fixed fix
+    # after the move is alone. Measured: detected 5.9 s after the move, misleading 3.9 s,
+    # 3.06 m at worst, then re-initialised onto a float fix and matched back in place.
+    # (Under field realism the gate scenarios/ci/faults_ndt.yaml detects within 0.8 s.)
+    assert m["fault1_kidnap_detect_s"].value < 8.0
+    assert m["fault1_kidnap_misleading_s"].value < 5.0
+
+
 def test_under_canopy_ndt_is_steadier_than_rtk_alone(runs) -> None:
     for ndt, _, rtk in runs[0].values():
         assert rtk.metrics["gnss_fixed_fraction"].value < 0.6  # the canopy does block the sky

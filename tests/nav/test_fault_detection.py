@@ -1,0 +1,65 @@
+"""Localizers that know when they are wrong: scheduled faults in the closed loop.
+
+Each run schedules faults (``faults:``) and checks what the localizer said about them: the
+time it took to leave its mode (detect), how long its estimates were outside their own
+99.9 % region while it claimed a mode (misleading), the largest error meanwhile (silent),
+and that the robot finished without touching anything.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from orchard_sim.harness.run import simulate
+from tests.nav.test_ins import dense_canopy, open_sky
+
+
+def _with_faults(scenario: Any, *faults: dict[str, Any]) -> Any:
+    return scenario.model_validate({**scenario.model_dump(), "faults": list(faults)})
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_ekf_says_so_at_once_when_gnss_goes_and_when_it_is_moved(seed: int) -> None:
+    scenario = _with_faults(
+        open_sky(seed, "gnss_ins_ekf"),
+        {"kind": "gnss_outage", "start_s": 3.0, "duration_s": 3.0},
+        {"kind": "imu_spike", "start_s": 12.0, "accel_mps2": [20.0, 0.0, 0.0]},
+        {"kind": "kidnap", "start_s": 20.0, "offset_m": [1.5, 0.0]},
+    )
+    m = simulate(scenario).metrics
+    assert m["collisions"].value == 0
+    # The outage: the first fix without a solution ends the mode rtk (a fix every 0.1 s);
+    # dead reckoning states a sigma that covers its drift.
+    assert m["fault0_gnss_outage_detect_s"].value < 0.15
+    assert m["fault0_gnss_outage_misleading_s"].value == 0.0
+    # A 2 g knock on the accelerometer for 0.1 s is replaced, not integrated.
+    assert m["fault1_imu_spike_misleading_s"].value == 0.0
+    assert m["fault1_imu_spike_silent_error"].value == 0.0
+    # The kidnap: invisible until the next fix, which the gate refuses; from then on the
+    # stated covariance covers the disagreement until the filter takes the fixes again.
+    assert m["fault2_kidnap_detect_s"].value < 0.25
+    assert m["fault2_kidnap_misleading_s"].value <= 0.15
+    assert m["fault2_kidnap_recover_s"].value < 3.0
+    assert m["loc_misleading_fraction"].value < 0.01
+
+
+@pytest.mark.parametrize("localizer", ["kiss_icp_ins", "sift_icp_ins"])
+def test_lidar_odometry_says_so_when_the_lidar_goes_dark(localizer: str) -> None:
+    # GNSS gone, so that the LiDAR carries the filter; then the LiDAR goes dark for 4 s and
+    # the IMU alone carries it (its sigma growing), until sweeps return.
+    scenario = _with_faults(
+        dense_canopy(0, localizer),
+        {"kind": "gnss_outage", "start_s": 8.0, "duration_s": 20.0},
+        {"kind": "lidar_blackout", "start_s": 14.0, "duration_s": 4.0},
+    )
+    m = simulate(scenario).metrics
+    assert m["collisions"].value == 0
+    # Measured (seed 0, KISS-ICP + INS): mode dead_reckoning 0.4 s in (the filter takes
+    # 0.5 s without a registration as none), never misleading, 22 cm off at the end of the
+    # blackout with 44 cm stated.
+    assert m["fault1_lidar_blackout_detect_s"].value < 1.0
+    assert m["fault1_lidar_blackout_misleading_s"].value < 0.5
+    assert m["fault1_lidar_blackout_silent_error"].value < 0.3
+    assert m["fault1_lidar_blackout_recover_s"].value < 2.0
