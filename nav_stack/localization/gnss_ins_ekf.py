@@ -14,8 +14,9 @@ error-state Kalman filter", 2017, local-angle form).
 - **GNSS**: each fix, converted from latitude/longitude to the map frame, measures the
   antenna's position (lever arm applied) with the receiver's reported sigma, brought forward
   by the estimated velocity over the fix's age. Fixes that fail a chi-square gate on the
-  innovation are rejected (wrong fixes near trees); many consecutive rejections mean the
-  filter itself drifted, and the next fix is taken with the position covariance reopened.
+  innovation (which allows for the consider terms below) are rejected (wrong fixes near
+  trees); many consecutive rejections mean the filter itself drifted, and the next fix is
+  taken with the position covariance reopened.
 - **Alignment**: before it moves the robot stands still for ``alignment_s``: the mean
   specific force gives roll and pitch, the magnetometer (tilt-compensated, against the site's
   field) gives yaw, the mean angular rate the gyro bias; the first fix gives position.
@@ -42,7 +43,8 @@ them the filter claimed 3 mm while 2-5 cm off under field realism (NEES 80).
 **Integrity**: a fix of quality NONE (the receiver has no solution) ends the GNSS modes at
 once; while the latest fix is refused by the gate, the stated covariance also covers the
 horizontal disagreement with it (the filter cannot tell a wrong fix from a robot that was
-moved: it says how far off it may be); an accelerometer sample more than
+moved: it says how far off it may be), and when it reopens to take such fixes the same
+disagreement stays stated, fading over ``reopen_doubt_s``; an accelerometer sample more than
 ``accel_spike_mps2`` from the mean of the last ``spike_window_s`` (a knock, a loose
 connector: nothing the Scout's drive can do) is replaced by that mean, and the velocity's
 covariance takes the velocity it could have carried.
@@ -130,6 +132,10 @@ class GnssInsEkf:
         lever_arm_sd_m: SD per axis of the antenna lever arm's calibration.
         odometry_scale_sd: Relative scale uncertainty of the odometry (tyre radius and
             deflection: 1-2 % for pneumatic tyres), for the stated covariance.
+        reopen_doubt_s: After the filter reopened its position to take a fix it had refused
+            ``max_consecutive_rejections`` times, the disagreement stays in the stated
+            covariance, fading to nothing over this time (a receiver keeps a wrong integer
+            fix for seconds; the filter cannot tell that from having been moved).
         accel_spike_mps2: An accelerometer sample this far from the recent mean is a spike.
         spike_window_s: Time constant of that mean.
         rtk_wait_s: How long after the first fix the filter waits for an RTK-fixed one to
@@ -166,6 +172,7 @@ class GnssInsEkf:
         gnss_correlated_fraction: float = 0.8,
         lever_arm_sd_m: float = 0.01,
         odometry_scale_sd: float = 0.02,
+        reopen_doubt_s: float = 10.0,
         accel_spike_mps2: float = 10.0,
         spike_window_s: float = 0.05,
         gravity_mps2: float = 9.81,
@@ -185,6 +192,7 @@ class GnssInsEkf:
             gnss_sigma_scale=gnss_sigma_scale,
             accel_spike_mps2=accel_spike_mps2,
             spike_window_s=spike_window_s,
+            reopen_doubt_s=reopen_doubt_s,
             gravity_mps2=gravity_mps2,
         )
         if not 0.0 <= gnss_correlated_fraction <= 1.0:
@@ -220,6 +228,7 @@ class GnssInsEkf:
         self.gnss_correlated_fraction = gnss_correlated_fraction
         self.lever_arm_sd_m = lever_arm_sd_m
         self.odometry_scale_sd = odometry_scale_sd
+        self.reopen_doubt_s = reopen_doubt_s
         self.accel_spike_mps2 = accel_spike_mps2
         self.spike_window_s = spike_window_s
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
@@ -255,6 +264,8 @@ class GnssInsEkf:
         self._fix_sigma_m = np.zeros(3)  # of the last accepted fix (or the aligning one)
         self._travel_since_fix_m = 0.0
         self._disputed_var_m2 = 0.0  # half the squared disagreement with a refused fix
+        self._doubt_var_m2 = 0.0  # the same with the fix a reopening took
+        self._doubt_from_s = -np.inf
         self._mean_force_mps2: np.ndarray | None = None
         self.imu_spikes = 0
         self.accepted_fixes = 0
@@ -297,9 +308,15 @@ class GnssInsEkf:
         )
         scale = self.odometry_scale_sd * self._travel_since_fix_m
         cov[np.diag_indices(3)] += correlated + self.lever_arm_sd_m**2
-        cov[0, 0] += scale**2 + self._disputed_var_m2
-        cov[1, 1] += scale**2 + self._disputed_var_m2
+        doubt = self._doubt_now_m2()
+        cov[0, 0] += scale**2 + self._disputed_var_m2 + doubt
+        cov[1, 1] += scale**2 + self._disputed_var_m2 + doubt
         return cov
+
+    def _doubt_now_m2(self) -> float:
+        """What is left of a reopening's doubt (fading over ``reopen_doubt_s``)."""
+        fade = 1.0 - (self.stamp_s - self._doubt_from_s) / self.reopen_doubt_s
+        return self._doubt_var_m2 * max(fade, 0.0)
 
     @property
     def mode(self) -> str:
@@ -545,13 +562,24 @@ class GnssInsEkf:
         H[:, _TH] = -R @ skew(self.lever_arm_m)
         noise = np.diag(sigma**2)
         residual = measured - predicted
-        if self._rejections >= self.max_consecutive_rejections:
+        reopening = self._rejections >= self.max_consecutive_rejections
+        if reopening:
             # The filter, not the receiver, is off: reopen the position and take the fix.
             self.P[_P, _P] += np.diag(residual**2)
             gate = None
+            # Or the receiver holds a wrong fix it will keep for a while: say so (the doubt
+            # fades over reopen_doubt_s as the fixes keep agreeing).
+            self._doubt_var_m2 = 0.5 * float(residual[:2] @ residual[:2])
+            self._doubt_from_s = self.stamp_s
         else:
             gate = GATE_CHI2_3DOF
-        if self._correct(H, residual, noise, gate):
+        # The gate allows for what the filter's white-noise model leaves out (the consider
+        # terms of the stated covariance: the odometry's scale error since the last fix, the
+        # correlated error of the fixes it averaged), else the first fixed fix after float
+        # ones or an outage is refused as wrong, and then taken by a reopening.
+        left_out = self.stated_covariance()[:3, :3] - self.P[_P, _P]
+        left_out[:2, :2] -= np.eye(2) * (self._disputed_var_m2 + self._doubt_now_m2())
+        if self._correct(H, residual, noise, gate, left_out):
             self._rejections = 0
             self.accepted_fixes += 1
             self._last_fix_accepted_s = self.stamp_s
@@ -565,13 +593,24 @@ class GnssInsEkf:
             self._disputed_var_m2 = 0.5 * float(residual[:2] @ residual[:2])
 
     def _correct(
-        self, H: np.ndarray, residual: np.ndarray, noise: np.ndarray, gate: float | None
+        self,
+        H: np.ndarray,
+        residual: np.ndarray,
+        noise: np.ndarray,
+        gate: float | None,
+        gate_extra: np.ndarray | None = None,
     ) -> bool:
+        """The Kalman update; False (nothing done) if the innovation fails ``gate``.
+
+        ``gate_extra`` is innovation covariance the gate allows for beyond the filter's.
+        """
         PHt = self.P @ H.T
         S = H @ PHt + noise
         S_inv = np.linalg.inv(S)
-        if gate is not None and float(residual @ S_inv @ residual) > gate:
-            return False
+        if gate is not None:
+            gated = S_inv if gate_extra is None else np.linalg.inv(S + gate_extra)
+            if float(residual @ gated @ residual) > gate:
+                return False
         K = PHt @ S_inv
         dx = K @ residual
         I_KH = np.eye(15) - K @ H

@@ -26,4 +26,4 @@ criteria:
   - {metric: fault0_gnss_outage_recover_s, op: "<", bound: 20.0, over: each}
   - {metric: fault1_kidnap_detect_s, op: "<", bound: 0.3, over: each}
   - {metric: fault1_kidnap_misleading_s, op: "<=", bound: 0.25, over: each}
-  - {metric: fault1_kidnap_recover_s, op: "<", bound: 3.0, over: each}
+  - {metric: fault1_kidnap_recover_s, op: "<", bound: 12.0, over: each}
