@@ -139,7 +139,12 @@ IDEAL_BEFORE_FIELD_REALISM = {
 @pytest.fixture(scope="module")
 def ideal_and_field_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    ideal = run_scenario(scenario_from_dict(SMALL), out / "ideal")
+    # The EKF's fix gate as it was when the numbers were recorded: since, it allows for the
+    # consider terms of its stated covariance (issue 17), which moves where the robot drives.
+    # The numbers pin the simulation's ideal profile; the rest of the nav stack's changes
+    # since leave them bit for bit.
+    then = {"nav": {"localizer_params": {"gate_allows_consider": False}}}
+    ideal = run_scenario(scenario_from_dict({**SMALL, **then}), out / "ideal")
     # The correction link stays up here: on a 50 s run an outage decides completion by when
     # it falls (gnss_ins_ekf then follows single fixes at their optimistic reported SD, off
     # the lane by metres: a nav-stack weakness, issue 17); the rest of the field is on.

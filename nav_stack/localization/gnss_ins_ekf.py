@@ -136,6 +136,8 @@ class GnssInsEkf:
             ``max_consecutive_rejections`` times, the disagreement stays in the stated
             covariance, fading to nothing over this time (a receiver keeps a wrong integer
             fix for seconds; the filter cannot tell that from having been moved).
+        gate_allows_consider: The fix gate allows for the consider terms (False: the gate of
+            before, on the filter's covariance alone).
         accel_spike_mps2: An accelerometer sample this far from the recent mean is a spike.
         spike_window_s: Time constant of that mean.
         rtk_wait_s: How long after the first fix the filter waits for an RTK-fixed one to
@@ -173,6 +175,7 @@ class GnssInsEkf:
         lever_arm_sd_m: float = 0.01,
         odometry_scale_sd: float = 0.02,
         reopen_doubt_s: float = 10.0,
+        gate_allows_consider: bool = True,
         accel_spike_mps2: float = 10.0,
         spike_window_s: float = 0.05,
         gravity_mps2: float = 9.81,
@@ -229,6 +232,7 @@ class GnssInsEkf:
         self.lever_arm_sd_m = lever_arm_sd_m
         self.odometry_scale_sd = odometry_scale_sd
         self.reopen_doubt_s = reopen_doubt_s
+        self.gate_allows_consider = gate_allows_consider
         self.accel_spike_mps2 = accel_spike_mps2
         self.spike_window_s = spike_window_s
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
@@ -577,8 +581,10 @@ class GnssInsEkf:
         # terms of the stated covariance: the odometry's scale error since the last fix, the
         # correlated error of the fixes it averaged), else the first fixed fix after float
         # ones or an outage is refused as wrong, and then taken by a reopening.
-        left_out = self.stated_covariance()[:3, :3] - self.P[_P, _P]
-        left_out[:2, :2] -= np.eye(2) * (self._disputed_var_m2 + self._doubt_now_m2())
+        left_out = None
+        if self.gate_allows_consider:
+            left_out = self.stated_covariance()[:3, :3] - self.P[_P, _P]
+            left_out[:2, :2] -= np.eye(2) * (self._disputed_var_m2 + self._doubt_now_m2())
         if self._correct(H, residual, noise, gate, left_out):
             self._rejections = 0
             self.accepted_fixes += 1

@@ -89,7 +89,7 @@ def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> No
     assert tags["route_completed"].value == 1.0
     assert tags["loc_ate_horizontal_rmse"].value < 0.1
     # Neither states a covariance its errors break (horizontal NEES 2 when right; measured,
-    # seeds 0-2: with tags 0.15-0.55, alone 0.43-0.53, never misleading).
+    # seeds 0-2: with tags 0.15-0.55, alone 0.43-0.65, never misleading).
     for metrics in (tags, alone):
         assert metrics["loc_nees"].value < 4.0
         assert metrics["loc_misleading_fraction"].value < 0.01
