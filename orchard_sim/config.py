@@ -19,8 +19,9 @@ field (as a dotted path), the offending value and what is allowed.
 from __future__ import annotations
 
 import math
+import types
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args, get_origin
 
 import yaml
 from pydantic import (
@@ -31,6 +32,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 from nav_stack import registry
 from orchard_sim.sim.clock import steps_per_period
@@ -44,10 +46,54 @@ class ScenarioError(ValueError):
     """A scenario file (or an override) that cannot be used; the message is one line."""
 
 
+def _loose(value: Any, annotation: Any) -> str | None:
+    """Why ``value`` is no ``annotation`` by the schema's strict rules, or None if it is one.
+
+    Pydantic's lax mode would take ``"1.0"`` or ``true`` for a number and ``"yes"`` or ``1``
+    for a boolean; a scenario must say what it means. Containers are checked element by
+    element; nested sections check themselves.
+    """
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin is Annotated:
+        return _loose(value, args[0])
+    if origin in (Union, types.UnionType):
+        reasons = [_loose(value, arg) for arg in args if arg is not type(None)]
+        return None if value is None or None in reasons else reasons[0]
+    if annotation is bool:
+        return None if isinstance(value, bool) else "must be true or false"
+    if annotation in (float, int):
+        if isinstance(value, bool):
+            return "must be a number, not true or false"
+        if isinstance(value, str):
+            return "must be a number, not a string"
+        return None
+    if origin in (tuple, list) and isinstance(value, (list, tuple)):
+        items = args[:1] * len(value) if len(args) != len(value) or Ellipsis in args else args
+        for item, arg in zip(value, items, strict=False):
+            if arg is not Ellipsis and (reason := _loose(item, arg)) is not None:
+                return reason
+    return None
+
+
 class _Section(BaseModel):
-    """Base for every section: unknown fields are errors, values are immutable."""
+    """Base for every section: unknown fields are errors, values are immutable.
+
+    Numbers and booleans must be given as such (no ``"1.0"`` for 1.0, no ``true`` for 1).
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _strict_scalars(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name, value in data.items():
+                field = cls.model_fields.get(name) if isinstance(name, str) else None
+                if field is not None and (reason := _loose(value, field.annotation)) is not None:
+                    raise PydanticCustomError(
+                        "loose_scalar", reason, {"field": name, "value": value}
+                    )
+        return data
 
 
 class TreeConfig(_Section):
@@ -1305,6 +1351,10 @@ def format_validation_error(source: str, error: ValidationError) -> str:
     if first["type"] == "extra_forbidden":
         message = "unknown field"
     value = first.get("input")
+    if first["type"] == "loose_scalar":  # raised on the section: name the field itself
+        context = first.get("ctx", {})
+        location = f"{location}.{context['field']}" if first["loc"] else str(context["field"])
+        value = context["value"]
     shown = repr(value) if not isinstance(value, dict) else "{...}"
     if len(shown) > 200:
         shown = shown[:200] + "..."

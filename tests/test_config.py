@@ -70,6 +70,38 @@ def test_bad_scenarios_name_the_field(
     assert value_fragment in message
 
 
+@pytest.mark.parametrize(
+    ("text", "field", "reason"),
+    [
+        ('robot:\n  speed_mps: "1.0"\n', "robot.speed_mps = '1.0'", "not a string"),
+        ("seed: true\n", "seed = True", "not true or false"),
+        ("orchard:\n  n_rows: '3'\n", "orchard.n_rows = '3'", "not a string"),
+        ("sensors:\n  lidar:\n    enabled: 1\n", "sensors.lidar.enabled = 1", "true or false"),
+        (
+            "sensors:\n  imu:\n    magnetic_field_enu_t: [0.0, '2e-5', 0.0]\n",
+            "sensors.imu.magnetic_field_enu_t",
+            "not a string",
+        ),
+        (
+            "faults:\n  - {kind: kidnap, start_s: '3', offset_m: [1, 0]}\n",
+            "faults.0.kidnap.start_s = '3'",
+            "not a string",
+        ),
+    ],
+)
+def test_numbers_and_booleans_must_be_given_as_such(
+    tmp_path: Path, text: str, field: str, reason: str
+) -> None:
+    # Pydantic's lax mode would take them; the schema is strict (issue 17).
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(write(tmp_path, text))
+    message = str(caught.value)
+    assert "\n" not in message
+    assert f"{field}" in message and reason in message
+    # An int for a float and a string where a string may go are still fine.
+    load_scenario(write(tmp_path, "robot:\n  speed_mps: 1\nnav:\n  localizer_params: {}\n"))
+
+
 def test_unknown_field_is_called_unknown(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="unknown field"):
         load_scenario(write(tmp_path, "robot:\n  wings: 2\n"))
