@@ -84,6 +84,9 @@ from nav_stack.params import require_positive
 GATE_CHI2_3DOF = 16.27
 """99.9 % quantile of chi-square with 3 degrees of freedom."""
 
+GATE_CHI2_2DOF = 13.82
+"""99.9 % quantile of chi-square with 2 degrees of freedom."""
+
 STANDSTILL_SPEED_MPS = 0.02
 """Wheel speeds under this count as standing still (for the alignment)."""
 

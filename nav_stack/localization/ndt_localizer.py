@@ -41,15 +41,12 @@ from __future__ import annotations
 import numpy as np
 
 from nav_stack.geometry import geodetic_to_enu, quat_to_matrix
-from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
+from nav_stack.localization.gnss_ins_ekf import GATE_CHI2_2DOF, GnssInsEkf
 from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
 from nav_stack.mapping.pcd import read_pcd
 from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, PoseEstimate
 from nav_stack.params import require_positive
-
-GATE_CHI2_2DOF = 13.816
-"""99.9 % quantile of chi-square with 2 degrees of freedom."""
 
 
 class NdtLocalizer(RtkAnchoredScans):

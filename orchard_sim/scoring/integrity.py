@@ -38,12 +38,13 @@ from typing import Any
 
 import numpy as np
 
+from nav_stack.localization.gnss_ins_ekf import GATE_CHI2_2DOF
 from orchard_sim.scoring.metrics import Metric
 from orchard_sim.scoring.navigation import EstimateTrack
 from orchard_sim.sim.truth import GroundTruth
 
-NEES_GATE_2DOF = 13.816
-"""99.9 % quantile of chi-square with 2 degrees of freedom."""
+NEES_GATE_2DOF = GATE_CHI2_2DOF
+"""99.9 % quantile of chi-square with 2 degrees of freedom (the localizers' own gate)."""
 
 DETECT_WITHIN_S = 10.0
 """A mode change later than this after a fault's end is not its detection."""
