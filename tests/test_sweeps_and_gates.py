@@ -409,6 +409,9 @@ def test_ctrl_c_keeps_the_finished_runs(tmp_path: Path, base: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A suite started in the background (`cmd &`) has SIGINT ignored, and a child inherits
+        # that: give the sweep the default a user's terminal gives it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while not (out / "runs" / "000" / "metrics.json").exists() and time.monotonic() < deadline:
