@@ -310,15 +310,23 @@ class GnssInsEkf:
         cov[3:, 3:] = self.P[_TH, _TH]
         cov[:3, 3:] = self.P[_P, _TH]
         cov[3:, :3] = self.P[_TH, _P]
+        cov[np.diag_indices(3)] += self._model_error_var_m2()
+        disputed = self._disputed_var_m2 + self._doubt_now_m2()
+        cov[0, 0] += disputed
+        cov[1, 1] += disputed
+        return cov
+
+    def _model_error_var_m2(self) -> np.ndarray:
+        """(3,) position variance the filter's white-noise model leaves out, per axis.
+
+        The fixes' correlated error (scaled for the receiver's optimism), the lever arm's
+        calibration, and (horizontally) the odometry's scale error since the last fix.
+        """
         correlated = (
             self.gnss_correlated_fraction * (self.gnss_sigma_scale * self._fix_sigma_m) ** 2
         )
-        scale = self.odometry_scale_sd * self._travel_since_fix_m
-        cov[np.diag_indices(3)] += correlated + self.lever_arm_sd_m**2
-        doubt = self._doubt_now_m2()
-        cov[0, 0] += scale**2 + self._disputed_var_m2 + doubt
-        cov[1, 1] += scale**2 + self._disputed_var_m2 + doubt
-        return cov
+        scale = (self.odometry_scale_sd * self._travel_since_fix_m) ** 2
+        return correlated + self.lever_arm_sd_m**2 + np.array([scale, scale, 0.0])
 
     def _doubt_now_m2(self) -> float:
         """What is left of a reopening's doubt (fading over ``reopen_doubt_s``)."""
@@ -584,10 +592,7 @@ class GnssInsEkf:
         # terms of the stated covariance: the odometry's scale error since the last fix, the
         # correlated error of the fixes it averaged), else the first fixed fix after float
         # ones or an outage is refused as wrong, and then taken by a reopening.
-        left_out = None
-        if self.gate_allows_consider:
-            left_out = self.stated_covariance()[:3, :3] - self.P[_P, _P]
-            left_out[:2, :2] -= np.eye(2) * (self._disputed_var_m2 + self._doubt_now_m2())
+        left_out = np.diag(self._model_error_var_m2()) if self.gate_allows_consider else None
         if self._correct(H, residual, noise, gate, left_out):
             self._rejections = 0
             self.accepted_fixes += 1
