@@ -19,23 +19,61 @@ class PathFollower:
     """Base of the controllers: tracks progress and applies the robot's limits.
 
     Subclasses implement :meth:`steer`. A follower stops (zero twist) when it has no estimate,
-    when the localizer says it is ``lost``, and at the end of the path.
+    when the localizer says it is ``lost``, at the end of the path, and while the estimate's
+    own stated uncertainty is too large to drive on: the largest horizontal standard
+    deviation of its covariance (the square root of the larger eigenvalue of the x-y block)
+    above ``max_position_sd_m``. It drives on again once that falls below
+    ``resume_fraction * max_position_sd_m`` (hysteresis, so a covariance that hovers at the
+    bound does not make the robot jerk). A localizer in ``gnss`` mode on standalone fixes
+    states metres; in an alley whose free width leaves the robot a metre either side, driving
+    on such an estimate is what hits trees (issue 17: ``rtk_lost`` for 10 s, 10 collisions).
 
     Args:
         context: The robot's limits.
         goal_tolerance_m: Distance from the end at which the path counts as done.
+        max_position_sd_m: Largest stated horizontal SD to drive on (None: never hold).
+        resume_fraction: The SD must fall below this fraction of the bound to drive again.
     """
 
     name = "path_follower"
 
-    def __init__(self, context: NavContext, goal_tolerance_m: float = 0.15) -> None:
+    def __init__(
+        self,
+        context: NavContext,
+        goal_tolerance_m: float = 0.15,
+        max_position_sd_m: float | None = 0.5,
+        resume_fraction: float = 0.8,
+    ) -> None:
         if goal_tolerance_m <= 0:
             raise ValueError(f"goal_tolerance_m = {goal_tolerance_m}: must be > 0")
+        if max_position_sd_m is not None and not max_position_sd_m > 0:
+            raise ValueError(f"max_position_sd_m = {max_position_sd_m}: must be > 0")
+        if not 0.0 < resume_fraction <= 1.0:
+            raise ValueError(f"resume_fraction = {resume_fraction}: must be in (0, 1]")
         self.context = context
         self.goal_tolerance_m = goal_tolerance_m
+        self.max_position_sd_m = max_position_sd_m
+        self.resume_fraction = resume_fraction
         self.path: PlannedPath | None = None
         self._index = 0
         self._finished = False
+        self._holding = False
+
+    @property
+    def holding(self) -> bool:
+        """True while the last command was a stop for a lost or too uncertain estimate."""
+        return self._holding
+
+    def _too_uncertain(self, estimate: PoseEstimate) -> bool:
+        """Whether the estimate's stated horizontal SD is beyond what it may drive on."""
+        if self.max_position_sd_m is None:
+            return False
+        block = np.asarray(estimate.covariance, dtype=float)[:2, :2]
+        if not np.all(np.isfinite(block)):
+            return True
+        sd_m = float(np.sqrt(max(np.linalg.eigvalsh(block)[-1], 0.0)))
+        bound = self.max_position_sd_m * (self.resume_fraction if self._holding else 1.0)
+        return sd_m > bound
 
     @property
     def finished(self) -> bool:
@@ -51,10 +89,18 @@ class PathFollower:
     def command(self, estimate: PoseEstimate | None, stamp_s: float) -> TwistCommand:
         """The twist for now, within the speed and yaw-rate limits."""
         path = self.path
-        if path is None or self._finished or estimate is None or estimate.mode == "lost":
+        if path is None or self._finished:
+            self._holding = False
             return TwistCommand(stamp_s, 0.0, 0.0)
-        xy = np.asarray(estimate.position_m[:2], dtype=float)
-        if not np.all(np.isfinite(xy)):
+        xy = None if estimate is None else np.asarray(estimate.position_m[:2], dtype=float)
+        self._holding = (
+            estimate is None
+            or estimate.mode == "lost"
+            or xy is None
+            or not np.all(np.isfinite(xy))
+            or self._too_uncertain(estimate)
+        )
+        if self._holding or xy is None or estimate is None:
             return TwistCommand(stamp_s, 0.0, 0.0)
         window = int(SEARCH_WINDOW_M / max(path.arc_length_m[1] - path.arc_length_m[0], 1e-3))
         self._index = path.project(xy, self._index, window)

@@ -30,6 +30,9 @@ class LqrController(PathFollower):
         preview_m: The reference point is this far ahead of the closest one (compensates the
             robot's response lag).
         goal_tolerance_m: Distance from the end at which the path counts as done.
+        max_position_sd_m: Largest stated horizontal SD to drive on (None: never hold; see
+            :class:`~nav_stack.control.follower.PathFollower`).
+        resume_fraction: The SD must fall below this fraction of the bound to drive again.
     """
 
     name = "lqr"
@@ -43,8 +46,10 @@ class LqrController(PathFollower):
         period_s: float = 0.02,
         preview_m: float = 0.3,
         goal_tolerance_m: float = 0.15,
+        max_position_sd_m: float | None = 0.5,
+        resume_fraction: float = 0.8,
     ) -> None:
-        super().__init__(context, goal_tolerance_m)
+        super().__init__(context, goal_tolerance_m, max_position_sd_m, resume_fraction)
         require_positive(
             q_lateral=q_lateral, q_heading=q_heading, r_yaw_rate=r_yaw_rate, period_s=period_s
         )

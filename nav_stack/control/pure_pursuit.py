@@ -40,6 +40,9 @@ class PurePursuit(PathFollower):
         max_lookahead_m: Longest look-ahead.
         corner_angle_deg: Heading change ahead that bounds the look-ahead; 180 disables it.
         goal_tolerance_m: Distance from the end at which the path counts as done.
+        max_position_sd_m: Largest stated horizontal SD to drive on (None: never hold; see
+            :class:`~nav_stack.control.follower.PathFollower`).
+        resume_fraction: The SD must fall below this fraction of the bound to drive again.
     """
 
     name = "pure_pursuit"
@@ -53,8 +56,10 @@ class PurePursuit(PathFollower):
         max_lookahead_m: float = 8.0,
         corner_angle_deg: float = 30.0,
         goal_tolerance_m: float = 0.15,
+        max_position_sd_m: float | None = 0.5,
+        resume_fraction: float = 0.8,
     ) -> None:
-        super().__init__(context, goal_tolerance_m)
+        super().__init__(context, goal_tolerance_m, max_position_sd_m, resume_fraction)
         require_positive(
             lookahead_gain_s=lookahead_gain_s,
             min_lookahead_m=min_lookahead_m,

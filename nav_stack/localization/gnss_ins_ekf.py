@@ -44,10 +44,11 @@ them the filter claimed 3 mm while 2-5 cm off under field realism (NEES 80).
 once; while the latest fix is refused by the gate, the stated covariance also covers the
 horizontal disagreement with it (the filter cannot tell a wrong fix from a robot that was
 moved: it says how far off it may be), and when it reopens to take such fixes the same
-disagreement stays stated, fading over ``reopen_doubt_s``; an accelerometer sample more than
-``accel_spike_mps2`` from the mean of the last ``spike_window_s`` (a knock, a loose
-connector: nothing the Scout's drive can do) is replaced by that mean, and the velocity's
-covariance takes the velocity it could have carried.
+disagreement stays stated, fading over ``reopen_doubt_s`` of RTK fixed fixes (float and
+standalone fixes share their error, so their agreement proves nothing); an accelerometer
+sample more than ``accel_spike_mps2`` from the mean of the last ``spike_window_s`` (a knock,
+a loose connector: nothing the Scout's drive can do) is replaced by that mean, and the
+velocity's covariance takes the velocity it could have carried.
 
 Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``, and no fix refused
 since), ``gnss`` (the same of a float, DGPS or single solution), ``dead_reckoning`` (no fix
@@ -137,8 +138,9 @@ class GnssInsEkf:
             deflection: 1-2 % for pneumatic tyres), for the stated covariance.
         reopen_doubt_s: After the filter reopened its position to take a fix it had refused
             ``max_consecutive_rejections`` times, the disagreement stays in the stated
-            covariance, fading to nothing over this time (a receiver keeps a wrong integer
-            fix for seconds; the filter cannot tell that from having been moved).
+            covariance, fading to nothing over this time of RTK fixed fixes (a receiver keeps
+            a wrong integer fix for seconds; the filter cannot tell that from having been
+            moved); while it takes float or standalone fixes the doubt does not fade.
         gate_allows_consider: The fix gate allows for the consider terms (False: the gate of
             before, on the filter's covariance alone).
         accel_spike_mps2: An accelerometer sample this far from the recent mean is a spike.
@@ -601,6 +603,12 @@ class GnssInsEkf:
             self._fix_sigma_m = sigma
             self._travel_since_fix_m = 0.0
             self._disputed_var_m2 = 0.0
+            if fix.quality != FixQuality.RTK_FIXED and self._doubt_now_m2() > 0.0:
+                # Fixes that agree with the one a reopening took prove nothing unless they are
+                # RTK fixed: float and standalone fixes share their error for minutes (after
+                # corrections return, a receiver's float fixes sat 1-2 m off for 10 s and the
+                # doubt had faded to 0.3 m while the estimate followed them 1.5 m off).
+                self._doubt_from_s = self.stamp_s
         else:
             self._rejections += 1
             self.rejected_fixes += 1

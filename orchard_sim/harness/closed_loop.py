@@ -136,6 +136,7 @@ def drive_closed_loop(
     local_s: list[float] = []
     followed: PlannedPath | None = None  # the local planner's path the controller follows
     plan_states: list[str] = []
+    held: list[bool] = []  # the controller stood still for a lost or too uncertain estimate
     est_rows: list[tuple[float, np.ndarray, np.ndarray, str, np.ndarray]] = []
     modes: list[str] = []
     deliveries: list[Delivery] = []
@@ -201,6 +202,8 @@ def drive_closed_loop(
             if path is not None and controller.finished:
                 break
             command = controller.command(estimate, sim.clock.time_s) if path is not None else None
+            if path is not None:
+                held.append(bool(getattr(controller, "holding", False)))
             twist = Twist(command.linear_mps, command.angular_radps) if command else Twist(0.0, 0.0)
             if limit <= 0.0:  # wait: no creeping, no turning on the spot
                 twist = Twist(0.0, 0.0)
@@ -243,6 +246,11 @@ def drive_closed_loop(
         navigation_metrics(truth, track, path, layout, np.array(modes), np.array(update_s))
     )
     metrics.update(integrity_metrics(truth, track, scenario.faults))
+    metrics["control_hold_fraction"] = Metric(
+        float(np.mean(held)) if held else 0.0,
+        "fraction",
+        "control periods the controller stood still: estimate lost or too uncertain",
+    )
     recorder.metrics(sim.clock.time_s, metrics)
     recorder.close()
     return RunResult(

@@ -12,6 +12,7 @@ METRIC_PATTERNS = (
     "route_completed",
     "collisions",
     "rtf",
+    "control_hold_fraction",
     "gnss_*_fraction",
     "gnss_fixed_horizontal_rmse_m",
     "lidar_points_per_scan",

@@ -67,3 +67,40 @@ def test_pure_pursuit_look_ahead_scales_with_speed_within_bounds() -> None:
     assert PurePursuit(context(), lookahead_m=3.0).lookahead_at(1.5) == 3.0
     with pytest.raises(ValueError, match="min_lookahead_m"):
         PurePursuit(context(), min_lookahead_m=9.0)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [lambda c, **k: PurePursuit(c, **k), lambda c, **k: LqrController(c, **k)],
+)
+def test_stands_still_while_the_estimate_vouches_for_less_than_it_needs(make) -> None:
+    path = SerpentinePlanner(context()).plan(straight_alleys(1, 40.0), (0, 3, 0), Mission((0,)))
+
+    def at(sd_m: float) -> PoseEstimate:
+        # An elongated covariance: the bound is on its larger axis (here y, 2 x the x SD).
+        covariance = np.diag([(0.5 * sd_m) ** 2, sd_m**2, 0.01, 1e-4, 1e-4, 1e-4])
+        return PoseEstimate(
+            0.0, np.array([5.0, 3.0, 0.0]), quat_from_euler(0, 0, 0), covariance, "gnss"
+        )
+
+    controller = make(context())  # the default bound, 0.5 m
+    controller.reset(path)
+    for sd_m, moves in ((0.1, True), (0.51, False), (0.45, False), (0.39, True), (0.49, True)):
+        command = controller.command(at(sd_m), 0.0)
+        # Held above 0.5 m; still held between 0.4 and 0.5 m (hysteresis: 0.8 x the bound)
+        # until it has come below 0.4 m; then it drives again up to the bound.
+        assert (command.linear_mps > 0.05) == moves, sd_m
+        assert controller.holding == (not moves), sd_m
+        if not moves:
+            assert command.angular_radps == 0.0
+    nan = at(0.1)
+    nan.covariance[0, 0] = np.nan
+    assert controller.command(nan, 0.0).linear_mps == 0.0 and controller.holding
+    # Without a bound it drives on whatever the estimate says.
+    free = make(context(), max_position_sd_m=None)
+    free.reset(path)
+    assert free.command(at(5.0), 0.0).linear_mps > 0.05 and not free.holding
+    with pytest.raises(ValueError, match="max_position_sd_m = 0"):
+        make(context(), max_position_sd_m=0.0)
+    with pytest.raises(ValueError, match=r"resume_fraction = 1\.5"):
+        make(context(), resume_fraction=1.5)

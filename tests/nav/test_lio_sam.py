@@ -32,7 +32,11 @@ def test_without_gnss_it_says_lost_before_its_error_is_large() -> None:
     # No GNSS after the alignment: the magnetometer's heading (3 deg sigma) turns the whole
     # trajectory, so the lateral sigma passes 1 m after ~20 m and the localizer says lost
     # (the controller stops the robot). Measured, seed 0: lost at 20.6 s, 0.52 m error then.
-    result = simulate(dense_canopy(0, "lio_sam"))
+    scenario = dense_canopy(0, "lio_sam")
+    # Driven on a doubtful estimate (the controller's stop at 0.5 m would hold the robot
+    # before the localizer has drifted far enough to say lost, which is what this tests).
+    nav = scenario.nav.model_copy(update={"controller_params": {"max_position_sd_m": None}})
+    result = simulate(scenario.model_copy(update={"nav": nav}))
     estimate = result.estimate
     true_xy = np.column_stack(
         [
@@ -65,7 +69,10 @@ def tag_alley(
                 "tags": {"height_m": 0.8, "spacing_m": tag_spacing_m},
             },
             "route": {"alleys": [0]},
-            "nav": {"localizer": localizer},
+            # Driven on whatever the estimate says: these tests measure how far each
+            # localizer drifts along the row (the controller's stop on a doubtful estimate,
+            # max_position_sd_m, would end lio_sam's run before it says lost).
+            "nav": {"localizer": localizer, "controller_params": {"max_position_sd_m": None}},
             "sim": {"max_duration_s": duration_s},
             "sensors": {"camera": {"enabled": camera, "mount": "left", "rate_hz": 5.0}},
             "realism": {

@@ -35,6 +35,9 @@ sensors:
 nav:
   localizer: sift_icp_ins
   controller: pure_pursuit
+  # The study measures each localizer's error along the whole route (its robot drove it):
+  # the controller's stop on a doubtful estimate (README, Integrity) would hide the drift.
+  controller_params: {max_position_sd_m: null}
 sim:
   max_duration_s: 400.0
 # Field realism: the robot knows only its spec sheets and calibration (see README, Realism).
