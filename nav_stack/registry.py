@@ -5,33 +5,30 @@ registered below; a package adds its own through the entry-point groups
 ``orchard_sim.localizers``, ``orchard_sim.planners``, ``orchard_sim.controllers`` and
 ``orchard_sim.local_planners`` (see the README), each entry point
 naming a factory ``factory(context: NavContext, **params) -> component``.
+
+The built-ins are registered by where they live (``module:attribute``) and imported when
+first asked for, so refusing a scenario with a typo does not import every localizer
+(gtsam, kiss-icp, OpenCV, scipy): measured in ``benchmarks/bench_startup.py``.
 """
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import typing
 from collections.abc import Callable
 from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from nav_stack.control.lqr import LqrController
-from nav_stack.control.pure_pursuit import PurePursuit
-from nav_stack.localization.gnss_ins_ekf import GnssInsEkf, RtkOnlyLocalizer
-from nav_stack.localization.ins_only import InsOnlyLocalizer
-from nav_stack.localization.lidar_ins import KissIcpIns, SiftIcpIns
-from nav_stack.localization.lio_sam import AprilLioSam, AprilLioSamGnss, LioSam, LioSamGnss
-from nav_stack.localization.ndt_localizer import NdtLocalizer, NdtOnlyLocalizer
-from nav_stack.localization.oracle import OracleLocalizer
-from nav_stack.messages import NavContext
-from nav_stack.planning.local import FollowPath, ObstacleAvoidance
-from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
+if TYPE_CHECKING:
+    from nav_stack.messages import NavContext
 
 KINDS = ("localizer", "planner", "controller", "local_planner")
 ENTRY_POINT_GROUPS = {kind: f"orchard_sim.{kind}s" for kind in KINDS}
 
 Factory = Callable[..., Any]
-_REGISTRY: dict[str, dict[str, Factory]] = {kind: {} for kind in KINDS}
+_REGISTRY: dict[str, dict[str, Factory | str]] = {kind: {} for kind in KINDS}
+"""Factories by kind and name; a built-in is its ``module:attribute`` until first used."""
 _LOADED_ENTRY_POINTS = False
 
 
@@ -39,8 +36,8 @@ class RegistryError(ValueError):
     """An unknown component or a bad parameter; the message is one line."""
 
 
-def register(kind: str, name: str, factory: Factory) -> None:
-    """Register ``factory`` as component ``name`` of ``kind``.
+def register(kind: str, name: str, factory: Factory | str) -> None:
+    """Register ``factory`` (or its ``module:attribute``) as component ``name`` of ``kind``.
 
     Raises:
         RegistryError: If ``kind`` is unknown or ``name`` is taken by another factory.
@@ -76,16 +73,25 @@ def names(kind: str) -> list[str]:
     return sorted(_REGISTRY[kind])
 
 
+def _check_known(kind: str, name: str) -> None:
+    known = names(kind)
+    if name not in known:
+        raise RegistryError(f"unknown {kind} {name!r} (registered: {', '.join(known)})")
+
+
 def factory(kind: str, name: str) -> Factory:
     """The factory of a registered component.
 
     Raises:
         RegistryError: Naming the unknown component and the registered ones.
     """
-    known = names(kind)
-    if name not in known:
-        raise RegistryError(f"unknown {kind} {name!r} (registered: {', '.join(known)})")
-    return _REGISTRY[kind][name]
+    _check_known(kind, name)
+    found = _REGISTRY[kind][name]
+    if isinstance(found, str):
+        module, _, attribute = found.partition(":")
+        found = getattr(importlib.import_module(module), attribute)
+        _REGISTRY[kind][name] = found
+    return found
 
 
 def factory_parameters(make: Factory) -> dict[str, Any] | None:
@@ -134,6 +140,9 @@ def check_params(kind: str, name: str, params: dict[str, Any]) -> None:
         RegistryError: Naming the first unknown parameter and the accepted ones, or a value
             of the wrong type and the type wanted.
     """
+    if not params:
+        _check_known(kind, name)  # nothing else to check, nor a module to import for it
+        return
     accepted = factory_parameters(factory(kind, name))
     if accepted is None:
         return
@@ -163,25 +172,36 @@ def create(kind: str, name: str, context: NavContext, params: dict[str, Any] | N
         raise RegistryError(f"{kind} {name!r}: {error}") from None
 
 
-def _register_builtins() -> None:
-    register("localizer", "gnss_ins_ekf", GnssInsEkf)
-    register("localizer", "oracle", OracleLocalizer)
-    register("localizer", "ndt", NdtLocalizer)
-    register("localizer", "ndt_only", NdtOnlyLocalizer)
-    register("localizer", "rtk_only", RtkOnlyLocalizer)
-    register("localizer", "ins_only", InsOnlyLocalizer)
-    register("localizer", "kiss_icp_ins", KissIcpIns)
-    register("localizer", "sift_icp_ins", SiftIcpIns)
-    register("localizer", "lio_sam", LioSam)
-    register("localizer", "lio_sam_gnss", LioSamGnss)
-    register("localizer", "april_lio_sam", AprilLioSam)
-    register("localizer", "april_lio_sam_gnss", AprilLioSamGnss)
-    register("planner", "serpentine", SerpentinePlanner)
-    register("planner", "point_to_point", PointToPointPlanner)
-    register("controller", "pure_pursuit", PurePursuit)
-    register("controller", "lqr", LqrController)
-    register("local_planner", "follow_path", FollowPath)
-    register("local_planner", "obstacle_avoidance", ObstacleAvoidance)
+BUILTINS = {
+    "localizer": {
+        "gnss_ins_ekf": "nav_stack.localization.gnss_ins_ekf:GnssInsEkf",
+        "oracle": "nav_stack.localization.oracle:OracleLocalizer",
+        "ndt": "nav_stack.localization.ndt_localizer:NdtLocalizer",
+        "ndt_only": "nav_stack.localization.ndt_localizer:NdtOnlyLocalizer",
+        "rtk_only": "nav_stack.localization.gnss_ins_ekf:RtkOnlyLocalizer",
+        "ins_only": "nav_stack.localization.ins_only:InsOnlyLocalizer",
+        "kiss_icp_ins": "nav_stack.localization.lidar_ins:KissIcpIns",
+        "sift_icp_ins": "nav_stack.localization.lidar_ins:SiftIcpIns",
+        "lio_sam": "nav_stack.localization.lio_sam:LioSam",
+        "lio_sam_gnss": "nav_stack.localization.lio_sam:LioSamGnss",
+        "april_lio_sam": "nav_stack.localization.lio_sam:AprilLioSam",
+        "april_lio_sam_gnss": "nav_stack.localization.lio_sam:AprilLioSamGnss",
+    },
+    "planner": {
+        "serpentine": "nav_stack.planning.planners:SerpentinePlanner",
+        "point_to_point": "nav_stack.planning.planners:PointToPointPlanner",
+    },
+    "controller": {
+        "pure_pursuit": "nav_stack.control.pure_pursuit:PurePursuit",
+        "lqr": "nav_stack.control.lqr:LqrController",
+    },
+    "local_planner": {
+        "follow_path": "nav_stack.planning.local:FollowPath",
+        "obstacle_avoidance": "nav_stack.planning.local:ObstacleAvoidance",
+    },
+}
+"""The built-in components, by kind, name and where they live."""
 
-
-_register_builtins()
+for _kind, _table in BUILTINS.items():
+    for _name, _where in _table.items():
+        register(_kind, _name, _where)

@@ -4,9 +4,10 @@ Bad input (a scenario or survey that does not validate, an output path that cann
 written) prints one line naming the file, field and value to stderr and exits with status 2.
 
 Each command imports the harness it runs inside its function: importing all of them (the
-simulator, the sweep and report machinery, matplotlib) takes ~1.2 s more than ``--help`` and
-a refused input need (measured: 2.6 s against 1.4 s). No import cycle is dodged this way; the
-test of the import graph allows function-level imports in this module only.
+simulator, the sweep and report machinery, matplotlib) takes seconds that ``--help`` and a
+refused input do not need (``benchmarks/bench_startup.py`` measures it). No import cycle is
+dodged this way; the test of the import graph allows function-level imports in this module
+only.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
@@ -23,8 +24,9 @@ from rich.markup import escape
 from rich.table import Table
 
 from orchard_sim.config import ScenarioError, load_scenario
-from orchard_sim.viz.recorder import NullRecorder
-from orchard_sim.world.survey import SurveyError
+
+if TYPE_CHECKING:
+    from orchard_sim.viz.recorder import NullRecorder
 
 try:  # Typer 0.2x runs a vendored Click; its exceptions are those, not click's
     from typer._click import exceptions as click_errors
@@ -83,7 +85,7 @@ def _guard(action: Callable[[], T], source: Path | None = None) -> T:
     """
     try:
         return action()
-    except (ScenarioError, SurveyError) as error:
+    except ScenarioError as error:  # a SurveyError is one too
         message = str(error)
         if source is not None and not message.startswith(str(source)):
             message = f"{source}: {message}"
@@ -161,16 +163,16 @@ def world(
     seed: SeedOption = None,
 ) -> None:
     """Build the scenario's orchard and describe it; optionally export it."""
+    for path, what in ((export_mjcf, "--export-mjcf"), (export_survey, "--export-survey")):
+        if path is not None:
+            _check_writable(path, what)
+    cfg = _guard(lambda: load_scenario(scenario, seed=seed))
     from orchard_sim.seeding import world_rng
     from orchard_sim.world import make_layout
     from orchard_sim.world.build import build_spec
     from orchard_sim.world.build import export_mjcf as write_mjcf
     from orchard_sim.world.survey import export_survey as write_survey
 
-    for path, what in ((export_mjcf, "--export-mjcf"), (export_survey, "--export-survey")):
-        if path is not None:
-            _check_writable(path, what)
-    cfg = _guard(lambda: load_scenario(scenario, seed=seed))
     layout = _guard(lambda: make_layout(cfg.orchard, world_rng(cfg.seed)), scenario)
     spec = build_spec(layout, cfg.robot, physics_step_s=cfg.sim.physics_step_s)
     model = spec.compile()
@@ -240,11 +242,12 @@ def run(
 ) -> None:
     """Run a scenario; write config, ground truth, metrics and sensor logs to --out."""
     from orchard_sim.harness.overrides import load_with_overrides
-    from orchard_sim.harness.run import run_scenario
 
     overrides = _overrides(set_)
     cfg = _guard(lambda: load_with_overrides(scenario, seed=seed, overrides=overrides))
     _check_out_folder(out, "run")
+    from orchard_sim.harness.run import run_scenario  # the simulator: after the input checks
+
     if rerun is not None:
         _check_writable(rerun, "--rerun")
     from orchard_sim.viz.recorder import colour_by_intensity, lidar_every

@@ -79,9 +79,13 @@ class _Section(BaseModel):
     """Base for every section: unknown fields are errors, values are immutable.
 
     Numbers and booleans must be given as such (no ``"1.0"`` for 1.0, no ``true`` for 1).
+    Validators run on defaults too (``validate_default``), so a rule between two fields holds
+    when only one of them is given (``lidar.columns: 1801`` against the default pose groups).
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, allow_inf_nan=False, validate_default=True
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -107,6 +111,14 @@ class TreeConfig(_Section):
     leader_angle_sd_deg: NonNegativeFloat = Field(
         2.0, description="Tree-to-tree SD of each leader's angle around the trellis arm angle."
     )
+
+    @field_validator("trunk_height_m")
+    @classmethod
+    def _fork_below_top(cls, value: float, info: Any) -> float:
+        height = info.data.get("height_m")
+        if height is not None and value >= height:
+            raise ValueError(f"the fork must be below the tree's height ({height} m)")
+        return value
 
 
 class CanopyConfig(_Section):
@@ -266,11 +278,20 @@ class ObstacleConfig(_Section):
         return self
 
 
+MAX_TREES = 20_000
+"""The largest orchard a scenario may ask for (rows x trees per row): about 35 ha at 6 m x 3 m.
+Measured on the 2-core, 24 GiB machine (`orchard-sim world`, tags off): 10,800 trees (a 20 ha
+block) build in 9 s and 1.0 GiB; 200,000 (the old bounds' product) took 2.6 min and 15.6 GiB
+before a run had even built its ray-casting structures."""
+
+
 class OrchardConfig(_Section):
     """The orchard block: rows of Y-trained trees on a trellis, headlands, terrain."""
 
     n_rows: Annotated[int, Field(ge=2, le=200)] = 4
-    trees_per_row: Annotated[int, Field(ge=2, le=1000)] = 20
+    trees_per_row: Annotated[int, Field(ge=2, le=1000)] = Field(
+        20, description=f"Trees per row; n_rows x trees_per_row at most {MAX_TREES}."
+    )
     row_spacing_m: PositiveFloat = 6.0
     tree_spacing_m: PositiveFloat = 3.0
     row_heading_deg: float = Field(
@@ -295,6 +316,28 @@ class OrchardConfig(_Section):
     tags: TagConfig = TagConfig()
     terrain: TerrainConfig = TerrainConfig()
     lighting: LightingConfig = LightingConfig()
+
+    @field_validator("trees_per_row")
+    @classmethod
+    def _buildable(cls, value: int, info: Any) -> int:
+        n_rows = info.data.get("n_rows")
+        if n_rows is not None and n_rows * value > MAX_TREES:
+            raise ValueError(
+                f"{n_rows} rows x {value} = {n_rows * value} trees: at most {MAX_TREES} "
+                "(a larger orchard does not fit this machine's memory and time)"
+            )
+        return value
+
+    @field_validator("trellis")
+    @classmethod
+    def _trees_above_the_fork(cls, value: TrellisConfig, info: Any) -> TrellisConfig:
+        tree = info.data.get("tree")
+        if tree is not None and tree.height_m <= value.fork_height_m:
+            raise ValueError(
+                f"fork_height_m = {value.fork_height_m}: the trees (tree.height_m = "
+                f"{tree.height_m}) must stand above the trellis fork"
+            )
+        return value
 
     @field_validator("row_curvature_per_m")
     @classmethod
@@ -335,7 +378,11 @@ class RobotConfig(_Section):
 class SimConfig(_Section):
     """Time: the physics step, the control rate, and when a run stops."""
 
-    physics_step_s: Annotated[float, Field(gt=0.0, le=0.01)] = 0.002
+    physics_step_s: Annotated[float, Field(ge=1e-4, le=0.01)] = Field(
+        0.002,
+        description="MuJoCo's time step; from 0.1 ms (a finer step makes a run of minutes "
+        "take hours) to 10 ms.",
+    )
     control_rate_hz: PositiveFloat = 50.0
     max_duration_s: PositiveFloat = Field(600.0, description="A run stops after this sim time.")
     compute_delay: Literal["none", "measured"] = Field(
@@ -1034,7 +1081,7 @@ class NavConfig(_Section):
     @classmethod
     def _registered(cls, value: str, info: Any) -> str:
         try:
-            registry.factory(info.field_name, value)
+            registry.check_params(info.field_name, value, {})
         except registry.RegistryError as error:
             raise ValueError(str(error)) from None
         return value
@@ -1275,8 +1322,8 @@ def fault_sensor(fault: Any) -> str | None:
 class Scenario(_Section):
     """A whole scenario: what orchard, what robot, how long, what route."""
 
-    name: str = "scenario"
-    seed: Annotated[int, Field(ge=0)] = 0
+    name: Annotated[str, Field(min_length=1, max_length=120)] = "scenario"
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
     orchard: OrchardConfig = OrchardConfig()
     robot: RobotConfig = RobotConfig()
     sim: SimConfig = SimConfig()
@@ -1351,14 +1398,27 @@ def format_validation_error(source: str, error: ValidationError) -> str:
     if first["type"] == "extra_forbidden":
         message = "unknown field"
     value = first.get("input")
-    if first["type"] == "loose_scalar":  # raised on the section: name the field itself
-        context = first.get("ctx", {})
+    context = first.get("ctx") or {}
+    if "field" in context:  # raised on the section (loose_scalar): name the field itself
         location = f"{location}.{context['field']}" if first["loc"] else str(context["field"])
         value = context["value"]
     shown = repr(value) if not isinstance(value, dict) else "{...}"
     if len(shown) > 200:
         shown = shown[:200] + "..."
     return f"{source}: {location} = {shown}: {message}"
+
+
+def _kind(data: Any) -> str:
+    """What a parsed YAML document is, for a message: 'a list', 'a number', ..."""
+    if isinstance(data, list):
+        return "a list"
+    if isinstance(data, bool):
+        return "true/false"
+    if isinstance(data, int | float):
+        return "a number"
+    if isinstance(data, str):
+        return "a string"
+    return type(data).__name__
 
 
 def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
@@ -1375,7 +1435,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
         ScenarioError: With a one-line message naming the source, field, value and rule.
     """
     if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: the scenario must be a YAML mapping, not {type(data)}")
+        raise ScenarioError(f"{source}: the scenario must be a YAML mapping, not {_kind(data)}")
     try:
         return Scenario.model_validate(data)
     except ValidationError as error:
@@ -1444,15 +1504,17 @@ def read_scenario_data(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     data = read_yaml_file(path, "scenario")
-    data = {} if data is None else data
+    if data is None:
+        raise ScenarioError(f"{path}: the scenario is empty (write {{}} for every default)")
     if not isinstance(data, dict):
-        raise ScenarioError(f"{path}: the scenario must be a YAML mapping, not {type(data)}")
+        raise ScenarioError(f"{path}: the scenario must be a YAML mapping, not {_kind(data)}")
     for section, key in (
         ("orchard", "survey_path"),
         ("nav", "vector_map_path"),
         ("nav", "map_path"),
     ):
-        value = (data.get(section) or {}).get(key)
+        table = data.get(section)
+        value = table.get(key) if isinstance(table, dict) else None
         if isinstance(value, str) and not Path(value).is_absolute():
             data[section][key] = str(path.parent / value)
     return data

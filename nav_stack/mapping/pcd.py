@@ -61,18 +61,41 @@ def read_pcd(path: str | Path) -> np.ndarray:
         n = int(fields["POINTS"][0])
     except (KeyError, ValueError, IndexError):
         raise PcdError(f"{path}: POINTS missing or not a number") from None
-    data = fields["DATA"][0]
+    if n <= 0:
+        raise PcdError(f"{path}: POINTS = {n}: a map needs points")
+    data = (fields.get("DATA") or ["?"])[0]
     if data == "ascii":
-        table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
-        return table[:n, :3].astype(float)
-    if data == "binary":
-        sizes = [int(s) for s in fields.get("SIZE", [])]
+        try:
+            table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
+        except (UnicodeDecodeError, ValueError) as error:
+            reason = " ".join(str(error).split())[:120]
+            raise PcdError(f"{path}: the ascii points do not parse: {reason}") from None
+        points = table[:n, :3].astype(float)
+    elif data == "binary":
+        try:
+            sizes = [int(s) for s in fields.get("SIZE", [])]
+        except ValueError:
+            raise PcdError(f"{path}: SIZE = {fields['SIZE']!r}: not numbers") from None
         if any(t != "F" for t in fields.get("TYPE", [])[:3]) or sizes[:3] != [4, 4, 4]:
             raise PcdError(f"{path}: x y z must be float32 (TYPE F, SIZE 4)")
         stride = sum(sizes)
+        if len(raw) - offset < n * stride:
+            raise PcdError(
+                f"{path}: POINTS = {n} needs {n * stride} bytes of data, the file has "
+                f"{len(raw) - offset}"
+            )
         body = np.frombuffer(raw, dtype=np.uint8, count=n * stride, offset=offset)
-        return body.reshape(n, stride)[:, :12].copy().view(np.float32).astype(float)
-    raise PcdError(f"{path}: DATA = {data!r}: only ascii and binary are read")
+        points = body.reshape(n, stride)[:, :12].copy().view(np.float32).astype(float)
+    else:
+        raise PcdError(f"{path}: DATA = {data!r}: only ascii and binary are read")
+    if len(points) < n or points.shape[1] < 3:
+        raise PcdError(f"{path}: POINTS = {n} but the data has {len(points)} of x y z")
+    # A cloud that is not dense (PCL's is_dense false) marks missing points with NaN: dropped,
+    # as pcl::removeNaNFromPointCloud does.
+    points = points[np.all(np.isfinite(points), axis=1)]
+    if not len(points):
+        raise PcdError(f"{path}: no point is finite (all NaN or infinity)")
+    return points
 
 
 def write_metadata(path: str | Path, metadata: dict[str, Any]) -> None:

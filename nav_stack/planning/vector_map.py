@@ -500,7 +500,7 @@ class _Builder:
 
 def _read_table(path: Path, columns: tuple[str, ...]) -> list[dict[str, str]]:
     try:
-        with path.open(newline="") as handle:
+        with path.open(newline="", encoding="utf-8") as handle:
             reader = csv.DictReader(handle)
             header = tuple(reader.fieldnames or ())
             missing = [c for c in columns if c not in header]
@@ -509,6 +509,8 @@ def _read_table(path: Path, columns: tuple[str, ...]) -> list[dict[str, str]]:
             return list(reader)
     except OSError as error:
         raise VectorMapError(f"{path}: cannot read: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise VectorMapError(f"{path}: not UTF-8 text (byte {error.start})") from None
 
 
 def _num(path: Path, line: int, field: str, text: str | None) -> float:

@@ -145,7 +145,11 @@ def load_gate(path: str | Path) -> Gate:
             raise GateError(f"{path}: sweep: {error}") from None
     else:
         seeds = spec.get("seeds", [0])
-        if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
+        if (
+            not isinstance(seeds, list)
+            or not seeds
+            or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+        ):
             raise GateError(f"{path}: seeds = {seeds!r}: must be a list of integers")
         overrides = spec.get("set") or {}
         if not isinstance(overrides, dict):
@@ -159,7 +163,8 @@ def load_gate(path: str | Path) -> Gate:
         try:
             sweep = sweep_from_mapping(synthetic, path)
         except ScenarioError as error:
-            raise GateError(f"{path}: {error}") from None
+            text = str(error)
+            raise GateError(text if text.startswith(f"{path}:") else f"{path}: {text}") from None
     criteria = []
     raw = spec.get("criteria")
     if not isinstance(raw, list) or not raw:
@@ -180,6 +185,8 @@ def load_gate(path: str | Path) -> Gate:
         bound = entry.get("bound")
         if not isinstance(bound, int | float) or isinstance(bound, bool):
             raise GateError(f"{where}.bound = {bound!r}: must be a number")
+        if not math.isfinite(bound):
+            raise GateError(f"{where}.bound = {bound!r}: must be finite")
         over = entry.get("over", "mean")
         if over not in (*OVER, "each"):
             raise GateError(f"{where}.over = {over!r}: must be one of {[*OVER, 'each']}")

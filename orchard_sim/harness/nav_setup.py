@@ -75,11 +75,22 @@ def vector_map_for(
     """
     path = scenario.nav.vector_map_path
     if path is None:
-        return surveyed_vector_map(layout, scenario.nav.survey_error_m, rng)
-    try:
-        return VectorMap.load(path)
-    except VectorMapError as error:
-        raise ScenarioError(f"nav.vector_map_path: {error}") from None
+        vector_map = surveyed_vector_map(layout, scenario.nav.survey_error_m, rng)
+        where = "the surveyed orchard"
+    else:
+        try:
+            vector_map = VectorMap.load(path)
+        except VectorMapError as error:
+            raise ScenarioError(f"nav.vector_map_path: {error}") from None
+        where = f"nav.vector_map_path: {path}"
+    alleys = sorted({int(a) for a in vector_map.lane_alley if a >= 0})
+    for alley in scenario.route.alleys:
+        if alley not in alleys:
+            raise ScenarioError(
+                f"route.alleys: alley {alley} is not in {where} (its alleys: "
+                f"{', '.join(map(str, alleys)) or 'none'})"
+            )
+    return vector_map
 
 
 def needs_prior_map(scenario: Scenario) -> bool:

@@ -21,15 +21,17 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import math
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from nav_stack.atomic_io import atomic_file
 from nav_stack.messages import TagMap
 from nav_stack.planning.vector_map import VectorMap
-from orchard_sim.config import OrchardConfig
+from orchard_sim.config import OrchardConfig, ScenarioError
 from orchard_sim.world.layout import (
     OrchardLayout,
     PlantedOrchard,
@@ -41,8 +43,12 @@ from orchard_sim.world.layout import (
 COLUMNS = ("kind", "row", "index", "x_m", "y_m", "height_m", "leader_left_deg", "leader_right_deg")
 KINDS = ("tree", "post", "bracket")
 
+MAX_COORDINATE_M = 10_000.0
+"""Survey positions are local ENU metres from the orchard's geodetic origin; one farther than
+10 km is a survey in another frame (UTM eastings, degrees), not an orchard."""
 
-class SurveyError(ValueError):
+
+class SurveyError(ScenarioError):
     """A survey file that cannot be used; the message is one line naming file, line, field."""
 
 
@@ -93,11 +99,16 @@ def export_survey(layout: OrchardLayout, path: str | Path) -> None:
 def _number(path: Path, line: int, field: str, text: str, *, integer: bool = False) -> float:
     try:
         value = int(text) if integer else float(text)
-    except ValueError:
+    except (TypeError, ValueError):  # TypeError: the row has no such column (None)
         kind = "an integer" if integer else "a number"
         raise SurveyError(f"{path}:{line}: {field} = {text!r}: must be {kind}") from None
     if not integer and not math.isfinite(value):
         raise SurveyError(f"{path}:{line}: {field} = {text!r}: must be finite")
+    if field in ("x_m", "y_m") and abs(value) > MAX_COORDINATE_M:
+        raise SurveyError(
+            f"{path}:{line}: {field} = {text!r}: more than {MAX_COORDINATE_M:.0f} m from the "
+            "origin (positions are local ENU metres, not UTM or degrees)"
+        )
     if integer and value < 0:
         raise SurveyError(f"{path}:{line}: {field} = {text!r}: must be >= 0")
     return value
@@ -114,59 +125,76 @@ def read_survey(path: str | Path, cfg: OrchardConfig) -> PlantedOrchard:
         The planted orchard.
 
     Raises:
-        SurveyError: Missing file or columns, a bad value, or a row with fewer than two posts.
+        SurveyError: Missing file or columns, text that is not UTF-8, a bad value, an id given
+            twice, trunks or posts that overlap, fewer than two rows, or a row with fewer than
+            two posts.
     """
     path = Path(path)
     try:
-        handle = path.open(newline="")
+        content = path.read_text(encoding="utf-8")
     except OSError as error:
         raise SurveyError(f"{path}: cannot read the survey: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise SurveyError(f"{path}: the survey is not UTF-8 text (byte {error.start})") from None
     trees: list[tuple[int, int, float, float, float, float, float]] = []
     objects: dict[str, list[tuple[int, int, float, float]]] = {"post": [], "bracket": []}
+    lines: dict[str, list[int]] = {"tree": [], "post": [], "bracket": []}
+    first_seen: dict[tuple[str, int, int], int] = {}
     y_angle = cfg.trellis.y_angle_deg
-    with handle:
-        reader = csv.DictReader(handle)
-        missing = [c for c in COLUMNS[:5] if c not in (reader.fieldnames or [])]
-        if missing:
-            raise SurveyError(f"{path}:1: missing column(s) {', '.join(missing)}")
-        for line, record in enumerate(reader, start=2):
-            kind = (record.get("kind") or "").strip()
-            if kind not in KINDS:
-                raise SurveyError(f"{path}:{line}: kind = {kind!r}: must be one of {KINDS}")
-            row = int(_number(path, line, "row", record["row"], integer=True))
-            index = int(_number(path, line, "index", record["index"], integer=True))
-            x = _number(path, line, "x_m", record["x_m"])
-            y = _number(path, line, "y_m", record["y_m"])
-            if kind != "tree":
-                objects[kind].append((row, index, x, y))
-                continue
-
-            def optional(field: str, default: float, line: int = line, rec: dict = record) -> float:
-                text = (rec.get(field) or "").strip()
-                return default if text == "" else _number(path, line, field, text)
-
-            height = optional("height_m", cfg.tree.height_m)
-            if height <= cfg.trellis.fork_height_m:
-                raise SurveyError(
-                    f"{path}:{line}: height_m = {height}: must exceed the fork height "
-                    f"{cfg.trellis.fork_height_m} m"
-                )
-            trees.append(
-                (
-                    row,
-                    index,
-                    x,
-                    y,
-                    height,
-                    optional("leader_left_deg", y_angle),
-                    optional("leader_right_deg", y_angle),
-                )
+    reader = csv.DictReader(io.StringIO(content, newline=""))
+    missing = [c for c in COLUMNS[:5] if c not in (reader.fieldnames or [])]
+    if missing:
+        raise SurveyError(f"{path}:1: missing column(s) {', '.join(missing)}")
+    for line, record in enumerate(reader, start=2):
+        kind = (record.get("kind") or "").strip()
+        if kind not in KINDS:
+            raise SurveyError(f"{path}:{line}: kind = {kind!r}: must be one of {KINDS}")
+        row = int(_number(path, line, "row", record["row"], integer=True))
+        index = int(_number(path, line, "index", record["index"], integer=True))
+        x = _number(path, line, "x_m", record["x_m"])
+        y = _number(path, line, "y_m", record["y_m"])
+        earlier = first_seen.setdefault((kind, row, index), line)
+        if earlier != line:
+            raise SurveyError(
+                f"{path}:{line}: {kind} {row},{index}: also on line {earlier} (each kind, "
+                "row and index once)"
             )
+        lines[kind].append(line)
+        if kind != "tree":
+            objects[kind].append((row, index, x, y))
+            continue
+
+        def optional(field: str, default: float, line: int = line, rec: dict = record) -> float:
+            text = (rec.get(field) or "").strip()
+            return default if text == "" else _number(path, line, field, text)
+
+        height = optional("height_m", cfg.tree.height_m)
+        if height <= cfg.trellis.fork_height_m:
+            raise SurveyError(
+                f"{path}:{line}: height_m = {height}: must exceed the fork height "
+                f"{cfg.trellis.fork_height_m} m"
+            )
+        trees.append(
+            (
+                row,
+                index,
+                x,
+                y,
+                height,
+                optional("leader_left_deg", y_angle),
+                optional("leader_right_deg", y_angle),
+            )
+        )
     posts = objects["post"]
     rows = sorted({p[0] for p in posts})
     for row in sorted({t[0] for t in trees} | set(rows)):
         if sum(p[0] == row for p in posts) < 2:
             raise SurveyError(f"{path}: row {row} has fewer than two posts; its line is unknown")
+    if len(rows) < 2:
+        raise SurveyError(
+            f"{path}: posts in {len(rows)} row(s): an orchard needs at least two rows (an alley)"
+        )
+    _check_overlaps(path, cfg, trees, posts, lines)
     tree_table = np.array(trees, dtype=float).reshape(-1, 7)
     post_table = np.array(posts, dtype=float).reshape(-1, 4)
     bracket_table = np.array(objects["bracket"], dtype=float).reshape(-1, 4)
@@ -183,6 +211,36 @@ def read_survey(path: str | Path, cfg: OrchardConfig) -> PlantedOrchard:
         bracket_index=bracket_table[:, 1].astype(int),
         bracket_xy_m=bracket_table[:, 2:4],
     )
+
+
+def _check_overlaps(
+    path: Path,
+    cfg: OrchardConfig,
+    trees: list[tuple[int, int, float, float, float, float, float]],
+    posts: list[tuple[int, int, float, float]],
+    lines: dict[str, list[int]],
+) -> None:
+    """Refuse two trunks, or two posts, closer than their radii allow (a point surveyed twice).
+
+    A post next to a trunk is allowed: orchards set posts in the tree line, and the generator
+    itself plants some within a trunk's radius of a post.
+    """
+    for kind, table, radius_m in (
+        ("tree", trees, cfg.tree.trunk_radius_m),
+        ("post", posts, cfg.trellis.post_radius_m),
+    ):
+        if len(table) < 2:
+            continue
+        xy = np.array([t[2:4] for t in table], dtype=float)
+        pairs = cKDTree(xy).query_pairs(2.0 * radius_m, output_type="ndarray")
+        if len(pairs):
+            i, j = min(pairs.tolist(), key=lambda ij: (max(ij), min(ij)))
+            gap = float(np.linalg.norm(xy[i] - xy[j]))
+            first, second = sorted((lines[kind][i], lines[kind][j]))
+            raise SurveyError(
+                f"{path}:{second}: this {kind} and the {kind} on line {first} coincide "
+                f"({gap:.3f} m apart; their radii need {2.0 * radius_m:.3f} m)"
+            )
 
 
 def layout_from_survey(
