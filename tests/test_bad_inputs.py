@@ -20,15 +20,7 @@ from pathlib import Path
 import pytest
 
 from orchard_sim.cli import main
-
-BASE = """name: small
-seed: 2
-orchard:
-  n_rows: 3
-  trees_per_row: 5
-route:
-  alleys: [1, 0]
-"""
+from tests.test_cli import SMALL as BASE  # a 3 x 5 orchard, alleys 1 then 0
 
 SURVEY_HEADER = "kind,row,index,x_m,y_m\n"
 
