@@ -429,6 +429,11 @@ class LioSam(GnssInsEkf):
                 self.gnss_factors += 1
                 self._last_gnss_factor_s = self.stamp_s
                 self._fix = None
+                # The stated covariance's consider terms (the base filter's) count from the
+                # last fix taken: without this the odometry-scale term grew with all the
+                # distance driven (0.42 m stated after 20 m under RTK, NEES 0.14).
+                self._fix_sigma_m = np.maximum(sigma, self.gnss_sigma_floor_m)
+                self._travel_since_fix_m = 0.0
         values.insert(X(j), _pose3(self.p, self.q))
         values.insert(V(j), self.v.copy())
         values.insert(B(j), self._bias())

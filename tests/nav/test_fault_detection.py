@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from orchard_sim.harness.run import simulate
-from tests.nav.test_ins import dense_canopy, open_sky
+from tests.nav.test_ins import dense_canopy, field_run, open_sky
 
 
 def _with_faults(scenario: Any, *faults: dict[str, Any]) -> Any:
@@ -66,3 +66,39 @@ def test_lidar_odometry_says_so_when_the_lidar_goes_dark(localizer: str) -> None
     assert m["fault1_lidar_blackout_misleading_s"].value < 0.5
     assert m["fault1_lidar_blackout_silent_error"].value < 0.3
     assert m["fault1_lidar_blackout_recover_s"].value < 2.0
+
+
+def test_ndt_only_says_dead_reckoning_when_the_lidar_goes_dark() -> None:
+    # NDT on the prior map without GNSS after the start: a 4 s blackout leaves it the
+    # odometry, and it says so. Measured (seed 0): dead_reckoning 0.26 s in, never
+    # misleading, matching again 0.02 s after the sweeps return.
+    scenario = _with_faults(
+        dense_canopy(0, "ndt_only"), {"kind": "lidar_blackout", "start_s": 14.0, "duration_s": 4.0}
+    )
+    m = simulate(scenario).metrics
+    assert m["collisions"].value == 0 and m["completion"].value > 0.999
+    assert m["fault0_lidar_blackout_detect_s"].value < 0.5
+    assert m["fault0_lidar_blackout_misleading_s"].value == 0.0
+    assert m["fault0_lidar_blackout_silent_error"].value < 0.1
+    assert m["fault0_lidar_blackout_recover_s"].value < 1.0
+
+
+def test_the_factor_graph_leaves_rtk_and_lidar_when_they_go_and_drives_on_after() -> None:
+    # lio_sam_gnss in the open: GNSS gone for 5 s, later the LiDAR for 3 s. Measured (seed
+    # 0): rtk left 1.9 s into the outage (the mode holds while the last GNSS factor is
+    # within gnss_timeout_s), dead_reckoning 0.4 s into the blackout, never misleading. Before
+    # the graph's consider terms counted from its last GNSS factor, the odometry-scale term
+    # grew with all the distance driven: 0.42 m stated under RTK after the blackout, the
+    # controller stood still for 45 % of the run and the route was not finished.
+    scenario = _with_faults(
+        field_run(0, "lio_sam_gnss", {"porosity": 1.0}, 40.0),
+        {"kind": "gnss_outage", "start_s": 8.0, "duration_s": 5.0},
+        {"kind": "lidar_blackout", "start_s": 20.0, "duration_s": 3.0},
+    )
+    m = simulate(scenario).metrics
+    assert m["collisions"].value == 0 and m["completion"].value > 0.999
+    assert m["control_hold_fraction"].value < 0.05
+    assert m["fault0_gnss_outage_detect_s"].value < 2.5
+    assert m["fault1_lidar_blackout_detect_s"].value < 1.0
+    assert m["loc_misleading_fraction"].value == 0.0
+    assert m["loc_nees"].value < 4.0
