@@ -46,7 +46,8 @@ incrementally by iSAM2 (Kaess et al. 2012).
   ``map_voxel_m``); :meth:`LioSam.keyframe_map` lays them at the optimised keyframe poses
   (the pose-graph map ``orchard-sim map --method`` offers).
 
-Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes), ``lidar``
+Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes, and no fix
+since that says RTK is gone), ``lidar``
 (registrations accepted within 0.5 s), ``dead_reckoning`` (neither), ``lost`` (not aligned;
 ``max_failed_registrations`` in a row without RTK; or the horizontal sigma past
 ``lost_sigma_m``).
@@ -225,6 +226,7 @@ class LioSam(GnssInsEkf):
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._fix: tuple[float, np.ndarray, np.ndarray] | None = None
         self._last_gnss_factor_s = -np.inf
+        self._rtk_now = True  # the latest fix was RTK fixed (or none was refused yet)
         self._last_registration_s = -np.inf
         self._failures_in_a_row = 0
         self.registrations = 0
@@ -252,7 +254,7 @@ class LioSam(GnssInsEkf):
         """``rtk``, ``lidar``, ``dead_reckoning`` or ``lost`` (module docstring)."""
         if not self.aligned:
             return "lost"
-        if self.stamp_s - self._last_gnss_factor_s <= self.gnss_timeout_s:
+        if self._rtk_now and self.stamp_s - self._last_gnss_factor_s <= self.gnss_timeout_s:
             return "rtk"
         if self._failures_in_a_row >= self.max_failed_registrations:
             return "lost"
@@ -345,8 +347,15 @@ class LioSam(GnssInsEkf):
             if self.aligned:
                 self._start_graph()
             return
-        if not self.use_gnss or fix.quality != FixQuality.RTK_FIXED:
+        if not self.use_gnss:
             return
+        if fix.quality != FixQuality.RTK_FIXED:
+            # The receiver says it has no RTK now: the mode leaves rtk at once rather than
+            # gnss_timeout_s after the last GNSS factor (1.9 s measured), as the EKF does.
+            if fix.stamp_s >= self._last_gnss_factor_s:
+                self._rtk_now = False
+            return
+        self._rtk_now = True
         enu = geodetic_to_enu(
             fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
         )

@@ -85,8 +85,9 @@ def test_ndt_only_says_dead_reckoning_when_the_lidar_goes_dark() -> None:
 
 def test_the_factor_graph_leaves_rtk_and_lidar_when_they_go_and_drives_on_after() -> None:
     # lio_sam_gnss in the open: GNSS gone for 5 s, later the LiDAR for 3 s. Measured (seed
-    # 0): rtk left 1.9 s into the outage (the mode holds while the last GNSS factor is
-    # within gnss_timeout_s), dead_reckoning 0.4 s into the blackout, never misleading. Before
+    # 0): rtk left at the first fix without RTK, 0.02 s into the outage (1.9 s while the
+    # mode waited for gnss_timeout_s to pass), dead_reckoning 0.4 s into the blackout,
+    # never misleading. Before
     # the graph's consider terms counted from its last GNSS factor, the odometry-scale term
     # grew with all the distance driven: 0.42 m stated under RTK after the blackout, the
     # controller stood still for 45 % of the run and the route was not finished.
@@ -98,7 +99,7 @@ def test_the_factor_graph_leaves_rtk_and_lidar_when_they_go_and_drives_on_after(
     m = simulate(scenario).metrics
     assert m["collisions"].value == 0 and m["completion"].value > 0.999
     assert m["control_hold_fraction"].value < 0.05
-    assert m["fault0_gnss_outage_detect_s"].value < 2.5
+    assert m["fault0_gnss_outage_detect_s"].value < 0.3
     assert m["fault1_lidar_blackout_detect_s"].value < 1.0
     assert m["loc_misleading_fraction"].value == 0.0
     assert m["loc_nees"].value < 4.0
