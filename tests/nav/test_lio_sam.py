@@ -23,7 +23,8 @@ def test_with_gnss_factors_the_graph_holds_rtk_accuracy_in_the_open(seed: int) -
     assert metrics["route_completed"].value == 1.0
     assert metrics["loc_ate_horizontal_rmse"].value < 0.05
     assert metrics["loc_mode_rtk_fraction"].value > 0.85
-    # Its marginal covariances hold the errors (horizontal NEES, measured 0.14-0.21).
+    # Its covariances hold the errors (horizontal NEES, measured 1.38 / 0.82; 0.14-0.21 while
+    # the odometry-scale consider term grew with all the distance driven).
     assert metrics["loc_nees"].value < 4.0
     assert metrics["loc_misleading_fraction"].value < 0.01
 
