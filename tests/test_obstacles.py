@@ -28,7 +28,14 @@ def course(obstacles: list[dict[str, Any]], **extra: Any) -> dict[str, Any]:
         "route": {"alleys": [0]},
         "robot": {"speed_mps": 1.0},
         "sensors": {"camera": {"enabled": False}},
-        "nav": {"localizer": "gnss_ins_ekf", "local_planner": "obstacle_avoidance"},
+        # The local planner is tested, not the localizer: the controller drives on what the
+        # estimate says (the ideal profile's float fixes make gnss_ins_ekf state 0.64-0.7 m,
+        # where its stop on a doubtful estimate would hold the robot for 63 % of the run).
+        "nav": {
+            "localizer": "gnss_ins_ekf",
+            "local_planner": "obstacle_avoidance",
+            "controller_params": {"max_position_sd_m": None},
+        },
         "obstacles": obstacles,
     }
     out.update(extra)
@@ -198,7 +205,11 @@ def test_without_the_local_planner_the_robot_runs_into_the_barrier() -> None:
     """The check above can fail: the plain path follower drives into it."""
     result = drive_closed_loop(
         scenario_from_dict(
-            course([BLOCK], nav={"localizer": "gnss_ins_ekf"}, sim={"max_duration_s": 40.0})
+            course(
+                [BLOCK],
+                nav={"localizer": "gnss_ins_ekf", "controller_params": {"max_position_sd_m": None}},
+                sim={"max_duration_s": 40.0},
+            )
         )
     )
     assert result.metrics["collisions_box"].value >= 1

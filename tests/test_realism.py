@@ -142,8 +142,14 @@ def ideal_and_field_runs(tmp_path_factory):
     # The EKF's fix gate as it was when the numbers were recorded: since, it allows for the
     # consider terms of its stated covariance (issue 17), which moves where the robot drives.
     # The numbers pin the simulation's ideal profile; the rest of the nav stack's changes
-    # since leave them bit for bit.
-    then = {"nav": {"localizer_params": {"gate_allows_consider": False}}}
+    # since leave them bit for bit. The controller drove on whatever the estimate said then
+    # (since, it stands still while the stated SD is above 0.5 m, as under float fixes here).
+    then = {
+        "nav": {
+            "localizer_params": {"gate_allows_consider": False},
+            "controller_params": {"max_position_sd_m": None},
+        }
+    }
     ideal = run_scenario(scenario_from_dict({**SMALL, **then}), out / "ideal")
     # The correction link stays up here: on a 50 s run an outage decides completion by when
     # it falls (gnss_ins_ekf then follows single fixes at their optimistic reported SD, off

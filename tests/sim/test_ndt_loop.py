@@ -27,7 +27,10 @@ def scenario(seed: int, localizer: str) -> Scenario:
             "seed": seed,
             "orchard": ORCHARD,
             "route": {"alleys": [0]},
-            "nav": {"localizer": localizer},
+            # Each localizer's accuracy along the whole row: the controller drives on what it
+            # says (the ideal receiver's float fixes make rtk_only state 0.6-0.7 m, where the
+            # controller's stop on a doubtful estimate would hold the robot).
+            "nav": {"localizer": localizer, "controller_params": {"max_position_sd_m": None}},
             "sim": {"max_duration_s": 80.0},
         }
     )
