@@ -202,6 +202,11 @@ BUILTINS = {
 }
 """The built-in components, by kind, name and where they live."""
 
-for _kind, _table in BUILTINS.items():
-    for _name, _where in _table.items():
-        register(_kind, _name, _where)
+
+def _register_builtins() -> None:
+    for kind, table in BUILTINS.items():
+        for name, where in table.items():
+            register(kind, name, where)
+
+
+_register_builtins()
