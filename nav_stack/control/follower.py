@@ -92,15 +92,13 @@ class PathFollower:
         if path is None or self._finished:
             self._holding = False
             return TwistCommand(stamp_s, 0.0, 0.0)
-        xy = None if estimate is None else np.asarray(estimate.position_m[:2], dtype=float)
-        self._holding = (
-            estimate is None
-            or estimate.mode == "lost"
-            or xy is None
-            or not np.all(np.isfinite(xy))
-            or self._too_uncertain(estimate)
-        )
-        if self._holding or xy is None or estimate is None:
+        if estimate is None or estimate.mode == "lost":
+            self._holding = True
+            return TwistCommand(stamp_s, 0.0, 0.0)
+        xy = np.asarray(estimate.position_m[:2], dtype=float)
+        # _too_uncertain reads the hold of the last command (hysteresis) before it is replaced.
+        self._holding = not np.all(np.isfinite(xy)) or self._too_uncertain(estimate)
+        if self._holding:
             return TwistCommand(stamp_s, 0.0, 0.0)
         window = int(SEARCH_WINDOW_M / max(path.arc_length_m[1] - path.arc_length_m[0], 1e-3))
         self._index = path.project(xy, self._index, window)

@@ -441,7 +441,7 @@ class LioSam(GnssInsEkf):
                 # The stated covariance's consider terms (the base filter's) count from the
                 # last fix taken: without this the odometry-scale term grew with all the
                 # distance driven (0.42 m stated after 20 m under RTK, NEES 0.14).
-                self._fix_sigma_m = np.maximum(sigma, self.gnss_sigma_floor_m)
+                self._fix_sigma_m = sigma  # floored when the fix was taken (_on_gnss)
                 self._travel_since_fix_m = 0.0
         values.insert(X(j), _pose3(self.p, self.q))
         values.insert(V(j), self.v.copy())
