@@ -41,3 +41,26 @@ def integrate_wheel_odometry(
         yaw += turn
         out.append((current.stamp_s, x, y, yaw))
     return np.array(out).reshape(-1, 4)
+
+
+def forward_speed_mps(
+    message: WheelOdometry, previous: WheelOdometry, max_speed_mps: float
+) -> float | None:
+    """The body's forward speed from two encoder messages, or None if they cannot be right.
+
+    Each side's wheels are driven alike, so they turn alike; the forward speed is the mean of
+    the four. None when a wheel turned faster than twice the robot's top speed (a count jump:
+    a stream that was frozen catching up, a glitch) or when the two wheels of a side disagree
+    by more than 0.1 m/s and a third of the faster (one encoder not counting: a stuck sensor,
+    a cut wire), since which of the two is right cannot be told from the counts.
+    """
+    dt = message.stamp_s - previous.stamp_s
+    if not dt > 0.0:
+        return None
+    speeds = message.travel_m_since(previous) / dt
+    if not np.all(np.isfinite(speeds)) or np.max(np.abs(speeds)) > 2.0 * max_speed_mps:
+        return None
+    for a, b in ((speeds[0], speeds[2]), (speeds[1], speeds[3])):
+        if abs(a - b) > max(0.1, abs(a) / 3.0, abs(b) / 3.0):
+            return None
+    return float(np.mean(speeds))

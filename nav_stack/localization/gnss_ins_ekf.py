@@ -48,13 +48,18 @@ disagreement stays stated, fading over ``reopen_doubt_s`` of RTK fixed fixes (fl
 standalone fixes share their error, so their agreement proves nothing); an accelerometer
 sample more than ``accel_spike_mps2`` from the mean of the last ``spike_window_s`` (a knock,
 a loose connector: nothing the Scout's drive can do) is replaced by that mean, and the
-velocity's covariance takes the velocity it could have carried.
+velocity's covariance takes the velocity it could have carried; a gyro sample more than
+``gyro_spike_radps`` from its mean likewise, the attitude's covariance taking the turn.
+Messages that repeat their stream's last reading bit for bit (a frozen driver:
+:mod:`nav_stack.localization.frozen`) are dropped; without IMU samples for ``imu_timeout_s``
+the filter is ``lost``, and when they return the position's covariance takes the distance
+the robot could have driven meanwhile.
 
 Modes: ``rtk`` (a fixed solution accepted within ``gnss_timeout_s``, and no fix refused
 since), ``gnss`` (the same of a float, DGPS or single solution), ``dead_reckoning`` (no fix
 accepted lately, or the latest refused: IMU and wheels carry the estimate while its
-horizontal sigma stays under ``lost_sigma_m``), ``lost`` (not aligned yet, no fix ever, or
-the sigma grew past ``lost_sigma_m``).
+horizontal sigma stays under ``lost_sigma_m``), ``lost`` (not aligned yet, no fix ever, the
+sigma grew past ``lost_sigma_m``, or no IMU sample for ``imu_timeout_s``).
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ from nav_stack.geometry import (
     quat_to_matrix,
     skew,
 )
+from nav_stack.localization.frozen import FrozenStreams
 from nav_stack.messages import (
     FixQuality,
     GnssFix,
@@ -80,6 +86,7 @@ from nav_stack.messages import (
     PoseEstimate,
     WheelOdometry,
 )
+from nav_stack.odometry import forward_speed_mps
 from nav_stack.params import require_positive
 
 GATE_CHI2_3DOF = 16.27
@@ -87,6 +94,9 @@ GATE_CHI2_3DOF = 16.27
 
 GATE_CHI2_2DOF = 13.82
 """99.9 % quantile of chi-square with 2 degrees of freedom."""
+
+GATE_CHI2_1DOF = 10.83
+"""99.9 % quantile of chi-square with 1 degree of freedom."""
 
 STANDSTILL_SPEED_MPS = 0.02
 """Wheel speeds under this count as standing still (for the alignment)."""
@@ -144,10 +154,21 @@ class GnssInsEkf:
         gate_allows_consider: The fix gate allows for the consider terms (False: the gate of
             before, on the filter's covariance alone).
         accel_spike_mps2: An accelerometer sample this far from the recent mean is a spike.
-        spike_window_s: Time constant of that mean.
+        gyro_spike_radps: A gyro sample this far from the recent mean is a spike (the
+            Scout's yaw rate changes by far less within ``spike_window_s``; a bump's roll and
+            pitch rates stay under 0.5 rad/s).
+        spike_window_s: Time constant of the means.
+        imu_timeout_s: Without an IMU sample for this long (none, or frozen repeats: see
+            :mod:`nav_stack.localization.frozen`) while other messages come, the filter is
+            ``lost``.
         rtk_wait_s: How long after the first fix the filter waits for an RTK-fixed one to
             align on (an operator waits for the fixed light before driving off); after it, any
             fix will do.
+        wheel_gate_mps: A forward speed from the encoders more than this from the filter's,
+            and outside the 99.9 % region of its innovation, is not taken (None: all are, as
+            before issue 17). Not the innovation test alone: under field realism the wheels'
+            speed scatters by 0.04 m/s at 1 m/s (the physics' wheel bounce on rough ground)
+            against ``wheel_speed_sd_mps``, and that test refused 5-9 % of clean readings.
         gravity_mps2: Local gravity.
     """
 
@@ -182,7 +203,10 @@ class GnssInsEkf:
         reopen_doubt_s: float = 10.0,
         gate_allows_consider: bool = True,
         accel_spike_mps2: float = 10.0,
+        gyro_spike_radps: float = 1.5,
         spike_window_s: float = 0.05,
+        imu_timeout_s: float = 0.1,
+        wheel_gate_mps: float | None = 0.2,
         gravity_mps2: float = 9.81,
     ) -> None:
         require_positive(
@@ -199,8 +223,10 @@ class GnssInsEkf:
             gyro_bias_sd=gyro_bias_sd,
             gnss_sigma_scale=gnss_sigma_scale,
             accel_spike_mps2=accel_spike_mps2,
+            gyro_spike_radps=gyro_spike_radps,
             spike_window_s=spike_window_s,
             reopen_doubt_s=reopen_doubt_s,
+            imu_timeout_s=imu_timeout_s,
             gravity_mps2=gravity_mps2,
         )
         if not 0.0 <= gnss_correlated_fraction <= 1.0:
@@ -239,7 +265,10 @@ class GnssInsEkf:
         self.reopen_doubt_s = reopen_doubt_s
         self.gate_allows_consider = gate_allows_consider
         self.accel_spike_mps2 = accel_spike_mps2
+        self.gyro_spike_radps = gyro_spike_radps
         self.spike_window_s = spike_window_s
+        self.imu_timeout_s = imu_timeout_s
+        self.wheel_gate_mps = wheel_gate_mps
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
         self.lever_arm_m = np.asarray(context.gnss_antenna.translation_m, dtype=float)
         self.field_enu = np.asarray(context.magnetic_field_enu_t, dtype=float)
@@ -272,16 +301,33 @@ class GnssInsEkf:
         self._first_fix_s: float | None = None
         self._fix_sigma_m = np.zeros(3)  # of the last accepted fix (or the aligning one)
         self._travel_since_fix_m = 0.0
+        self._gap_var_m2 = 0.0  # where the robot may have driven while the IMU was silent
         self._disputed_var_m2 = 0.0  # half the squared disagreement with a refused fix
         self._doubt_var_m2 = 0.0  # the same with the fix a reopening took
         self._doubt_from_s = -np.inf
         self._mean_force_mps2: np.ndarray | None = None
+        self._mean_rate_radps: np.ndarray | None = None
+        self._frozen = FrozenStreams()
+        self.last_was_repeat = False
+        """Whether the latest message was a frozen repeat (and dropped)."""
+        self._latest_stamp_s = -np.inf  # of any message, repeats too: the robot's "now"
         self.imu_spikes = 0
+        self.wheel_speeds_refused = 0
         self.accepted_fixes = 0
         self.rejected_fixes = 0
 
     def update(self, message: Any) -> None:
-        """Take one message; messages older than the filter's time are dropped."""
+        """Take one message; older than the filter's time, or a frozen repeat: dropped."""
+        stamp_s = getattr(message, "stamp_s", None)
+        if stamp_s is not None and np.isfinite(stamp_s):
+            self._latest_stamp_s = max(self._latest_stamp_s, float(stamp_s))
+        self.last_was_repeat = self._frozen.is_repeat(message)
+        if self.last_was_repeat:
+            return
+        self._route(message)
+
+    def _route(self, message: Any) -> None:
+        """Hand a message to its handler (subclasses add theirs)."""
         if isinstance(message, ImuSample):
             self._on_imu(message)
         elif isinstance(message, WheelOdometry):
@@ -294,7 +340,8 @@ class GnssInsEkf:
         if not self.aligned:
             return None
         return PoseEstimate(
-            float(self.stamp_s),
+            # Without IMU samples the filter's time stands still; it is lost now.
+            float(self._latest_stamp_s if self.imu_silent else self.stamp_s),
             self.p.copy(),
             self.q.copy(),
             self.stated_covariance(),
@@ -327,7 +374,7 @@ class GnssInsEkf:
         correlated = (
             self.gnss_correlated_fraction * (self.gnss_sigma_scale * self._fix_sigma_m) ** 2
         )
-        scale = (self.odometry_scale_sd * self._travel_since_fix_m) ** 2
+        scale = (self.odometry_scale_sd * self._travel_since_fix_m) ** 2 + self._gap_var_m2
         return correlated + self.lever_arm_sd_m**2 + np.array([scale, scale, 0.0])
 
     def _doubt_now_m2(self) -> float:
@@ -338,13 +385,27 @@ class GnssInsEkf:
     @property
     def mode(self) -> str:
         """``rtk``, ``gnss``, ``dead_reckoning`` or ``lost`` (module docstring)."""
-        if not self.aligned:
+        if not self.aligned or self.imu_silent:
             return "lost"
         recent = self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s
         if recent and self._rejections == 0:
             return "rtk" if self._last_fix_quality == FixQuality.RTK_FIXED else "gnss"
         horizontal_sigma = float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
         return "dead_reckoning" if horizontal_sigma <= self.lost_sigma_m else "lost"
+
+    @property
+    def latest_stamp_s(self) -> float:
+        """The stamp of the latest message of any kind (frozen repeats too): the robot's now."""
+        return self._latest_stamp_s
+
+    @property
+    def imu_silent(self) -> bool:
+        """No IMU sample (none, or only frozen repeats) for ``imu_timeout_s`` while others come.
+
+        The filter's time is the IMU's: without it nothing is propagated and the estimate
+        stands still, so it says ``lost`` (and the controller stops) until samples return.
+        """
+        return self.aligned and self._latest_stamp_s - self.stamp_s > self.imu_timeout_s
 
     # ---------------------------------------------------------------------------------------
     # IMU: alignment, then strapdown prediction
@@ -371,27 +432,49 @@ class GnssInsEkf:
             while self._recent_imu and self._recent_imu[0].stamp_s < oldest:
                 self._recent_imu.popleft()
             return
-        dt = min(sample.stamp_s - self.stamp_s, 0.1)
+        gap_s = sample.stamp_s - self.stamp_s
+        dt = min(gap_s, 0.1)
+        if gap_s > self.imu_timeout_s:
+            # Samples return after a gap: the motion meanwhile was not integrated. The robot
+            # moved at most at its top speed; the velocity is known no better than itself.
+            speed = float(np.linalg.norm(self.v))
+            unseen_m = self.context.max_speed_mps * (gap_s - dt)
+            self.P[_P, _P] += np.eye(3) * unseen_m**2
+            self.P[_V, _V] += np.eye(3) * max(speed, 0.1) ** 2
+            # Stated until a fix is taken (a subclass whose P is not the filter's, the
+            # factor graph's marginals, would forget it otherwise).
+            self._gap_var_m2 += unseen_m**2
         self.stamp_s = sample.stamp_s
-        f = self._despiked(f, dt)
+        f, w = self._despiked(f, w, dt)
         self.gyro_radps, self.accel_mps2 = w, f
         self._predict(f - self.ba, w - self.bg, dt)
         self._travel_since_fix_m += float(np.hypot(self.v[0], self.v[1])) * dt
 
-    def _despiked(self, f: np.ndarray, dt: float) -> np.ndarray:
-        """``f``, or the recent mean if ``f`` is a spike (module docstring, Integrity)."""
-        mean = self._mean_force_mps2
-        if mean is None:
-            self._mean_force_mps2 = f.copy()
-            return f
-        jump = float(np.linalg.norm(f - mean))
+    def _despiked(self, f: np.ndarray, w: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``f`` and ``w``, each replaced by its recent mean if it is a spike.
+
+        Module docstring, Integrity. A replaced sample leaves the velocity (accelerometer)
+        or the attitude (gyro) the uncertainty of what it could have carried.
+        """
+        if self._mean_force_mps2 is None or self._mean_rate_radps is None:
+            self._mean_force_mps2, self._mean_rate_radps = f.copy(), w.copy()
+            return f, w
+        alpha = min(dt / self.spike_window_s, 1.0)
+        jump = float(np.linalg.norm(f - self._mean_force_mps2))
         if jump > self.accel_spike_mps2:
             self.imu_spikes += 1
             self.P[_V, _V] += np.eye(3) * (jump * dt) ** 2
-            return mean.copy()
-        alpha = min(dt / self.spike_window_s, 1.0)
-        self._mean_force_mps2 = mean + alpha * (f - mean)
-        return f
+            f = self._mean_force_mps2.copy()
+        else:
+            self._mean_force_mps2 += alpha * (f - self._mean_force_mps2)
+        turn = float(np.linalg.norm(w - self._mean_rate_radps))
+        if turn > self.gyro_spike_radps:
+            self.imu_spikes += 1
+            self.P[_TH, _TH] += np.eye(3) * (turn * dt) ** 2
+            w = self._mean_rate_radps.copy()
+        else:
+            self._mean_rate_radps += alpha * (w - self._mean_rate_radps)
+        return f, w
 
     def _predict(self, f_b: np.ndarray, w_b: np.ndarray, dt: float) -> None:
         R = quat_to_matrix(self.q)
@@ -523,24 +606,39 @@ class GnssInsEkf:
             return
         dt = message.stamp_s - previous.stamp_s
         travel = message.travel_m_since(previous)
-        speed = float(np.mean(travel)) / dt
         # A wheel at rest can tick back and forth by a count; standstill is under 2 cm/s.
         self._moving = bool(np.max(np.abs(travel)) / dt > STANDSTILL_SPEED_MPS)
-        self._wheel_speed_mps = speed
+        speed = forward_speed_mps(message, previous, self.context.max_speed_mps)
+        if speed is None:
+            self.wheel_speeds_refused += 1  # a count jump, or a side's encoders disagreeing
+        else:
+            self._wheel_speed_mps = speed
         if not self.aligned or dt > 0.5:
             return
         slip = self.wheel_slip_per_radps * abs(float(self.gyro_radps[2] - self.bg[2]))
-        self._correct_body_velocity(speed, self.wheel_speed_sd_mps + slip)
+        self._correct_body_velocity(speed, self.wheel_speed_sd_mps + slip, self.wheel_gate_mps)
 
-    def _correct_body_velocity(self, forward_mps: float | None, forward_sd_mps: float) -> None:
+    def _correct_body_velocity(
+        self, forward_mps: float | None, forward_sd_mps: float, gate_mps: float | None = None
+    ) -> None:
         """The body's velocity: ``forward_mps`` along x (None: not measured), none across.
 
         The non-holonomic constraint (a ground robot neither slides sideways nor takes off)
         with sigma ``nonholonomic_sd_mps``; it is what makes the heading observable from
-        position fixes while driving straight.
+        position fixes while driving straight. A forward speed more than ``gate_mps`` from
+        the filter's and outside the 99.9 % region of its innovation is not taken: encoders
+        that stopped counting (a frozen stream says the robot stands while the IMU and the
+        fixes say it drives), wheels spinning on wet grass.
         """
         R = quat_to_matrix(self.q)
         v_body = R.T @ self.v
+        if forward_mps is not None and gate_mps is not None:
+            h = R[:, 0]  # d(forward speed) / d(velocity); the attitude's share is left out
+            innovation_var = float(h @ self.P[_V, _V] @ h) + forward_sd_mps**2
+            bound = max(gate_mps, float(np.sqrt(GATE_CHI2_1DOF * innovation_var)))
+            if abs(forward_mps - v_body[0]) > bound:
+                self.wheel_speeds_refused += 1
+                forward_mps = None
         rows = slice(0, 3) if forward_mps is not None else slice(1, 3)
         H = np.zeros((3, 15))
         H[:, _V] = R.T
@@ -602,6 +700,7 @@ class GnssInsEkf:
             self._last_fix_quality = FixQuality(fix.quality)
             self._fix_sigma_m = sigma
             self._travel_since_fix_m = 0.0
+            self._gap_var_m2 = 0.0
             self._disputed_var_m2 = 0.0
             if fix.quality != FixQuality.RTK_FIXED and self._doubt_now_m2() > 0.0:
                 # Fixes that agree with the one a reopening took prove nothing unless they are

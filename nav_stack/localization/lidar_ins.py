@@ -101,17 +101,17 @@ class LidarInsEkf(GnssInsEkf):
     def _reset_registration(self) -> None:
         """Forget the registration's state (a subclass's odometry)."""
 
-    def update(self, message: Any) -> None:
-        """Take one message (IMU, GNSS, LiDAR; wheel odometry only for the alignment)."""
+    def _route(self, message: Any) -> None:
+        """IMU, GNSS, LiDAR; wheel odometry only for the alignment."""
         if isinstance(message, LidarScan):
             self._on_scan(message)
         else:
-            super().update(message)
+            super()._route(message)
 
     @property
     def mode(self) -> str:
         """``rtk``, ``lidar``, ``dead_reckoning`` or ``lost`` (module docstring)."""
-        if not self.aligned:
+        if not self.aligned or self.imu_silent:
             return "lost"
         recent = self.stamp_s - self._last_fix_accepted_s <= self.gnss_timeout_s
         if recent and self._rejections == 0:

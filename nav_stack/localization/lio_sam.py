@@ -73,7 +73,15 @@ import numpy as np
 from gtsam.symbol_shorthand import B, C, V, X
 
 from nav_stack.geometry import geodetic_to_enu, matrix_to_quat, quat_to_matrix, wrap_angle
-from nav_stack.localization.gnss_ins_ekf import _BA, _BG, _P, _TH, _V, GnssInsEkf
+from nav_stack.localization.gnss_ins_ekf import (
+    _BA,
+    _BG,
+    _P,
+    _TH,
+    _V,
+    GATE_CHI2_2DOF,
+    GnssInsEkf,
+)
 from nav_stack.localization.lidar_ins import KissOdometry, relative_motion
 from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import (
@@ -134,6 +142,9 @@ class LioSam(GnssInsEkf):
         loop_translation_sd_m: Sigma of a loop closure's horizontal translation (height:
             four times it).
         loop_yaw_sd_rad: Sigma of its turn about z (roll, pitch: ten times).
+        gnss_disagreement_s: How long RTK fixed fixes must disagree with the estimate beyond
+            its stated covariance before a GNSS factor without the Huber kernel moves the
+            graph onto them (the robot was moved; see ``_check_against``).
         **ekf: The IMU's noise and the alignment (:class:`GnssInsEkf`).
     """
 
@@ -165,9 +176,11 @@ class LioSam(GnssInsEkf):
         loop_min_inlier_fraction: float = 0.6,
         loop_translation_sd_m: float = 0.05,
         loop_yaw_sd_rad: float = float(np.radians(0.3)),
+        gnss_disagreement_s: float = 0.5,
         **ekf: Any,
     ) -> None:
         require_positive(
+            gnss_disagreement_s=gnss_disagreement_s,
             map_voxel_m=map_voxel_m,
             loop_radius_m=loop_radius_m,
             loop_min_travel_m=loop_min_travel_m,
@@ -206,6 +219,7 @@ class LioSam(GnssInsEkf):
         self.loop_min_inlier_fraction = loop_min_inlier_fraction
         self.loop_translation_sd_m = loop_translation_sd_m
         self.loop_yaw_sd_rad = loop_yaw_sd_rad
+        self.gnss_disagreement_s = gnss_disagreement_s
         super().__init__(context, gnss_timeout_s=gnss_timeout_s, **ekf)
 
     def reset(self) -> None:
@@ -225,6 +239,8 @@ class LioSam(GnssInsEkf):
         self._keyframe_pose: tuple[np.ndarray, np.ndarray] = (self.p.copy(), np.eye(3))
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._fix: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._fix_robust = True  # the next GNSS factor under the Huber kernel
+        self._disagree_since_s: float | None = None
         self._last_gnss_factor_s = -np.inf
         self._rtk_now = True  # the latest fix was RTK fixed (or none was refused yet)
         self._last_registration_s = -np.inf
@@ -252,7 +268,7 @@ class LioSam(GnssInsEkf):
     @property
     def mode(self) -> str:
         """``rtk``, ``lidar``, ``dead_reckoning`` or ``lost`` (module docstring)."""
-        if not self.aligned:
+        if not self.aligned or self.imu_silent:
             return "lost"
         if self._rtk_now and self.stamp_s - self._last_gnss_factor_s <= self.gnss_timeout_s:
             return "rtk"
@@ -264,12 +280,12 @@ class LioSam(GnssInsEkf):
             return "lidar"
         return "dead_reckoning"
 
-    def update(self, message: Any) -> None:
-        """Take one message (IMU, GNSS, LiDAR; wheel odometry only for the alignment)."""
+    def _route(self, message: Any) -> None:
+        """IMU, GNSS, LiDAR; wheel odometry only for the alignment."""
         if isinstance(message, LidarScan):
             self._on_scan(message)
         else:
-            super().update(message)
+            super()._route(message)
 
     # ---------------------------------------------------------------------------------------
 
@@ -333,7 +349,7 @@ class LioSam(GnssInsEkf):
         dt = min(self.stamp_s - before, 0.1)
         self._pim.integrateMeasurement(
             np.asarray(self.accel_mps2, float),  # the filter's, spikes replaced
-            np.asarray(sample.angular_velocity_radps, float),
+            np.asarray(self.gyro_radps, float),
             dt,
         )
 
@@ -349,19 +365,56 @@ class LioSam(GnssInsEkf):
             return
         if not self.use_gnss:
             return
-        if fix.quality != FixQuality.RTK_FIXED:
+        fixed = fix.quality == FixQuality.RTK_FIXED
+        if not fixed and fix.stamp_s >= self._last_gnss_factor_s:
             # The receiver says it has no RTK now: the mode leaves rtk at once rather than
             # gnss_timeout_s after the last GNSS factor (1.9 s measured), as the EKF does.
-            if fix.stamp_s >= self._last_gnss_factor_s:
-                self._rtk_now = False
+            self._rtk_now = False
+        if fix.quality == FixQuality.NONE:
             return
-        self._rtk_now = True
         enu = geodetic_to_enu(
             fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
         )
         sigma = np.maximum(np.asarray(fix.sigma_enu_m, dtype=float), self.gnss_sigma_floor_m)
-        if np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma)):
+        if not (np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma))):
+            return
+        self._check_against(fix.stamp_s, enu, sigma, fixed)
+        if fixed:  # factors from RTK fixed fixes only
+            self._rtk_now = True
             self._fix = (float(fix.stamp_s), np.asarray(enu, float), sigma)
+
+    def _check_against(
+        self, stamp_s: float, enu: np.ndarray, sigma: np.ndarray, fixed: bool
+    ) -> None:
+        """A fix the estimate does not explain: state the disagreement, then believe the fix.
+
+        The GNSS factors' Huber kernel takes a fix metres off as an outlier, so after a kidnap
+        the graph kept the odometry's pose 1.3 m off while stating centimetres. While a fix
+        is outside the 99.9 % region of the two, the stated covariance covers the
+        disagreement (as the EKF's does); held for ``gnss_disagreement_s`` by RTK fixed
+        fixes, the next GNSS factor is Gaussian, and the graph moves onto the fixes. Float
+        and standalone fixes only doubt (they are decimetres to metres off, and make no
+        factor): after a kidnap while the receiver had no RTK they kept the graph from
+        stating centimetres 1 m off for the 4.5 s until RTK returned.
+        """
+        antenna = self.p + quat_to_matrix(self.q) @ self.lever_arm_m
+        off = (enu - antenna)[:2]
+        stated = self.stated_covariance()
+        var = (
+            max(stated[0, 0], stated[1, 1])
+            - self._disputed_var_m2
+            + float(np.max(sigma[:2]) * self.gnss_sigma_scale) ** 2
+        )
+        if float(off @ off) <= GATE_CHI2_2DOF * var:
+            self._disputed_var_m2 = 0.0
+            self._disagree_since_s = None
+            return
+        self._disputed_var_m2 = 0.5 * float(off @ off)
+        if not fixed:
+            return
+        if self._disagree_since_s is None:
+            self._disagree_since_s = stamp_s
+        self._fix_robust = stamp_s - self._disagree_since_s < self.gnss_disagreement_s
 
     # ---------------------------------------------------------------------------------------
 
@@ -430,11 +483,13 @@ class LioSam(GnssInsEkf):
             age = self.stamp_s - fix_s
             if -0.05 <= age <= self.gnss_timeout_s:
                 measured = enu + self.v * max(age, 0.0)
-                graph.add(
-                    gtsam.GPSFactorArm(
-                        X(j), measured, self.lever_arm_m.copy(), _huber(sigma, self.huber_k)
-                    )
+                noise = (
+                    _huber(sigma, self.huber_k)
+                    if self._fix_robust
+                    else gtsam.noiseModel.Diagonal.Sigmas(sigma)
                 )
+                graph.add(gtsam.GPSFactorArm(X(j), measured, self.lever_arm_m.copy(), noise))
+                self._fix_robust = True
                 self.gnss_factors += 1
                 self._last_gnss_factor_s = self.stamp_s
                 self._fix = None
@@ -443,6 +498,7 @@ class LioSam(GnssInsEkf):
                 # distance driven (0.42 m stated after 20 m under RTK, NEES 0.14).
                 self._fix_sigma_m = sigma  # floored when the fix was taken (_on_gnss)
                 self._travel_since_fix_m = 0.0
+                self._gap_var_m2 = 0.0
         values.insert(X(j), _pose3(self.p, self.q))
         values.insert(V(j), self.v.copy())
         values.insert(B(j), self._bias())
@@ -762,12 +818,12 @@ class AprilLioSam(LioSam):
             return "tag"
         return base
 
-    def update(self, message: Any) -> None:
-        """Take one message: camera frames too."""
+    def _route(self, message: Any) -> None:
+        """Camera frames too."""
         if isinstance(message, CameraFrame):
             self._on_camera(message)
         else:
-            super().update(message)
+            super()._route(message)
 
     def _on_camera(self, frame: CameraFrame) -> None:
         if self._detector is None or not self._graph_ready:

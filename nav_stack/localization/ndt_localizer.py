@@ -24,16 +24,21 @@ What an estimate claims (its mode and covariance) follows what it rests on:
   ``odometry_drift_per_m`` of the distance travelled, until it passes ``lost_sigma_m``;
   then ``ndt`` falls back to the embedded GNSS/INS filter and re-initialises from RTK, and
   ``ndt_only`` says ``lost``.
+- ``lost`` while the IMU is silent (:attr:`GnssInsEkf.imu_silent`: no sample, or frozen
+  repeats, for ``imu_timeout_s``): nothing carries the pose between sweeps or deskews them.
 - A refused match (score, correction): ``ndt`` re-initialises from RTK at once, as the study
   does; ``ndt_only`` is lost for good. ``ndt`` without a match lately re-initialises from RTK
   as soon as the filter is RTK-fixed.
 - ``ndt`` checks its pose against every RTK fix, fixed or float: while a fix is outside the
   99.9 % region of the two (the fix's reported SD times the filter's ``gnss_sigma_scale``),
-  the stated covariance covers the disagreement; held for ``rtk_disagreement_s`` (the robot
-  was moved, or NDT locked onto the next tree of a periodic row), the pose moves onto the
-  fix (mode ``rtk``, or ``gnss`` for a float fix) for the next match to take up. If that
-  match moves it most of the way back, the fix was the wrong one (a wrong integer ambiguity,
-  a reflected satellite) and fixes are not believed over NDT for ``rtk_distrust_s``.
+  the stated covariance covers the disagreement; held for ``rtk_disagreement_s`` by RTK
+  fixed fixes (the robot was moved, or NDT locked onto the next tree of a periodic row),
+  the pose moves onto the fix (mode ``rtk``) for the next match to take up. A float fix
+  only doubts: after corrections return a receiver's float solution sits metres off for
+  seconds while reporting decimetres, and moving a good match onto it put the estimate
+  2.8 m off. If the first match after a move takes it most of the way back, the fix was the
+  wrong one (a wrong integer ambiguity, a reflected satellite) and fixes are not believed
+  over NDT for ``rtk_distrust_s``.
 """
 
 from __future__ import annotations
@@ -208,7 +213,7 @@ class NdtLocalizer(RtkAnchoredScans):
     def update(self, message: object) -> None:
         """As :class:`RtkAnchoredScans`, then the integrity checks (module docstring)."""
         super().update(message)
-        if not self.initialised:
+        if not self.initialised or self.ekf.last_was_repeat:
             return
         if self._horizontal_var_m2(disagreement=False) > self.lost_sigma_m**2:
             if self.rescue_with_rtk:
@@ -255,6 +260,10 @@ class NdtLocalizer(RtkAnchoredScans):
             return
         # Until it is resolved, the estimate vouches for no less than the disagreement.
         self._disagreement_var_m2 = 0.5 * float(off @ off)
+        if fix.quality != FixQuality.RTK_FIXED:
+            # A float solution is decimetres to metres (for seconds after corrections return:
+            # metres, with a reported SD of decimetres); it may doubt a match, never move it.
+            return
         if self._disagree_since_s is None:
             self._disagree_since_s = fix.stamp_s
         if fix.stamp_s - self._disagree_since_s < self.rtk_disagreement_s:
@@ -267,14 +276,16 @@ class NdtLocalizer(RtkAnchoredScans):
         self.matched = False
         self._disagree_since_s = None
         self._disagreement_var_m2 = 0.0
-        self._anchor("rtk" if fix.quality == FixQuality.RTK_FIXED else "gnss", fix.stamp_s, fix_var)
+        self._anchor("rtk", fix.stamp_s, fix_var)
 
     def estimate(self) -> PoseEstimate | None:
         """The NDT pose (carried by odometry since the last sweep), or the fallback's."""
         if self.initialised:
             cov = np.diag([self._horizontal_var_m2()] * 2 + [0.05**2] + [np.radians(0.5) ** 2] * 3)
+            # Without IMU samples the odometry's time stands still; the estimate is lost now.
+            stamp_s = self.ekf.latest_stamp_s if self.ekf.imu_silent else self.odometry.stamp_s
             return PoseEstimate(
-                float(self.odometry.stamp_s),
+                float(stamp_s),
                 self.odometry.position_m.copy(),
                 self.odometry.quat_wxyz.copy(),
                 cov,
@@ -297,6 +308,8 @@ class NdtLocalizer(RtkAnchoredScans):
     def mode(self) -> str:
         """``lidar``, ``rtk``, ``gnss``, ``dead_reckoning`` or ``lost`` (module docstring)."""
         if self.initialised:
+            if self.ekf.imu_silent:
+                return "lost"  # nothing carries the pose between sweeps, nor deskews them
             if self._held():
                 return self.anchor
             if self._horizontal_var_m2(disagreement=False) > self.lost_sigma_m**2:

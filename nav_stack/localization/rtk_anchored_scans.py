@@ -9,6 +9,7 @@ the subclass's ``_scan``.
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from nav_stack.geometry import matrix_to_quat, quat_from_rotvec, quat_multiply, 
 from nav_stack.localization.deskew import deskew
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.messages import ImuSample, LidarScan, WheelOdometry
+from nav_stack.odometry import forward_speed_mps
 
 
 class ScanOdometry:
@@ -83,15 +85,20 @@ class ScanOdometry:
         self.quat_wxyz = matrix_to_quat(rotation @ then_r.T @ now_r)
         self.history.clear()
 
-    def wheels(self, message: WheelOdometry) -> None:
-        """The mean wheel speed since the previous encoder message."""
+    def wheels(self, message: WheelOdometry, max_speed_mps: float) -> None:
+        """The mean wheel speed since the previous encoder message.
+
+        Counts that cannot be right (:func:`~nav_stack.odometry.forward_speed_mps`: a jump, a
+        side's encoders disagreeing) leave the speed as it was.
+        """
         previous = self._last_wheels
         if previous is not None and message.stamp_s <= previous.stamp_s:
             return
         self._last_wheels = message
         if previous is not None:
-            travel = message.travel_m_since(previous)
-            self.speed_mps = float(np.mean(travel)) / (message.stamp_s - previous.stamp_s)
+            speed = forward_speed_mps(message, previous, max_speed_mps)
+            if speed is not None:
+                self.speed_mps = speed
 
 
 class RtkAnchoredScans:
@@ -107,12 +114,21 @@ class RtkAnchoredScans:
     initialised: bool
 
     def update(self, message: Any) -> None:
-        """Feed the GNSS/INS filter; propagate; handle LiDAR sweeps; start from RTK."""
+        """Feed the GNSS/INS filter; propagate; handle LiDAR sweeps; start from RTK.
+
+        The filter is fed every message and drops frozen repeats itself; the odometry and
+        the sweeps skip them likewise (:mod:`nav_stack.localization.frozen`).
+        """
         self.ekf.update(message)
+        if self.ekf.last_was_repeat:
+            return
         if isinstance(message, ImuSample):
+            if self.ekf.aligned and message.stamp_s == self.ekf.stamp_s:
+                # The filter's reading of it: a gyro knock replaced by the recent mean.
+                message = replace(message, angular_velocity_radps=self.ekf.gyro_radps.copy())
             self.odometry.imu_sample(message, self.ekf.bg if self.ekf.aligned else np.zeros(3))
         elif isinstance(message, WheelOdometry):
-            self.odometry.wheels(message)
+            self.odometry.wheels(message, self.ekf.context.max_speed_mps)
         elif isinstance(message, LidarScan):
             self._scan(message)
         if not self.initialised:

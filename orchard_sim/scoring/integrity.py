@@ -16,14 +16,15 @@ For each scheduled fault (``faults:``) of a run:
   mode held when it began, looked for until :data:`DETECT_WITHIN_S` after its end (NaN if the
   mode does not change by then);
 - *time to recover*: from the fault's end (or its detection, if later) to the first estimate
-  back in that mode, not misleading, and stating a horizontal SD no more than twice the one
-  it stated when the fault began (an estimate that covers a 3 m error by a 3 m sigma is
-  honest, not recovered); NaN if never;
+  back in that mode, not misleading, stating a horizontal SD no more than twice the one it
+  stated when the fault began (an estimate that covers a 3 m error by a 3 m sigma is
+  honest, not recovered), and followed by no misleading estimate in the fault's aftermath
+  (until :data:`DETECT_WITHIN_S` after its end); NaN if never;
 - *silent error*: the largest horizontal error of a misleading estimate from the fault's
-  start until it recovered (0 if none): what the fault cost while the localizer claimed a
-  mode it did not have; and *misleading time*, how long its estimates were misleading
-  meanwhile (a kidnap is misleading until the first measurement that contradicts it, and
-  no localizer can do better than that).
+  start until it recovered or its aftermath ended, whichever is later (0 if none): what the
+  fault cost while the localizer claimed a mode it did not have; and *misleading time*, how
+  long its estimates were misleading meanwhile (a kidnap is misleading until the first
+  measurement that contradicts it, and no localizer can do better than that).
 
 A fault's silent error and misleading time stop where the next fault begins (the errors from
 then on are the next fault's). Estimates are compared with the truth interpolated at their
@@ -47,7 +48,8 @@ NEES_GATE_2DOF = GATE_CHI2_2DOF
 """99.9 % quantile of chi-square with 2 degrees of freedom (the localizers' own gate)."""
 
 DETECT_WITHIN_S = 10.0
-"""A mode change later than this after a fault's end is not its detection."""
+"""A fault's aftermath: a mode change later than this after its end is not its detection,
+and a misleading estimate within it is the fault's."""
 
 
 def horizontal_errors(truth: GroundTruth, track: EstimateTrack) -> np.ndarray:
@@ -169,14 +171,26 @@ def _fault_metrics(
     from_s = fault.end_s if np.isnan(detect) else max(fault.end_s, fault.start_s + detect)
     k0 = before[-1] if len(before) else after_start[0]
     sd = _horizontal_sd(track)
-    good = (track.mode == held) & ~misleading & (t >= from_s) & (sd <= 2.0 * sd[k0] + 1e-9)
+    # The fault's aftermath: until DETECT_WITHIN_S after its end (or the next fault). An
+    # estimate is recovered only if nothing misleading follows it in the aftermath (a gyro
+    # knock is harmless for the next epoch and misleading a second later).
+    look_end = min(until_s, fault.end_s + DETECT_WITHIN_S)
+    bad_later = misleading & (t >= from_s) & (t <= look_end)
+    last_bad_s = float(t[bad_later].max()) if bad_later.any() else -np.inf
+    good = (
+        (track.mode == held)
+        & ~misleading
+        & (t >= from_s)
+        & (t > last_bad_s)
+        & (sd <= 2.0 * sd[k0] + 1e-9)
+    )
     if good.any():
         first = int(np.flatnonzero(good)[0])
         recover = float(max(t[first] - from_s, 0.0))
         recovered_at = float(t[first])
     else:
         recover, recovered_at = nan, float("inf")
-    window = (t >= fault.start_s) & (t <= min(recovered_at, until_s)) & misleading
+    window = (t >= fault.start_s) & (t <= min(max(recovered_at, look_end), until_s)) & misleading
     held_for = np.diff(t, append=t[-1])  # each estimate stands until the next one
     return {
         f"{prefix}_detect_s": Metric(

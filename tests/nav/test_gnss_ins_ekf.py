@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pymap3d
 import pytest
@@ -137,3 +139,93 @@ def test_with_no_fix_at_all_there_is_no_estimate() -> None:
     ekf = GnssInsEkf(context())
     assert run(ekf, messages) is None
     assert ekf.mode == "lost"
+
+
+def _replace(messages, kind, start_s: float, end_s: float, change):
+    """``messages`` with those of ``kind`` stamped in [start_s, end_s) passed through ``change``."""
+    out, last = [], None
+    for m in messages:
+        if isinstance(m, kind) and start_s <= m.stamp_s < end_s:
+            m = change(m, last)
+        elif isinstance(m, kind):
+            last = m
+        out.append(m)
+    return out
+
+
+def _frozen(m, last):
+    """The last message before the window again, with ``m``'s stamp (a hung driver)."""
+    return dataclasses.replace(last, stamp_s=m.stamp_s)
+
+
+def test_a_frozen_imu_makes_it_lost_at_once_and_it_comes_back_after() -> None:
+    messages, truth = straight_drive(16.0, 0)
+    messages = _replace(messages, ImuSample, 10.0, 11.0, _frozen)
+    ekf = GnssInsEkf(context())
+    assert run(ekf, messages, until_s=10.0).mode == "rtk"
+    during = run(ekf, [m for m in messages if 10.0 < m.stamp_s <= 10.2])
+    # Lost 0.1 s in (imu_timeout_s), and said at the time of the latest message.
+    assert during.mode == "lost" and during.stamp_s == pytest.approx(10.2)
+    assert ekf._frozen.repeats == 41  # 10.000, 10.005, ..., 10.200 s
+    est = run(ekf, [m for m in messages if 10.2 < m.stamp_s <= 12.0])
+    assert est.mode == "rtk"
+    assert np.linalg.norm(est.position_m[:2] - truth(est.stamp_s)[:2]) < 0.05
+
+
+def test_a_frozen_fix_is_not_taken_and_ends_the_mode() -> None:
+    messages, truth = straight_drive(14.0, 0)
+    messages = _replace(messages, GnssFix, 10.0, 12.0, _frozen)
+    ekf = GnssInsEkf(context())
+    run(ekf, messages, until_s=10.0)
+    accepted = ekf.accepted_fixes
+    est = run(ekf, [m for m in messages if 10.0 < m.stamp_s <= 11.9])
+    assert ekf.accepted_fixes == accepted and ekf.rejected_fixes == 0  # dropped, not gated
+    assert est.mode == "dead_reckoning"
+    assert np.linalg.norm(est.position_m[:2] - truth(est.stamp_s)[:2]) < 0.1
+
+
+def test_a_gyro_knock_is_replaced_not_integrated() -> None:
+    messages, _ = straight_drive(14.0, 0)
+
+    def knock(m, last):  # 2 rad/s about z for 0.1 s: 11.5 deg of heading if integrated
+        return dataclasses.replace(
+            m, angular_velocity_radps=m.angular_velocity_radps + np.array([0, 0, 2])
+        )
+
+    ekf = GnssInsEkf(context())
+    est = run(ekf, _replace(messages, ImuSample, 10.0, 10.1, knock), until_s=10.2)
+    assert ekf.imu_spikes == 20
+    assert abs(np.degrees(est.yaw_rad - 0.4)) < 0.5
+    clean = GnssInsEkf(context(), gyro_spike_radps=1e9)  # the filter without the check
+    assert (
+        abs(
+            np.degrees(
+                run(clean, _replace(messages, ImuSample, 10.0, 10.1, knock), 10.2).yaw_rad - 0.4
+            )
+        )
+        > 5.0
+    )
+
+
+@pytest.mark.parametrize("fault", ["stuck", "frozen"])
+def test_encoders_that_stop_counting_are_not_believed(fault: str) -> None:
+    # One encoder stuck (its side's two wheels disagree), or the whole stream frozen (all
+    # four say standstill while the robot drives at 1 m/s): 3 s of it, no GNSS since 9 s.
+    messages, truth = straight_drive(14.0, 1, gnss_until_s=9.0)
+
+    def broken(m, last):
+        ticks = last.ticks.copy()
+        if fault == "stuck":
+            ticks, ticks[2] = m.ticks.copy(), last.ticks[2]
+        return dataclasses.replace(m, ticks=ticks)
+
+    messages = _replace(messages, WheelOdometry, 10.0, 13.0, broken)
+    ekf = GnssInsEkf(context())
+    est = run(ekf, messages, until_s=13.0)
+    assert est.mode == "dead_reckoning"
+    assert ekf.wheel_speeds_refused >= 0.9 * 3.0 * 50
+    # The IMU and the non-holonomic constraint carry it: centimetres over 3 s, 4 s unaided.
+    assert np.linalg.norm(est.position_m[:2] - truth(13.0)[:2]) < 0.15
+    if fault == "frozen":  # the filter that takes what the counts say stops with them
+        blind = run(GnssInsEkf(context(), wheel_gate_mps=None), messages, until_s=13.0)
+        assert np.linalg.norm(blind.position_m[:2] - truth(13.0)[:2]) > 1.0

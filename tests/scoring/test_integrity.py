@@ -123,3 +123,28 @@ def test_a_fault_is_detected_at_the_mode_change_and_recovered_when_consistent_ag
     assert np.isnan(quiet["fault0_gnss_outage_detect_s"].value)
     assert quiet["fault0_gnss_outage_recover_s"].value == pytest.approx(0.0, abs=0.021)
     assert quiet["fault0_gnss_outage_silent_error"].value == 0.0
+
+
+def test_what_goes_wrong_in_a_faults_aftermath_is_the_faults() -> None:
+    # A 0.1 s gyro knock at 5 s: the next estimates are still right, but the heading it left
+    # walks the position off from 6 s to 8 s (misleading while 5 cm is claimed), then a fix
+    # pulls it back. The fault is recovered at 8 s, not at its end, and costs those 2 s.
+    truth = _truth()  # 20 s at 50 Hz
+    n, t = len(truth), truth.time_s
+    knock = SimpleNamespace(kind="imu_spike", start_s=5.0, end_s=5.1)
+    modes = np.array(["rtk"] * n, dtype=object)
+    error = np.zeros((n, 2))
+    walking = (t >= 6.0) & (t < 8.0)
+    error[walking, 0] = 0.5
+    metrics = integrity_metrics(truth, _track(truth, error, 0.05, modes), [knock])
+    assert metrics["fault0_imu_spike_recover_s"].value == pytest.approx(8.0 - 5.1, abs=0.021)
+    assert metrics["fault0_imu_spike_misleading_s"].value == pytest.approx(2.0, abs=0.021)
+    assert metrics["fault0_imu_spike_silent_error"].value == pytest.approx(0.5)
+    assert np.isnan(metrics["fault0_imu_spike_detect_s"].value)
+    # Past the aftermath (10 s after the end) an error is no longer the knock's.
+    late = error.copy()
+    late[walking] = 0.0
+    late[(t >= 16.0) & (t < 17.0), 0] = 0.5
+    quiet = integrity_metrics(truth, _track(truth, late, 0.05, modes), [knock])
+    assert quiet["fault0_imu_spike_recover_s"].value == pytest.approx(0.0, abs=0.021)
+    assert quiet["fault0_imu_spike_misleading_s"].value == 0.0

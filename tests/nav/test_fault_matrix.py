@@ -1,0 +1,171 @@
+"""Every registered localizer against the faults its sensors can have, in the closed loop.
+
+One run per localizer schedules the faults of the sensors it reads, one after the other, and
+each fault is held to what a localizer that knows when it is wrong must do: never state a
+covariance its error breaks for longer than it takes a measurement to contradict it
+(misleading time), no error beyond that while claiming a mode (silent error), and leave its
+mode within a bound when an input it relies on is gone (detect). Frozen streams repeat
+their last message with fresh stamps (a hung driver); a stuck encoder stops counting; a
+spike knocks the IMU for 0.1 s (20 m/s^2, 3 rad/s: 17 degrees of heading if integrated).
+
+Before the checks of issue 17's last part (measured on these runs, seed 0): a frozen LiDAR
+pulled ``ndt`` / ``ndt_only`` back onto the frozen sweep (silent 1.8 / 3.9 m, misleading
+2.1 / 3.8 s); a frozen RTK fix moved ``ndt`` 3.6 m; frozen encoders catching up made ``ndt``
+jump 4.7 m and stand still 61 % of the run; a gyro knock left ``gnss_ins_ekf`` misleading
+for 1 s; a frozen IMU went unnoticed; ``lio_sam_gnss`` stayed 1-1.3 m off after a kidnap,
+misleading 1.4-4.5 s; ``ndt`` took float fixes 1.5 m off after corrections returned (silent
+2.8 m).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from orchard_sim.config import Scenario
+from orchard_sim.harness.run import simulate
+from tests.nav.test_ins import dense_canopy, field_run, open_sky
+from tests.nav.test_lio_sam import tag_alley
+
+KNOCK = {"accel_mps2": [20.0, 0.0, 0.0], "gyro_radps": [0.0, 0.0, 3.0]}
+SECTOR = {"azimuth_deg": 90.0, "width_deg": 120.0}  # mud on the window, the left third
+
+
+def _fault(kind: str, start_s: float, duration_s: float | None = None, **extra: Any) -> dict:
+    window = {} if duration_s is None else {"duration_s": duration_s}
+    return {"kind": kind, "start_s": start_s, **window, **extra}
+
+
+def _clear(seed: int, localizer: str) -> Scenario:
+    """Open canopy with the LiDAR, driven on whatever the estimate says (lio_sam drifts)."""
+    scenario = field_run(seed, localizer, {"porosity": 1.0}, 40.0)
+    nav = scenario.nav.model_copy(update={"controller_params": {"max_position_sd_m": None}})
+    return scenario.model_copy(update={"nav": nav})
+
+
+# localizer: (scenario, faults, {fault index: largest detect_s}). Faults in the order they
+# happen; each one's metrics stop where the next begins.
+MATRIX: dict[str, tuple[Any, list[dict], dict[int, float]]] = {
+    "gnss_ins_ekf": (
+        open_sky,
+        [
+            _fault("frozen", 5.0, 1.0, sensor="imu"),
+            _fault("frozen", 8.0, 2.0, sensor="gnss"),
+            _fault("encoder_stuck", 12.0, 3.0, wheel="rear_left"),
+            _fault("frozen", 16.0, 3.0, sensor="wheel_odometry"),
+            _fault("imu_spike", 20.0, **KNOCK),
+        ],
+        {0: 0.15, 1: 0.6},
+    ),
+    "ins_only": (  # lost within seconds of driving off: nothing left to detect
+        open_sky,
+        [_fault("imu_spike", 8.0, **KNOCK), _fault("frozen", 14.0, 1.0, sensor="imu")],
+        {},
+    ),
+    "ndt": (
+        dense_canopy,
+        [
+            _fault("frozen", 8.0, 2.0, sensor="lidar"),
+            _fault("frozen", 13.0, 2.0, sensor="gnss"),
+            _fault("frozen", 17.0, 3.0, sensor="wheel_odometry"),
+            _fault("imu_spike", 21.0, **KNOCK),
+            _fault("frozen", 23.0, 1.0, sensor="imu"),
+            _fault("lidar_sector", 25.0, 3.0, **SECTOR),
+        ],
+        {0: 0.5, 4: 0.15},
+    ),
+    "ndt_only": (
+        dense_canopy,
+        [
+            _fault("frozen", 8.0, 2.0, sensor="lidar"),
+            _fault("encoder_stuck", 13.0, 3.0, wheel="front_right"),
+            _fault("imu_spike", 19.0, **KNOCK),
+            _fault("frozen", 22.0, 1.0, sensor="imu"),
+            _fault("lidar_sector", 25.0, 3.0, **SECTOR),
+        ],
+        {0: 0.5, 3: 0.15},
+    ),
+    "kiss_icp_ins": (  # GNSS gone so that the LiDAR carries the filter
+        dense_canopy,
+        [
+            _fault("gnss_outage", 6.0, 30.0),
+            _fault("frozen", 9.0, 2.0, sensor="lidar"),
+            _fault("imu_spike", 14.0, **KNOCK),
+            _fault("lidar_sector", 18.0, 5.0, **SECTOR),
+            _fault("frozen", 26.0, 1.0, sensor="imu"),
+        ],
+        {0: 0.15, 1: 0.6, 4: 0.15},
+    ),
+    "sift_icp_ins": (
+        dense_canopy,
+        [
+            _fault("gnss_outage", 6.0, 30.0),
+            _fault("frozen", 9.0, 2.0, sensor="lidar"),
+            _fault("imu_spike", 14.0, **KNOCK),
+            _fault("lidar_sector", 18.0, 5.0, **SECTOR),
+            _fault("frozen", 26.0, 1.0, sensor="imu"),
+        ],
+        {0: 0.15, 1: 0.6, 4: 0.15},
+    ),
+    "lio_sam": (
+        _clear,
+        [  # (its sigma passes 1 m within 20 s or so: lost, nothing left to detect)
+            _fault("frozen", 5.0, 1.0, sensor="imu"),
+            _fault("frozen", 8.0, 2.0, sensor="lidar"),
+            _fault("imu_spike", 13.0, **KNOCK),
+            _fault("lidar_blackout", 16.0, 3.0),
+        ],
+        {0: 0.15, 1: 0.6, 3: 0.6},
+    ),
+    "lio_sam_gnss": (
+        _clear,
+        [
+            _fault("frozen", 8.0, 2.0, sensor="gnss"),
+            _fault("rtk_lost", 13.0, 4.0),
+            _fault("kidnap", 19.0, offset_m=[1.0, 0.0]),
+        ],
+        {0: 2.5, 1: 0.15},
+    ),
+    "april_lio_sam": (
+        tag_alley,
+        [
+            _fault("frozen", 8.0, 2.0, sensor="camera"),
+            _fault("lidar_blackout", 14.0, 3.0),
+            _fault("kidnap", 22.0, offset_m=[1.0, 0.0]),
+        ],
+        {1: 1.5},
+    ),
+    "april_lio_sam_gnss": (
+        tag_alley,
+        [
+            _fault("gnss_outage", 8.0, 4.0),
+            _fault("frozen", 14.0, 2.0, sensor="camera"),
+            _fault("frozen", 19.0, 2.0, sensor="lidar"),
+        ],
+        {0: 0.15, 2: 2.0},
+    ),
+}
+
+
+@pytest.mark.parametrize("localizer", sorted(MATRIX))
+def test_each_localizer_knows_when_its_inputs_fail(localizer: str) -> None:
+    make, faults, detect_within_s = MATRIX[localizer]
+    base = make(0, localizer)
+    scenario = base.model_validate({**base.model_dump(), "faults": faults})
+    m = simulate(scenario).metrics
+    assert m["collisions"].value == 0
+    for k, fault in enumerate(faults):
+        prefix = f"fault{k}_{fault['kind']}"
+        what = f"{prefix} ({fault.get('sensor', '')})"
+        # Every fault began before the route ended (NaN: no estimate after its start).
+        assert math.isfinite(m[f"{prefix}_misleading_s"].value), what
+        # A kidnap is invisible until the next fix or tag: 0.1 s; nothing else may mislead.
+        bound = 0.15 if fault["kind"] == "kidnap" else 0.0
+        assert m[f"{prefix}_misleading_s"].value <= bound, what
+        if fault["kind"] != "kidnap":
+            assert m[f"{prefix}_silent_error"].value == 0.0, what
+        if k in detect_within_s:
+            assert m[f"{prefix}_detect_s"].value < detect_within_s[k], what
+    assert m["loc_misleading_fraction"].value < 0.005
