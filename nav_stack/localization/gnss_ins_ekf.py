@@ -169,6 +169,9 @@ class GnssInsEkf:
             before issue 17). Not the innovation test alone: under field realism the wheels'
             speed scatters by 0.04 m/s at 1 m/s (the physics' wheel bounce on rough ground)
             against ``wheel_speed_sd_mps``, and that test refused 5-9 % of clean readings.
+        drop_repeated_readings: Drop messages that repeat their stream's last reading bit
+            for bit (a frozen driver; :mod:`nav_stack.localization.frozen`). Real sensors'
+            noise makes two readings differ; for noise-free synthetic streams pass False.
         gravity_mps2: Local gravity.
     """
 
@@ -207,6 +210,7 @@ class GnssInsEkf:
         spike_window_s: float = 0.05,
         imu_timeout_s: float = 0.1,
         wheel_gate_mps: float | None = 0.2,
+        drop_repeated_readings: bool = True,
         gravity_mps2: float = 9.81,
     ) -> None:
         require_positive(
@@ -269,6 +273,7 @@ class GnssInsEkf:
         self.spike_window_s = spike_window_s
         self.imu_timeout_s = imu_timeout_s
         self.wheel_gate_mps = wheel_gate_mps
+        self.drop_repeated_readings = drop_repeated_readings
         self.gravity = np.array([0.0, 0.0, -gravity_mps2])
         self.lever_arm_m = np.asarray(context.gnss_antenna.translation_m, dtype=float)
         self.field_enu = np.asarray(context.magnetic_field_enu_t, dtype=float)
@@ -321,7 +326,7 @@ class GnssInsEkf:
         stamp_s = getattr(message, "stamp_s", None)
         if stamp_s is not None and np.isfinite(stamp_s):
             self._latest_stamp_s = max(self._latest_stamp_s, float(stamp_s))
-        self.last_was_repeat = self._frozen.is_repeat(message)
+        self.last_was_repeat = self.drop_repeated_readings and self._frozen.is_repeat(message)
         if self.last_was_repeat:
             return
         self._route(message)

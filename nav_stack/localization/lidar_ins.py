@@ -69,6 +69,9 @@ class LidarInsEkf(GnssInsEkf):
         turn_sd_rad: SD of its turn about z.
         max_failed_registrations: Consecutive refused registrations (without RTK) after which
             the localizer says ``lost``.
+        max_scan_gap_s: A sweep this long after the previous usable one (a blackout, a
+            frozen driver, sweeps with too few points) is not registered across the gap: the
+            registration starts again from it (None: registered across any gap).
         **ekf: The inertial filter's parameters (:class:`GnssInsEkf`).
     """
 
@@ -80,9 +83,13 @@ class LidarInsEkf(GnssInsEkf):
         displacement_sd_m: float = 0.02,
         turn_sd_rad: float = np.radians(0.1),
         max_failed_registrations: int = 5,
+        max_scan_gap_s: float | None = None,
         **ekf: Any,
     ) -> None:
         require_positive(displacement_sd_m=displacement_sd_m, turn_sd_rad=turn_sd_rad)
+        if max_scan_gap_s is not None:
+            require_positive(max_scan_gap_s=max_scan_gap_s)
+        self.max_scan_gap_s = max_scan_gap_s
         self.displacement_sd_m = displacement_sd_m
         self.turn_sd_rad = turn_sd_rad
         self.max_failed_registrations = max_failed_registrations
@@ -163,6 +170,10 @@ class LidarInsEkf(GnssInsEkf):
         self._correct_body_velocity(None, 0.0)
         R = quat_to_matrix(self.q)
         previous = self._previous_scan
+        gap = self.max_scan_gap_s
+        if previous is not None and gap is not None and self.stamp_s - previous[0] > gap:
+            self._reset_registration()  # nothing registered across a gap (max_scan_gap_s)
+            previous = None
         predicted = np.eye(4)
         if previous is not None:
             _, p_prev, _, R_prev = previous
@@ -275,6 +286,12 @@ class KissIcpIns(LidarInsEkf):
         voxel_m: KISS-ICP's local-map voxel (its rule: range / 100; 1 m for the C16's 100 m).
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this (the robot itself) are not used.
+        max_scan_gap_s: As :class:`LidarInsEkf`'s, 0.5 s here: KISS-ICP registers onto its
+            local map from the INS's guess, and across a 3 s blackout in a periodic row it
+            locked onto the next trees (1.7 m off, stating decimetres; gates' dense canopy,
+            seed 1). SIFT-ICP's coarse stage needs no guess, and registering across the gap
+            corrects the INS's drift over it (without it, seed 0's 4 s blackout left the INS's
+            along-row velocity error for ICP to confirm: 1.9 m off, misleading 4.4 s).
         **params: :class:`LidarInsEkf`'s parameters.
     """
 
@@ -286,13 +303,14 @@ class KissIcpIns(LidarInsEkf):
         voxel_m: float = 0.5,
         max_range_m: float = 50.0,
         min_range_m: float = 1.0,
+        max_scan_gap_s: float | None = 0.5,
         **params: Any,
     ) -> None:
         require_positive(voxel_m=voxel_m, max_range_m=max_range_m)
         self.voxel_m = voxel_m
         self.max_range_m = max_range_m
         self.min_range_m = min_range_m
-        super().__init__(context, **params)
+        super().__init__(context, max_scan_gap_s=max_scan_gap_s, **params)
 
     def _reset_registration(self) -> None:
         self.odometry = KissOdometry(self.voxel_m, self.max_range_m, self.min_range_m)

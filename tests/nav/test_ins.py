@@ -24,7 +24,7 @@ def test_strapdown_on_perfect_imu_data_follows_a_circle() -> None:
     # 1 m/s on a 5 m circle (0.2 rad/s), level: the body feels the centripetal 0.2 m/s² to
     # its left and gravity's reaction up.
     speed, rate, rate_hz = 1.0, 0.2, 200.0
-    ins = InsOnlyLocalizer(CONTEXT)
+    ins = InsOnlyLocalizer(CONTEXT, drop_repeated_readings=False)  # noise-free: all repeat
     ins.aligned, ins.stamp_s = True, 0.0
     ins.p, ins.v, ins.q = np.zeros(3), np.array([speed, 0.0, 0.0]), quat_from_euler(0, 0, 0)
     force = np.array([0.0, speed * rate, 9.81])
@@ -38,7 +38,7 @@ def test_strapdown_on_perfect_imu_data_follows_a_circle() -> None:
 
 
 def test_after_alignment_ins_only_takes_no_fix() -> None:
-    ins = InsOnlyLocalizer(CONTEXT, alignment_s=0.5)
+    ins = InsOnlyLocalizer(CONTEXT, alignment_s=0.5, drop_repeated_readings=False)
     still = np.array([0.0, 0.0, 9.81])
     for k in range(200):
         ins.update(ImuSample(k * 0.005, still, np.zeros(3), np.array([3e-5, 0.0, -4e-5])))
