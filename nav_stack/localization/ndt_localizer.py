@@ -31,14 +31,15 @@ What an estimate claims (its mode and covariance) follows what it rests on:
   as soon as the filter is RTK-fixed.
 - ``ndt`` checks its pose against every RTK fix, fixed or float: while a fix is outside the
   99.9 % region of the two (the fix's reported SD times the filter's ``gnss_sigma_scale``),
-  the stated covariance covers the disagreement; held for ``rtk_disagreement_s`` by RTK
-  fixed fixes (the robot was moved, or NDT locked onto the next tree of a periodic row),
-  the pose moves onto the fix (mode ``rtk``) for the next match to take up. A float fix
-  only doubts: after corrections return a receiver's float solution sits metres off for
-  seconds while reporting decimetres, and moving a good match onto it put the estimate
-  2.8 m off. If the first match after a move takes it most of the way back, the fix was the
-  wrong one (a wrong integer ambiguity, a reflected satellite) and fixes are not believed
-  over NDT for ``rtk_distrust_s``.
+  the stated covariance covers the disagreement; held for ``rtk_disagreement_s`` by such
+  fixes (the robot was moved, or NDT locked onto the next tree of a periodic row), the pose
+  moves onto the fix (mode ``rtk``, or ``gnss`` for a float fix) for the next match to take
+  up. A float fix within ``float_settle_s`` of the receiver's carrier solution beginning
+  only doubts: just after corrections return a float solution sits metres off for seconds
+  while reporting decimetres, and moving a good match onto it put the estimate 2.8 m off.
+  If the first match after a move takes it most of the way back, the fix was the wrong one
+  (a wrong integer ambiguity, a reflected satellite) and fixes are not believed over NDT
+  for ``rtk_distrust_s``.
 """
 
 from __future__ import annotations
@@ -78,6 +79,8 @@ class NdtLocalizer(RtkAnchoredScans):
             believed.
         rtk_distrust_s: How long RTK is not believed over NDT after the first match from a
             fix moved the pose back (the fix was wrong).
+        float_settle_s: A float fix moves the pose only once the receiver has held a
+            carrier solution (float or fixed) this long; before, it only doubts.
     """
 
     name = "ndt"
@@ -103,8 +106,10 @@ class NdtLocalizer(RtkAnchoredScans):
         lost_sigma_m: float = 1.0,
         rtk_disagreement_s: float = 0.5,
         rtk_distrust_s: float = 10.0,
+        float_settle_s: float = 10.0,
     ) -> None:
         require_positive(
+            float_settle_s=float_settle_s,
             match_timeout_s=match_timeout_s,
             map_sd_m=map_sd_m,
             match_sd_m=match_sd_m,
@@ -132,6 +137,7 @@ class NdtLocalizer(RtkAnchoredScans):
         self.lost_sigma_m = lost_sigma_m
         self.rtk_disagreement_s = rtk_disagreement_s
         self.rtk_distrust_s = rtk_distrust_s
+        self.float_settle_s = float_settle_s
         self.reset()
 
     def reset(self) -> None:
@@ -153,6 +159,7 @@ class NdtLocalizer(RtkAnchoredScans):
         self._disagreement_var_m2 = 0.0
         self._jump_m: np.ndarray | None = None  # the last move onto an RTK fix
         self._distrust_rtk_until_s = -np.inf
+        self._carrier_since_s: float | None = None  # the receiver's carrier solution began
 
     def _try_initialise(self) -> None:
         if not (self.rescue_with_rtk or not self.ever_initialised):
@@ -238,7 +245,12 @@ class NdtLocalizer(RtkAnchoredScans):
     def _check_against(self, fix: GnssFix) -> None:
         """An RTK fix that NDT's pose does not explain: believe it once it persists."""
         carrier = (FixQuality.RTK_FIXED, FixQuality.RTK_FLOAT)
-        if fix.quality not in carrier or fix.stamp_s < self._distrust_rtk_until_s:
+        if fix.quality not in carrier:
+            self._carrier_since_s = None  # no carrier solution: the next float starts over
+            return
+        if self._carrier_since_s is None:
+            self._carrier_since_s = fix.stamp_s
+        if fix.stamp_s < self._distrust_rtk_until_s:
             return
         enu = geodetic_to_enu(
             fix.latitude_deg, fix.longitude_deg, fix.height_m, self.context.geodetic_origin
@@ -260,9 +272,13 @@ class NdtLocalizer(RtkAnchoredScans):
             return
         # Until it is resolved, the estimate vouches for no less than the disagreement.
         self._disagreement_var_m2 = 0.5 * float(off @ off)
-        if fix.quality != FixQuality.RTK_FIXED:
-            # A float solution is decimetres to metres (for seconds after corrections return:
-            # metres, with a reported SD of decimetres); it may doubt a match, never move it.
+        if fix.quality != FixQuality.RTK_FIXED and (
+            self._carrier_since_s is None
+            or fix.stamp_s - self._carrier_since_s < self.float_settle_s
+        ):
+            # A float solution converges over its first seconds: just after corrections
+            # return it sits metres off while reporting decimetres. It may doubt a match
+            # then, not move it.
             return
         if self._disagree_since_s is None:
             self._disagree_since_s = fix.stamp_s
@@ -276,7 +292,7 @@ class NdtLocalizer(RtkAnchoredScans):
         self.matched = False
         self._disagree_since_s = None
         self._disagreement_var_m2 = 0.0
-        self._anchor("rtk", fix.stamp_s, fix_var)
+        self._anchor("rtk" if fix.quality == FixQuality.RTK_FIXED else "gnss", fix.stamp_s, fix_var)
 
     def estimate(self) -> PoseEstimate | None:
         """The NDT pose (carried by odometry since the last sweep), or the fallback's."""
