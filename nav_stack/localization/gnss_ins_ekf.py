@@ -465,21 +465,30 @@ class GnssInsEkf:
             self._mean_force_mps2, self._mean_rate_radps = f.copy(), w.copy()
             return f, w
         alpha = min(dt / self.spike_window_s, 1.0)
-        jump = float(np.linalg.norm(f - self._mean_force_mps2))
-        if jump > self.accel_spike_mps2:
-            self.imu_spikes += 1
-            self.P[_V, _V] += np.eye(3) * (jump * dt) ** 2
-            f = self._mean_force_mps2.copy()
-        else:
-            self._mean_force_mps2 += alpha * (f - self._mean_force_mps2)
-        turn = float(np.linalg.norm(w - self._mean_rate_radps))
-        if turn > self.gyro_spike_radps:
-            self.imu_spikes += 1
-            self.P[_TH, _TH] += np.eye(3) * (turn * dt) ** 2
-            w = self._mean_rate_radps.copy()
-        else:
-            self._mean_rate_radps += alpha * (w - self._mean_rate_radps)
+        f = self._despike(f, self._mean_force_mps2, self.accel_spike_mps2, _V, alpha, dt)
+        w = self._despike(w, self._mean_rate_radps, self.gyro_spike_radps, _TH, alpha, dt)
         return f, w
+
+    def _despike(
+        self,
+        value: np.ndarray,
+        mean: np.ndarray,
+        threshold: float,
+        block: slice,
+        alpha: float,
+        dt: float,
+    ) -> np.ndarray:
+        """``value``, or ``mean`` (updated in place otherwise) if it jumped past ``threshold``.
+
+        A replaced sample adds what it could have carried over ``dt`` to the ``block`` of P.
+        """
+        jump = float(np.linalg.norm(value - mean))
+        if jump > threshold:
+            self.imu_spikes += 1
+            self.P[block, block] += np.eye(3) * (jump * dt) ** 2
+            return mean.copy()
+        mean += alpha * (value - mean)
+        return value
 
     def _predict(self, f_b: np.ndarray, w_b: np.ndarray, dt: float) -> None:
         R = quat_to_matrix(self.q)

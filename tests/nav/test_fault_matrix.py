@@ -45,6 +45,17 @@ def _clear(seed: int, localizer: str) -> Scenario:
     return scenario.model_copy(update={"nav": nav})
 
 
+LIDAR_INERTIAL = (  # GNSS gone so that the LiDAR carries the filter
+    [
+        _fault("gnss_outage", 6.0, 30.0),
+        _fault("frozen", 9.0, 2.0, sensor="lidar"),
+        _fault("imu_spike", 14.0, **KNOCK),
+        _fault("lidar_sector", 18.0, 5.0, **SECTOR),
+        _fault("frozen", 26.0, 1.0, sensor="imu"),
+    ],
+    {0: 0.15, 1: 0.6, 4: 0.15},
+)
+
 # localizer: (scenario, faults, {fault index: largest detect_s}). Faults in the order they
 # happen; each one's metrics stop where the next begins.
 MATRIX: dict[str, tuple[Any, list[dict], dict[int, float]]] = {
@@ -87,28 +98,8 @@ MATRIX: dict[str, tuple[Any, list[dict], dict[int, float]]] = {
         ],
         {0: 0.5, 3: 0.15},
     ),
-    "kiss_icp_ins": (  # GNSS gone so that the LiDAR carries the filter
-        dense_canopy,
-        [
-            _fault("gnss_outage", 6.0, 30.0),
-            _fault("frozen", 9.0, 2.0, sensor="lidar"),
-            _fault("imu_spike", 14.0, **KNOCK),
-            _fault("lidar_sector", 18.0, 5.0, **SECTOR),
-            _fault("frozen", 26.0, 1.0, sensor="imu"),
-        ],
-        {0: 0.15, 1: 0.6, 4: 0.15},
-    ),
-    "sift_icp_ins": (
-        dense_canopy,
-        [
-            _fault("gnss_outage", 6.0, 30.0),
-            _fault("frozen", 9.0, 2.0, sensor="lidar"),
-            _fault("imu_spike", 14.0, **KNOCK),
-            _fault("lidar_sector", 18.0, 5.0, **SECTOR),
-            _fault("frozen", 26.0, 1.0, sensor="imu"),
-        ],
-        {0: 0.15, 1: 0.6, 4: 0.15},
-    ),
+    "kiss_icp_ins": (dense_canopy, *LIDAR_INERTIAL),
+    "sift_icp_ins": (dense_canopy, *LIDAR_INERTIAL),
     "lio_sam": (
         _clear,
         [  # (its sigma passes 1 m within 20 s or so: lost, nothing left to detect)
