@@ -39,15 +39,19 @@ from scipy.spatial import cKDTree
 
 from nav_stack.geometry import quat_to_matrix, skew, yaw_of
 from nav_stack.localization.deskew import scan_in_body
-from nav_stack.localization.gnss_ins_ekf import _BG, _TH, _V, GATE_CHI2_2DOF, GnssInsEkf
+from nav_stack.localization.gnss_ins_ekf import (
+    _BG,
+    _TH,
+    _V,
+    GATE_CHI2_1DOF,
+    GATE_CHI2_2DOF,
+    GnssInsEkf,
+)
 from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, WheelOdometry
 from nav_stack.params import require_positive
 from nav_stack.registration.icp import Registration, icp
 from nav_stack.registration.sift_icp import sift_icp
-
-GATE_CHI2_1DOF = 10.83
-"""99.9 % quantile of chi-square with 1 degree of freedom."""
 
 
 def relative_motion(
