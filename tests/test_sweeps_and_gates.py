@@ -426,3 +426,31 @@ def test_ctrl_c_keeps_the_finished_runs(tmp_path: Path, base: Path) -> None:
     assert runs == ["000"]  # no half-written folder of the interrupted run
     rows = read_results(out)
     assert [r["run_id"] for r in rows] == ["000"] and rows[0]["status"] == "ok"
+
+
+def test_a_run_of_many_overrides_gets_a_folder_name_a_file_system_takes(
+    tmp_path: Path, base: Path
+) -> None:
+    # A gate that set a dozen fields (scenarios/ci/faults_april_lio_sam.yaml) made run
+    # folder names longer than the 255 bytes a file name may have: every run failed with
+    # "File name too long".
+    many = """\
+  sensors.lidar.enabled: [true]
+  sensors.camera.enabled: [true]
+  sensors.camera.mount: [left]
+  sensors.camera.rate_hz: [5.0]
+  orchard.tags.height_m: [0.8]
+  orchard.tags.spacing_m: [5.0]
+  orchard.trees_per_row: [12]
+  route.alleys: [[0]]
+  sim.max_duration_s: [45.0]
+  realism.gnss.time_to_first_fix_s: [0.0]
+  realism.gnss.rtk_convergence_s: [0.0]
+  faults: [[{kind: lidar_blackout, start_s: 12.0, duration_s: 3.0},
+            {kind: kidnap, start_s: 22.0, offset_m: [1.0, 0.0]}]]
+  seed: [0]
+"""
+    (run,) = load_sweep(sweep_file(tmp_path, many)).runs
+    assert run.run_id.startswith("000-enabled=true-enabled=true-mount=left-rate_hz=5.0")
+    assert len(run.run_id) <= 4 + 100
+    (tmp_path / f".{run.run_id}-seed=0.tmp1234").mkdir()  # as the executor makes it

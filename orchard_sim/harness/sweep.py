@@ -80,6 +80,12 @@ class Sweep:
     timeout_s: float
 
 
+RUN_LABEL_MAX_CHARS = 100
+"""A run's folder name is its index and a label of its overrides cut to this length (the
+index keeps names unique): a gate that sets a dozen fields made names past the 255 bytes a
+file name may have ("File name too long"), and every run of it failed."""
+
+
 def _slug(value: Any) -> str:
     text = json.dumps(value) if not isinstance(value, str) else value
     return re.sub(r"[^A-Za-z0-9.+-]+", "_", text).strip("_")[:40] or "x"
@@ -137,6 +143,7 @@ def sweep_from_mapping(spec: Any, path: Path) -> Sweep:
             except ScenarioError as error:
                 raise ScenarioError(f"{path}: {error}") from None
             label = "-".join(f"{k.split('.')[-1]}={_slug(v)}" for k, v in overrides.items())
+            label = label[:RUN_LABEL_MAX_CHARS].rstrip("-_")
             run_id = f"{len(specs):03d}" + (f"-{label}" if label else "")
             specs.append(RunSpec(run_id, overrides, scenario.model_dump(mode="json")))
     return Sweep(str(spec.get("name", path.stem)), tuple(specs), tuple(paths), float(timeout))
