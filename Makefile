@@ -33,8 +33,10 @@ $(STAMP): pyproject.toml | system-deps
 demo: $(STAMP)
 	$(VENV)/bin/orchard-sim run scenarios/demo.yaml --out results/demo
 
+# On every core (pytest-xdist): each test file on one worker, so that a file's module
+# fixtures (the maps and runs its tests share) are built once. Serial: add -p no:xdist.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 gates: $(STAMP)
 	ORCHARD_SIM_CACHE=results/map-cache $(VENV)/bin/orchard-sim gate scenarios/ci/ \
