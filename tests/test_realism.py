@@ -125,14 +125,19 @@ def test_profiles_switch_every_source_and_a_source_alone() -> None:
 
 
 IDEAL_BEFORE_FIELD_REALISM = {
-    # Recorded with the commit before field realism (f820882) on this scenario.
-    "loc_lateral_mean": 0.026753653183115258,
-    "loc_heading_mean": 0.5021677878206532,
-    "loc_vertical_rmse": 0.014378256259315318,
-    "tracking_lateral_mean": 0.03238629406951531,
-    "gnss_fixed_fraction": 0.608421052631579,
-    "duration_s": 47.54,
-    "distance_driven_m": 38.973548681733206,
+    # Recorded with the commit before field realism (f820882) on this scenario, and again
+    # when the robot was first let come to rest before t = 0 (2026-12-22; it had been put
+    # down 1 cm above the ground and rocked onto its tyres while the alignment averaged its
+    # gyro: then lateral 0.0268 m, heading 0.502 deg, vertical 0.0144 m, tracking 0.0324 m,
+    # RTK fixed 0.608, 47.54 s, 38.97 m). What the ideal profile simulates is otherwise the
+    # same as before field realism.
+    "loc_lateral_mean": 0.015118670324757007,
+    "loc_heading_mean": 0.4593537961770321,
+    "loc_vertical_rmse": 0.01817314992551402,
+    "tracking_lateral_mean": 0.014701028041869783,
+    "gnss_fixed_fraction": 0.7962184873949579,
+    "duration_s": 47.7,
+    "distance_driven_m": 39.0068122585523,
 }
 
 

@@ -20,6 +20,8 @@ error-state Kalman filter", 2017, local-angle form).
 - **Alignment**: before it moves the robot stands still for ``alignment_s``: the mean
   specific force gives roll and pitch, the magnetometer (tilt-compensated, against the site's
   field) gives yaw, the mean angular rate the gyro bias; the first fix gives position.
+  Still wheels are not enough: the IMU must say the body kept still too (a robot set down
+  rocks on its tyres, and the rocking taken for gyro bias tilts the attitude by degrees).
   A robot that is already moving when the filter starts (a replay joined late, an episode
   that starts driving) aligns from the GNSS track instead: two accepted fixes at least
   ``motion_alignment_m`` apart within ``motion_alignment_window_s``, driven nearly straight
@@ -134,6 +136,10 @@ class GnssInsEkf:
         max_consecutive_rejections: After this many rejected fixes in a row, the next is taken.
         lost_sigma_m: Horizontal position sigma beyond which the filter reports ``lost``.
         alignment_s: Standstill time used for the initial alignment.
+        standstill_spread: The alignment's standstill: the IMU's readings scatter at most this
+            many times the datasheet's noise per sample.
+        standstill_sigmas: ... and the means of its two halves agree within this many sigmas
+            of the noise (None: the IMU is not checked, the wheels alone say standstill).
         motion_alignment_m: Track length an alignment in motion needs.
         motion_alignment_window_s: The track's fixes must lie within this time.
         gyro_bias_sd: Initial gyro bias uncertainty when aligning in motion, rad/s (the
@@ -195,6 +201,8 @@ class GnssInsEkf:
         max_consecutive_rejections: int = 10,
         lost_sigma_m: float = 1.0,
         alignment_s: float = 1.0,
+        standstill_spread: float = 3.0,
+        standstill_sigmas: float | None = 5.0,
         motion_alignment_m: float = 1.0,
         motion_alignment_window_s: float = 3.0,
         gyro_bias_sd: float = 0.0436,
@@ -222,6 +230,7 @@ class GnssInsEkf:
             gnss_timeout_s=gnss_timeout_s,
             lost_sigma_m=lost_sigma_m,
             alignment_s=alignment_s,
+            standstill_spread=standstill_spread,
             motion_alignment_m=motion_alignment_m,
             motion_alignment_window_s=motion_alignment_window_s,
             gyro_bias_sd=gyro_bias_sd,
@@ -233,6 +242,8 @@ class GnssInsEkf:
             imu_timeout_s=imu_timeout_s,
             gravity_mps2=gravity_mps2,
         )
+        if standstill_sigmas is not None:
+            require_positive(standstill_sigmas=standstill_sigmas)
         if not 0.0 <= gnss_correlated_fraction <= 1.0:
             raise ValueError(
                 f"gnss_correlated_fraction must be within 0..1, got {gnss_correlated_fraction}"
@@ -258,6 +269,8 @@ class GnssInsEkf:
         self.max_consecutive_rejections = max_consecutive_rejections
         self.lost_sigma_m = lost_sigma_m
         self.alignment_s = alignment_s
+        self.standstill_spread = standstill_spread
+        self.standstill_sigmas = standstill_sigmas
         self.motion_alignment_m = motion_alignment_m
         self.motion_alignment_window_s = motion_alignment_window_s
         self.gyro_bias_sd = gyro_bias_sd
@@ -518,7 +531,7 @@ class GnssInsEkf:
         if self._first_imu_s is None or len(self._static) < 2:
             return False
         span = self._static[-1].stamp_s - self._static[0].stamp_s
-        if span < 0.9 * self.alignment_s or self._moving:
+        if span < 0.9 * self.alignment_s or self._moving or not self._imu_at_rest():
             return False
         f = np.mean([s.specific_force_mps2 for s in self._static], axis=0)
         w = np.mean([s.angular_velocity_radps for s in self._static], axis=0)
@@ -547,6 +560,38 @@ class GnssInsEkf:
         self.aligned = True
         self._fix_sigma_m = np.maximum(sigma, self.gnss_sigma_floor_m)
         self._static.clear()
+        return True
+
+    def _imu_at_rest(self) -> bool:
+        """Whether the IMU says the body kept still over the alignment window.
+
+        Wheels that do not turn are not a standstill: a robot set down rocks on its tyres,
+        someone leans on it. The window's gyro and accelerometer readings must scatter no
+        more than ``standstill_spread`` times the datasheet's noise per sample, and the mean of
+        its second half must not differ from its first half's by more than
+        ``standstill_sigmas`` of what the sensor's noise allows (a rocking that has nearly
+        died away, or a slow tilt, which the gyro bias would otherwise absorb). The 1e-9 lets
+        noise-free synthetic streams through.
+        """
+        if self.standstill_sigmas is None:
+            return True
+        samples = self._static
+        stamps = np.array([sample.stamp_s for sample in samples])
+        dt = float(np.median(np.diff(stamps)))
+        half = len(samples) // 2
+        for readings, density in (
+            (np.array([x.angular_velocity_radps for x in samples]), self.gyro_noise_density),
+            (np.array([x.specific_force_mps2 for x in samples]), self.accel_noise_density),
+        ):
+            if np.any(readings.std(axis=0) > self.standstill_spread * density / np.sqrt(dt)):
+                return False
+            # The sensor's own noise, from successive differences: a slow motion (a rocking,
+            # a tilt) barely changes them, and it is what the window's mean must be tested on.
+            noise = np.diff(readings, axis=0).std(axis=0) / np.sqrt(2.0)
+            drift = np.abs(readings[:half].mean(axis=0) - readings[half:].mean(axis=0))
+            allowed = self.standstill_sigmas * noise * np.sqrt(4.0 / len(samples)) + 1e-9
+            if np.any(drift > allowed):
+                return False
         return True
 
     def _align_in_motion(self, stamp_s: float, fix_enu: np.ndarray, sigma: np.ndarray) -> bool:

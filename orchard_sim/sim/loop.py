@@ -20,6 +20,15 @@ from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.obstacles import ObstacleCourse
 from orchard_sim.world.terrain import Terrain
 
+SETTLE_MAX_S = 3.0
+"""Longest the robot is let settle onto the ground at reset, before the clock starts."""
+
+SETTLE_SPEED_MPS = 1e-3
+"""At rest: the body's speed below this, and its turn rate below ``SETTLE_RATE_RADPS``."""
+
+SETTLE_RATE_RADPS = 1e-4
+"""0.006 deg/s: under what a second of the IMU's gyro noise lets an alignment resolve."""
+
 
 @dataclass(frozen=True)
 class RobotState:
@@ -105,6 +114,8 @@ class Simulation:
         self.collisions_by_kind: dict[str, int] = {}
         """Contacts begun with each kind of thing (``tree``, ``post``, ``person``, ...)."""
         self._recorder = TruthRecorder()
+        self.settle_s = 0.0
+        """How long the robot took to come to rest at the last reset (before t = 0)."""
         self.ground = ground
         self._tyres = np.array(
             [model.geom(f"{ROBOT_PREFIX}wheel_{name}").id for name in WHEEL_NAMES]
@@ -139,8 +150,9 @@ class Simulation:
                 np.sin(yaw / 2),
             ]
         mujoco.mj_forward(self.model, self.data)
+        self.drive.reset()  # before the settle: it holds the wheels with a zero command
+        self._settle()
         self.clock.reset()
-        self.drive.reset()
         if self.scheduler is not None:
             self.scheduler.reset()
         self._touching.clear()
@@ -152,6 +164,34 @@ class Simulation:
             mujoco.mj_forward(self.model, self.data)
         self._recorder = TruthRecorder()
         self._record()
+
+    def _settle(self) -> None:
+        """Let the robot come to rest on the ground, then start the clock from there.
+
+        The robot is put down level, 1 cm above the terrain under its centre; on rough ground
+        it drops and rocks onto its wheels for about half a second (measured: 2 deg/s of roll
+        for 0.3 s, 0.2 m/s down). A real robot is at rest when it is switched on, and an
+        alignment that averaged the rocking took it for gyro bias (0.6 deg/s of roll: the
+        tilt drifted 1.5 deg in 4 s). The wheels are held (a zero command) while it settles,
+        for at most ``SETTLE_MAX_S`` (1-2 s on the shipped orchards); then the time is set back
+        to 0 with the robot where it came to rest. Nothing is sensed or recorded meanwhile.
+        """
+        d = self.data
+        d.ctrl[self._actuators] = self.drive.command(Twist(0.0, 0.0))
+        if self.ground is not None:
+            self._grip()
+        steps = round(SETTLE_MAX_S / self.model.opt.timestep)
+        still = 0  # consecutive checks at rest: a rocking body passes through zero rate
+        for _ in range(0, steps, 10):
+            mujoco.mj_step(self.model, self.data, nstep=10)
+            speed = float(np.linalg.norm(d.qvel[self._qvel : self._qvel + 3]))
+            rate = float(np.linalg.norm(d.qvel[self._qvel + 3 : self._qvel + 6]))
+            still = still + 1 if speed < SETTLE_SPEED_MPS and rate < SETTLE_RATE_RADPS else 0
+            if still == 10:
+                break
+        self.settle_s = float(d.time)
+        d.time = 0.0
+        mujoco.mj_forward(self.model, self.data)
 
     @property
     def state(self) -> RobotState:

@@ -229,3 +229,33 @@ def test_encoders_that_stop_counting_are_not_believed(fault: str) -> None:
     if fault == "frozen":  # the filter that takes what the counts say stops with them
         blind = run(GnssInsEkf(context(), wheel_gate_mps=None), messages, until_s=13.0)
         assert np.linalg.norm(blind.position_m[:2] - truth(13.0)[:2]) > 1.0
+
+
+def _set_down(m, last):
+    """A robot set down on a slope: it rolls 0.6 deg over its first 0.3 s (2 deg/s), then
+    stands still, tilted; its wheels do not turn (the rocking measured in the simulator
+    before it let the robot settle, orchard_sim.sim.loop)."""
+    rate = 0.035 if m.stamp_s < 0.3 else 0.0
+    roll = 0.035 * min(m.stamp_s, 0.3)
+    f = m.specific_force_mps2
+    tilted = np.array([f[0], f[1] + 9.81 * np.sin(roll), f[2] - 9.81 * (1 - np.cos(roll))])
+    return dataclasses.replace(
+        m,
+        specific_force_mps2=tilted,
+        angular_velocity_radps=m.angular_velocity_radps + np.array([rate, 0.0, 0.0]),
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_an_alignment_waits_until_the_imu_is_still_not_only_the_wheels(seed: int) -> None:
+    messages, _ = straight_drive(3.0, seed)
+    messages = _replace(messages, ImuSample, 0.0, 3.0, _set_down)
+    ekf = GnssInsEkf(context())
+    assert run(ekf, messages, until_s=1.25) is None  # the rocking is in every 1 s window
+    assert run(ekf, [m for m in messages if 1.25 < m.stamp_s <= 2.0]) is not None
+    # The gyro bias is the standstill's (true x bias 0.002 rad/s), not the rocking's mean.
+    assert abs(ekf.bg[0] - 0.002) < 5e-4
+    # Without the IMU's say the rocking's 0.035 rad/s x 0.3 s is averaged into the bias.
+    blind = GnssInsEkf(context(), standstill_sigmas=None)
+    assert run(blind, messages, until_s=1.05) is not None
+    assert abs(blind.bg[0] - 0.002) > 5e-3

@@ -94,3 +94,23 @@ def test_scheduler_is_ticked_at_every_physics_step(small_layout) -> None:
         sim.step(Twist(0.0, 0.0))
     assert len(stamps) == 100
     np.testing.assert_allclose(np.diff(stamps), 0.01)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_robot_is_at_rest_on_the_ground_when_the_clock_starts(seed: int) -> None:
+    # Put down level 1 cm above rough ground, it drops and rocks onto its tyres: before the
+    # settle, 2 deg/s of roll for the first 0.3 s and 0.2 m/s down, which an alignment at
+    # the start took for gyro bias. Now the clock starts once it has come to rest.
+    orchard = small_orchard(terrain={"roughness_m": 0.03})
+    layout = generate_layout(orchard, np.random.default_rng(seed))
+    sim = make_sim(layout, (-5.0, 3.0, 0.0))
+    sim.reset((-5.0, 3.0, 0.0))
+    assert 0.2 < sim.settle_s < 3.0  # it had to settle, and it did before the bound
+    for _ in range(50):  # the first second, wheels held
+        sim.step(Twist(0.0, 0.0))
+    truth = sim.truth()
+    assert truth.time_s[0] == 0.0
+    # The mean turn rate an alignment would take for bias, and the largest speed: measured
+    # below 0.005 deg/s and 1 mm/s on the shipped orchards.
+    assert np.degrees(np.abs(truth.angular_velocity_radps.mean(axis=0))).max() < 0.02
+    assert np.linalg.norm(truth.linear_velocity_mps, axis=1).max() < 2e-3
