@@ -47,10 +47,9 @@ from nav_stack.localization.gnss_ins_ekf import (
     GATE_CHI2_2DOF,
     GnssInsEkf,
 )
-from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, WheelOdometry
 from nav_stack.params import require_positive
-from nav_stack.registration.icp import Registration, icp
+from nav_stack.registration.icp import Registration, icp, voxel_first_points
 from nav_stack.registration.sift_icp import sift_icp
 
 
@@ -293,9 +292,7 @@ class KissIcpIns(LidarInsEkf):
         max_scan_gap_s: As :class:`LidarInsEkf`'s, 0.5 s here: KISS-ICP registers onto its
             local map from the INS's guess, and across a 3 s blackout in a periodic row it
             locked onto the next trees (1.7 m off, stating decimetres; gates' dense canopy,
-            seed 1). SIFT-ICP's coarse stage needs no guess, and registering across the gap
-            corrects the INS's drift over it (without it, seed 0's 4 s blackout left the INS's
-            along-row velocity error for ICP to confirm: 1.9 m off, misleading 4.4 s).
+            seed 1). :class:`SiftIcpIns` starts again after a gap too.
         **params: :class:`LidarInsEkf`'s parameters.
     """
 
@@ -337,8 +334,9 @@ class SiftIcpIns(LidarInsEkf):
     (the turn and the displacement spread linearly over the firing times), levelled by the
     INS's roll and pitch (the study levels every scan by the IMU's attitude), stripped of the
     ground (points less than ``ground_clearance_m`` above the lowest 5 % of the sweep) and
-    thinned to ``voxel_m``. It is registered onto the sweep before it in 4 DOF (turn about z,
-    translation):
+    thinned to one measured point per ``voxel_m`` voxel (:func:`voxel_first_points`; voxel
+    centroids doubled the registrations' error). It is registered onto the sweep before it
+    in 4 DOF (turn about z, translation):
 
     - by ICP from the INS's predicted motion; accepted when it converged with at least
       ``min_inlier_fraction`` of the points paired within 0.5 m;
@@ -359,6 +357,13 @@ class SiftIcpIns(LidarInsEkf):
         ground_clearance_m: Height above the ground below which points are dropped.
         min_inlier_fraction: Acceptance test of a registration (see above).
         seed: Seed of SAC-IA's samples (the same sweeps give the same estimate).
+        max_scan_gap_s: As :class:`LidarInsEkf`'s, 0.5 s here (as KISS-ICP's). A
+            registration across a gap is a velocity measured over the gap, to
+            ``displacement_sd_m`` over its duration: after a 2 s frozen driver (gates' dense
+            canopy, seed 0) ICP from the INS's guess converged next to it (0.17 m off where
+            the guess was 0.16 m off), the coarse stage 0.26 m off, and either one, taken as
+            the velocity to 1 cm/s, left a 0.15 m/s error that the sweeps after could not
+            correct (1.4 m off, misleading 2.9 s).
         **params: :class:`LidarInsEkf`'s parameters.
     """
 
@@ -372,6 +377,7 @@ class SiftIcpIns(LidarInsEkf):
         ground_clearance_m: float = 0.3,
         min_inlier_fraction: float = 0.6,
         seed: int = 0,
+        max_scan_gap_s: float | None = 0.5,
         **params: Any,
     ) -> None:
         require_positive(voxel_m=voxel_m, max_range_m=max_range_m)
@@ -380,7 +386,7 @@ class SiftIcpIns(LidarInsEkf):
         self.ground_clearance_m = ground_clearance_m
         self.min_inlier_fraction = min_inlier_fraction
         self.seed = seed
-        super().__init__(context, **params)
+        super().__init__(context, max_scan_gap_s=max_scan_gap_s, **params)
 
     def _reset_registration(self) -> None:
         self._previous_cloud: np.ndarray | None = None
@@ -421,7 +427,7 @@ class SiftIcpIns(LidarInsEkf):
             return points, level
         ground_z = np.percentile(points[:, 2], 5.0)
         points = points[points[:, 2] > ground_z + self.ground_clearance_m]
-        return voxel_downsample(points, self.voxel_m), level
+        return voxel_first_points(points, self.voxel_m), level
 
     def register(
         self, scan: LidarScan, predicted_motion: np.ndarray

@@ -9,7 +9,7 @@ from nav_stack.geometry import quat_from_euler, quat_to_matrix
 from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import Extrinsics
 from nav_stack.registration.features import fpfh, normals
-from nav_stack.registration.icp import Registration, icp, rigid_fit
+from nav_stack.registration.icp import Registration, icp, rigid_fit, voxel_first_points
 from nav_stack.registration.sift_icp import sift_icp
 from orchard_sim.config import CanopyConfig, LidarConfig
 from orchard_sim.sensors.lidar import Lidar
@@ -144,3 +144,58 @@ def test_sift_icp_succeeds_from_poor_guesses_where_icp_fails(orchard_lidar) -> N
     assert sift_ok >= 9
     assert icp_ok <= 5
     assert np.median(iterations["sift"]) < 0.5 * np.median(iterations["icp"])
+
+
+def test_thinning_keeps_one_measured_point_per_voxel() -> None:
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-3.0, 3.0, size=(5000, 3))
+    thinned = voxel_first_points(points, 0.5)
+    keys = np.floor(points / 0.5).astype(int)
+    assert len(thinned) == len(np.unique(keys, axis=0))  # every occupied voxel, once
+    # Each kept point is the first of its voxel's points, in the cloud's order.
+    first_of: dict[tuple[int, ...], int] = {}
+    for k, key in enumerate(map(tuple, keys)):
+        first_of.setdefault(key, k)
+    np.testing.assert_array_equal(thinned, points[sorted(first_of.values())])
+    assert voxel_first_points(np.zeros((0, 3)), 0.5).shape == (0, 3)
+
+
+def _raw_scan(lidar: Lidar, position: np.ndarray, seed: int) -> np.ndarray:
+    track = PoseTrack(lambda t: (position, np.eye(3)))
+    track.stamp_s = 0.1
+    points = lidar.measure(track, np.random.default_rng(seed)).points_m
+    return points[points[:, 2] > 0.3 - position[2]]
+
+
+def test_measured_points_register_a_sweep_step_closer_than_voxel_centroids(
+    orchard_lidar,
+) -> None:
+    # sift_icp_ins's case: sweeps 4-10 cm apart (0.4-1 m/s at 10 Hz) thinned to 0.2 m, ICP
+    # from the true step. Each sweep's grid is fixed in its own frame, and the centroids of
+    # what it cuts move with it: the pairs pull towards no motion. Measured on these 8
+    # pairs: the registered step 18.8 mm RMS off with centroids, 14.7 mm with measured
+    # points (the rest is the LiDAR's own columns, fixed in its frame too); in the closed
+    # loop (dense canopy, seed 0) 33 against 18 mm SD per sweep.
+    errors: dict[str, list[float]] = {"centroid": [], "first": []}
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        start = np.array([4.0 + rng.uniform(0.0, 2.0), 3.0, 0.7])
+        step = np.array([rng.uniform(0.04, 0.1), 0.0, 0.0])
+        first, second = (
+            _raw_scan(orchard_lidar, start, seed),
+            _raw_scan(orchard_lidar, start + step, seed + 10),
+        )
+        for name, thin in (("centroid", voxel_downsample), ("first", voxel_first_points)):
+            found = icp(
+                thin(second, 0.2),
+                thin(first, 0.2),
+                np.eye(3),
+                step,
+                max_iterations=30,
+                max_correspondence_m=0.5,
+                levelled=True,
+            )
+            errors[name].append(float(found.translation_m[0] - step[0]))
+    rms = {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in errors.items()}
+    assert rms["first"] < 0.85 * rms["centroid"]
+    assert rms["first"] < 0.017
