@@ -22,6 +22,10 @@ incrementally by iSAM2 (Kaess et al. 2012).
   are loose and gravity, through the IMU factor, keeps them); for ``lio_sam_gnss`` a
   ``GPSFactorArm`` (antenna lever arm) for an RTK-fixed fix at most ``gnss_timeout_s`` old,
   brought forward by the velocity, with the receiver's reported sigma and a Huber kernel.
+  RTK fixed fixes that keep disagreeing with the estimate (the robot was moved) make the
+  next one Gaussian (``_check_against``); the IMU and odometry factors of the keyframe
+  interval in which the robot was moved are then replaced by loose ones (``_cut_chain``),
+  and iSAM2 iterates ``GNSS_JUMP_ITERATIONS`` times, as LIO-SAM does after a GPS factor.
 - **Between keyframes** the estimate is the IMU propagated from the last optimised keyframe
   (the filter's strapdown mechanisation and covariance, reset to the graph's state and
   marginal covariances at each keyframe), as LIO-SAM's IMU odometry does, except that at
@@ -105,6 +109,18 @@ def _pose3(position_m: np.ndarray, quat_wxyz: np.ndarray) -> gtsam.Pose3:
 def _huber(sigmas: np.ndarray, k: float) -> gtsam.noiseModel.Base:
     base = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigmas, dtype=float))
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), base)
+
+
+GNSS_JUMP_ITERATIONS = 5
+"""ISAM2 updates after a GNSS factor that moves the graph onto fixes it disagreed with, as
+LIO-SAM's mapOptimization does after a GPS factor or a loop closure (five ``isam->update()``):
+with one, after a 1 m kidnap the estimate reached the fixes over a second while its
+marginals stated 2 cm at once (0.13 m off, misleading 0.5 s; 0.1 s with five)."""
+
+
+CUT_KEYFRAMES_BACK = 100
+"""How many keyframes back the graph can be cut where the robot was moved (``_cut_chain``):
+a move is seen at the next RTK fixed fix, within seconds."""
 
 
 class LioSam(GnssInsEkf):
@@ -241,6 +257,10 @@ class LioSam(GnssInsEkf):
         self._fix: tuple[float, np.ndarray, np.ndarray] | None = None
         self._fix_robust = True  # the next GNSS factor under the Huber kernel
         self._disagree_since_s: float | None = None
+        self._agreed_s = -np.inf  # the last RTK fixed fix the estimate explained
+        self._chain_factors: dict[int, list[int]] = {}  # keyframe j: iSAM2 indices, j-1 to j
+        self.chain_cuts = 0
+        """Times the graph was cut where the robot was moved (``_cut_chain``)."""
         self._last_gnss_factor_s = -np.inf
         self._rtk_now = True  # the latest fix was RTK fixed (or none was refused yet)
         self._last_registration_s = -np.inf
@@ -408,6 +428,8 @@ class LioSam(GnssInsEkf):
         if float(off @ off) <= GATE_CHI2_2DOF * var:
             self._disputed_var_m2 = 0.0
             self._disagree_since_s = None
+            if fixed:
+                self._agreed_s = stamp_s
             return
         self._disputed_var_m2 = 0.5 * float(off @ off)
         if not fixed:
@@ -472,17 +494,21 @@ class LioSam(GnssInsEkf):
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         graph.add(gtsam.CombinedImuFactor(X(i), V(i), X(j), V(j), B(i), B(j), self._pim))
+        chained = 1  # the factors from keyframe i to j (the IMU's; the odometry's)
         if self._since_keyframe_valid:
             t = self.odometry_translation_sd_m
             yaw = self.odometry_yaw_sd_rad
             sigmas = np.array([10 * yaw, 10 * yaw, yaw, t, t, 4 * t])
             relative = gtsam.Pose3(self._since_keyframe)
             graph.add(gtsam.BetweenFactorPose3(X(i), X(j), relative, _huber(sigmas, self.huber_k)))
+            chained = 2
+        moved = False
         if self._fix is not None:
             fix_s, enu, sigma = self._fix
             age = self.stamp_s - fix_s
             if -0.05 <= age <= self.gnss_timeout_s:
                 measured = enu + self.v * max(age, 0.0)
+                moved = not self._fix_robust
                 noise = (
                     _huber(sigma, self.huber_k)
                     if self._fix_robust
@@ -503,7 +529,13 @@ class LioSam(GnssInsEkf):
         values.insert(V(j), self.v.copy())
         values.insert(B(j), self._bias())
         self._extra_factors(j, graph, values)
-        self.isam.update(graph, values)
+        result = self.isam.update(graph, values)
+        self._chain_factors[j] = list(result.getNewFactorsIndices())[:chained]
+        self._chain_factors.pop(j - CUT_KEYFRAMES_BACK, None)  # a move is seen within seconds
+        if moved:
+            self._cut_chain()
+        for _ in range(GNSS_JUMP_ITERATIONS if moved else 0):
+            self.isam.update()
         rotation = self._take_estimate(j)
         self.keyframes = j
         self._keyframe_s = self.stamp_s
@@ -518,6 +550,52 @@ class LioSam(GnssInsEkf):
             self.timings_s["loop_closure"].append(time.perf_counter() - tic)
         self._previous_sweep = (self.p.copy(), rotation)
         self._keyframe_pose = (self.p.copy(), rotation)
+
+    def _cut_chain(self) -> None:
+        """Unlink the keyframes between which the robot was moved (a kidnap, a slide).
+
+        The graph moves onto fixes it disagreed with (``_check_against``): the robot was
+        moved between the last fix it explained and the first it did not. The IMU and
+        odometry factors across that keyframe interval say it was not, and the graph spread
+        the jump over velocities and biases (after a 1 m kidnap, 0.5 m/s of velocity error
+        and 0.2 m swings at 2 cm stated for seconds). They are replaced by what a move
+        leaves: the biases' random walk, the attitude to 0.05 rad, the velocity to 1 m/s,
+        the position free (10 m).
+        """
+        stamps = np.asarray(self.keyframe_stamps_s)
+        k = max(int(np.searchsorted(stamps, self._agreed_s, side="right")), 1)
+        if k not in self._chain_factors:
+            return
+        dt_s = max(float(stamps[k] - stamps[k - 1]), 1e-3)
+        walk = np.r_[
+            np.full(3, self.accel_bias_random_walk), np.full(3, self.gyro_bias_random_walk)
+        ]
+        estimate = self.isam.calculateEstimate()
+        turn = estimate.atPose3(X(k - 1)).rotation().between(estimate.atPose3(X(k)).rotation())
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(
+            gtsam.BetweenFactorConstantBias(
+                B(k - 1),
+                B(k),
+                gtsam.imuBias.ConstantBias(),
+                gtsam.noiseModel.Diagonal.Sigmas(walk * np.sqrt(dt_s)),
+            )
+        )
+        graph.add(
+            gtsam.BetweenFactorPose3(
+                X(k - 1),
+                X(k),
+                gtsam.Pose3(turn, np.zeros(3)),
+                gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.05), np.full(3, 10.0)]),
+            )
+        )
+        graph.add(
+            gtsam.BetweenFactorVector(
+                V(k - 1), V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)
+            )
+        )
+        self.isam.update(graph, gtsam.Values(), self._chain_factors.pop(k))
+        self.chain_cuts += 1
 
     def _take_estimate(self, j: int) -> np.ndarray:
         """The state and covariance from the graph's estimate of keyframe ``j``; its rotation.
