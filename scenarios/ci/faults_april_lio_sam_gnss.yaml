@@ -1,0 +1,35 @@
+# april_lio_sam_gnss (the factor graph with tag and GNSS factors) under scheduled faults, on
+# the gates' open-sky orchard with the LiDAR on, tags every 5 m at 0.8 m and the left camera
+# at 5 Hz, under field realism: a 10 s GNSS outage in alley 0, then the LiDAR dark for 3 s in
+# alley 1. What the gate holds: it leaves rtk at the first fix without a solution, tags and
+# LiDAR carry it through the outage without a misleading estimate, the blackout is seen
+# within 1.5 s with no silent error beyond 0.3 m (faults_ndt's bound), no collision, the
+# route done. Measured, seeds 0 / 1 (2026-12-22): outage seen in 0.02 s, never misleading,
+# recovered 7.0 / 11.2 s after; blackout seen in 0.5 / 0.6 s, seed 1 misleading 0.1 s at
+# 0.12 m as the sweeps returned.
+name: faults_april_lio_sam_gnss
+scenario: base/small_open_sky.yaml
+seeds: [0, 1]
+set:
+  nav.localizer: april_lio_sam_gnss
+  sensors.lidar.enabled: true
+  sensors.camera.enabled: true
+  sensors.camera.mount: left
+  sensors.camera.rate_hz: 5.0
+  orchard.tags.height_m: 0.8
+  orchard.tags.spacing_m: 5.0
+  realism.gnss.time_to_first_fix_s: 0.0
+  realism.gnss.rtk_convergence_s: 0.0
+  faults:
+    - {kind: gnss_outage, start_s: 12.0, duration_s: 10.0}
+    - {kind: lidar_blackout, start_s: 40.0, duration_s: 3.0}
+timeout_s: 900
+criteria:
+  - {metric: collisions, op: "==", bound: 0, over: max}
+  - {metric: completion, op: ">=", bound: 0.999, over: each}
+  - {metric: fault0_gnss_outage_detect_s, op: "<", bound: 0.3, over: each}
+  - {metric: fault0_gnss_outage_misleading_s, op: "==", bound: 0, over: max}
+  - {metric: fault0_gnss_outage_silent_error, op: "==", bound: 0, over: max}
+  - {metric: fault1_lidar_blackout_detect_s, op: "<", bound: 1.5, over: each}
+  - {metric: fault1_lidar_blackout_misleading_s, op: "<=", bound: 0.2, over: max}
+  - {metric: fault1_lidar_blackout_silent_error, op: "<", bound: 0.3, over: max}
