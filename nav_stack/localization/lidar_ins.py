@@ -47,9 +47,10 @@ from nav_stack.localization.gnss_ins_ekf import (
     GATE_CHI2_2DOF,
     GnssInsEkf,
 )
+from nav_stack.localization.ndt import voxel_first_points
 from nav_stack.messages import FixQuality, GnssFix, LidarScan, NavContext, WheelOdometry
 from nav_stack.params import require_positive
-from nav_stack.registration.icp import Registration, icp, voxel_first_points
+from nav_stack.registration.icp import Registration, icp
 from nav_stack.registration.sift_icp import sift_icp
 
 

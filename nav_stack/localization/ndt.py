@@ -67,6 +67,25 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return out
 
 
+def voxel_first_points(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Thin a cloud (N, 3) to one point per occupied voxel: the first of its points.
+
+    For sweep-to-sweep ICP, not voxel centroids: each sweep's grid is fixed in its own body
+    frame, so a centroid's place depends on where the grid cuts a trunk or a cluster of
+    leaves, and that moves with the robot; the pairs then pull part of the way towards the
+    grids lining up. Measured on ``sift_icp_ins`` under a dense canopy (seed 0, 0.97 m/s,
+    245 sweeps): the registered displacement per sweep was off by +6.6 +- 33 mm with
+    centroids, +2.5 +- 18 mm with measured points; the runs' ATE over seeds 0-2 went from
+    17 / 23 / 16 cm to 9 / 6 / 14 cm.
+    """
+    points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    if len(points_m) == 0:
+        return points_m
+    keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
+    _, first = np.unique(keys, return_index=True)  # the first index of each key
+    return points_m[np.sort(first)]
+
+
 @dataclass(frozen=True, eq=False)
 class NdtMap:
     """Voxels of a point-cloud map with their Gaussians.

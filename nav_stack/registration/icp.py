@@ -89,28 +89,6 @@ def rigid_fits(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.n
     return rotation, t_mean - np.einsum("hij,hj->hi", rotation, s_mean)
 
 
-def voxel_first_points(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Thin a cloud (N, 3) to one point per occupied voxel: the first of its points.
-
-    For sweep-to-sweep ICP, not voxel centroids: each sweep's grid is fixed in its own body
-    frame, so a centroid's place depends on where the grid cuts a trunk or a cluster of
-    leaves, and that moves with the robot; the pairs then pull part of the way towards the
-    grids lining up. Measured on ``sift_icp_ins`` under a dense canopy (seed 0, 0.97 m/s,
-    245 sweeps): the registered displacement per sweep was off by +6.6 +- 33 mm with
-    centroids, +2.5 +- 18 mm with measured points; the runs' ATE over seeds 0-2 went from
-    17 / 23 / 16 cm to 9 / 6 / 14 cm.
-    """
-    points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
-    if len(points_m) == 0:
-        return points_m
-    ijk = np.floor(points_m / voxel_m).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    size = ijk.max(axis=0) + 1
-    keys = (ijk[:, 0] * size[1] + ijk[:, 1]) * size[2] + ijk[:, 2]
-    _, first = np.unique(keys, return_index=True)  # the first index of each key
-    return points_m[np.sort(first)]
-
-
 def icp(
     source_m: np.ndarray,
     target_m: np.ndarray,

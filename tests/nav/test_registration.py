@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from nav_stack.geometry import quat_from_euler, quat_to_matrix
-from nav_stack.localization.ndt import voxel_downsample
+from nav_stack.localization.ndt import voxel_downsample, voxel_first_points
 from nav_stack.messages import Extrinsics
 from nav_stack.registration.features import fpfh, normals
-from nav_stack.registration.icp import Registration, icp, rigid_fit, voxel_first_points
+from nav_stack.registration.icp import Registration, icp, rigid_fit
 from nav_stack.registration.sift_icp import sift_icp
 from orchard_sim.config import CanopyConfig, LidarConfig
 from orchard_sim.sensors.lidar import Lidar
