@@ -8,10 +8,15 @@ it gives up (tags in deep shadow, small far tags) the sub-pixel corners are kept
 is OpenCV's IPPE solution for a square whose edge is the black square of the tag, not the
 printed plate with its margin.
 
+Tags are printed in the reference AprilTag layout (the AprilTag library's ``tag36_11_*.png``;
+OpenCV's dictionary holds the same codes turned 180 degrees, undone in ``_reference_order``).
 Frame convention (one for every consumer): a tag's frame has its origin at the centre of the
-black square, x to the right and y up as the tag is read from the front, z out of its face
-towards whoever reads it; detections give it in the camera's optical frame (x right, y down,
-z forward). Each detection carries the RMS reprojection error of its four corners and the
+black square, x to the right and y up as the tag is read upright from the front, z out of its
+face towards whoever reads it; detections give it in the camera's optical frame (x right, y
+down, z forward). The reference library's tag frame (x right, y down, z into the tag) is this
+one turned 180 degrees about x; both agree on which way is up on the printed tag.
+
+Each detection carries the RMS reprojection error of its four corners and the
 pose's covariance from the corners' pixel noise, ``sigma_px^2 (J^T J)^-1`` with ``J`` the
 Jacobian of the projected corners by (rotation vector, translation): it grows with the range
 and with the viewing angle. Close to square-on, a small tag's tilt is nearly unobservable
@@ -78,7 +83,9 @@ class AprilTagDetector:
         found: dict[int, np.ndarray] = {}
         corners, ids, _ = self._finder.detectMarkers(gray)
         for tag_corners, tag_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
-            found[int(tag_id)] = self._refined(gray, int(tag_id), tag_corners.reshape(4, 2))
+            found[int(tag_id)] = _reference_order(
+                self._refined(gray, int(tag_id), tag_corners.reshape(4, 2))
+            )
         camera_matrix = frame.intrinsics.matrix()
         coefficients = np.asarray(frame.intrinsics.distortion, dtype=float)
         distortion = coefficients if np.any(coefficients) else None
@@ -130,3 +137,13 @@ class AprilTagDetector:
             if int(found_id) == tag_id:
                 return tag_corners.reshape(4, 2).astype(float) + lo
         return corners_px.astype(float)
+
+
+def _reference_order(opencv_corners_px: np.ndarray) -> np.ndarray:
+    """OpenCV's corners of a reference-layout tag, reordered top-left, top-right, ... as read.
+
+    OpenCV's tag36h11 dictionary holds every code turned 180 degrees from the reference
+    AprilTag layout the world's tags are printed in (``orchard_sim.world.tags.tag_bits``), so
+    it reads an upright reference tag upside down: its first corner is the tag's bottom-right.
+    """
+    return np.roll(opencv_corners_px, 2, axis=0)

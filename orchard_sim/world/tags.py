@@ -1,4 +1,4 @@
-"""AprilTag images (OpenCV) and the textured plate mesh they are shown on in MuJoCo."""
+"""AprilTag images (tag36h11, reference layout) and the textured plate they are shown on."""
 
 from __future__ import annotations
 
@@ -15,18 +15,39 @@ TAG36H11_IDS = 587
 default 5 m spacing an orchard of 10 rows runs out past about 490 trees (150 m rows)."""
 
 
-def tag_image(tag_id: int, pixels_per_cell: int = 12) -> np.ndarray:
-    """The RGB image (H, W, 3) of tag36h11 ``tag_id`` with its white quiet zone."""
+def tag_bits(tag_id: int) -> np.ndarray:
+    """The 6 x 6 data bits of tag36h11 ``tag_id`` in the reference layout (1 = white).
+
+    The reference layout is the AprilTag library's (its ``tag36_11_*.png`` images, read by its
+    detector with no rotation). OpenCV's dictionary stores the same codes turned 180 degrees:
+    its ``generateImageMarker`` draws every tag36h11 code upside down relative to the reference
+    (checked for every id with the reference C detector in ``tests/world/test_tags.py``), so
+    the bits are turned back here.
+    """
     dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
     if not 0 <= tag_id < dictionary.bytesList.shape[0]:
         raise ValueError(f"tag36h11 has ids 0..{dictionary.bytesList.shape[0] - 1}, not {tag_id}")
-    side = BLACK_CELLS * pixels_per_cell
-    marker = cv2.aruco.generateImageMarker(dictionary, tag_id, side, borderBits=1)
-    margin = pixels_per_cell * (CELLS_WITH_BORDER - BLACK_CELLS) // 2
-    padded = cv2.copyMakeBorder(
-        marker, margin, margin, margin, margin, cv2.BORDER_CONSTANT, value=255
+    opencv_bits = cv2.aruco.Dictionary.getBitsFromByteList(
+        dictionary.bytesList[tag_id : tag_id + 1], dictionary.markerSize
     )
-    return np.repeat(padded[:, :, None], 3, axis=2)
+    return np.rot90(opencv_bits, 2).astype(np.uint8)
+
+
+def tag_image(tag_id: int, pixels_per_cell: int = 12) -> np.ndarray:
+    """The RGB image (H, W, 3) of tag36h11 ``tag_id`` in the reference layout, upright.
+
+    10 x 10 cells: a white quiet zone one cell wide, the black border one cell wide, and the
+    6 x 6 data bits (:func:`tag_bits`). The image's top row is the tag's top as the reference
+    AprilTag detector reads it (its first corner, the tag's bottom-left, at the image's
+    bottom-left).
+    """
+    cells = np.full((CELLS_WITH_BORDER, CELLS_WITH_BORDER), 255, dtype=np.uint8)
+    margin = (CELLS_WITH_BORDER - BLACK_CELLS) // 2
+    cells[margin:-margin, margin:-margin] = 0
+    data = margin + 1
+    cells[data:-data, data:-data] = 255 * tag_bits(tag_id)
+    pixels = np.kron(cells, np.ones((pixels_per_cell, pixels_per_cell), dtype=np.uint8))
+    return np.repeat(pixels[:, :, None], 3, axis=2)
 
 
 def plate_mesh(

@@ -3,6 +3,7 @@ are skipped; leaves in front of a tag defeat detection only when they hide enoug
 
 from __future__ import annotations
 
+import cv2
 import mujoco
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from orchard_sim.sensors.base import SensorContext
 from orchard_sim.sensors.camera import MUJOCO_TO_OPTICAL, Camera
 from orchard_sim.world.build import TAG_HALF_THICKNESS_M, build_model
 from orchard_sim.world.layout import generate_layout
+from tests.reference_apriltag import reference_detections
 
 CAMERA_AHEAD_OF_BASE_M = 0.47
 
@@ -81,6 +83,28 @@ def test_a_tag_at_2_m_is_detected_with_its_id_and_pose(render_profile: str) -> N
         assert error < (0.005 if render_profile == "fast" else 0.015)
         # The tag faces the camera: its z axis points back along the optical axis.
         assert by_id[tag_id].rotation[2, 2] < -0.99
+    finally:
+        camera.close()
+
+
+def test_the_reference_apriltag_library_reads_the_rendered_tag_as_the_detector_does() -> None:
+    # A user's AprilTag library on the same frame: the same id, and the same corners in the same
+    # order (OpenCV's dictionary is the reference layout turned 180 degrees; read the way OpenCV
+    # draws its tags, the first corner would be the opposite one, ~100 px away).
+    camera, context, layout, index = camera_facing_tag(2.0)
+    try:
+        frame = camera.measure(context, np.random.default_rng(0))
+        assert frame is not None
+        tag_id = int(layout.tags.tag_id[index])
+        ours = {d.tag_id: d for d in AprilTagDetector(layout.tags.size_m).detect(frame)}
+        theirs = reference_detections(cv2.cvtColor(frame.image_rgb, cv2.COLOR_RGB2GRAY))
+        assert tag_id in ours and tag_id in theirs
+        corrected_bits, corners_px = theirs[tag_id]
+        assert corrected_bits == 0
+        # Corner by corner within a pixel and a half (measured 0.57-0.78 px apart here).
+        assert np.abs(ours[tag_id].corners_px - corners_px).max() < 1.5
+        # Read upright: the tag's y axis is the world's up, -y in the level camera's frame.
+        assert ours[tag_id].rotation[1, 1] < -0.99
     finally:
         camera.close()
 
