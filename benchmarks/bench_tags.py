@@ -1,9 +1,14 @@
-"""AprilTag detection time on 1280x720 camera frames (issue 13's bar: < 20 ms on one core).
+"""AprilTag detection time and corner accuracy on 1280x720 camera frames.
 
 Renders frames from the left camera (``sensors.camera.mount: left``) every 0.5 m down alley 0
 of a small orchard, ideal and field camera (lens distortion, noise, auto exposure), and times
-``AprilTagDetector.detect`` on each: the whole-frame sub-pixel search plus the AprilTag corner
-refinement on a crop around each tag, and the poses. Run it alone.
+``AprilTagDetector.detect`` on each (issue 13's bar: < 20 ms on one core): the whole-frame
+sub-pixel search, the corners placed on a crop around each tag, and the poses. Both corner
+refinements on the same frames: ``reference`` (the AprilTag library's corners where it reads
+the tag, the default) and ``opencv`` (OpenCV's AprilTag refinement alone); for each, the
+distance of every detected corner from where the tag's true corner projects through the
+camera's true lens (the detector's own error, not the calibration's; issue 16), and
+the share of tags whose corners came from the library. Run it alone.
 
     .venv/bin/python benchmarks/bench_tags.py
 """
@@ -18,7 +23,7 @@ import numpy as np
 from nav_stack.perception.apriltag import AprilTagDetector
 from orchard_sim.config import Scenario
 from orchard_sim.sensors.base import SensorContext
-from orchard_sim.sensors.camera import Camera
+from orchard_sim.sensors.camera import Camera, true_tag_corners_px
 from orchard_sim.world.build import build_model
 from orchard_sim.world.layout import generate_layout
 
@@ -26,7 +31,10 @@ FRAMES = 40
 
 
 def main() -> None:
-    print(f"{'camera':>7} {'frames':>7} {'tags/frame':>11} {'detect ms p50':>14} {'p90':>6}")
+    print(
+        f"{'camera':>7} {'corners':>10} {'frames':>7} {'tags/frame':>11} {'detect ms p50':>14} "
+        f"{'p90':>6} {'corner px p50':>14} {'p90':>6} {'max':>6} {'library':>8}"
+    )
     for profile in ("ideal", "field"):
         scenario = Scenario.model_validate(
             {
@@ -43,9 +51,15 @@ def main() -> None:
         camera = Camera(
             scenario.sensors.camera, model, data, layout, scenario.realism.active("camera"), 0
         )
-        detector = AprilTagDetector(layout.tags.size_m)
+        detectors = {
+            name: AprilTagDetector(layout.tags.size_m, corner_refinement=name)
+            for name in ("reference", "opencv")
+        }
         rng = np.random.default_rng(0)
-        times, tags = [], []
+        times: dict[str, list[float]] = {name: [] for name in detectors}
+        errors_px: dict[str, list[float]] = {name: [] for name in detectors}
+        library: dict[str, list[bool]] = {name: [] for name in detectors}
+        tags = []
         try:
             for i in range(FRAMES):
                 data.qpos[0] = 2.0 + 0.5 * i
@@ -54,17 +68,30 @@ def main() -> None:
                 frame = camera.measure(context, rng)
                 if frame is None:
                     continue
-                t = time.perf_counter()
-                tags.append(len(detector.detect(frame)))
-                times.append(time.perf_counter() - t)
+                for name, detector in detectors.items():
+                    t = time.perf_counter()
+                    detections = detector.detect(frame)
+                    times[name].append(time.perf_counter() - t)
+                    for d in detections:
+                        index = int(np.flatnonzero(layout.tags.tag_id == d.tag_id)[0])
+                        truth = true_tag_corners_px(
+                            layout, index, data, camera.camera_id, camera.true_intrinsics
+                        )
+                        errors_px[name] += np.linalg.norm(d.corners_px - truth, axis=1).tolist()
+                        library[name].append(d.corner_method == "reference")
+                tags.append(len(detections))
         finally:
             camera.close()
-        ms = 1000.0 * np.array(times)
-        bar = "ok" if np.median(ms) < 20.0 else "MISSED"
-        print(
-            f"{profile:>7} {len(ms):>7} {np.mean(tags):>11.2f} {np.median(ms):>14.1f} "
-            f"{np.percentile(ms, 90):>6.1f}  [bar < 20 ms: {bar}]"
-        )
+        for name in detectors:
+            ms = 1000.0 * np.array(times[name])
+            e = np.array(errors_px[name])
+            bar = "ok" if np.median(ms) < 20.0 else "MISSED"
+            print(
+                f"{profile:>7} {name:>10} {len(ms):>7} {np.mean(tags):>11.2f} "
+                f"{np.median(ms):>14.1f} {np.percentile(ms, 90):>6.1f} {np.median(e):>14.2f} "
+                f"{np.percentile(e, 90):>6.2f} {e.max():>6.2f} {np.mean(library[name]):>8.0%}"
+                f"  [bar < 20 ms: {bar}]"
+            )
 
 
 if __name__ == "__main__":

@@ -1,12 +1,14 @@
-"""AprilTag detection and pose from a camera frame (OpenCV's ArUco module, tag36h11).
+"""AprilTag detection and pose from a camera frame (tag36h11: OpenCV finds, AprilTag places).
 
-Tags are found with sub-pixel corners over the whole frame (6-20 ms for 1280x720; about 1 cm
-at 2 m), then each tag's corners are refined with the AprilTag method on a crop around it
-(without refinement they sit ~0.5 px inside the black border and poses at 2 m come out ~4 cm
-long; over a whole noisy frame that method costs 0.3-0.6 s, over a crop milliseconds). Where
-it gives up (tags in deep shadow, small far tags) the sub-pixel corners are kept. The pose
-is OpenCV's IPPE solution for a square whose edge is the black square of the tag, not the
-printed plate with its margin.
+Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (6-20 ms for
+1280x720), which decides what is detected. Each tag's corners are then placed on a crop
+around it by the AprilTag library (AprilTag 3 through pupil-apriltags: edges fitted to the
+black border, 0.1-0.3 px from the true corners; OpenCV's own AprilTag refinement, used before,
+0.5-1.2 px, and its sub-pixel corners sit ~0.5 px inside the border, poses at 2 m ~4 cm
+long). Where the library does not read the tag (leaves over its white margin, small far
+tags) OpenCV's AprilTag refinement is kept, else its sub-pixel corners; each detection says
+which (``corner_method``). The pose is OpenCV's IPPE solution for a square whose edge is the
+black square of the tag, not the printed plate with its margin.
 
 Tags are printed in the reference AprilTag layout (the AprilTag library's ``tag36_11_*.png``;
 OpenCV's dictionary holds the same codes turned 180 degrees, undone in ``_reference_order``).
@@ -25,10 +27,13 @@ and with the viewing angle. Close to square-on, a small tag's tilt is nearly uno
 
 from __future__ import annotations
 
+import atexit
+import threading
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import pupil_apriltags
 
 from nav_stack.messages import CameraFrame
 
@@ -46,6 +51,8 @@ class TagDetection:
         rotation: (3, 3) tag frame (x right, y up, z out of the tag) in the optical frame.
         reprojection_px: RMS distance of the corners from where the pose projects them.
         covariance: (6, 6) of (rotation vector, position) from the corners' pixel noise.
+        corner_method: Where the corners come from: ``reference`` (the AprilTag library's edge
+            fit), ``opencv_apriltag`` (OpenCV's AprilTag refinement) or ``opencv_subpix``.
     """
 
     tag_id: int
@@ -54,6 +61,7 @@ class TagDetection:
     rotation: np.ndarray
     reprojection_px: float = 0.0
     covariance: np.ndarray | None = None
+    corner_method: str = "reference"
 
 
 class AprilTagDetector:
@@ -62,11 +70,28 @@ class AprilTagDetector:
     Args:
         size_m: Edge of the black square.
         family: Tag family.
-        pixel_sd_px: The corners' pixel noise the pose covariance is computed with.
+        pixel_sd_px: The corners' pixel noise the pose covariance is computed with, for the
+            AprilTag library's corners (measured 0.1-0.3 px from the projected true corners).
+        fallback_pixel_sd_px: The same for OpenCV's corners, where the library does not read
+            the tag (measured 0.5-1.2 px off, mostly a shift into the black square).
+        corner_refinement: ``reference`` (the AprilTag library's corners where it reads the
+            tag, else OpenCV's) or ``opencv`` (OpenCV's only, as before the library was used).
     """
 
-    def __init__(self, size_m: float, family: str = "tag36h11", pixel_sd_px: float = 0.3) -> None:
+    def __init__(
+        self,
+        size_m: float,
+        family: str = "tag36h11",
+        pixel_sd_px: float = 0.3,
+        fallback_pixel_sd_px: float = 1.0,
+        corner_refinement: str = "reference",
+    ) -> None:
+        if corner_refinement not in ("reference", "opencv"):
+            raise ValueError(f"corner_refinement must be reference or opencv: {corner_refinement}")
         self.pixel_sd_px = pixel_sd_px
+        self.fallback_pixel_sd_px = fallback_pixel_sd_px
+        self.corner_refinement = corner_refinement
+        self._family = family
         dictionary = cv2.aruco.getPredefinedDictionary(_FAMILIES[family])
         detectors = []
         for method in (cv2.aruco.CORNER_REFINE_SUBPIX, cv2.aruco.CORNER_REFINE_APRILTAG):
@@ -80,17 +105,15 @@ class AprilTagDetector:
     def detect(self, frame: CameraFrame) -> list[TagDetection]:
         """All tags in a frame, with their poses."""
         gray = cv2.cvtColor(frame.image_rgb, cv2.COLOR_RGB2GRAY)
-        found: dict[int, np.ndarray] = {}
+        found: dict[int, tuple[np.ndarray, str]] = {}
         corners, ids, _ = self._finder.detectMarkers(gray)
         for tag_corners, tag_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
-            found[int(tag_id)] = _reference_order(
-                self._refined(gray, int(tag_id), tag_corners.reshape(4, 2))
-            )
+            found[int(tag_id)] = self._refined(gray, int(tag_id), tag_corners.reshape(4, 2))
         camera_matrix = frame.intrinsics.matrix()
         coefficients = np.asarray(frame.intrinsics.distortion, dtype=float)
         distortion = coefficients if np.any(coefficients) else None
         out = []
-        for found_id, image_points in sorted(found.items()):
+        for found_id, (image_points, method) in sorted(found.items()):
             ok, rvec, tvec = cv2.solvePnP(
                 self._object,
                 image_points,
@@ -106,7 +129,8 @@ class AprilTagDetector:
             )
             residual = projected.reshape(4, 2) - image_points
             j = jacobian[:, :6]
-            information = j.T @ j / self.pixel_sd_px**2
+            sd_px = self.pixel_sd_px if method == "reference" else self.fallback_pixel_sd_px
+            information = j.T @ j / sd_px**2
             covariance = np.linalg.pinv(information)
             out.append(
                 TagDetection(
@@ -116,27 +140,69 @@ class AprilTagDetector:
                     rotation,
                     float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))),
                     covariance,
+                    method,
                 )
             )
         return out
 
-    def _refined(self, gray: np.ndarray, tag_id: int, corners_px: np.ndarray) -> np.ndarray:
-        """The AprilTag method's corners for a tag found with sub-pixel ones, where it works.
+    def _refined(
+        self, gray: np.ndarray, tag_id: int, opencv_corners_px: np.ndarray
+    ) -> tuple[np.ndarray, str]:
+        """The best corners for a tag OpenCV found (with sub-pixel corners), and their method.
 
-        The AprilTag refinement runs on a crop around the tag (its quad search over a whole
-        noisy 1280x720 frame costs 0.3-0.6 s; over a crop, milliseconds).
+        On a crop around the tag (a quad search over a whole noisy 1280x720 frame costs
+        0.3-0.6 s, over a crop milliseconds): the AprilTag library's corners where it reads
+        the same id (edges fitted to the black border: 0.1-0.3 px from the true corners where
+        OpenCV's AprilTag refinement is 0.5-1.2 px off), else OpenCV's AprilTag refinement,
+        else OpenCV's sub-pixel corners. OpenCV decides what is detected; the library only
+        places the corners of tags OpenCV found (alone it misses tags whose white margin the
+        leaves cover). Corners in reference order (``_reference_order``).
         """
-        span = float(np.ptp(corners_px, axis=0).max())
-        lo = np.maximum(np.floor(corners_px.min(axis=0) - 0.75 * span - 4), 0).astype(int)
+        span = float(np.ptp(opencv_corners_px, axis=0).max())
+        lo = np.maximum(np.floor(opencv_corners_px.min(axis=0) - 0.75 * span - 4), 0).astype(int)
         hi = np.minimum(
-            np.ceil(corners_px.max(axis=0) + 0.75 * span + 4), [gray.shape[1], gray.shape[0]]
+            np.ceil(opencv_corners_px.max(axis=0) + 0.75 * span + 4),
+            [gray.shape[1], gray.shape[0]],
         ).astype(int)
         crop = np.ascontiguousarray(gray[lo[1] : hi[1], lo[0] : hi[0]])
+        if self.corner_refinement == "reference":
+            for library_id, corners_px in _library_corners(crop, self._family):
+                if library_id == tag_id:
+                    return corners_px + lo, "reference"
         corners, ids, _ = self._refiner.detectMarkers(crop)
         for tag_corners, found_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
             if int(found_id) == tag_id:
-                return tag_corners.reshape(4, 2).astype(float) + lo
-        return corners_px.astype(float)
+                refined = tag_corners.reshape(4, 2).astype(float) + lo
+                return _reference_order(refined), "opencv_apriltag"
+        return _reference_order(opencv_corners_px.astype(float)), "opencv_subpix"
+
+
+_LIBRARY_LOCK = threading.Lock()
+_LIBRARY_DETECTORS: dict[str, pupil_apriltags.Detector] = {}
+
+
+def _library_corners(gray: np.ndarray, family: str) -> list[tuple[int, np.ndarray]]:
+    """(id, corners) of the tags the AprilTag library reads in ``gray``, in reference order.
+
+    The library (AprilTag 3 through pupil-apriltags) gives corners bottom-left first,
+    counter-clockwise in the image, measured from pixel corners; they are returned top-left
+    first as the tag is read, in OpenCV's pixel-centre convention (0.5 px less).
+
+    One library detector per family and process, used under a lock and never freed:
+    pupil-apriltags 1.0.4's ``Detector.__del__`` destroys the family before the detector that
+    still points at it, and freeing one corrupted the heap (the interpreter aborted later in
+    unrelated code). At exit its pointer is dropped so that ``__del__`` does nothing.
+    """
+    with _LIBRARY_LOCK:
+        detector = _LIBRARY_DETECTORS.get(family)
+        if detector is None:
+            detector = pupil_apriltags.Detector(
+                families=family, quad_decimate=1.0, quad_sigma=0.0, refine_edges=True
+            )
+            _LIBRARY_DETECTORS[family] = detector
+            atexit.register(setattr, detector, "tag_detector_ptr", None)
+        found = detector.detect(gray)
+    return [(int(d.tag_id), np.asarray(d.corners, dtype=float)[[3, 2, 1, 0]] - 0.5) for d in found]
 
 
 def _reference_order(opencv_corners_px: np.ndarray) -> np.ndarray:

@@ -47,9 +47,10 @@ from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sim.scheduler import Later
-from orchard_sim.world.build import geom_categories, towards_sun
+from orchard_sim.world.build import TAG_HALF_THICKNESS_M, geom_categories, towards_sun
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import OrchardLayout
+from orchard_sim.world.tags import black_square_corners_m
 
 # MuJoCo's camera frame looks along -z with +y up; OpenCV's optical frame looks along +z with
 # +y down: the same x axis, y and z flipped.
@@ -464,3 +465,29 @@ def lens_maps(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6),
     ).reshape(h, w, 2)
     return undistorted[..., 0].astype(np.float32), undistorted[..., 1].astype(np.float32)
+
+
+def true_tag_corners_px(
+    layout: OrchardLayout,
+    tag_index: int,
+    data: mujoco.MjData,
+    camera_id: int,
+    intrinsics: CameraIntrinsics,
+) -> np.ndarray:
+    """(4, 2) where tag ``tag_index``'s black-square corners project in a camera's image.
+
+    The truth a detector's corners are held to (benchmarks, tests): the tag's printed face
+    and the camera's pose as they are in ``data``, through ``intrinsics`` (the true ones, or
+    the believed ones to see the calibration's share), in OpenCV's pixel convention (pixel
+    centres at whole numbers), top-left, top-right, bottom-right, bottom-left as read.
+    """
+    tags = layout.tags
+    normal = np.array([*tags.normal_xy[tag_index], 0.0])
+    face = tags.centre_xyz_m[tag_index] + TAG_HALF_THICKNESS_M * normal
+    world = black_square_corners_m(face, normal[:2], tags.size_m)
+    rotation = data.cam_xmat[camera_id].reshape(3, 3) @ MUJOCO_TO_OPTICAL  # optical -> world
+    rvec, _ = cv2.Rodrigues(rotation.T)
+    tvec = -rotation.T @ data.cam_xpos[camera_id]
+    distortion = np.asarray(intrinsics.distortion, dtype=float)
+    projected, _ = cv2.projectPoints(world, rvec, tvec, intrinsics.matrix(), distortion)
+    return projected.reshape(4, 2)

@@ -85,3 +85,24 @@ def plate_mesh(
         else:
             texcoord += [(0.02, 0.02)] * 4  # the white quiet zone
     return np.array(vertices), np.array(faces), np.array(texcoord)
+
+
+def black_square_corners_m(
+    face_centre_m: np.ndarray, normal_xy: np.ndarray, size_m: float
+) -> np.ndarray:
+    """(4, 3) world corners of a vertical tag's black square: the truth a detector is held to.
+
+    Top-left, top-right, bottom-right, bottom-left as the tag is read upright from the front
+    (the order of ``nav_stack.perception.apriltag.TagDetection.corners_px``).
+
+    Args:
+        face_centre_m: The centre of the printed face (the plate's front, not its middle).
+        normal_xy: The horizontal direction the face looks in.
+        size_m: Edge of the black square.
+    """
+    out = np.array([normal_xy[0], normal_xy[1], 0.0]) / np.hypot(normal_xy[0], normal_xy[1])
+    up = np.array([0.0, 0.0, 1.0])
+    right = np.cross(up, out)
+    h = 0.5 * size_m
+    signs = np.array([[-1.0, 1.0], [1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
+    return np.asarray(face_centre_m, float) + h * (signs[:, :1] * right + signs[:, 1:] * up)

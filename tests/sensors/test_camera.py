@@ -11,7 +11,7 @@ import pytest
 from nav_stack.perception.apriltag import AprilTagDetector
 from orchard_sim.config import Scenario
 from orchard_sim.sensors.base import SensorContext
-from orchard_sim.sensors.camera import MUJOCO_TO_OPTICAL, Camera
+from orchard_sim.sensors.camera import MUJOCO_TO_OPTICAL, Camera, true_tag_corners_px
 from orchard_sim.world.build import TAG_HALF_THICKNESS_M, build_model
 from orchard_sim.world.layout import generate_layout
 from tests.reference_apriltag import reference_detections
@@ -105,6 +105,30 @@ def test_the_reference_apriltag_library_reads_the_rendered_tag_as_the_detector_d
         assert np.abs(ours[tag_id].corners_px - corners_px).max() < 1.5
         # Read upright: the tag's y axis is the world's up, -y in the level camera's frame.
         assert ours[tag_id].rotation[1, 1] < -0.99
+    finally:
+        camera.close()
+
+
+@pytest.mark.parametrize(("distance_m", "lateral_m"), [(1.5, 0.2), (2.0, 0.0), (3.0, -0.4)])
+def test_corners_are_placed_to_a_third_of_a_pixel(distance_m: float, lateral_m: float) -> None:
+    # The AprilTag library's edge fit places the corners of the tags OpenCV finds (measured
+    # 0.09-0.28 px from the projected true corners here); OpenCV's own AprilTag refinement,
+    # used before it, 0.53-1.24 px (its corners whole pixels, shifted into the square).
+    camera, context, layout, index = camera_facing_tag(distance_m, lateral_m=lateral_m)
+    try:
+        frame = camera.measure(context, np.random.default_rng(0))
+        assert frame is not None
+        truth = true_tag_corners_px(layout, index, context.data, camera.camera_id, frame.intrinsics)
+        tag_id = int(layout.tags.tag_id[index])
+        errors_px = {}
+        for refinement in ("reference", "opencv"):
+            detector = AprilTagDetector(layout.tags.size_m, corner_refinement=refinement)
+            found = {d.tag_id: d for d in detector.detect(frame)}[tag_id]
+            errors_px[refinement] = np.linalg.norm(found.corners_px - truth, axis=1)
+            if refinement == "reference":
+                assert found.corner_method == "reference"
+        assert errors_px["reference"].max() < 0.35, errors_px
+        assert errors_px["opencv"].mean() > 2 * errors_px["reference"].mean(), errors_px
     finally:
         camera.close()
 
