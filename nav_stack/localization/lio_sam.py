@@ -796,14 +796,10 @@ class AprilLioSam(LioSam):
         tag_survey_sd_m: The survey's stated position accuracy per axis.
         tag_survey_yaw_sd_rad: Its stated facing accuracy.
         pixel_sd_px: The corners' pixel noise in the factors: not the detector's sub-pixel
-            noise (0.1-0.3 px) but what a sighting's corners share, from the robot's own
+            noise (0.1-0.3 px) but what every sighting shares, from the robot's own
             calibration and survey: the camera mount calibrated to 0.3 deg (3.3 px at a
-            623 px focal length) and the tags surveyed to 1 cm (2 px at 2.8 m), 3-4 px
-            together. The four corner factors of a sighting are independent in the graph, so
-            an error all four share counts four times: each carries twice it, 6 px. (With
-            3 px, the first sightings of the test alley's seed 2 pulled the accelerometer
-            bias and velocity, 0.78 m/s against 1.0, and the estimate fell 0.23 m behind
-            while stating 6 cm: 1.9 % of the run misleading.)
+            623 px focal length) and the tags surveyed to 1 cm (2 px at 2.8 m), about 4 px
+            together; 3 px (1 px: 18.9 cm RMS on the test alley's seed 0, 3 px: 6.3 cm).
         tag_huber_px: Reprojection error past which a corner's factor counts linearly
             (Huber), in pixels: far past the pixel noise, so that a robot some decimetres off
             is still pulled back by its tags, but a tag's error a wrong id gives (metres, so
@@ -823,7 +819,7 @@ class AprilLioSam(LioSam):
         context: NavContext,
         tag_survey_sd_m: float = 0.01,
         tag_survey_yaw_sd_rad: float = 0.06,
-        pixel_sd_px: float = 6.0,
+        pixel_sd_px: float = 3.0,
         tag_huber_px: float = 20.0,
         tag_gate_px: float = 60.0,
         max_tag_range_m: float = 8.0,

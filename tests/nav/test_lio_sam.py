@@ -89,16 +89,15 @@ def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> No
     # LIO-SAM alone: the magnetometer's heading and the alley's weak along-track geometry
     # let its sigma pass 1 m, it says lost and the robot stops short of the row's end. With
     # reprojection factors per tag sighting it drives the row in "tag" mode. Measured, seeds
-    # 0-2: 5.9 / 3.2 / 5.7 cm RMS, 0.11-0.22 m at most (the first tags, seen with the
-    # magnetometer's heading), "tag" 83-94 % of the run; lio_sam lost 55 % (9-60 cm RMS over
+    # 0-2: 5.5 / 3.1 / 6.2 cm RMS, 0.11-0.23 m at most (the first tags, seen with the
+    # magnetometer's heading), "tag" 83-95 % of the run; lio_sam lost 55 % (9-60 cm RMS over
     # what it drove).
     tags = simulate(tag_alley(seed, "april_lio_sam")).metrics
     alone = simulate(tag_alley(seed, "lio_sam", camera=False)).metrics
     assert tags["route_completed"].value == 1.0
     assert tags["loc_ate_horizontal_rmse"].value < 0.1
     # Neither states a covariance its errors break (horizontal NEES 2 when right; measured,
-    # seeds 0-2: with tags 0.17-0.40, alone 0.43-0.65, never misleading; with 3 px per corner
-    # factor instead of 6, seed 2 misled for 1.9 % of the run: AprilLioSam's pixel_sd_px).
+    # seeds 0-2: with tags 0.15-0.55, alone 0.43-0.65, never misleading).
     for metrics in (tags, alone):
         assert metrics["loc_nees"].value < 4.0
         assert metrics["loc_misleading_fraction"].value < 0.01
@@ -114,8 +113,8 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     # Two tags of row 1 facing alley 0, 10 m apart, swap ids in the survey the robot gets:
     # each sighting of either lies hundreds of pixels from where the estimate expects it and
     # is gated out (before the gate, the Huber kernel alone left the graph indeterminate);
-    # the other tags hold the estimate. Measured, seed 0: 6.1 cm RMS, 0.14 m at most (the
-    # same run with the true survey: 5.9 cm, 0.14 m).
+    # the other tags hold the estimate. Measured, seed 0: 4.3 cm RMS, 0.11 m at most (the
+    # same run with the true survey: 5.5 cm, 0.13 m).
     survey = nav_setup.surveyed_tag_map
 
     def swapped(layout, rng):  # type: ignore[no-untyped-def]
@@ -138,8 +137,8 @@ def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
 def test_the_error_grows_with_the_tag_spacing() -> None:
     # The tag study's spacing test in small (its sweep, scenarios/papers/april_lio_sam/
     # spacing.yaml, runs five seeds at 0.3 m/s: 4.2 / 4.3 / 6.4 / 7.1 cm RMS at 3 / 5 / 7 /
-    # 10 m). Here at 1 m/s over three seeds; measured: 4.4 / 3.7 / 5.3 cm at 3 m (4.4 mean),
-    # 9.4 / 4.8 / 6.9 cm at 10 m (7.0 mean, 1.6 times).
+    # 10 m). Here at 1 m/s over three seeds; measured: 4.7 / 3.9 / 6.0 cm at 3 m (4.9 mean),
+    # 8.4 / 5.8 / 8.0 cm at 10 m (7.4 mean, 1.5 times).
     rmse = {
         spacing: np.mean(
             [

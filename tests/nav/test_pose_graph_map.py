@@ -72,9 +72,9 @@ def map_drive(seed: int) -> tuple[GroundTruth, dict[str, LioSam], dict]:
 
 
 def test_tags_put_the_map_where_the_orchard_is(drive) -> None:  # type: ignore[no-untyped-def]
-    # Measured, seeds 0 / 1: with tags 100 / 100 % of the trunks found, 3.7 / 6.4 and 8.3 /
-    # 7.8 cm X / Y at the seven reference trunks; lio_sam alone 40 / 52 and 17 / 29 cm (the
-    # magnetometer's heading turns its whole map) and 25 / 31 % of the trunks found.
+    # Measured, seeds 0 / 1: with tags 100 / 94 % of the trunks found, 4.7 / 5.2 and 8.3 /
+    # 7.1 cm X / Y at the seven reference trunks; lio_sam alone 24 / 33 and 16 / 28 cm (the
+    # magnetometer's heading turns its whole map) and 17 / 47 % of the trunks found.
     _, _, metrics = drive
     tags, alone = metrics["april_lio_sam"], metrics["lio_sam"]
     assert tags["map_trunks_matched_fraction"].value > 0.9

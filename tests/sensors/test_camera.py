@@ -111,9 +111,10 @@ def test_the_reference_apriltag_library_reads_the_rendered_tag_as_the_detector_d
 
 @pytest.mark.parametrize(("distance_m", "lateral_m"), [(1.5, 0.2), (2.0, 0.0), (3.0, -0.4)])
 def test_corners_are_placed_to_a_third_of_a_pixel(distance_m: float, lateral_m: float) -> None:
-    # The AprilTag library's edge fit places the corners of the tags OpenCV finds (measured
-    # 0.09-0.28 px from the projected true corners here); OpenCV's own AprilTag refinement,
-    # used before it, 0.53-1.24 px (its corners whole pixels, shifted into the square).
+    # With corner_refinement="reference" the AprilTag library's edge fit places the corners of
+    # the tags OpenCV finds (measured 0.09-0.28 px from the projected true corners here);
+    # OpenCV's own AprilTag refinement (the default) 0.53-1.24 px (whole pixels, shifted into
+    # the square).
     camera, context, layout, index = camera_facing_tag(distance_m, lateral_m=lateral_m)
     try:
         frame = camera.measure(context, np.random.default_rng(0))
