@@ -63,7 +63,7 @@ class TagDetection:
     rotation: np.ndarray
     reprojection_px: float = 0.0
     covariance: np.ndarray | None = None
-    corner_method: str = "reference"
+    corner_method: str = "opencv_apriltag"
 
 
 class AprilTagDetector:
@@ -158,12 +158,13 @@ class AprilTagDetector:
         """The best corners for a tag OpenCV found (with sub-pixel corners), and their method.
 
         On a crop around the tag (a quad search over a whole noisy 1280x720 frame costs
-        0.3-0.6 s, over a crop milliseconds): the AprilTag library's corners where it reads
-        the same id (edges fitted to the black border: 0.1-0.3 px from the true corners where
-        OpenCV's AprilTag refinement is 0.5-1.2 px off), else OpenCV's AprilTag refinement,
-        else OpenCV's sub-pixel corners. OpenCV decides what is detected; the library only
-        places the corners of tags OpenCV found (alone it misses tags whose white margin the
-        leaves cover). Corners in reference order (``_reference_order``).
+        0.3-0.6 s, over a crop milliseconds): with ``corner_refinement="reference"`` the
+        AprilTag library's corners where it reads the same id (edges fitted to the black
+        border: 0.1-0.3 px from the true corners where OpenCV's AprilTag refinement is
+        0.5-1.2 px off); else OpenCV's AprilTag refinement, else OpenCV's sub-pixel corners.
+        OpenCV decides what is detected; the library only places the corners of tags OpenCV
+        found (alone it misses tags whose white margin the leaves cover). Corners in reference
+        order (``_reference_order``).
         """
         span = float(np.ptp(opencv_corners_px, axis=0).max())
         lo = np.maximum(np.floor(opencv_corners_px.min(axis=0) - 0.75 * span - 4), 0).astype(int)
