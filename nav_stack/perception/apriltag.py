@@ -174,7 +174,7 @@ class AprilTagDetector:
         ).astype(int)
         crop = np.ascontiguousarray(gray[lo[1] : hi[1], lo[0] : hi[0]])
         if self.corner_refinement == "reference":
-            for library_id, corners_px in _library_corners(crop, self._family):
+            for library_id, _, corners_px in library_tags(crop, self._family):
                 if library_id == tag_id:
                     return corners_px + lo, "reference"
         corners, ids, _ = self._refiner.detectMarkers(crop)
@@ -189,12 +189,13 @@ _LIBRARY_LOCK = threading.Lock()
 _LIBRARY_DETECTORS: dict[str, pupil_apriltags.Detector] = {}
 
 
-def _library_corners(gray: np.ndarray, family: str) -> list[tuple[int, np.ndarray]]:
-    """(id, corners) of the tags the AprilTag library reads in ``gray``, in reference order.
+def library_tags(gray: np.ndarray, family: str = "tag36h11") -> list[tuple[int, int, np.ndarray]]:
+    """(id, corrected bits, corners) of every tag the AprilTag library reads in ``gray``.
 
-    The library (AprilTag 3 through pupil-apriltags) gives corners bottom-left first,
-    counter-clockwise in the image, measured from pixel corners; they are returned top-left
-    first as the tag is read, in OpenCV's pixel-centre convention (0.5 px less).
+    The library (AprilTag 3 through pupil-apriltags, full resolution, no blur) gives corners
+    bottom-left first, counter-clockwise in the image, measured from pixel corners; they are
+    returned top-left first as the tag is read, in OpenCV's pixel-centre convention (0.5 px
+    less). Also the reference detector the tests hold the world's tags to.
 
     One library detector per family and process, used under a lock and never freed:
     pupil-apriltags 1.0.4's ``Detector.__del__`` destroys the family before the detector that
@@ -209,8 +210,11 @@ def _library_corners(gray: np.ndarray, family: str) -> list[tuple[int, np.ndarra
             )
             _LIBRARY_DETECTORS[family] = detector
             atexit.register(setattr, detector, "tag_detector_ptr", None)
-        found = detector.detect(gray)
-    return [(int(d.tag_id), np.asarray(d.corners, dtype=float)[[3, 2, 1, 0]] - 0.5) for d in found]
+        found = detector.detect(np.ascontiguousarray(gray, dtype=np.uint8))
+    return [
+        (int(d.tag_id), int(d.hamming), np.asarray(d.corners, dtype=float)[[3, 2, 1, 0]] - 0.5)
+        for d in found
+    ]
 
 
 def _reference_order(opencv_corners_px: np.ndarray) -> np.ndarray:
