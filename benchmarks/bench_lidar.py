@@ -7,9 +7,10 @@ poses of a robot driving an alley at 1 m/s with a slow yaw, porous canopy, noise
 ``LidarScan`` and its labels out — under the ``ideal`` and the ``field`` realism profiles
 (field adds per-laser calibration errors, mixed pixels at edges, wire footprints, grass,
 the power budget and the coherent, swaying canopy). 60 scans at each of four places along an
-alley. Ray casting runs on ``--threads`` threads (default: the caster's own choice).
+alley. Each size and profile is measured with Embree tracing on one thread and on two (the
+scans are the same to the bit; ``--threads`` picks other counts).
 
-    .venv/bin/python benchmarks/bench_lidar.py [--large] [--threads N]
+    .venv/bin/python benchmarks/bench_lidar.py [--large] [--threads 1,2]
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ YAW_RATE_RADPS = 0.05
 STEP_S = 0.002
 
 
-def scan_times_ms(trees: int, profile: str) -> tuple[np.ndarray, int, int, float]:
+def scan_times_ms(
+    trees: int, profile: str, threads: int | None = None
+) -> tuple[np.ndarray, int, int, float]:
     """Times (ms) of every scan, mean returns, mesh faces and the BVH build time (s)."""
     rows = 10 if trees <= 1600 else 60
     scenario = Scenario.model_validate(
@@ -53,7 +56,7 @@ def scan_times_ms(trees: int, profile: str) -> tuple[np.ndarray, int, int, float
     layout = generate_layout(scenario.orchard, np.random.default_rng(0))
     mesh = static_mesh(layout)
     t0 = time.perf_counter()
-    caster = SceneRaycaster(mesh)
+    caster = SceneRaycaster(mesh, threads=threads)
     build_s = time.perf_counter() - t0
     lane = layout.lanes[min(4, len(layout.lanes) - 1)].points_xy_m
     model = build_model(layout, scenario.robot, (*lane[0], 0.0))
@@ -81,26 +84,31 @@ def scan_times_ms(trees: int, profile: str) -> tuple[np.ndarray, int, int, float
             times.append(time.perf_counter() - t)
             returns.append(len(scan.range_m))
     suite.close()
+    caster.close()
     return np.array(times) * 1000.0, int(np.mean(returns)), len(mesh.mesh.faces), build_s
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--large", action="store_true", help="also 4,000 and 11,000 trees")
+    parser.add_argument("--threads", default="1,2", help="thread counts, comma-separated")
     args = parser.parse_args()
     sizes = [100, 400, 1600] + ([4000, 10800] if args.large else [])
+    thread_counts = [int(t) for t in args.threads.split(",")]
     print(
-        f"{'trees':>6} {'faces':>10} {'bvh s':>6} {'profile':>8} {'scan ms p50':>12} "
-        f"{'p90':>6} {'returns':>8}"
+        f"{'trees':>6} {'faces':>10} {'bvh s':>6} {'profile':>8} {'threads':>7} "
+        f"{'scan ms p50':>12} {'p90':>6} {'returns':>8}"
     )
     for trees in sizes:
         for profile in ("ideal", "field"):
-            ms, returns, faces, build_s = scan_times_ms(trees, profile)
-            bar = "ok" if np.median(ms) <= 10.0 else "MISSED"
-            print(
-                f"{trees:>6} {faces:>10} {build_s:>6.2f} {profile:>8} {np.median(ms):>12.1f} "
-                f"{np.percentile(ms, 90):>6.1f} {returns:>8}  [bar <= 10 ms: {bar}]"
-            )
+            for threads in thread_counts:
+                ms, returns, faces, build_s = scan_times_ms(trees, profile, threads)
+                bar = "ok" if np.median(ms) <= 10.0 else "MISSED"
+                print(
+                    f"{trees:>6} {faces:>10} {build_s:>6.2f} {profile:>8} {threads:>7} "
+                    f"{np.median(ms):>12.1f} {np.percentile(ms, 90):>6.1f} {returns:>8}  "
+                    f"[bar <= 10 ms: {bar}]"
+                )
 
 
 if __name__ == "__main__":

@@ -1,8 +1,13 @@
-"""Camera frame rate and whole-loop real-time factor in a 400-tree orchard (issue 3's bars).
+"""Camera frame rate and whole-loop real-time factor in a 400-tree orchard.
 
-- One 1280x720 frame in the fast render profile: >= 10 frames/s on one core.
-- The whole loop (physics, scripted driver, LiDAR 10 Hz, IMU 200 Hz, GNSS 10 Hz, wheel
-  encoders 50 Hz) without the camera: RTF >= 5; with the camera at 10 Hz: RTF >= 1.5.
+- One 1280x720 frame in the fast render profile: >= 10 frames/s on one core (issue 3).
+- The whole closed loop (physics; LiDAR 10 Hz, IMU 200 Hz, GNSS 10 Hz, wheel encoders 50 Hz;
+  the navigation stack: localizer, planner, pure pursuit), field realism, one alley, 20 s
+  simulated. Issue 14's bars: RTF >= 6 with ``gnss_ins_ekf`` and >= 4 with ``ndt`` without
+  the camera, >= 2 with the camera at 10 Hz (``gnss_ins_ekf``). NDT's prior map is built
+  by ``simulate`` (or found in the cache); the wall time includes neither.
+- Mapping >= 3x real time (issue 14): the mapping drive of that map (GNSS/INS) with the NDT
+  mapper riding along, as ``orchard-sim map`` drives it.
 - Field realism costs at most 15 % of the whole-loop RTF (issue 10): the ideal and field
   profiles on the same run, interleaved in one process, the ratio of their median RTFs.
 
@@ -16,7 +21,10 @@ import time
 import mujoco
 import numpy as np
 
+from nav_stack.mapping.ndt_mapping import NdtMapper
 from orchard_sim.config import Scenario
+from orchard_sim.harness.closed_loop import drive_closed_loop
+from orchard_sim.harness.prior_map import mapping_scenario
 from orchard_sim.harness.run import simulate
 from orchard_sim.sensors.base import SensorContext
 from orchard_sim.sensors.camera import Camera
@@ -61,13 +69,14 @@ def render_rate(profile: str) -> tuple[float, int]:
     return 1.0 / float(np.median(times[2:])), model.ngeom
 
 
-def loop_rtf(camera: bool, realism: str = "ideal") -> tuple[float, dict]:
-    scenario = Scenario.model_validate(
+def loop_scenario(camera: bool, realism: str = "field", localizer: str = "gnss_ins_ekf"):
+    return Scenario.model_validate(
         {
             "orchard": ORCHARD,
             "route": {"alleys": [4]},
             "sim": {"max_duration_s": 20.0},
             "sensors": {"camera": {"enabled": camera}},
+            "nav": {"localizer": localizer},
             # Field without the receiver's power-on wait, so both profiles drive the same
             # 20 s (standing through the wait would compare a parked robot with a moving one).
             "realism": {
@@ -76,8 +85,31 @@ def loop_rtf(camera: bool, realism: str = "ideal") -> tuple[float, dict]:
             },
         }
     )
-    result = simulate(scenario)
+
+
+def loop_rtf(camera: bool, realism: str = "field", localizer: str = "gnss_ins_ekf"):
+    result = simulate(loop_scenario(camera, realism, localizer))
     return result.metrics["rtf"].value, {k: v.value for k, v in result.metrics.items()}
+
+
+def mapping_rtf() -> str:
+    """The mapping drive of NDT's prior map, the NDT mapper riding along (not written)."""
+    drive = mapping_scenario(loop_scenario(False, localizer="ndt"))
+    mappers: list[NdtMapper] = []
+
+    def rider(nav):
+        mappers.append(NdtMapper(nav.context))
+        return mappers[-1]
+
+    t = time.perf_counter()
+    result = drive_closed_loop(drive, observers=[rider])
+    wall = time.perf_counter() - t
+    rtf = result.metrics["rtf"].value
+    return (
+        f"NDT mapping drive (GNSS/INS, NDT mapper riding along, "
+        f"{result.metrics['distance_driven_m'].value:.0f} m): RTF {rtf:4.1f} "
+        f"[bar >= 3: {'ok' if rtf >= 3 else 'MISSED'}] ({wall:.1f} s wall incl. build)"
+    )
 
 
 def main() -> None:
@@ -85,15 +117,20 @@ def main() -> None:
         fps, ngeom = render_rate(profile)
         bar = " [bar >= 10: " + ("ok" if fps >= 10 else "MISSED") + "]" if profile == "fast" else ""
         print(f"render 1280x720 {profile:>7}: {fps:5.1f} frames/s ({ngeom} geoms){bar}")
-    for camera, bar in ((False, 5.0), (True, 1.5)):
+    print(mapping_rtf())
+    for camera, localizer, bar in (
+        (False, "gnss_ins_ekf", 6.0),
+        (False, "ndt", 4.0),
+        (True, "gnss_ins_ekf", 2.0),
+    ):
         t = time.perf_counter()
-        rtf, metrics = loop_rtf(camera)
+        rtf, metrics = loop_rtf(camera, localizer=localizer)
         wall = time.perf_counter() - t
         extra = f", camera frames {metrics.get('camera_messages', 0):.0f}" if camera else ""
         print(
-            f"whole loop, 400 trees, camera {'on ' if camera else 'off'}: RTF {rtf:4.1f} "
-            f"[bar >= {bar}: {'ok' if rtf >= bar else 'MISSED'}] (20 s simulated, "
-            f"{wall:.1f} s wall incl. build{extra})"
+            f"whole loop, 400 trees, field, {localizer:>12}, camera {'on ' if camera else 'off'}: "
+            f"RTF {rtf:4.1f} [bar >= {bar}: {'ok' if rtf >= bar else 'MISSED'}] "
+            f"(20 s simulated, {wall:.1f} s wall incl. build{extra})"
         )
     rtfs: dict[str, list[float]] = {"ideal": [], "field": []}
     distance: dict[str, float] = {}

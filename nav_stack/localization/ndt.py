@@ -1,4 +1,4 @@
-"""Point-to-distribution NDT registration (Magnusson 2009), vectorised with NumPy.
+"""Point-to-distribution NDT registration (Magnusson 2009); the score in a compiled kernel.
 
 The map is cut into cubic voxels; each voxel with enough points holds the mean and the
 (regularised) covariance of its points. A scan is scored by the sum over its points of a
@@ -7,52 +7,26 @@ its six face neighbours, "DIRECT7"); the pose that maximises it is found by Newt
 the full score Hessian (Magnusson's eq. 6.12-6.13), with a backtracking line search.
 
 No maintained NDT package for Python fits here (see ``../shared/NOTES.md``), so this is ours.
+The score and its derivatives over a scan are :func:`nav_stack.localization.ndt_kernel.ndt_terms`
+(Numba), the rest NumPy.
 Poses are (R, t): a point p of the scan maps to R p + t in the map frame. Steps are taken in
 the tangent space: t += dt, R = R exp([dθ]x).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from nav_stack.geometry import quat_from_rotvec, quat_to_matrix, skew
-
-_KEY_OFFSET = 1 << 20
-_KEY_BASE = 1 << 21
-_NEIGHBOURS = np.array(
-    [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
-    dtype=np.int64,
-)
-# Second derivatives of exp([θ]x) p at θ = 0: 0.5 ([e_i]x [e_j]x + [e_j]x [e_i]x).
-_E = [skew(np.eye(3)[i]) for i in range(3)]
-_SECOND = np.array([[0.5 * (_E[i] @ _E[j] + _E[j] @ _E[i]) for j in range(3)] for i in range(3)])
+from nav_stack.geometry import quat_from_rotvec, quat_to_matrix
+from nav_stack.localization.ndt_kernel import KEY_BASE, KEY_OFFSET, NEIGHBOURS, ndt_terms
 
 
 def _keys(ijk: np.ndarray) -> np.ndarray:
-    shifted = ijk + _KEY_OFFSET
-    return (shifted[..., 0] * _KEY_BASE + shifted[..., 1]) * _KEY_BASE + shifted[..., 2]
-
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (N, 3) arrays (np.cross is slower for small rows)."""
-    return np.column_stack(
-        [
-            u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
-            u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
-            u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
-        ]
-    )
-
-
-def _skew_rows(v: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) cross-product matrices [v]x of each row."""
-    out = np.zeros((len(v), 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
-    return out
+    shifted = ijk + KEY_OFFSET
+    return (shifted[..., 0] * KEY_BASE + shifted[..., 1]) * KEY_BASE + shifted[..., 2]
 
 
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -84,6 +58,10 @@ def voxel_first_points(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
     _, first = np.unique(keys, return_index=True)  # the first index of each key
     return points_m[np.sort(first)]
+
+
+MAX_LOOKUP_CELLS = 1 << 25
+"""Largest dense voxel index an :class:`NdtMap` builds (int32 cells: 128 MiB)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,10 +117,41 @@ class NdtMap:
     def __len__(self) -> int:
         return len(self.keys)
 
+    @functools.cached_property
+    def lookup(self) -> tuple[np.ndarray, np.ndarray]:
+        """A dense index of the voxels for the compiled score: (grid, lowest voxel ijk).
+
+        ``grid[i, j, k]`` is the voxel at ijk ``lowest + (i, j, k)``, or -1; one empty cell
+        pads every side so a neighbour lookup never leaves it. A map whose box would take more
+        than :data:`MAX_LOOKUP_CELLS` cells gets an empty grid, and the score searches the
+        sorted keys instead (the same pairs, slower).
+        """
+        ijk = (
+            np.stack(
+                [
+                    self.keys // (KEY_BASE * KEY_BASE),
+                    (self.keys // KEY_BASE) % KEY_BASE,
+                    self.keys % KEY_BASE,
+                ],
+                axis=1,
+            )
+            - KEY_OFFSET
+        )
+        if len(ijk) == 0:
+            return np.full((0, 0, 0), -1, np.int32), np.zeros(3, np.int64)
+        lowest = ijk.min(axis=0) - 1
+        shape = ijk.max(axis=0) - lowest + 2
+        if np.prod(shape.astype(float)) > MAX_LOOKUP_CELLS:
+            return np.full((0, 0, 0), -1, np.int32), lowest
+        grid = np.full(tuple(shape), -1, np.int32)
+        local = ijk - lowest
+        grid[local[:, 0], local[:, 1], local[:, 2]] = np.arange(len(ijk), dtype=np.int32)
+        return grid, lowest
+
     def neighbours(self, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pairs (point index, voxel index) of each point with the voxels around it."""
         ijk = np.floor(points_m / self.voxel_m).astype(np.int64)
-        candidates = _keys(ijk[:, None, :] + _NEIGHBOURS[None])  # (N, 7)
+        candidates = _keys(ijk[:, None, :] + NEIGHBOURS[None])  # (N, 7)
         pos = np.searchsorted(self.keys, candidates)
         pos = np.minimum(pos, len(self.keys) - 1)
         found = self.keys[pos] == candidates
@@ -218,39 +227,24 @@ class NdtMatcher:
         skips the derivatives; 1 gives Newton's Hessian when it is positive definite and its
         Gauss-Newton part otherwise; 2 always gives the full Hessian.
         """
-        x = points_m @ rotation.T + translation_m
-        pi, vi = self.map.neighbours(x)
-        if len(pi) == 0:
-            return 0.0, np.zeros(6), np.zeros((6, 6)), 0
-        d = x[pi] - self.map.mean_m[vi]
-        info = self.map.info[vi]
-        a = np.matmul(d[:, None, :], info)[:, 0, :]  # d^T C
-        q = np.einsum("ni,ni->n", a, d)
-        e = np.exp(-0.5 * self.d2 * q)
-        value = float(self.d1 * e.sum())
-        matched = int(np.count_nonzero(np.bincount(pi, minlength=len(points_m))))
+        m = self.map
+        grid, lowest = m.lookup
+        value, gradient, jcj, curvature, matched = ndt_terms(
+            np.ascontiguousarray(points_m, dtype=float),
+            np.ascontiguousarray(rotation, dtype=float),
+            np.ascontiguousarray(translation_m, dtype=float),
+            float(m.voxel_m),
+            m.keys,
+            grid,
+            lowest,
+            m.mean_m,
+            m.info,
+            float(self.d1),
+            float(self.d2),
+            order > 0,
+        )
         if order == 0:
-            return value, np.zeros(6), np.zeros((6, 6)), matched
-        p = points_m[pi]
-        w = -self.d1 * self.d2 * e  # > 0
-        b = a @ rotation  # (R^T C d) as rows: the residual direction in the scan frame
-        # J = [I, -R [p]x]; d^T C J = [a, p x b].
-        aj = np.concatenate([a, _cross(p, b)], axis=1)
-        gradient = w @ aj
-        # J^T C J, with K = -R [p]x.
-        k = -np.matmul(rotation, _skew_rows(p))
-        ck = np.matmul(info, k)
-        wk = w[:, None, None] * k
-        jcj = np.zeros((6, 6))
-        jcj[:3, :3] = np.tensordot(w, info, axes=1)
-        jcj[:3, 3:] = np.tensordot(w, ck, axes=1)
-        jcj[3:, :3] = jcj[:3, 3:].T
-        jcj[3:, 3:] = np.tensordot(wk, ck, axes=([0, 1], [0, 1]))
-        # Second-order term of the rotation: d^T C R S_ij p = -(e_i x b) . (e_j x p), sym.
-        eb, ep = _skew_rows(b), _skew_rows(p)  # row i of [v]x is e_i x v
-        second = -np.tensordot(w[:, None, None] * eb, ep, axes=([0, 2], [0, 2]))
-        curvature = -self.d2 * (aj * w[:, None]).T @ aj
-        curvature[3:, 3:] += 0.5 * (second + second.T)
+            return value, gradient, jcj, matched
         hessian = jcj + curvature
         if order == 1 and np.linalg.eigvalsh(hessian)[0] <= 0.0:
             # Far from the optimum the score is not convex: take the positive semi-definite

@@ -16,7 +16,10 @@ only as the clusters sway in the wind (``canopy_shift_m``).
 
 from __future__ import annotations
 
+import itertools
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +37,22 @@ MAX_LEAF_LAYERS = 8
 
 RESTART_OFFSET_M = 1e-3
 """A ray going on past a leaf restarts this far beyond the hit."""
+
+MIN_RAYS_PER_THREAD = 4096
+"""A cast is spread over threads only in blocks of at least this many rays (smaller ones
+cost more to hand over than to trace)."""
+
+
+def default_threads() -> int:
+    """Threads a caster uses by default: the cores this process may run on, at most 2.
+
+    ``ORCHARD_SIM_RAYCAST_THREADS`` overrides it (e.g. 1 for each of two sweep workers on two
+    cores).
+    """
+    configured = os.environ.get("ORCHARD_SIM_RAYCAST_THREADS")
+    if configured:
+        return max(1, int(configured))
+    return max(1, min(2, len(os.sched_getaffinity(0))))
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,11 +135,19 @@ class SceneRaycaster:
         scene: The labelled triangle mesh of the orchard.
         moving: Today's moving obstacles, or None.
         max_rays: The most rays one cast with ``ray_time_s`` holds (slots for moving hits).
+        threads: Threads Embree traces on (None: :func:`default_threads`).
     """
 
     def __init__(
-        self, scene: StaticMesh, moving: ObstacleCourse | None = None, max_rays: int = 65536
+        self,
+        scene: StaticMesh,
+        moving: ObstacleCourse | None = None,
+        max_rays: int = 65536,
+        threads: int | None = None,
     ) -> None:
+        self.threads = max(1, threads if threads is not None else default_threads())
+        """Threads a large cast is spread over (the results do not depend on it)."""
+        self._pool: ThreadPoolExecutor | None = None
         triangles = scene.mesh.vertices[scene.mesh.faces].astype(np.float32)
         self._embree = rtcore_scene.EmbreeScene()
         TriangleMesh(self._embree, triangles)
@@ -151,11 +178,42 @@ class SceneRaycaster:
         # Build the BVH now, not at the first scan.
         self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 
-    def _first_hits(
+    def _run(
         self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         result = self._embree.run(origins, directions, dists=max_range_m, output=1)
         return result["tfar"], result["primID"]
+
+    def _first_hits(
+        self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Embree's nearest hit of each ray: distance and triangle (-1 for none).
+
+        Large casts are cut into one block of rays per thread; Embree traces without the GIL,
+        so the blocks run at once. Each ray's hit is Embree's whatever the cut, so the result
+        is the same, to the bit, on any number of threads.
+        """
+        n = len(origins)
+        blocks = min(self.threads, n // MIN_RAYS_PER_THREAD)
+        if blocks <= 1:
+            return self._run(origins, directions, max_range_m)
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="raycast")
+        cuts = np.linspace(0, n, blocks + 1).astype(int)
+        parts = [slice(a, b) for a, b in itertools.pairwise(cuts)]
+        futures = [
+            self._pool.submit(self._run, origins[p], directions[p], max_range_m[p])
+            for p in parts[1:]
+        ]
+        first = self._run(origins[parts[0]], directions[parts[0]], max_range_m[parts[0]])
+        done = [first] + [f.result() for f in futures]
+        return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+
+    def close(self) -> None:
+        """Stop the caster's threads (casting afterwards starts them again)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def _exit_distance(self, points: np.ndarray, dirs: np.ndarray, prim: np.ndarray) -> np.ndarray:
         """Distance from points on leaf clusters to where rays along ``dirs`` leave them."""

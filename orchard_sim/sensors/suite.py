@@ -98,6 +98,7 @@ class SensorSuite:
         serial = robot_serial(scenario)
         self.context = SensorContext(model, data, scenario.sim.physics_step_s)
         needs_rays = cfg.lidar.enabled or cfg.gnss.enabled
+        self._owns_raycaster = raycaster is None and needs_rays
         if raycaster is None and needs_rays:
             raycaster = SceneRaycaster(
                 static_mesh(layout),
@@ -291,6 +292,8 @@ class SensorSuite:
         self._unsettled.clear()
 
     def close(self) -> None:
-        """Release what the sensors hold (the camera's renderer)."""
+        """Release what the sensors hold (the camera's renderer, the caster's threads)."""
         for sensor in self.sensors:
             sensor.close()
+        if self._owns_raycaster and self.raycaster is not None:
+            self.raycaster.close()

@@ -82,6 +82,63 @@ def test_gradient_and_hessian_match_finite_differences() -> None:
     np.testing.assert_allclose(hessian, 0.5 * (numeric_h + numeric_h.T), rtol=1e-3, atol=1e-3)
 
 
+def _skew_rows(v: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
+    return out
+
+
+def numpy_terms(matcher: NdtMatcher, points_m, rotation, translation_m):
+    """The NumPy implementation the compiled kernel replaced (Magnusson's eq. 6.12-6.13)."""
+    x = points_m @ rotation.T + translation_m
+    pi, vi = matcher.map.neighbours(x)
+    d = x[pi] - matcher.map.mean_m[vi]
+    info = matcher.map.info[vi]
+    a = np.matmul(d[:, None, :], info)[:, 0, :]
+    e = np.exp(-0.5 * matcher.d2 * np.einsum("ni,ni->n", a, d))
+    value = float(matcher.d1 * e.sum())
+    matched = int(np.count_nonzero(np.bincount(pi, minlength=len(points_m))))
+    p = points_m[pi]
+    w = -matcher.d1 * matcher.d2 * e
+    b = a @ rotation
+    aj = np.concatenate([a, np.cross(p, b)], axis=1)
+    gradient = w @ aj
+    k = -np.matmul(rotation, _skew_rows(p))
+    ck = np.matmul(info, k)
+    jcj = np.zeros((6, 6))
+    jcj[:3, :3] = np.tensordot(w, info, axes=1)
+    jcj[:3, 3:] = np.tensordot(w, ck, axes=1)
+    jcj[3:, :3] = jcj[:3, 3:].T
+    jcj[3:, 3:] = np.tensordot(w[:, None, None] * k, ck, axes=([0, 1], [0, 1]))
+    second = -np.tensordot(w[:, None, None] * _skew_rows(b), _skew_rows(p), axes=([0, 2], [0, 2]))
+    curvature = -matcher.d2 * (aj * w[:, None]).T @ aj
+    curvature[3:, 3:] += 0.5 * (second + second.T)
+    return value, gradient, jcj + curvature, matched
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_score_is_the_numpy_one(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cloud = trellis_cloud(rng)
+    matcher = NdtMatcher(NdtMap.from_points(cloud, 1.0))
+    rotation = quat_to_matrix(quat_from_euler(0.02, -0.01, rng.uniform(-np.pi, np.pi)))
+    translation = np.array([rng.uniform(8, 20), rng.uniform(2, 10), 0.3])
+    scan = scan_at(cloud, rotation, translation, rng)
+    guess_t = translation + np.array([0.2, -0.1, 0.05])
+    value, gradient, hessian, matched = matcher.score_terms(scan, rotation, guess_t, 2)
+    ref_value, ref_gradient, ref_hessian, ref_matched = numpy_terms(
+        matcher, scan, rotation, guess_t
+    )
+    assert matched == ref_matched > 0.9 * len(scan)
+    assert value == pytest.approx(ref_value, rel=1e-9)
+    np.testing.assert_allclose(gradient, ref_gradient, rtol=1e-9, atol=1e-9 * abs(ref_value))
+    np.testing.assert_allclose(hessian, ref_hessian, rtol=1e-9, atol=1e-9 * abs(ref_value))
+    # Order 0: the objective and the matched count alone.
+    assert matcher.score_terms(scan, rotation, guess_t, 0)[0] == pytest.approx(value, rel=1e-12)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_recovers_the_pose_from_a_40_cm_5_degree_error(seed: int) -> None:
     rng = np.random.default_rng(seed)

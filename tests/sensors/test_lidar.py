@@ -147,3 +147,37 @@ def test_c16_fires_its_lasers_evenly_over_the_firing_cycle_unlike_the_vlp16() ->
     assert c16.firing_interval_s * 16 == pytest.approx(55.296e-6, rel=1e-12)
     assert vlp16.firing_interval_s == pytest.approx(2.304e-6, rel=1e-12)
     assert list(c16.ring[:4]) == [0, 8, 1, 9]  # -15, +1, -13, +3 degrees
+
+
+@pytest.mark.parametrize("profile", ["ideal", "field"])
+def test_scans_and_truth_are_the_same_on_one_thread_and_on_two(
+    profile: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scenario = Scenario.model_validate(
+        {
+            "orchard": {"n_rows": 3, "trees_per_row": 6},
+            "route": {"alleys": [0]},
+            "realism": {"profile": profile},
+            "sim": {"max_duration_s": 1.5},
+            "nav": {"localizer": "oracle"},
+        }
+    )
+    runs = []
+    for threads in ("1", "2"):
+        monkeypatch.setenv("ORCHARD_SIM_RAYCAST_THREADS", threads)
+        runs.append(simulate(scenario))
+    one, two = runs
+    assert one.sensor_log.readings["lidar"] and one.sensor_log.readings["gnss"]
+    for name in ("lidar", "gnss"):
+        for a, b in zip(one.sensor_log.readings[name], two.sensor_log.readings[name], strict=True):
+            fields = (
+                ("points_m", "range_m", "intensity")
+                if name == "lidar"
+                else ("latitude_deg", "longitude_deg", "quality", "satellites_used")
+            )
+            for field in fields:
+                x, y = getattr(a, field, None), getattr(b, field, None)
+                assert (x is None) == (y is None)
+                if x is not None:
+                    np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(one.truth.position_m, two.truth.position_m)
