@@ -169,3 +169,25 @@ def test_a_scan_far_from_the_map_scores_low() -> None:
     lost = matcher.align(scan, rotation, np.array([10.0, 3.0, 6.0]), prior_weight=np.zeros(6))
     assert good.score > 0.5
     assert lost.score < 0.5 * good.score
+
+
+def test_a_map_too_large_for_the_dense_index_scores_the_same(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import nav_stack.localization.ndt as ndt
+
+    rng = np.random.default_rng(4)
+    cloud = trellis_cloud(rng)
+    rotation = quat_to_matrix(quat_from_euler(0.0, 0.0, 0.4))
+    translation = np.array([12.0, 6.0, 0.3])
+    scan = scan_at(cloud, rotation, translation, rng)
+    dense = NdtMatcher(NdtMap.from_points(cloud, 1.0))
+    assert dense.map.lookup[0].size > 0  # built now, before the limit is lowered
+    monkeypatch.setattr(ndt, "MAX_LOOKUP_CELLS", 1)
+    searched = NdtMatcher(NdtMap.from_points(cloud, 1.0))
+    assert searched.map.lookup[0].size == 0
+    a = dense.score_terms(scan, rotation, translation + 0.1, 2)
+    b = searched.score_terms(scan, rotation, translation + 0.1, 2)
+    assert a[0] == b[0] and a[3] == b[3] > 0
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[2], b[2])
