@@ -160,8 +160,14 @@ def execute_run(run_dir: str, scenario: dict[str, Any]) -> dict[str, float]:
     return {name: float(m.value) for name, m in result.metrics.items()}
 
 
-def _child(results: Any, run_id: str, run_dir: str, scenario: dict[str, Any]) -> None:
+def _child(
+    results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], raycast_threads: int
+) -> None:
+    from orchard_sim.sensors.raycast import RAYCAST_THREADS_ENV
+
     start = time.perf_counter()
+    # The cores are shared among the workers (more threads than cores only add switching).
+    os.environ.setdefault(RAYCAST_THREADS_ENV, str(raycast_threads))
     try:
         metrics = execute_run(run_dir, scenario)
         results.put(RunOutcome(run_id, STATUS_OK, "", metrics, time.perf_counter() - start))
@@ -215,7 +221,13 @@ class LocalExecutor:
                     spec = pending.pop(0)
                     proc = ctx.Process(
                         target=_child,
-                        args=(results, spec.run_id, str(out_dir / spec.run_id), spec.scenario),
+                        args=(
+                            results,
+                            spec.run_id,
+                            str(out_dir / spec.run_id),
+                            spec.scenario,
+                            max(1, (os.cpu_count() or 1) // self.workers),
+                        ),
                         daemon=True,
                     )
                     proc.start()

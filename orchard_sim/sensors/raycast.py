@@ -43,13 +43,17 @@ MIN_RAYS_PER_THREAD = 4096
 cost more to hand over than to trace)."""
 
 
+RAYCAST_THREADS_ENV = "ORCHARD_SIM_RAYCAST_THREADS"
+"""Environment variable that sets :func:`default_threads` (a sweep's workers set it)."""
+
+
 def default_threads() -> int:
     """Threads a caster uses by default: the cores this process may run on, at most 2.
 
-    ``ORCHARD_SIM_RAYCAST_THREADS`` overrides it (e.g. 1 for each of two sweep workers on two
-    cores).
+    :data:`RAYCAST_THREADS_ENV` overrides it (a sweep's local workers share the cores: on two
+    cores, two workers trace on one thread each).
     """
-    configured = os.environ.get("ORCHARD_SIM_RAYCAST_THREADS")
+    configured = os.environ.get(RAYCAST_THREADS_ENV)
     if configured:
         return max(1, int(configured))
     return max(1, min(2, len(os.sched_getaffinity(0))))
