@@ -88,12 +88,13 @@ def unit_rng(unit_seed: int) -> np.random.Generator:
     return _stream(unit_seed, UNIT_KEY)
 
 
-_HASH_MULTIPLIERS = (
+HASH_MULTIPLIERS = (
     0x9E3779B97F4A7C15,
     0xC2B2AE3D27D4EB4F,
     0x165667B19E3779F9,
     0xD6E8FEB86659FD93,
 )
+"""What :func:`place_uniform` multiplies each column by (compiled twins use the same)."""
 
 
 def place_uniform(*columns: np.ndarray) -> np.ndarray:
@@ -102,11 +103,11 @@ def place_uniform(*columns: np.ndarray) -> np.ndarray:
     The columns (cell indices, an object's index plus a salt) are mixed by multiplication
     and xor, then SplitMix64's finaliser; no state, so a place always gets the same number.
     """
-    if not 1 <= len(columns) <= len(_HASH_MULTIPLIERS):
+    if not 1 <= len(columns) <= len(HASH_MULTIPLIERS):
         raise ValueError(f"place_uniform takes 1 to 4 columns, got {len(columns)}")
     with np.errstate(over="ignore"):
         key = np.zeros(np.shape(columns[0]), dtype=np.uint64)
-        for column, multiplier in zip(columns, _HASH_MULTIPLIERS, strict=False):
+        for column, multiplier in zip(columns, HASH_MULTIPLIERS, strict=False):
             key ^= np.asarray(column).astype(np.uint64) * np.uint64(multiplier)
         key ^= key >> np.uint64(30)
         key *= np.uint64(0xBF58476D1CE4E5B9)

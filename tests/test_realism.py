@@ -887,7 +887,7 @@ def test_the_gaps_in_a_swaying_canopy_move_between_sweeps() -> None:
                 50.0,
                 0.35,
                 canopy_cell_m=0.08,
-                canopy_shift_m=lambda c, t=t: sway.displacement_m(c, t),
+                canopy_shift_m=sway.displacement_m(np.arange(caster.n_clusters), t),
             ).face
             for t in (1.0, 1.3)
         ]

@@ -256,7 +256,7 @@ class Lidar(SensorBase):
                 self.porosity,
                 rng,
                 canopy_cell_m=None if field is None else field.canopy_cell_m,
-                canopy_shift_m=None if sway is None or field is None else shift_m.__getitem__,
+                canopy_shift_m=None if sway is None or field is None else shift_m,
                 ray_time_s=ray_time_s,
             )
 

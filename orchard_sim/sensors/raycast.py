@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -27,16 +26,26 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
-from orchard_sim.seeding import place_uniform
+from orchard_sim.sensors.raycast_kernel import (
+    PASS_COHERENT,
+    PASS_DRAWN,
+    PASS_NONE,
+    coherent_pass,
+    leaf_step,
+)
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import StaticMesh
 from orchard_sim.world.obstacles import ObstacleCourse
+
+__all__ = ["RayHits", "SceneRaycaster", "coherent_pass", "default_threads"]
 
 MAX_LEAF_LAYERS = 8
 """After this many leaf clusters a ray is taken as stopped by leaves."""
 
 RESTART_OFFSET_M = 1e-3
 """A ray going on past a leaf restarts this far beyond the hit."""
+
+_NO_SHIFT = np.zeros((0, 3))
 
 MIN_RAYS_PER_THREAD = 4096
 """A cast is spread over threads only in blocks of at least this many rays (smaller ones
@@ -108,22 +117,6 @@ class RayHits:
     def element(self) -> np.ndarray:
         """Element hit by each ray, -1 for none."""
         return self.labels()[1]
-
-
-def coherent_pass(
-    points_m: np.ndarray, cluster: np.ndarray, cell_m: float, porosity: float, salt: int = 0
-) -> np.ndarray:
-    """Whether a ray entering leaf ``cluster`` at ``points_m`` passes, fixed per cell of space.
-
-    Cells are ``cell_m`` wide within each cluster; a share ``porosity`` of them pass.
-
-    The cell and the cluster are hashed to a uniform number in [0, 1)
-    (:func:`orchard_sim.seeding.place_uniform`): no state, so the same spot answers the same
-    in every sweep and every process.
-    """
-    cells = np.floor(np.asarray(points_m, dtype=float) / cell_m).astype(np.int64)
-    tag = np.asarray(cluster).astype(np.uint64) + np.uint64(salt)
-    return place_uniform(cells[:, 0], cells[:, 1], cells[:, 2], tag) < porosity
 
 
 class SceneRaycaster:
@@ -219,20 +212,6 @@ class SceneRaycaster:
             self._pool.shutdown()
             self._pool = None
 
-    def _exit_distance(self, points: np.ndarray, dirs: np.ndarray, prim: np.ndarray) -> np.ndarray:
-        """Distance from points on leaf clusters to where rays along ``dirs`` leave them."""
-        rot = self._ellipsoid_rotation[prim]
-        radii = self._ellipsoid_radii[prim]
-        local_p = np.einsum("nji,nj->ni", rot, points - self._ellipsoid_centre[prim]) / radii
-        local_d = np.einsum("nji,nj->ni", rot, dirs) / radii
-        a = np.einsum("ij,ij->i", local_d, local_d)
-        b = 2.0 * np.einsum("ij,ij->i", local_p, local_d)
-        c = np.einsum("ij,ij->i", local_p, local_p) - 1.0
-        disc = b * b - 4.0 * a * c
-        # Grazing hits on the tessellation just outside the true ellipsoid: no skip.
-        t_exit = (-b + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-        return np.where(disc > 0.0, np.maximum(t_exit, 0.0), 0.0)
-
     def cast(
         self,
         origins_m: np.ndarray,
@@ -241,7 +220,7 @@ class SceneRaycaster:
         porosity: float = 0.0,
         rng: np.random.Generator | None = None,
         canopy_cell_m: float | None = None,
-        canopy_shift_m: Callable[[np.ndarray], np.ndarray] | None = None,
+        canopy_shift_m: np.ndarray | None = None,
         ray_time_s: np.ndarray | None = None,
     ) -> RayHits:
         """Cast rays from ``origins_m`` (N, 3) along unit ``directions`` (N, 3).
@@ -254,8 +233,8 @@ class SceneRaycaster:
             rng: Needed when ``porosity`` > 0 and the canopy is not coherent.
             canopy_cell_m: When given, whether a ray passes a cluster is fixed per cell of
                 this size where it enters (:func:`coherent_pass`) instead of drawn.
-            canopy_shift_m: With ``canopy_cell_m``: how far each cluster (by index) has moved
-                (wind), so its gaps move with it; (K,) indices -> (K, 3) metres.
+            canopy_shift_m: With ``canopy_cell_m``: how far each cluster has moved (wind), so
+                its gaps move with it; (K, 3) metres, one row per cluster (``n_clusters``).
             ray_time_s: (N,) when each ray is cast: moving obstacles are met where they are
                 then. None: the static orchard only.
 
@@ -272,41 +251,44 @@ class SceneRaycaster:
         active = np.flatnonzero(face >= 0)
         active = active[self._is_leaf[face[active]]]
         travelled = np.zeros(n)
+        if porosity > 0.0 and canopy_cell_m is not None:
+            mode, cell_m = PASS_COHERENT, float(canopy_cell_m)
+        elif porosity > 0.0:
+            assert rng is not None, "porous casting needs a random generator"
+            mode, cell_m = PASS_DRAWN, 1.0
+        else:
+            mode, cell_m = PASS_NONE, 1.0
+        shift = _NO_SHIFT if canopy_shift_m is None else np.asarray(canopy_shift_m, dtype=float)
+        no_draws = np.zeros(0)
         for _ in range(MAX_LEAF_LAYERS + 1):
             if len(active) == 0:
                 break
-            prim = face[active]
-            entering = np.einsum("ij,ij->i", self.face_normal[prim], dirs[active]) < 0.0
-            layers[active[entering]] += 1
-            passes = ~entering
-            if porosity > 0.0 and canopy_cell_m is not None:
-                into = active[entering]
-                cluster = self.face_primitive[prim[entering]]
-                at = origins[into] + dirs[into] * distance[into, None]
-                if canopy_shift_m is not None:
-                    at = at - canopy_shift_m(cluster)
-                passes[entering] = coherent_pass(at, cluster, canopy_cell_m, porosity)
-            elif porosity > 0.0:
-                assert rng is not None, "porous casting needs a random generator"
-                passes |= entering & (rng.random(len(active)) < porosity)
-            passes &= layers[active] < MAX_LEAF_LAYERS
-            go_on = active[passes]
+            # Restart beyond the cluster (entering rays) or just beyond the leaf (leaving rays);
+            # the hit is undone until something further is found.
+            go_on, start, remaining = leaf_step(
+                active,
+                origins,
+                dirs,
+                distance,
+                face,
+                layers,
+                travelled,
+                self.face_normal,
+                self.face_primitive,
+                self._ellipsoid_centre,
+                self._ellipsoid_rotation,
+                self._ellipsoid_radii,
+                mode,
+                float(porosity),
+                rng.random(len(active)) if mode == PASS_DRAWN else no_draws,
+                cell_m,
+                shift,
+                MAX_LEAF_LAYERS,
+                RESTART_OFFSET_M,
+                float(max_range_m),
+            )
             if len(go_on) == 0:
                 break
-            # Restart beyond the cluster (entering rays) or just beyond the leaf (leaving rays);
-            # undo the hit until something further is found.
-            skip = np.zeros(len(go_on))
-            through = entering[passes]
-            skip[through] = self._exit_distance(
-                origins[go_on[through]] + dirs[go_on[through]] * distance[go_on[through], None],
-                dirs[go_on[through]],
-                self.face_primitive[face[go_on[through]]],
-            )
-            travelled[go_on] = distance[go_on] + skip + RESTART_OFFSET_M
-            distance[go_on] = np.inf
-            face[go_on] = -1
-            start = origins[go_on] + dirs[go_on] * travelled[go_on, None].astype(np.float32)
-            remaining = (max_range_m - travelled[go_on]).astype(np.float32)
             t_next, prim_next = self._first_hits(start, dirs[go_on], remaining)
             hit = prim_next >= 0
             hit_rays = go_on[hit]

@@ -181,3 +181,16 @@ def test_scans_and_truth_are_the_same_on_one_thread_and_on_two(
                 if x is not None:
                     np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(one.truth.position_m, two.truth.position_m)
+
+
+def test_the_compiled_canopy_hash_is_place_uniform() -> None:
+    from orchard_sim.seeding import place_uniform
+    from orchard_sim.sensors.raycast_kernel import place_uniform4
+
+    rng = np.random.default_rng(5)
+    cells = rng.integers(-(10**6), 10**6, size=(500, 3))
+    cluster = rng.integers(0, 10**5, size=500).astype(np.uint64)
+    expected = place_uniform(cells[:, 0], cells[:, 1], cells[:, 2], cluster)
+    got = [place_uniform4(*c, k) for c, k in zip(cells, cluster, strict=True)]
+    np.testing.assert_array_equal(got, expected)
+    assert 0.45 < float(np.mean(expected)) < 0.55
