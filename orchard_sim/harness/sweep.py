@@ -163,7 +163,7 @@ def execute_run(run_dir: str, scenario: dict[str, Any]) -> dict[str, float]:
 def _child(
     results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], raycast_threads: int
 ) -> None:
-    from orchard_sim.sensors.raycast import RAYCAST_THREADS_ENV
+    from orchard_sim.sensors.embree_scene import RAYCAST_THREADS_ENV
 
     start = time.perf_counter()
     # The cores are shared among the workers (more threads than cores only add switching).

@@ -214,11 +214,18 @@ class Lidar(SensorBase):
                 # A whole wire's power against the threshold at 1 m, at normal incidence.
                 at_1m = REFLECTIVITY_905NM[GeomCategory.WIRE] * field.rated_range_m**2 / 0.1
                 reach_m = detectable_range_m(beam, wires[2], at_1m)
-                self.wires = WireFootprint(*wires, beam, min(reach_m, cfg.max_range_m))
+                self.wires = WireFootprint(
+                    *wires, beam, min(reach_m, cfg.max_range_m), raycaster.threads
+                )
 
     def reset(self, rng: np.random.Generator) -> None:
         """Nothing to draw at power-on."""
         self.last_labels = None
+
+    def close(self) -> None:
+        """Stop the wire filter's threads."""
+        if self.wires is not None:
+            self.wires.close()
 
     def truth(self) -> LidarLabels | None:
         """What each point of the last scan hit."""

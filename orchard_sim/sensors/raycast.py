@@ -16,16 +16,12 @@ only as the clusters sway in the wind (``canopy_shift_m``).
 
 from __future__ import annotations
 
-import itertools
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
+from orchard_sim.sensors.embree_scene import EmbreeTriangles
 from orchard_sim.sensors.raycast_kernel import (
     PASS_COHERENT,
     PASS_DRAWN,
@@ -37,7 +33,7 @@ from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import StaticMesh
 from orchard_sim.world.obstacles import ObstacleCourse
 
-__all__ = ["RayHits", "SceneRaycaster", "coherent_pass", "default_threads"]
+__all__ = ["RayHits", "SceneRaycaster", "coherent_pass"]
 
 MAX_LEAF_LAYERS = 8
 """After this many leaf clusters a ray is taken as stopped by leaves."""
@@ -46,26 +42,6 @@ RESTART_OFFSET_M = 1e-3
 """A ray going on past a leaf restarts this far beyond the hit."""
 
 _NO_SHIFT = np.zeros((0, 3))
-
-MIN_RAYS_PER_THREAD = 4096
-"""A cast is spread over threads only in blocks of at least this many rays (smaller ones
-cost more to hand over than to trace)."""
-
-
-RAYCAST_THREADS_ENV = "ORCHARD_SIM_RAYCAST_THREADS"
-"""Environment variable that sets :func:`default_threads` (a sweep's workers set it)."""
-
-
-def default_threads() -> int:
-    """Threads a caster uses by default: the cores this process may run on, at most 2.
-
-    :data:`RAYCAST_THREADS_ENV` overrides it (a sweep's local workers share the cores: on two
-    cores, two workers trace on one thread each).
-    """
-    configured = os.environ.get(RAYCAST_THREADS_ENV)
-    if configured:
-        return max(1, int(configured))
-    return max(1, min(2, len(os.sched_getaffinity(0))))
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,7 +108,8 @@ class SceneRaycaster:
         scene: The labelled triangle mesh of the orchard.
         moving: Today's moving obstacles, or None.
         max_rays: The most rays one cast with ``ray_time_s`` holds (slots for moving hits).
-        threads: Threads Embree traces on (None: :func:`default_threads`).
+        threads: Threads Embree traces on (None:
+            :func:`orchard_sim.sensors.embree_scene.default_threads`).
     """
 
     def __init__(
@@ -142,12 +119,8 @@ class SceneRaycaster:
         max_rays: int = 65536,
         threads: int | None = None,
     ) -> None:
-        self.threads = max(1, threads if threads is not None else default_threads())
-        """Threads a large cast is spread over (the results do not depend on it)."""
-        self._pool: ThreadPoolExecutor | None = None
         triangles = scene.mesh.vertices[scene.mesh.faces].astype(np.float32)
-        self._embree = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._embree, triangles)
+        self._embree = EmbreeTriangles(triangles, threads)
         self.face_category = scene.face_category.astype(np.int16)
         self.face_element = scene.face_element.astype(np.int32)
         self.face_normal = scene.mesh.face_normals.astype(np.float32)
@@ -172,45 +145,20 @@ class SceneRaycaster:
             self._is_leaf = np.concatenate([self._is_leaf, np.zeros(slots, bool)])
             self.face_primitive = np.concatenate([self.face_primitive, np.zeros(slots, np.int32)])
             self._mover_element = np.array([m.element for m in self.moving.movers], np.int32)
-        # Build the BVH now, not at the first scan.
-        self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
-
-    def _run(
-        self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        result = self._embree.run(origins, directions, dists=max_range_m, output=1)
-        return result["tfar"], result["primID"]
 
     def _first_hits(
         self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Embree's nearest hit of each ray: distance and triangle (-1 for none).
+        return self._embree.first_hits(origins, directions, max_range_m)
 
-        Large casts are cut into one block of rays per thread; Embree traces without the GIL,
-        so the blocks run at once. Each ray's hit is Embree's whatever the cut, so the result
-        is the same, to the bit, on any number of threads.
-        """
-        n = len(origins)
-        blocks = min(self.threads, n // MIN_RAYS_PER_THREAD)
-        if blocks <= 1:
-            return self._run(origins, directions, max_range_m)
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="raycast")
-        cuts = np.linspace(0, n, blocks + 1).astype(int)
-        parts = [slice(a, b) for a, b in itertools.pairwise(cuts)]
-        futures = [
-            self._pool.submit(self._run, origins[p], directions[p], max_range_m[p])
-            for p in parts[1:]
-        ]
-        first = self._run(origins[parts[0]], directions[parts[0]], max_range_m[parts[0]])
-        done = [first] + [f.result() for f in futures]
-        return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+    @property
+    def threads(self) -> int:
+        """Threads a large cast is spread over (the results do not depend on it)."""
+        return self._embree.threads
 
     def close(self) -> None:
         """Stop the caster's threads (casting afterwards starts them again)."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self._embree.close()
 
     def cast(
         self,

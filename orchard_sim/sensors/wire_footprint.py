@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
+
+from orchard_sim.sensors.embree_scene import EmbreeTriangles
 
 SECTIONS = 8
 """Sides of the polygonal cylinders the coarse filter casts against."""
@@ -74,6 +74,7 @@ class WireFootprint:
         max_range_m: Farthest range a firing is tested to: where even a whole wire's
             share of the footprint returns too little power to be detected
             (:func:`detectable_range_m`).
+        threads: Threads the coarse filter traces on (None: the default).
     """
 
     def __init__(
@@ -83,6 +84,7 @@ class WireFootprint:
         radius_m: float,
         beam: BeamShape,
         max_range_m: float,
+        threads: int | None = None,
     ) -> None:
         self.start = np.asarray(start_xyz_m, dtype=float)
         span = np.asarray(end_xyz_m, dtype=float) - self.start
@@ -102,10 +104,9 @@ class WireFootprint:
         self.n_wires = len(self.start)
         faces = len(triangles[0]) if triangles else 0
         self._wire_of_face = np.repeat(np.arange(self.n_wires), faces)
-        self._embree = rtcore_scene.EmbreeScene()
-        if triangles:
-            TriangleMesh(self._embree, np.concatenate(triangles).astype(np.float32))
-            self._embree.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+        self._embree = EmbreeTriangles(
+            np.concatenate(triangles) if triangles else np.zeros((0, 3, 3), np.float32), threads
+        )
 
     def covered(
         self, origins_m: np.ndarray, directions: np.ndarray, limit_m: np.ndarray
@@ -128,9 +129,7 @@ class WireFootprint:
         near = np.flatnonzero((np.maximum(z0, z1) >= low) & (np.minimum(z0, z1) <= high))
         origins = np.ascontiguousarray(origins_m[near], dtype=np.float32)
         dirs = np.ascontiguousarray(directions[near], dtype=np.float32)
-        face = self._embree.run(origins, dirs, dists=reach[near].astype(np.float32), output=1)[
-            "primID"
-        ]
+        _, face = self._embree.first_hits(origins, dirs, reach[near].astype(np.float32))
         found = face >= 0
         ray = near[found]
         wire = self._wire_of_face[face[found]]
@@ -167,6 +166,10 @@ class WireFootprint:
         aim = q[keep] - o[keep]
         aim /= np.linalg.norm(aim, axis=1)[:, None]
         return WireCandidates(ray[keep], wire[keep], t[keep], aim, share[keep])
+
+    def close(self) -> None:
+        """Stop the coarse filter's threads."""
+        self._embree.close()
 
 
 def detectable_range_m(

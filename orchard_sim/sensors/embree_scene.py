@@ -1,0 +1,91 @@
+"""A triangle scene in Embree, traced on several threads.
+
+embreex traces a batch of rays without holding the GIL, so a large batch cut into one block
+per thread runs on every core. Each ray's hit is Embree's whatever the cut, so the result is
+the same, to the bit, on any number of threads.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+RAYCAST_THREADS_ENV = "ORCHARD_SIM_RAYCAST_THREADS"
+"""Environment variable that sets :func:`default_threads` (a sweep's workers set it)."""
+
+MIN_RAYS_PER_THREAD = 1024
+"""A batch is spread over threads only in blocks of at least this many rays (smaller ones
+cost more to hand over than to trace; measured on the LiDAR's later canopy passes)."""
+
+
+def default_threads() -> int:
+    """Threads a scene traces on by default: the cores this process may run on, at most 2.
+
+    :data:`RAYCAST_THREADS_ENV` overrides it (a sweep's local workers share the cores: on two
+    cores, two workers trace on one thread each).
+    """
+    configured = os.environ.get(RAYCAST_THREADS_ENV)
+    if configured:
+        return max(1, int(configured))
+    return max(1, min(2, len(os.sched_getaffinity(0))))
+
+
+class EmbreeTriangles:
+    """Triangles in an Embree BVH (built here, not at the first query).
+
+    Args:
+        triangles: (F, 3, 3) vertices of each triangle.
+        threads: Threads a batch is traced on (None: :func:`default_threads`).
+    """
+
+    def __init__(self, triangles: np.ndarray, threads: int | None = None) -> None:
+        self.threads = max(1, threads if threads is not None else default_threads())
+        """Threads a large batch is spread over (the results do not depend on it)."""
+        self._pool: ThreadPoolExecutor | None = None
+        self._scene = rtcore_scene.EmbreeScene()
+        if len(triangles):
+            TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
+        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+
+    def _run(
+        self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        result = self._scene.run(origins, directions, dists=max_range_m, output=1)
+        return result["tfar"], result["primID"]
+
+    def first_hits(
+        self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest hit of each ray: distance and triangle (-1 for none).
+
+        Args:
+            origins: (N, 3) float32 ray origins (C-contiguous).
+            directions: (N, 3) float32 unit directions.
+            max_range_m: (N,) float32: nothing farther is hit.
+        """
+        n = len(origins)
+        blocks = min(self.threads, n // MIN_RAYS_PER_THREAD)
+        if blocks <= 1:
+            return self._run(origins, directions, max_range_m)
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="raycast")
+        cuts = np.linspace(0, n, blocks + 1).astype(int)
+        parts = [slice(a, b) for a, b in itertools.pairwise(cuts)]
+        futures = [
+            self._pool.submit(self._run, origins[p], directions[p], max_range_m[p])
+            for p in parts[1:]
+        ]
+        first = self._run(origins[parts[0]], directions[parts[0]], max_range_m[parts[0]])
+        done = [first] + [f.result() for f in futures]
+        return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+
+    def close(self) -> None:
+        """Stop the threads (tracing afterwards starts them again)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
