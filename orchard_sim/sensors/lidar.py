@@ -25,6 +25,7 @@ from nav_stack.messages import Extrinsics, LidarScan
 from orchard_sim.config import CanopyConfig, LidarConfig, LidarErrorSourceConfig
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
+from orchard_sim.sensors.lidar_kernel import field_returns
 from orchard_sim.sensors.noise import GaussianNoise
 from orchard_sim.sensors.raycast import RayHits, SceneRaycaster
 from orchard_sim.sensors.wire_footprint import BeamShape, WireFootprint, detectable_range_m
@@ -51,6 +52,8 @@ DETECTION_SOFTNESS_DB = 1.5
 time (receiver noise)."""
 
 _DETECTION_EXPONENT = 10.0 / (DETECTION_SOFTNESS_DB * np.log(10.0))
+
+_NO_SHARE = np.zeros(0)
 
 EDGE_MIN_M = 0.1
 """Consecutive firings of a laser on two objects this far apart in range straddle an edge."""
@@ -440,38 +443,29 @@ class Lidar(SensorBase):
         """Measured range, whether a return is detected, and its intensity (field sensor)."""
         assert self.field is not None
         field = self.field
-        n = len(hits.distance_m)
         # Only rays that hit something have a range and need a power budget.
         idx = np.flatnonzero(hits.hit)
-        face = hits.face[idx]
-        distance = hits.distance_m[idx]
-        sigma = self.cfg.range_noise_m + field.range_noise_per_m * distance
-        measured = np.full(n, np.inf)
-        measured[idx] = (
-            distance + self.range_offset_m[self.laser[idx]] + sigma * rng.standard_normal(len(idx))
+        normal_draws = rng.standard_normal(len(idx))
+        uniform_draws = rng.random(len(idx))
+        return field_returns(
+            idx,
+            hits.face,
+            hits.distance_m,
+            self.laser,
+            self.range_offset_m,
+            np.ascontiguousarray(world_dirs, dtype=float),
+            self.raycaster.face_normal,
+            hits.face_category,
+            _REFLECTIVITY_BY_CATEGORY,
+            _NO_SHARE if hits.power_share is None else hits.power_share,
+            self.cfg.range_noise_m,
+            field.range_noise_per_m,
+            field.rated_range_m,
+            _DETECTION_EXPONENT,
+            normal_draws,
+            uniform_draws,
+            len(hits.distance_m),
         )
-        cos_incidence = np.abs(
-            np.einsum("ij,ij->i", self.raycaster.face_normal[face], world_dirs[idx])
-        ).astype(float)
-        reflectivity = _REFLECTIVITY_BY_CATEGORY[hits.face_category[face]]
-        # Received power against a 10 % target at normal incidence at the rated range; the
-        # detection probability is a logistic in its dB margin, 1 / (1 + ratio^(-10 / (s ln 10))).
-        power_ratio = (
-            reflectivity
-            * cos_incidence
-            * (field.rated_range_m / np.maximum(distance, 0.1)) ** 2
-            / 0.1
-        )
-        if hits.power_share is not None:  # a surface covering part of the footprint
-            power_ratio = power_ratio * hits.power_share[idx]
-        with np.errstate(divide="ignore", over="ignore"):
-            detect = 1.0 / (1.0 + power_ratio ** (-_DETECTION_EXPONENT))
-        returned = np.zeros(n, dtype=bool)
-        returned[idx] = rng.random(len(idx)) < detect
-        intensity = np.zeros(n, dtype=np.uint8)
-        share = 1.0 if hits.power_share is None else hits.power_share[idx]
-        intensity[idx] = np.minimum(np.round(255.0 * reflectivity * cos_incidence * share), 255)
-        return measured, returned, intensity
 
 
 def _directions(elevation_rad: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:
