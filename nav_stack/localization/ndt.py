@@ -160,6 +160,17 @@ class NdtMap:
 
 
 @dataclass(frozen=True)
+class _Evaluation:
+    """The score at a pose; the objective adds the prior; derivatives where computed."""
+
+    score: float
+    objective: float
+    gradient: np.ndarray | None
+    hessian: np.ndarray | None
+    matched: int
+
+
+@dataclass(frozen=True)
 class NdtResult:
     """The outcome of a registration.
 
@@ -229,8 +240,8 @@ class NdtMatcher:
         """
         m = self.map
         grid, lowest = m.lookup
-        value, gradient, jcj, curvature, matched = ndt_terms(
-            np.ascontiguousarray(points_m, dtype=float),
+        points = np.ascontiguousarray(points_m, dtype=float)
+        rest = (
             np.ascontiguousarray(rotation, dtype=float),
             np.ascontiguousarray(translation_m, dtype=float),
             float(m.voxel_m),
@@ -243,6 +254,7 @@ class NdtMatcher:
             float(self.d2),
             order > 0,
         )
+        value, gradient, jcj, curvature, matched = ndt_terms(points, *rest)
         if order == 0:
             return value, gradient, jcj, matched
         hessian = jcj + curvature
@@ -284,19 +296,28 @@ class NdtMatcher:
             theta = axis * (0.5 * angle / np.sin(angle)) if angle > 1e-9 else 0.5 * axis
             return np.concatenate([t - start_t, theta])
 
-        def objective(r: np.ndarray, t: np.ndarray) -> float:
+        def evaluate(r: np.ndarray, t: np.ndarray, order: int) -> _Evaluation:
+            score, gradient, hessian, matched = self.score_terms(points_m, r, t, order)
             off = prior_offset(r, t)
-            return self.score_terms(points_m, r, t, 0)[0] + 0.5 * float(off @ (prior * off))
+            return _Evaluation(
+                score,
+                score + 0.5 * float(off @ (prior * off)),
+                gradient + prior * off if order else None,
+                hessian + np.diag(prior) if order else None,
+                matched,
+            )
 
         converged = False
         iterations = 0
-        value = objective(rotation, translation)
+        # Each accepted full step was evaluated with its derivatives (the next iteration's);
+        # backtracked ones are not, and the next iteration computes them.
+        here = evaluate(rotation, translation, 1)
         for iteration in range(1, self.max_iterations + 1):
             iterations = iteration
-            _, gradient, hessian, _ = self.score_terms(points_m, rotation, translation, 1)
-            off = prior_offset(rotation, translation)
-            gradient = gradient + prior * off
-            hessian = hessian + np.diag(prior)
+            if here.gradient is None:
+                here = evaluate(rotation, translation, 1)
+            gradient, hessian = here.gradient, here.hessian
+            assert gradient is not None and hessian is not None
             if not np.any(hessian):
                 break  # no scan point near any voxel: nothing to align on
             hessian = hessian + 1e-9 * np.trace(hessian) * np.eye(6)
@@ -312,19 +333,19 @@ class NdtMatcher:
             while alpha > 1e-3:
                 r_new = rotation @ quat_to_matrix(quat_from_rotvec(alpha * step[3:]))
                 t_new = translation + alpha * step[:3]
-                new_value = objective(r_new, t_new)
-                if new_value <= value + 1e-4 * alpha * float(gradient @ step):
+                trial = evaluate(r_new, t_new, 1 if alpha == 1.0 else 0)
+                if trial.objective <= here.objective + 1e-4 * alpha * float(gradient @ step):
                     accepted = True
                     break
                 alpha *= 0.5
             if not accepted:
                 converged = True  # no descent left along Newton's direction: at a minimum
                 break
-            rotation, translation, value = r_new, t_new, new_value
+            rotation, translation, here = r_new, t_new, trial
             if np.linalg.norm(alpha * step) < self.step_tolerance:
                 converged = True
                 break
-        final, _, _, matched = self.score_terms(points_m, rotation, translation, 0)
+        final, matched = here.score, here.matched
         n = max(len(points_m), 1)
         return NdtResult(
             rotation,

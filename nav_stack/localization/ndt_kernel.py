@@ -33,17 +33,8 @@ def _key(i: int, j: int, k: int) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
-def _find(keys: np.ndarray, grid: np.ndarray, lowest: np.ndarray, i: int, j: int, k: int) -> int:
-    """Index of the voxel at (i, j, k), -1 if the map has none there.
-
-    From the dense ``grid`` (cells from ``lowest``) when there is one, else by a binary search
-    of the sorted ``keys``.
-    """
-    if grid.size > 0:
-        a, b, c = i - lowest[0], j - lowest[1], k - lowest[2]
-        if 0 <= a < grid.shape[0] and 0 <= b < grid.shape[1] and 0 <= c < grid.shape[2]:
-            return grid[a, b, c]
-        return -1
+def _search(keys: np.ndarray, i: int, j: int, k: int) -> int:
+    """Index of the voxel at (i, j, k) in the sorted ``keys``, -1 if the map has none there."""
     key = _key(i, j, k)
     pos = np.searchsorted(keys, key)
     if pos < len(keys) and keys[pos] == key:
@@ -69,9 +60,10 @@ def ndt_terms(
     """Objective, gradient, J^T C J part and curvature part of the Hessian, matched points.
 
     Each point is paired with the voxel holding it and its six face neighbours (DIRECT7), in
-    the order of :data:`NEIGHBOURS`, looked up in ``grid`` (an empty one: in ``keys``).
-    Without ``derivatives`` only the objective and the matched count are computed (the arrays
-    are zeros).
+    the order of :data:`NEIGHBOURS`, looked up in the dense ``grid`` (cells from ``lowest``),
+    or by a binary search of the sorted ``keys`` where the grid is empty. Without
+    ``derivatives`` only the objective and the matched count are computed (the arrays are
+    zeros).
     """
     offsets = NEIGHBOURS
     value = 0.0
@@ -80,75 +72,87 @@ def ndt_terms(
     jcj = np.zeros((6, 6))
     curvature = np.zeros((6, 6))
     second = np.zeros((3, 3))
-    x = np.empty(3)
-    d = np.empty(3)
-    a = np.empty(3)
-    b = np.empty(3)
     aj = np.empty(6)
     k = np.empty((3, 3))
     ck = np.empty((3, 3))
+    r_ = rotation
+    dense = grid.size > 0
+    shape0, shape1, shape2 = grid.shape
     for n in range(points_m.shape[0]):
+        # Scalars, not small arrays, for what each pair computes: they stay in registers.
         p0, p1, p2 = points_m[n, 0], points_m[n, 1], points_m[n, 2]
-        for r in range(3):
-            rp = rotation[r, 0] * p0 + rotation[r, 1] * p1 + rotation[r, 2] * p2
-            x[r] = rp + translation_m[r]
-        ci = int(np.floor(x[0] / voxel_m))
-        cj = int(np.floor(x[1] / voxel_m))
-        ck_ = int(np.floor(x[2] / voxel_m))
+        x0 = r_[0, 0] * p0 + r_[0, 1] * p1 + r_[0, 2] * p2 + translation_m[0]
+        x1 = r_[1, 0] * p0 + r_[1, 1] * p1 + r_[1, 2] * p2 + translation_m[1]
+        x2 = r_[2, 0] * p0 + r_[2, 1] * p1 + r_[2, 2] * p2 + translation_m[2]
+        ci = int(np.floor(x0 / voxel_m))
+        cj = int(np.floor(x1 / voxel_m))
+        ck_ = int(np.floor(x2 / voxel_m))
         found_any = False
         for o in range(7):
-            v = _find(
-                keys, grid, lowest, ci + offsets[o, 0], cj + offsets[o, 1], ck_ + offsets[o, 2]
-            )
+            i, j, m = ci + offsets[o, 0], cj + offsets[o, 1], ck_ + offsets[o, 2]
+            if dense:
+                gi, gj, gk = i - lowest[0], j - lowest[1], m - lowest[2]
+                inside = 0 <= gi < shape0 and 0 <= gj < shape1 and 0 <= gk < shape2
+                v = grid[gi, gj, gk] if inside else -1
+            else:
+                v = _search(keys, i, j, m)
             if v < 0:
                 continue
             found_any = True
-            c = info[v]
-            for r in range(3):
-                d[r] = x[r] - mean_m[v, r]
-            for r in range(3):
-                a[r] = d[0] * c[0, r] + d[1] * c[1, r] + d[2] * c[2, r]
-            q = a[0] * d[0] + a[1] * d[1] + a[2] * d[2]
+            e0 = x0 - mean_m[v, 0]
+            e1 = x1 - mean_m[v, 1]
+            e2 = x2 - mean_m[v, 2]
+            # a = d^T C (the residual through the voxel's information).
+            a0 = e0 * info[v, 0, 0] + e1 * info[v, 1, 0] + e2 * info[v, 2, 0]
+            a1 = e0 * info[v, 0, 1] + e1 * info[v, 1, 1] + e2 * info[v, 2, 1]
+            a2 = e0 * info[v, 0, 2] + e1 * info[v, 1, 2] + e2 * info[v, 2, 2]
+            q = a0 * e0 + a1 * e1 + a2 * e2
             e = np.exp(-0.5 * d2 * q)
             value += d1 * e
             if not derivatives:
                 continue
             w = -d1 * d2 * e
-            for r in range(3):
-                b[r] = a[0] * rotation[0, r] + a[1] * rotation[1, r] + a[2] * rotation[2, r]
-            aj[0], aj[1], aj[2] = a[0], a[1], a[2]
-            aj[3] = p1 * b[2] - p2 * b[1]
-            aj[4] = p2 * b[0] - p0 * b[2]
-            aj[5] = p0 * b[1] - p1 * b[0]
+            # b = R^T a: the residual direction in the scan frame.
+            b0 = a0 * r_[0, 0] + a1 * r_[1, 0] + a2 * r_[2, 0]
+            b1 = a0 * r_[0, 1] + a1 * r_[1, 1] + a2 * r_[2, 1]
+            b2 = a0 * r_[0, 2] + a1 * r_[1, 2] + a2 * r_[2, 2]
+            aj[0], aj[1], aj[2] = a0, a1, a2
+            aj[3] = p1 * b2 - p2 * b1
+            aj[4] = p2 * b0 - p0 * b2
+            aj[5] = p0 * b1 - p1 * b0
             for r in range(6):
                 gradient[r] += w * aj[r]
             # K = -R [p]x; the columns of [p]x are (0, p2, -p1), (-p2, 0, p0), (p1, -p0, 0).
             for r in range(3):
-                k[r, 0] = rotation[r, 2] * p1 - rotation[r, 1] * p2
-                k[r, 1] = rotation[r, 0] * p2 - rotation[r, 2] * p0
-                k[r, 2] = rotation[r, 1] * p0 - rotation[r, 0] * p1
+                k[r, 0] = r_[r, 2] * p1 - r_[r, 1] * p2
+                k[r, 1] = r_[r, 0] * p2 - r_[r, 2] * p0
+                k[r, 2] = r_[r, 1] * p0 - r_[r, 0] * p1
             for r in range(3):
-                for s in range(3):
-                    ck[r, s] = c[r, 0] * k[0, s] + c[r, 1] * k[1, s] + c[r, 2] * k[2, s]
+                for c in range(3):
+                    ck[r, c] = (
+                        info[v, r, 0] * k[0, c] + info[v, r, 1] * k[1, c] + info[v, r, 2] * k[2, c]
+                    )
             for r in range(3):
-                for s in range(3):
-                    jcj[r, s] += w * c[r, s]
-                    jcj[r, 3 + s] += w * ck[r, s]
-                    ktck = k[0, r] * ck[0, s] + k[1, r] * ck[1, s] + k[2, r] * ck[2, s]
-                    jcj[3 + r, 3 + s] += w * ktck
+                for c in range(3):
+                    jcj[r, c] += w * info[v, r, c]
+                    jcj[r, 3 + c] += w * ck[r, c]
+                    ktck = k[0, r] * ck[0, c] + k[1, r] * ck[1, c] + k[2, r] * ck[2, c]
+                    jcj[3 + r, 3 + c] += w * ktck
             # (e_i x b) . (e_j x p) = (b . p) delta_ij - p_i b_j.
-            bp = b[0] * p0 + b[1] * p1 + b[2] * p2
-            pv = (p0, p1, p2)
-            for r in range(3):
-                for s in range(3):
-                    term = -pv[r] * b[s]
-                    if r == s:
-                        term += bp
-                    second[r, s] -= w * term
+            bp = b0 * p0 + b1 * p1 + b2 * p2
+            second[0, 0] -= w * (bp - p0 * b0)
+            second[0, 1] -= w * (-p0 * b1)
+            second[0, 2] -= w * (-p0 * b2)
+            second[1, 0] -= w * (-p1 * b0)
+            second[1, 1] -= w * (bp - p1 * b1)
+            second[1, 2] -= w * (-p1 * b2)
+            second[2, 0] -= w * (-p2 * b0)
+            second[2, 1] -= w * (-p2 * b1)
+            second[2, 2] -= w * (bp - p2 * b2)
             wd = -d2 * w
             for r in range(6):
-                for s in range(r, 6):
-                    curvature[r, s] += wd * aj[r] * aj[s]
+                for c in range(r, 6):
+                    curvature[r, c] += wd * aj[r] * aj[c]
         if found_any:
             matched += 1
     if derivatives:

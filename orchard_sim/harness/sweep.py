@@ -160,14 +160,12 @@ def execute_run(run_dir: str, scenario: dict[str, Any]) -> dict[str, float]:
     return {name: float(m.value) for name, m in result.metrics.items()}
 
 
-def _child(
-    results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], raycast_threads: int
-) -> None:
-    from orchard_sim.sensors.embree_scene import RAYCAST_THREADS_ENV
+def _child(results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], threads: int) -> None:
+    from orchard_sim.sensors.embree_scene import THREADS_ENV
 
     start = time.perf_counter()
     # The cores are shared among the workers (more threads than cores only add switching).
-    os.environ.setdefault(RAYCAST_THREADS_ENV, str(raycast_threads))
+    os.environ.setdefault(THREADS_ENV, str(threads))
     try:
         metrics = execute_run(run_dir, scenario)
         results.put(RunOutcome(run_id, STATUS_OK, "", metrics, time.perf_counter() - start))

@@ -15,21 +15,21 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
-RAYCAST_THREADS_ENV = "ORCHARD_SIM_RAYCAST_THREADS"
-"""Environment variable that sets :func:`default_threads` (a sweep's workers set it)."""
+THREADS_ENV = "ORCHARD_SIM_THREADS"
+"""Environment variable that sets :func:`run_threads` (a sweep's local workers set it)."""
 
 MIN_RAYS_PER_THREAD = 1024
 """A batch is spread over threads only in blocks of at least this many rays (smaller ones
 cost more to hand over than to trace; measured on the LiDAR's later canopy passes)."""
 
 
-def default_threads() -> int:
+def run_threads() -> int:
     """Threads a scene traces on by default: the cores this process may run on, at most 2.
 
-    :data:`RAYCAST_THREADS_ENV` overrides it (a sweep's local workers share the cores: on two
-    cores, two workers trace on one thread each).
+    :data:`THREADS_ENV` overrides it (a sweep's local workers share the cores: on two cores,
+    two workers trace on one thread each).
     """
-    configured = os.environ.get(RAYCAST_THREADS_ENV)
+    configured = os.environ.get(THREADS_ENV)
     if configured:
         return max(1, int(configured))
     return max(1, min(2, len(os.sched_getaffinity(0))))
@@ -40,11 +40,11 @@ class EmbreeTriangles:
 
     Args:
         triangles: (F, 3, 3) vertices of each triangle.
-        threads: Threads a batch is traced on (None: :func:`default_threads`).
+        threads: Threads a batch is traced on (None: :func:`run_threads`).
     """
 
     def __init__(self, triangles: np.ndarray, threads: int | None = None) -> None:
-        self.threads = max(1, threads if threads is not None else default_threads())
+        self.threads = max(1, threads if threads is not None else run_threads())
         """Threads a large batch is spread over (the results do not depend on it)."""
         self._pool: ThreadPoolExecutor | None = None
         self._scene = rtcore_scene.EmbreeScene()

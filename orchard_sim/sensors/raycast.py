@@ -109,7 +109,7 @@ class SceneRaycaster:
         moving: Today's moving obstacles, or None.
         max_rays: The most rays one cast with ``ray_time_s`` holds (slots for moving hits).
         threads: Threads Embree traces on (None:
-            :func:`orchard_sim.sensors.embree_scene.default_threads`).
+            :func:`orchard_sim.sensors.embree_scene.run_threads`).
     """
 
     def __init__(

@@ -164,7 +164,7 @@ def test_scans_and_truth_are_the_same_on_one_thread_and_on_two(
     )
     runs = []
     for threads in ("1", "2"):
-        monkeypatch.setenv("ORCHARD_SIM_RAYCAST_THREADS", threads)
+        monkeypatch.setenv("ORCHARD_SIM_THREADS", threads)
         runs.append(simulate(scenario))
     one, two = runs
     assert one.sensor_log.readings["lidar"] and one.sensor_log.readings["gnss"]
