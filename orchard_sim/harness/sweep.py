@@ -196,10 +196,15 @@ def holds_scenario(run_dir: Path, scenario: dict[str, Any]) -> bool:
 
 
 class LocalExecutor:
-    """Runs in worker processes on this machine (``spawn``: each a fresh interpreter)."""
+    """Runs in worker processes on this machine (``spawn``: each a fresh interpreter).
 
-    def __init__(self, workers: int) -> None:
+    The workers share the cores: each run's ray casting uses ``cores // workers`` threads.
+    """
+
+    def __init__(self, workers: int, threads_per_run: int | None = None) -> None:
         self.workers = max(1, workers)
+        self.threads_per_run = threads_per_run or max(1, (os.cpu_count() or 1) // self.workers)
+        """Threads each run's ray casting uses (default: the cores shared by the workers)."""
 
     def run(
         self,
@@ -224,7 +229,7 @@ class LocalExecutor:
                             spec.run_id,
                             str(out_dir / spec.run_id),
                             spec.scenario,
-                            max(1, (os.cpu_count() or 1) // self.workers),
+                            self.threads_per_run,
                         ),
                         daemon=True,
                     )
@@ -331,9 +336,12 @@ class RayExecutor:
 
 
 def _ray_task(run_id: str, run_dir: str, scenario: dict[str, Any], timeout_s: float) -> RunOutcome:
-    """A Ray task: the run in a child process of the worker, so a timeout can kill it."""
+    """A Ray task: the run in a child process of the worker, so a timeout can kill it.
+
+    A task holds one of Ray's CPUs, so its run traces on one thread.
+    """
     outcomes: list[RunOutcome] = []
-    LocalExecutor(1).run(
+    LocalExecutor(1, threads_per_run=1).run(
         [RunSpec(run_id, {}, scenario)], Path(run_dir).parent, timeout_s, outcomes.append
     )
     return outcomes[0]

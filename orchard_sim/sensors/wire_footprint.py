@@ -97,16 +97,10 @@ class WireFootprint:
         reach = (radius_m + 0.5 * beam.widest_m(max_range_m)) / np.cos(np.pi / SECTIONS)
         ends_z = np.concatenate([self.start[:, 2], np.asarray(end_xyz_m, dtype=float)[:, 2]])
         self._z_band = (ends_z.min() - reach, ends_z.max() + reach) if len(ends_z) else (0, 0)
-        triangles = []
-        for a, b in zip(self.start, np.asarray(end_xyz_m, dtype=float), strict=True):
-            tube = trimesh.creation.cylinder(reach, segment=np.array([a, b]), sections=SECTIONS)
-            triangles.append(tube.vertices[tube.faces])
+        tubes = _tubes(self.start, np.asarray(end_xyz_m, dtype=float), reach)
         self.n_wires = len(self.start)
-        faces = len(triangles[0]) if triangles else 0
-        self._wire_of_face = np.repeat(np.arange(self.n_wires), faces)
-        self._embree = EmbreeTriangles(
-            np.concatenate(triangles) if triangles else np.zeros((0, 3, 3), np.float32), threads
-        )
+        self._wire_of_face = np.repeat(np.arange(self.n_wires), tubes.shape[1])
+        self._embree = EmbreeTriangles(tubes.reshape(-1, 3, 3), threads)
 
     def covered(
         self, origins_m: np.ndarray, directions: np.ndarray, limit_m: np.ndarray
@@ -170,6 +164,35 @@ class WireFootprint:
     def close(self) -> None:
         """Stop the coarse filter's threads."""
         self._embree.close()
+
+
+def _tubes(start_m: np.ndarray, end_m: np.ndarray, radius_m: float) -> np.ndarray:
+    """(W, F, 3, 3) triangles of a closed polygonal cylinder of ``radius_m`` around each span.
+
+    One cylinder of unit height along z (trimesh's, :data:`SECTIONS` sides) stretched to each
+    span's length, turned onto its axis (the shortest rotation taking z to it) and moved to
+    its middle: all spans at once.
+    """
+    unit = trimesh.creation.cylinder(radius_m, height=1.0, sections=SECTIONS)
+    triangles = unit.vertices[unit.faces]  # (F, 3, 3), z in [-0.5, 0.5]
+    span = end_m - start_m
+    length = np.linalg.norm(span, axis=1)
+    axis = span / np.maximum(length, 1e-12)[:, None]
+    # Rodrigues' rotation from z to each axis: I + [v]x + [v]x^2 / (1 + c), v = z x u, c = z.u
+    # (a span pointing straight down is turned the other way up: the same cylinder).
+    axis = np.where(axis[:, 2:3] < -0.999999, -axis, axis)
+    v = np.stack([-axis[:, 1], axis[:, 0], np.zeros(len(axis))], axis=1)
+    c = axis[:, 2]
+    vx = np.zeros((len(axis), 3, 3))
+    vx[:, 0, 1], vx[:, 0, 2] = -v[:, 2], v[:, 1]
+    vx[:, 1, 0], vx[:, 1, 2] = v[:, 2], -v[:, 0]
+    vx[:, 2, 0], vx[:, 2, 1] = -v[:, 1], v[:, 0]
+    rotation = np.eye(3) + vx + (vx @ vx) / (1.0 + c)[:, None, None]
+    stretched = (
+        triangles[None] * np.stack([np.ones_like(length)] * 2 + [length], 1)[:, None, None, :]
+    )
+    middle = 0.5 * (start_m + end_m)
+    return np.einsum("wij,wfkj->wfki", rotation, stretched) + middle[:, None, None, :]
 
 
 def detectable_range_m(
