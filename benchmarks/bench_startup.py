@@ -6,7 +6,9 @@ the file was read). Each command is run ``REPEATS`` times as a fresh interpreter
 ``--help``; ``run`` on a scenario with an unknown field (refused, exit 2); ``run`` on one
 with a bad localizer parameter (the named localizer's module is imported to check it); and
 an interpreter that imports the whole simulator and every built-in component, for
-comparison.
+comparison; and a whole ``run`` of 0.2 s simulated in a 400-tree field orchard, which is a
+sweep run's start-up (interpreter, imports, world and sensor build, writing its folder;
+issue 14).
 
     .venv/bin/python benchmarks/bench_startup.py
 """
@@ -39,6 +41,11 @@ def main() -> None:
     typo.write_text("robot:\n  sped: 1.0\n")
     bad_param = work / "param.yaml"
     bad_param.write_text("nav:\n  localizer: lio_sam\n  localizer_params: {warp: 1}\n")
+    short = work / "short.yaml"
+    short.write_text(
+        "orchard: {n_rows: 10, trees_per_row: 40}\nrealism: {profile: field}\n"
+        "sim: {max_duration_s: 0.2}\n"
+    )
     everything = (
         "import orchard_sim.harness.run, orchard_sim.harness.sweep, orchard_sim.viz.report;"
         "from nav_stack import registry;"
@@ -52,6 +59,10 @@ def main() -> None:
             ["-m", "orchard_sim", "run", str(bad_param), "--out", "o"],
         ),
         ("import everything", ["-c", everything]),
+        (
+            "run: 0.2 s of 400 trees, field (start-up)",
+            ["-m", "orchard_sim", "run", str(short), "--out", str(work / "short")],
+        ),
     ]
     print(f"start-up, median of {REPEATS} fresh interpreters")
     for label, args in rows:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import savgol_filter
+from numpy.lib.stride_tricks import sliding_window_view
 
 from nav_stack.geometry import polyline_arc_length, project_on_polyline
 from orchard_sim.config import OrchardConfig
@@ -342,6 +342,38 @@ def _closest_on_polyline(points: np.ndarray, line: np.ndarray) -> tuple[np.ndarr
     return projection.closest_xy_m, past_end
 
 
+def quadratic_smooth(
+    values: np.ndarray, window: int, deriv: int = 0, delta: float = 1.0
+) -> np.ndarray:
+    """Savitzky-Golay smoothing with a quadratic, as scipy's ``savgol_filter`` does it.
+
+    The same numbers as ``scipy.signal.savgol_filter(values, window, 2, deriv, delta,
+    mode="interp")`` (a test holds the two together): each sample is the value (or the first
+    derivative, ``deriv=1``, per ``delta`` of sample spacing) at the centre of the
+    least-squares quadratic through the ``window`` samples around it; the first and last
+    ``window // 2`` take the quadratic through the first or last window, evaluated where they
+    are. Here rather than scipy's for its import: scipy.signal costs 0.7 s of every run's
+    start-up for this one call.
+    """
+    if deriv not in (0, 1) or window % 2 == 0 or window < 3 or len(values) < window:
+        raise ValueError(f"window {window}, deriv {deriv}, {len(values)} values: not smoothable")
+    half = window // 2
+    offsets = np.arange(-half, half + 1, dtype=float)
+    weights = np.linalg.pinv(np.vander(offsets, 3, increasing=True))[deriv]
+    out = np.empty(len(values))
+    out[half : len(values) - half] = sliding_window_view(values, window) @ weights / delta**deriv
+    where = np.arange(window, dtype=float)
+    n = len(values)
+    for first, positions in ((0, where[:half]), (n - window, where[window - half :])):
+        fit = np.polynomial.polynomial.polyfit(where, values[first : first + window], 2)
+        if deriv:
+            fit = np.polynomial.polynomial.polyder(fit)
+        out[first + positions.astype(int)] = (
+            np.polynomial.polynomial.polyval(positions, fit) / delta**deriv
+        )
+    return out
+
+
 def make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
     """Centre-line between two rows' post lines, sampled every ~0.5 m.
 
@@ -371,8 +403,8 @@ def make_lane(alley: int, left: np.ndarray, right: np.ndarray) -> Lane:
     step = arc[-1] / (n - 1)
     window = min(n if n % 2 else n - 1, 2 * int(np.ceil(CURVATURE_WINDOW_M / step / 2)) + 1)
     if window >= 5:
-        heading = savgol_filter(raw_heading, window, 2, mode="interp")
-        curvature = savgol_filter(raw_heading, window, 2, deriv=1, delta=step, mode="interp")
+        heading = quadratic_smooth(raw_heading, window)
+        curvature = quadratic_smooth(raw_heading, window, deriv=1, delta=step)
     else:
         heading, curvature = raw_heading, np.gradient(raw_heading, arc)
     return Lane(alley, points, heading, curvature, arc)

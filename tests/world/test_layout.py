@@ -152,3 +152,16 @@ def test_obstacle_stands_in_its_alley() -> None:
     (obstacle,) = layout.obstacles
     np.testing.assert_allclose(obstacle.centre_xyz_m, [6.0, 9.0, 0.6], atol=1e-9)
     assert len(course) == 0  # it stands still: static geometry, not a mover
+
+
+@pytest.mark.parametrize(("n", "window"), [(6, 5), (50, 5), (100, 7), (201, 31), (31, 31)])
+def test_lane_smoothing_is_scipys_savitzky_golay(n: int, window: int) -> None:
+    from scipy.signal import savgol_filter
+
+    from orchard_sim.world.layout import quadratic_smooth
+
+    values = np.cumsum(np.random.default_rng(n).normal(size=n))
+    for deriv, delta in ((0, 1.0), (1, 0.25)):
+        expected = savgol_filter(values, window, 2, deriv=deriv, delta=delta, mode="interp")
+        got = quadratic_smooth(values, window, deriv, delta)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-11 * np.abs(expected).max())
