@@ -45,6 +45,7 @@ from nav_stack.atomic_io import atomic_file
 from orchard_sim.config import Scenario, ScenarioError, read_scenario_data, read_yaml_file
 from orchard_sim.harness.overrides import apply_overrides
 from orchard_sim.harness.run import run_scenario
+from orchard_sim.sensors.embree_scene import THREADS_ENV
 
 STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_RESUMED = "ok", "failed", "timeout", "resumed"
 SWEEP_KEYS = {"base", "grid", "runs", "timeout_s", "name"}
@@ -161,8 +162,6 @@ def execute_run(run_dir: str, scenario: dict[str, Any]) -> dict[str, float]:
 
 
 def _child(results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], threads: int) -> None:
-    from orchard_sim.sensors.embree_scene import THREADS_ENV
-
     start = time.perf_counter()
     # The cores are shared among the workers (more threads than cores only add switching).
     os.environ.setdefault(THREADS_ENV, str(threads))
