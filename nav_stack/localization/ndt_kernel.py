@@ -38,7 +38,7 @@ def _search(keys: np.ndarray, i: int, j: int, k: int) -> int:
     key = _key(i, j, k)
     pos = np.searchsorted(keys, key)
     if pos < len(keys) and keys[pos] == key:
-        return pos
+        return int(pos)
     return -1
 
 

@@ -228,7 +228,7 @@ class SceneRaycaster:
                 self._ellipsoid_radii,
                 mode,
                 float(porosity),
-                rng.random(len(active)) if mode == PASS_DRAWN else no_draws,
+                rng.random(len(active)) if rng is not None and mode == PASS_DRAWN else no_draws,
                 cell_m,
                 shift,
                 MAX_LEAF_LAYERS,
