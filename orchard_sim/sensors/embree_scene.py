@@ -48,9 +48,10 @@ class EmbreeTriangles:
         """Threads a large batch is spread over (the results do not depend on it)."""
         self._pool: ThreadPoolExecutor | None = None
         self._scene = rtcore_scene.EmbreeScene()
-        if len(triangles):
+        self._empty = len(triangles) == 0
+        if not self._empty:
             TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
-        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+            self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 
     def _run(
         self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
@@ -69,6 +70,8 @@ class EmbreeTriangles:
             max_range_m: (N,) float32: nothing farther is hit.
         """
         n = len(origins)
+        if self._empty:
+            return np.asarray(max_range_m, dtype=np.float32).copy(), np.full(n, -1, np.int32)
         blocks = min(self.threads, n // MIN_RAYS_PER_THREAD)
         if blocks <= 1:
             return self._run(origins, directions, max_range_m)

@@ -194,3 +194,17 @@ def test_the_compiled_canopy_hash_is_place_uniform() -> None:
     got = [place_uniform4(*c, k) for c, k in zip(cells, cluster, strict=True)]
     np.testing.assert_array_equal(got, expected)
     assert 0.45 < float(np.mean(expected)) < 0.55
+
+
+def test_an_empty_embree_scene_hits_nothing() -> None:
+    from orchard_sim.sensors.embree_scene import EmbreeTriangles
+
+    scene = EmbreeTriangles(np.zeros((0, 3, 3)), threads=2)
+    n = 5000  # enough rays for two blocks
+    t, face = scene.first_hits(
+        np.zeros((n, 3), np.float32),
+        np.tile(np.float32([1.0, 0.0, 0.0]), (n, 1)),
+        np.full(n, 7.5, np.float32),
+    )
+    assert np.all(face == -1) and np.all(t == 7.5)
+    scene.close()
