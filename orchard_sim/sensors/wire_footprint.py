@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import trimesh
 
@@ -128,99 +127,43 @@ class WireFootprint:
         found = face >= 0
         ray = near[found]
         wire = self._wire_of_face[face[found]]
+        o = origins_m[ray].astype(float)
+        d = directions[ray].astype(float)
+        a, u = self.start[wire], self.axis[wire]
+        # Closest approach of the ray o + t d to the span a + s u (s within the span).
+        w0 = o - a
+        b = np.einsum("ij,ij->i", d, u)
+        dw, uw = np.einsum("ij,ij->i", d, w0), np.einsum("ij,ij->i", u, w0)
+        denom = np.maximum(1.0 - b * b, 1e-12)
+        s = np.clip((uw - b * dw) / denom, 0.0, self.length_m[wire])
+        q = a + s[:, None] * u
+        t = np.einsum("ij,ij->i", q - o, d)
+        gap = o + t[:, None] * d - q
+        delta = np.linalg.norm(gap, axis=1)
+        # The footprint's full width across the wire: the ellipse along the gap's direction.
+        # Its components along the beam's horizontal axis (d x z, normalised) and, the rest
+        # of it off the beam's direction, its vertical one.
+        across = gap / np.maximum(delta, 1e-12)[:, None]
+        level = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+        c_h = (across[:, 0] * d[:, 1] - across[:, 1] * d[:, 0]) / level
+        c_d = np.einsum("ij,ij->i", across, d)
+        c_v = np.sqrt(np.maximum(1.0 - c_h * c_h - c_d * c_d, 0.0))
         beam = self.beam
-        keep, t, share, aim = _coverage(
-            ray,
-            wire,
-            np.ascontiguousarray(origins_m, dtype=float),
-            np.ascontiguousarray(directions, dtype=float),
-            self.start,
-            self.axis,
-            self.length_m,
-            float(self.radius_m),
-            beam.exit_width_m,
-            beam.exit_height_m,
-            beam.divergence_horizontal_rad,
-            beam.divergence_vertical_rad,
-            np.ascontiguousarray(limit_m, dtype=float),
-            float(self.max_range_m),
-        )
-        return WireCandidates(ray[keep], wire[keep], t[keep], aim[keep], share[keep])
+        width_h = beam.exit_width_m + beam.divergence_horizontal_rad * t
+        width_v = beam.exit_height_m + beam.divergence_vertical_rad * t
+        width = np.hypot(width_h * c_h, width_v * c_v)
+        # The wire's strip [delta - r, delta + r] against the footprint [-w/2, w/2].
+        lo = np.maximum(delta - self.radius_m, -0.5 * width)
+        hi = np.minimum(delta + self.radius_m, 0.5 * width)
+        share = np.clip((hi - lo) / np.maximum(width, 1e-12), 0.0, 1.0)
+        keep = (share > 0.0) & (t > 0.0) & (t < np.minimum(limit_m[ray], self.max_range_m))
+        aim = q[keep] - o[keep]
+        aim /= np.linalg.norm(aim, axis=1)[:, None]
+        return WireCandidates(ray[keep], wire[keep], t[keep], aim, share[keep])
 
     def close(self) -> None:
         """Stop the coarse filter's threads."""
         self._embree.close()
-
-
-@numba.njit(cache=True, nogil=True)
-def _coverage(
-    ray: np.ndarray,
-    wire: np.ndarray,
-    origins_m: np.ndarray,
-    directions: np.ndarray,
-    start_m: np.ndarray,
-    axis: np.ndarray,
-    length_m: np.ndarray,
-    radius_m: float,
-    exit_width_m: float,
-    exit_height_m: float,
-    divergence_h_rad: float,
-    divergence_v_rad: float,
-    limit_m: np.ndarray,
-    max_range_m: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Whether each firing's footprint covers its candidate wire: kept, range, share, aim.
-
-    For firing ``ray[k]`` and span ``wire[k]``: the closest approach of the ray o + t d to
-    the span a + s u (s within the span); the footprint's full width across the wire, the
-    ellipse along the gap's direction (its components along the beam's horizontal axis,
-    d x z normalised, and, the rest of it off the beam's direction, its vertical one); the
-    wire's strip [gap - r, gap + r] against the footprint [-w/2, w/2] is its share.
-    """
-    n = len(ray)
-    keep = np.zeros(n, np.bool_)
-    t_out = np.empty(n)
-    share_out = np.empty(n)
-    aim = np.empty((n, 3))
-    for k in range(n):
-        o0, o1, o2 = origins_m[ray[k], 0], origins_m[ray[k], 1], origins_m[ray[k], 2]
-        d0, d1, d2 = directions[ray[k], 0], directions[ray[k], 1], directions[ray[k], 2]
-        w = wire[k]
-        a0, a1, a2 = start_m[w, 0], start_m[w, 1], start_m[w, 2]
-        u0, u1, u2 = axis[w, 0], axis[w, 1], axis[w, 2]
-        w0, w1, w2 = o0 - a0, o1 - a1, o2 - a2
-        b = d0 * u0 + d1 * u1 + d2 * u2
-        dw = d0 * w0 + d1 * w1 + d2 * w2
-        uw = u0 * w0 + u1 * w1 + u2 * w2
-        denom = max(1.0 - b * b, 1e-12)
-        s = min(max((uw - b * dw) / denom, 0.0), length_m[w])
-        q0, q1, q2 = a0 + s * u0, a1 + s * u1, a2 + s * u2
-        t = (q0 - o0) * d0 + (q1 - o1) * d1 + (q2 - o2) * d2
-        g0, g1, g2 = o0 + t * d0 - q0, o1 + t * d1 - q1, o2 + t * d2 - q2
-        delta = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-        scale = max(delta, 1e-12)
-        c0, c1, c2 = g0 / scale, g1 / scale, g2 / scale
-        level = max(np.hypot(d0, d1), 1e-12)
-        c_h = (c0 * d1 - c1 * d0) / level
-        c_d = c0 * d0 + c1 * d1 + c2 * d2
-        c_v = np.sqrt(max(1.0 - c_h * c_h - c_d * c_d, 0.0))
-        width_h = exit_width_m + divergence_h_rad * t
-        width_v = exit_height_m + divergence_v_rad * t
-        width = np.hypot(width_h * c_h, width_v * c_v)
-        lo = max(delta - radius_m, -0.5 * width)
-        hi = min(delta + radius_m, 0.5 * width)
-        share = min(max((hi - lo) / max(width, 1e-12), 0.0), 1.0)
-        t_out[k] = t
-        share_out[k] = share
-        keep[k] = share > 0.0 and t > 0.0 and t < min(limit_m[ray[k]], max_range_m)
-        e0, e1, e2 = q0 - o0, q1 - o1, q2 - o2
-        size = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        if not keep[k] or size == 0.0:
-            keep[k] = keep[k] and size > 0.0
-            aim[k, 0] = aim[k, 1] = aim[k, 2] = 0.0
-            continue
-        aim[k, 0], aim[k, 1], aim[k, 2] = e0 / size, e1 / size, e2 / size
-    return keep, t_out, share_out, aim
 
 
 def _tubes(start_m: np.ndarray, end_m: np.ndarray, radius_m: float) -> np.ndarray:
