@@ -1,10 +1,11 @@
-"""The porous canopy's step between two Embree passes, compiled with Numba.
+"""The porous canopy's decision between two Embree passes, compiled with Numba.
 
 After each pass, every ray that met a leaf cluster's surface decides whether it goes on
 (:mod:`orchard_sim.sensors.raycast`): entering a cluster it passes with the canopy's porosity
-(a draw, or the coherent hash of the spot it enters at) and restarts where it leaves the
-cluster's ellipsoid; leaving one it restarts just beyond. In NumPy that is some twenty array
-operations on a few thousand rays per pass, eight passes a scan; here it is one loop.
+(a draw, or the coherent hash of the spot it enters at); leaving one it always goes on. In
+NumPy the decision is a dozen array operations on a few thousand rays per pass, eight passes a
+scan; here it is one loop. Where a ray restarts stays in NumPy: the closed loop downstream
+(KISS-ICP in a factor graph) turned a 1e-13 m change in the ranges into a different run.
 """
 
 from __future__ import annotations
@@ -69,35 +70,6 @@ def coherent_pass(
 
 
 @numba.njit(cache=True, nogil=True)
-def _exit_distance(
-    point: np.ndarray,
-    direction: np.ndarray,
-    centre: np.ndarray,
-    rotation: np.ndarray,
-    radii: np.ndarray,
-) -> float:
-    """Distance from a point on an ellipsoid along ``direction`` to where it leaves it."""
-    local_p = np.empty(3)
-    local_d = np.empty(3)
-    for i in range(3):
-        sp = 0.0
-        sd = 0.0
-        for j in range(3):
-            sp += rotation[j, i] * (point[j] - centre[j])
-            sd += rotation[j, i] * direction[j]
-        local_p[i] = sp / radii[i]
-        local_d[i] = sd / radii[i]
-    a = local_d[0] * local_d[0] + local_d[1] * local_d[1] + local_d[2] * local_d[2]
-    b = 2.0 * (local_p[0] * local_d[0] + local_p[1] * local_d[1] + local_p[2] * local_d[2])
-    c = local_p[0] * local_p[0] + local_p[1] * local_p[1] + local_p[2] * local_p[2] - 1.0
-    disc = b * b - 4.0 * a * c
-    # Grazing hits on the tessellation just outside the true ellipsoid: no skip.
-    if disc <= 0.0:
-        return 0.0
-    return max((-b + np.sqrt(disc)) / (2.0 * a), 0.0)
-
-
-@numba.njit(cache=True, nogil=True)
 def leaf_step(
     active: np.ndarray,
     origins: np.ndarray,
@@ -105,34 +77,29 @@ def leaf_step(
     distance: np.ndarray,
     face: np.ndarray,
     layers: np.ndarray,
-    travelled: np.ndarray,
     face_normal: np.ndarray,
     face_primitive: np.ndarray,
-    centre: np.ndarray,
-    rotation: np.ndarray,
-    radii: np.ndarray,
     mode: int,
     porosity: float,
     draws: np.ndarray,
     cell_m: float,
     shift_m: np.ndarray,
     max_layers: int,
-    restart_offset_m: float,
-    max_range_m: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Decide which of the ``active`` rays (on a leaf) go on; where they restart.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Decide which of the ``active`` rays (on a leaf) go on.
 
-    Updates ``layers``, ``travelled``, ``distance`` (inf) and ``face`` (-1) of the rays that
-    go on, in place. ``draws`` holds one uniform number per active ray (mode
-    :data:`PASS_DRAWN`); ``shift_m`` how far each cluster has swayed (K, 3), or (0, 3).
+    Counts the clusters entered in ``layers`` (in place). ``draws`` holds one uniform number
+    per active ray (mode :data:`PASS_DRAWN`); ``shift_m`` how far each cluster has swayed
+    (K, 3), or (0, 3). Where the rays restart is the caller's (in NumPy, so the ranges are
+    the same to the bit as they always were).
 
     Returns:
-        The rays that go on, their restart points (float32) and remaining ranges (float32).
+        The rays that go on, and whether each entered its cluster (it restarts beyond it)
+        rather than left it (it restarts just beyond the leaf).
     """
     n = len(active)
     go_on = np.empty(n, np.int64)
-    point = np.empty(3)
-    direction = np.empty(3)
+    through = np.empty(n, np.bool_)
     g = 0
     for q in range(n):
         ray = active[q]
@@ -158,26 +125,7 @@ def leaf_step(
                 passes = draws[q] < porosity
         if not passes or layers[ray] >= max_layers:
             continue
-        skip = 0.0
-        if entering:
-            cluster = face_primitive[prim]
-            for i in range(3):
-                direction[i] = dirs[ray, i]
-                point[i] = np.float64(origins[ray, i]) + direction[i] * distance[ray]
-            skip = _exit_distance(
-                point, direction, centre[cluster], rotation[cluster], radii[cluster]
-            )
-        travelled[ray] = distance[ray] + skip + restart_offset_m
-        distance[ray] = np.inf
-        face[ray] = -1
         go_on[g] = ray
+        through[g] = entering
         g += 1
-    start = np.empty((g, 3), np.float32)
-    remaining = np.empty(g, np.float32)
-    for q in range(g):
-        ray = go_on[q]
-        step = np.float32(travelled[ray])
-        for i in range(3):
-            start[q, i] = origins[ray, i] + dirs[ray, i] * step
-        remaining[q] = np.float32(max_range_m - travelled[ray])
-    return go_on[:g], start, remaining
+    return go_on[:g], through[:g]
