@@ -96,6 +96,9 @@ HASH_MULTIPLIERS = (
 )
 """What :func:`place_uniform` multiplies each column by (compiled twins use the same)."""
 
+SPLITMIX_MULTIPLIERS = (0xBF58476D1CE4E5B9, 0x94D049BB133111EB)
+"""The two multiplications of SplitMix64's finaliser (after shifts by 30, 27, then 31)."""
+
 
 def place_uniform(*columns: np.ndarray) -> np.ndarray:
     """A uniform number in [0, 1) for each row of up to four integer columns (a place).
@@ -110,8 +113,8 @@ def place_uniform(*columns: np.ndarray) -> np.ndarray:
         for column, multiplier in zip(columns, HASH_MULTIPLIERS, strict=False):
             key ^= np.asarray(column).astype(np.uint64) * np.uint64(multiplier)
         key ^= key >> np.uint64(30)
-        key *= np.uint64(0xBF58476D1CE4E5B9)
+        key *= np.uint64(SPLITMIX_MULTIPLIERS[0])
         key ^= key >> np.uint64(27)
-        key *= np.uint64(0x94D049BB133111EB)
+        key *= np.uint64(SPLITMIX_MULTIPLIERS[1])
         key ^= key >> np.uint64(31)
     return (key >> np.uint64(11)).astype(float) / float(1 << 53)

@@ -15,6 +15,8 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
+from orchard_sim.config import ScenarioError
+
 THREADS_ENV = "ORCHARD_SIM_THREADS"
 """Environment variable that sets :func:`run_threads` (a sweep's local workers set it)."""
 
@@ -28,10 +30,15 @@ def run_threads() -> int:
 
     :data:`THREADS_ENV` overrides it (a sweep's local workers share the cores: on two cores,
     two workers trace on one thread each).
+
+    Raises:
+        ScenarioError: The variable is set to anything but a whole number >= 1.
     """
     configured = os.environ.get(THREADS_ENV)
     if configured:
-        return max(1, int(configured))
+        if not configured.strip().isdigit() or int(configured) < 1:
+            raise ScenarioError(f"{THREADS_ENV} = {configured[:40]!r}: must be a whole number >= 1")
+        return int(configured)
     return max(1, min(2, len(os.sched_getaffinity(0))))
 
 

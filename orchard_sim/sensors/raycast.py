@@ -225,8 +225,6 @@ class SceneRaycaster:
         for _ in range(MAX_LEAF_LAYERS + 1):
             if len(active) == 0:
                 break
-            # Restart beyond the cluster (entering rays) or just beyond the leaf (leaving rays);
-            # the hit is undone until something further is found.
             go_on, through = leaf_step(
                 active,
                 origins,
@@ -245,6 +243,8 @@ class SceneRaycaster:
             )
             if len(go_on) == 0:
                 break
+            # Restart beyond the cluster (entering rays) or just beyond the leaf (leaving rays);
+            # the hit is undone until something further is found.
             skip = np.zeros(len(go_on))
             skip[through] = self._exit_distance(
                 origins[go_on[through]] + dirs[go_on[through]] * distance[go_on[through], None],

@@ -13,9 +13,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from orchard_sim.seeding import HASH_MULTIPLIERS
+from orchard_sim.seeding import HASH_MULTIPLIERS, SPLITMIX_MULTIPLIERS
 
 _MULTIPLIERS = np.array(HASH_MULTIPLIERS, dtype=np.uint64)
+_SPLITMIX = np.array(SPLITMIX_MULTIPLIERS, dtype=np.uint64)
 
 PASS_NONE = 0
 """Leaves stop every ray that enters them."""
@@ -34,9 +35,9 @@ def place_uniform4(a: np.int64, b: np.int64, c: np.int64, d: np.uint64) -> float
     key ^= np.uint64(c) * _MULTIPLIERS[2]
     key ^= np.uint64(d) * _MULTIPLIERS[3]
     key ^= key >> np.uint64(30)
-    key *= np.uint64(0xBF58476D1CE4E5B9)
+    key *= _SPLITMIX[0]
     key ^= key >> np.uint64(27)
-    key *= np.uint64(0x94D049BB133111EB)
+    key *= _SPLITMIX[1]
     key ^= key >> np.uint64(31)
     return float(key >> np.uint64(11)) / float(1 << 53)
 

@@ -208,3 +208,17 @@ def test_an_empty_embree_scene_hits_nothing() -> None:
     )
     assert np.all(face == -1) and np.all(t == 7.5)
     scene.close()
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-2", "1.5"])
+def test_a_bad_threads_setting_is_refused_naming_the_variable(
+    value: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from orchard_sim.config import ScenarioError
+    from orchard_sim.sensors.embree_scene import run_threads
+
+    monkeypatch.setenv("ORCHARD_SIM_THREADS", value)
+    with pytest.raises(ScenarioError, match=r"ORCHARD_SIM_THREADS = .*whole number >= 1"):
+        run_threads()
+    monkeypatch.setenv("ORCHARD_SIM_THREADS", "3")
+    assert run_threads() == 3
