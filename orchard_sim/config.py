@@ -18,6 +18,7 @@ field (as a dotted path), the offending value and what is allowed.
 
 from __future__ import annotations
 
+import itertools
 import math
 import types
 from pathlib import Path
@@ -35,6 +36,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from nav_stack import registry
+from nav_stack.planning import MAX_TURN_ALLEYS
 from orchard_sim.sim.clock import steps_per_period
 
 PositiveFloat = Annotated[float, Field(gt=0.0)]
@@ -397,6 +399,12 @@ class SimConfig(_Section):
         1.0,
         description="How many times slower the robot's computer runs the nav stack than this "
         "one (measured mode).",
+    )
+    physics_tiling: Literal["auto", "on", "off"] = Field(
+        "auto",
+        description="on: MuJoCo holds only the trunks, posts and obstacles in the 20 m tiles "
+        "around the robot, compiled again as it moves (a 20 ha block steps as fast as 400 "
+        "trees); the results are the same to the bit. auto: on above 2,000 trees.",
     )
     stamps_in_whole_ns: bool = Field(
         False,
@@ -1354,6 +1362,12 @@ class Scenario(_Section):
                         f"alley {alley} does not exist: {orchard.n_rows} rows have alleys "
                         f"0..{n_alleys - 1}"
                     )
+        for a, b in itertools.pairwise(value.alleys):
+            if abs(a - b) > MAX_TURN_ALLEYS:
+                raise ValueError(
+                    f"alleys {a} and {b} are {abs(a - b)} apart: the vector map's U-turns join "
+                    f"alleys at most {MAX_TURN_ALLEYS} apart (cover the alleys between)"
+                )
         return value
 
     @field_validator("obstacles")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from nav_stack.messages import Mission, NavContext
+from nav_stack.planning import MAX_TURN_ALLEYS
 from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
 
@@ -40,13 +43,20 @@ class SerpentinePlanner(_Planner):
         """The coverage path of ``mission.alleys``.
 
         Raises:
-            ValueError: If the mission names no alleys or an alley the map lacks.
+            ValueError: If the mission names no alleys or an alley the map lacks, or two
+                consecutive alleys farther apart than the map's U-turns reach.
         """
         alleys = mission.alleys or tuple(range(vector_map.n_alleys))
         for alley in alleys:
             if not 0 <= alley < vector_map.n_alleys:
                 raise ValueError(
                     f"alley {alley} is not in the map (alleys 0..{vector_map.n_alleys - 1})"
+                )
+        for a, b in itertools.pairwise(alleys):
+            if abs(a - b) > MAX_TURN_ALLEYS:
+                raise ValueError(
+                    f"alleys {a} and {b} are {abs(a - b)} apart: the map's U-turns join "
+                    f"alleys at most {MAX_TURN_ALLEYS} apart"
                 )
         start = np.array(start_xy_yaw[:2])
         forward_chain = vector_map.alley_lanes(alleys[0], forward=True)

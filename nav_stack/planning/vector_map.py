@@ -14,7 +14,8 @@ The form is Autoware's vector map (the one the study used), reduced to what an o
   the left and right (half the row spacing on an alley).
 
 Each alley is two chains of lanes over the same nodes, one per direction; each end of every
-alley is joined to the same end of every other alley by a U-turn connection. Lanes are joined
+alley is joined to the same end of every other alley at most :data:`MAX_TURN_ALLEYS` away by
+a U-turn connection. Lanes are joined
 through shared nodes: the lanes after a lane are those that start at its ``fnid``, except its
 own reverse. The four tables are saved as ``point.csv``, ``node.csv``, ``lane.csv`` and
 ``dtlane.csv`` in a folder, so a map can be hand-edited or imported from a survey tool.
@@ -26,6 +27,7 @@ import csv
 import heapq
 import math
 import os
+from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,9 +35,11 @@ import numpy as np
 
 from nav_stack.atomic_io import atomic_file
 from nav_stack.geometry import polyline_arc_length
+from nav_stack.planning import MAX_TURN_ALLEYS
 
 MAX_TURN_RADIUS_M = 3.0
 """U-turns use half the distance between the alleys as radius, at most this."""
+
 
 POINT_COLUMNS = ("pid", "x_m", "y_m", "z_m")
 NODE_COLUMNS = ("nid", "pid")
@@ -173,7 +177,8 @@ class VectorMap:
             half_width_m: Per alley, the free half width (to the rows on either side).
 
         Returns:
-            Alleys in both directions, and U-turns between every two alleys at both ends.
+            Alleys in both directions, and U-turns at both ends between every two alleys at
+            most :data:`MAX_TURN_ALLEYS` apart.
         """
         builder = _Builder()
         ends: list[tuple[int, int]] = []  # (first node, last node) per alley
@@ -207,7 +212,7 @@ class VectorMap:
                 tip, inner = (line_a[-1], line_a[-2]) if end else (line_a[0], line_a[1])
                 arriving = tip[:2] - inner[:2]
                 for b, line_b in enumerate(centrelines_xyz_m):
-                    if a != b:
+                    if a != b and abs(a - b) <= MAX_TURN_ALLEYS:
                         target = line_b[-1] if end else line_b[0]
                         builder.connection(ends[a][end], ends[b][end], tip, target, arriving)
         return builder.build()
@@ -476,9 +481,16 @@ class _Builder:
         bnid, fnid = np.array(self.bnid), np.array(self.fnid)
         n = len(bnid)
         blid, flid = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        for k in range(n):
-            after = np.flatnonzero((bnid == fnid[k]) & (fnid != bnid[k]))
-            before = np.flatnonzero((fnid == bnid[k]) & (bnid != fnid[k]))
+        # A lane's successor is the one lane leaving its end node that does not lead straight
+        # back (and its predecessor likewise); lanes by node, so this is linear in the lanes.
+        leaving: dict[int, list[int]] = defaultdict(list)
+        arriving: dict[int, list[int]] = defaultdict(list)
+        for k, (b, f) in enumerate(zip(self.bnid, self.fnid, strict=True)):
+            leaving[b].append(k)
+            arriving[f].append(k)
+        for k, (b, f) in enumerate(zip(self.bnid, self.fnid, strict=True)):
+            after = [j for j in leaving.get(f, ()) if self.fnid[j] != b]
+            before = [j for j in arriving.get(b, ()) if self.bnid[j] != f]
             flid[k] = after[0] + 1 if len(after) == 1 else 0
             blid[k] = before[0] + 1 if len(before) == 1 else 0
         return VectorMap(

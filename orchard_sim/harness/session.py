@@ -5,6 +5,7 @@ A run, the Gymnasium environment and the conformance tests all step a :class:`Se
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from orchard_sim.config import Scenario, ScenarioError
@@ -14,9 +15,11 @@ from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.scheduler import Delivery, Scheduler
 from orchard_sim.world.build import build_model, hard_geom_kinds
+from orchard_sim.world.geometry import Primitives, static_primitives
 from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.obstacles import place_obstacles
+from orchard_sim.world.tiling import AUTO_TREES, PhysicsTiles, TiledPhysics
 
 
 class Session:
@@ -43,15 +46,31 @@ class Session:
         except ValueError as error:
             raise ScenarioError(f"obstacles: {error}") from None
         self.layout = layout
-        model = build_model(
-            layout,
-            scenario.robot,
-            start_xy_yaw,
-            scenario.sim.physics_step_s,
-            camera.render_profile,
-            (camera.width_px, camera.height_px),
-            self.course,
+        tiled = scenario.sim.physics_tiling == "on" or (
+            scenario.sim.physics_tiling == "auto" and len(layout.planted.tree_xy_m) > AUTO_TREES
         )
+
+        def compile_model(static: Primitives | None = None) -> mujoco.MjModel:
+            return build_model(
+                layout,
+                scenario.robot,
+                start_xy_yaw,
+                scenario.sim.physics_step_s,
+                camera.render_profile,
+                (camera.width_px, camera.height_px),
+                self.course,
+                static,
+            )
+
+        def kinds_of(model: mujoco.MjModel) -> dict[int, str]:
+            return hard_geom_kinds(model, layout, self.course)
+
+        self.tiling = (
+            TiledPhysics(PhysicsTiles(static_primitives(layout)), compile_model) if tiled else None
+        )
+        """The physics windows of a tiled orchard (:mod:`orchard_sim.world.tiling`), or None."""
+        model = compile_model() if self.tiling is None else self.tiling.model_for(start_xy_yaw[:2])
+        assert model is not None
         clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
         self.scheduler = Scheduler(clock.physics_step_s)
         ground = scenario.realism.active("ground")
@@ -65,11 +84,20 @@ class Session:
             if ground is None
             else GroundPatches(ground, layout.terrain.friction, scenario.seed),
             course=self.course,
-            hard_kinds=hard_geom_kinds(model, layout, self.course),
+            hard_kinds=kinds_of(model),
+            tiling=self.tiling,
+            kinds_of=kinds_of,
         )
-        self.suite = SensorSuite(scenario, model, self.sim.data, layout, course=self.course)
+        camera_scene = None
+        if self.tiling is not None and camera.enabled:
+            whole = compile_model()  # the camera renders the whole block
+            camera_scene = (whole, mujoco.MjData(whole))
+        self.suite = SensorSuite(
+            scenario, model, self.sim.data, layout, course=self.course, camera_scene=camera_scene
+        )
         self.suite.attach(self.scheduler)
         self.sim.on_physics_step = self.suite.context.record
+        self.sim.on_rebind.append(self.suite.context.rebind)
         self.start_xy_yaw = start_xy_yaw
         self.kidnaps = sorted(
             (f for f in scenario.faults if f.kind == "kidnap"), key=lambda f: f.start_s

@@ -94,6 +94,14 @@ class SensorContext:
         self.stamp_s = 0.0
         """The ideal time of the sample being taken (set by the scheduler before ``measure``)."""
 
+    def rebind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Measure ``model`` and ``data`` from now on: a tiled orchard's new physics window.
+
+        The robot's bodies, joints, sites and sensors are the same in every window.
+        """
+        self.model = model
+        self.data = data
+
     def record(self, time_s: float) -> None:
         """Called by the simulator after every physics step."""
         self.time_s = time_s

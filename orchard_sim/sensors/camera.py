@@ -73,8 +73,10 @@ class Camera(SensorBase):
 
     Args:
         cfg: Camera section of the scenario.
-        model: The compiled orchard (its offscreen buffer must hold the resolution).
-        data: The simulation's data.
+        model: The compiled orchard (its offscreen buffer must hold the resolution): the
+            simulation's model, or in a tiled orchard a model of the whole block that the
+            camera renders (its robot put where the simulation's is before each frame).
+        data: The simulation's data, or the whole block model's own.
         layout: The orchard (tag poses, to skip frames without tags).
         field: The field error sources (``realism.camera``), or None for the ideal camera.
         serial: The robot's serial (fixes its calibration error).
@@ -96,6 +98,7 @@ class Camera(SensorBase):
         self.rate_hz = cfg.rate_hz
         self.latency_s = cfg.latency_s
         self.model = model
+        self._data = data
         self.camera_id = model.camera(f"{ROBOT_PREFIX}{cfg.mount}_camera").id
         model.cam_fovy[self.camera_id] = cfg.fovy_deg
         # The renderer is made, used and closed on the worker thread (its GL context is
@@ -170,12 +173,22 @@ class Camera(SensorBase):
         self._worker = None
         self._helper.shutdown()
 
+    def _scene_data(self, state: SensorContext) -> mujoco.MjData:
+        """The data the frame is rendered from, its robot and movers where the simulation's are."""
+        data = self._data
+        if data is not state.data:  # a tiled orchard's whole-block model
+            data.qpos[:] = state.data.qpos
+            data.mocap_pos[:] = state.data.mocap_pos
+            data.mocap_quat[:] = state.data.mocap_quat
+        return data
+
     def _camera_pose(self, state: SensorContext) -> tuple[np.ndarray, np.ndarray]:
         # mj_step leaves positions one step old; bring cameras up to the current state.
-        mujoco.mj_kinematics(self.model, state.data)
-        mujoco.mj_camlight(self.model, state.data)
-        position = state.data.cam_xpos[self.camera_id].copy()
-        rotation = state.data.cam_xmat[self.camera_id].reshape(3, 3) @ MUJOCO_TO_OPTICAL
+        data = self._scene_data(state)
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_camlight(self.model, data)
+        position = data.cam_xpos[self.camera_id].copy()
+        rotation = data.cam_xmat[self.camera_id].reshape(3, 3) @ MUJOCO_TO_OPTICAL
         return position, rotation
 
     def _in_view(
@@ -252,7 +265,7 @@ class Camera(SensorBase):
             )
             self.model.geom_rgba[self._static, 3] = np.where(shown, self._alpha, 0.0)
         # The scene is a copy: the worker renders it while the simulation goes on.
-        self.renderer.update_scene(state.data, camera=self.camera_id, scene_option=self.option)
+        self.renderer.update_scene(self._data, camera=self.camera_id, scene_option=self.option)
         if self.cfg.render_profile == "fast":
             self.model.geom_rgba[self._static, 3] = self._alpha
         self.rendered += 1

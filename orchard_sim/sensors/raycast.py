@@ -119,7 +119,9 @@ class SceneRaycaster:
         max_rays: int = 65536,
         threads: int | None = None,
     ) -> None:
-        triangles = scene.mesh.vertices[scene.mesh.faces].astype(np.float32)
+        # Rounded to float32 per vertex, then gathered: the same values as gathering first,
+        # without the float64 (F, 3, 3) copy (1.2 GB for a 20 ha block's 17 million faces).
+        triangles = scene.mesh.vertices.astype(np.float32)[scene.mesh.faces]
         self._embree = EmbreeTriangles(triangles, threads)
         self.face_category = scene.face_category.astype(np.int16)
         self.face_element = scene.face_element.astype(np.int32)

@@ -79,6 +79,8 @@ class SensorSuite:
         layout: The orchard (for the ray-casting mesh and the camera's tags).
         raycaster: A prebuilt ray caster for this layout (built here when None).
         course: Today's moving obstacles, for the ray caster built here.
+        camera_scene: What the camera renders when it is not ``model`` and ``data``: a tiled
+            orchard's whole-block model and its own data.
     """
 
     def __init__(
@@ -89,6 +91,7 @@ class SensorSuite:
         layout: OrchardLayout,
         raycaster: SceneRaycaster | None = None,
         course: ObstacleCourse | None = None,
+        camera_scene: tuple[mujoco.MjModel, mujoco.MjData] | None = None,
     ) -> None:
         cfg = scenario.sensors
         realism = scenario.realism
@@ -155,7 +158,10 @@ class SensorSuite:
                 )
             )
         if cfg.camera.enabled:
-            camera = Camera(cfg.camera, model, data, layout, realism.active("camera"), serial)
+            scene_model, scene_data = (model, data) if camera_scene is None else camera_scene
+            camera = Camera(
+                cfg.camera, scene_model, scene_data, layout, realism.active("camera"), serial
+            )
             camera.extrinsics = self.calibration.believed("camera", camera.extrinsics)
             self.sensors.append(camera)
         self.day = realism.day

@@ -19,6 +19,7 @@ from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.obstacles import ObstacleCourse
 from orchard_sim.world.terrain import Terrain
+from orchard_sim.world.tiling import TiledPhysics, carry_state
 
 SETTLE_MAX_S = 3.0
 """Longest the robot is let settle onto the ground at reset, before the clock starts."""
@@ -63,6 +64,10 @@ class Simulation:
             before every physics step.
         hard_kinds: What each hard geom is (geom id -> ``tree``, ``post``, ``bin``, ...), to
             count collisions by kind; by default every hard geom counts as ``obstacle``.
+        tiling: A tiled orchard's physics windows (:mod:`orchard_sim.world.tiling`); ``model``
+            is then the window around the start. The window follows the robot: ``model`` and
+            ``data`` are replaced (the state carried over) and ``on_rebind`` is called.
+        kinds_of: ``hard_kinds`` of a window's model (tiled orchards).
 
     Raises:
         ValueError: If the model's timestep differs from the clock's physics step.
@@ -79,6 +84,8 @@ class Simulation:
         ground: GroundPatches | None = None,
         course: ObstacleCourse | None = None,
         hard_kinds: dict[int, str] | None = None,
+        tiling: TiledPhysics | None = None,
+        kinds_of: Callable[[mujoco.MjModel], dict[int, str]] | None = None,
     ) -> None:
         if abs(model.opt.timestep - clock.physics_step_s) > 1e-12:
             raise ValueError(
@@ -92,6 +99,24 @@ class Simulation:
         self.terrain = terrain
         self.scheduler = scheduler
         self.on_physics_step = on_physics_step
+        self.course = course if course is not None and len(course) else None
+        self._hard_kinds = hard_kinds or {}
+        self.tiling = tiling
+        self._kinds_of = kinds_of
+        self.on_rebind: list[Callable[[mujoco.MjModel, mujoco.MjData], None]] = []
+        """Called with the new model and data when a tiled orchard's physics window moves."""
+        self._touching: set[int] = set()
+        self.collisions = 0
+        self.collisions_by_kind: dict[str, int] = {}
+        """Contacts begun with each kind of thing (``tree``, ``post``, ``person``, ...)."""
+        self._recorder = TruthRecorder()
+        self.settle_s = 0.0
+        """How long the robot took to come to rest at the last reset (before t = 0)."""
+        self.ground = ground
+        self._bind(model)
+
+    def _bind(self, model: mujoco.MjModel) -> None:
+        """Look up the robot's joints, actuators and geoms, and what is hard, in ``model``."""
         self._base = model.body(f"{ROBOT_PREFIX}base_link").id
         root = model.joint(f"{ROBOT_PREFIX}root")
         self._qpos = root.qposadr[0]
@@ -107,26 +132,38 @@ class Simulation:
         self._is_hard = np.isin(
             categories, [GeomCategory.TREE, GeomCategory.POST, GeomCategory.OBSTACLE]
         )
-        self._touching: set[int] = set()
-        self.collisions = 0
-        self.course = course if course is not None and len(course) else None
-        self._hard_kinds = hard_kinds or {}
-        self.collisions_by_kind: dict[str, int] = {}
-        """Contacts begun with each kind of thing (``tree``, ``post``, ``person``, ...)."""
-        self._recorder = TruthRecorder()
-        self.settle_s = 0.0
-        """How long the robot took to come to rest at the last reset (before t = 0)."""
-        self.ground = ground
         self._tyres = np.array(
             [model.geom(f"{ROBOT_PREFIX}wheel_{name}").id for name in WHEEL_NAMES]
         )
         self._wheel_bodies = np.array(
             [model.body(f"{ROBOT_PREFIX}wheel_{name}").id for name in WHEEL_NAMES]
         )
-        if ground is not None:
+        if self.ground is not None:
             # The tyre's friction decides each tyre-ground contact (MuJoCo takes the geom of
             # higher priority, else the larger friction of the two).
             model.geom_priority[self._tyres] = 1
+
+    def _follow(self) -> None:
+        """Tiled orchard: move the physics window when the robot has left its tile."""
+        if self.tiling is None:
+            return
+        model = self.tiling.model_for(self.data.qpos[self._qpos : self._qpos + 2])
+        if model is None:
+            return
+        old_model, old_tyres = self.model, self._tyres
+        touching = {old_model.geom(g).name for g in self._touching}
+        self.data = carry_state(old_model, self.data, model)
+        self.model = model
+        self._bind(model)
+        model.geom_friction[self._tyres] = old_model.geom_friction[old_tyres]
+        if self._kinds_of is not None:
+            self._hard_kinds = self._kinds_of(model)
+        if self.course is not None:
+            self.course.bind(model)
+        names = {model.geom(int(g)).name: int(g) for g in np.flatnonzero(self._is_hard)}
+        self._touching = {names[n] for n in touching if n in names}
+        for rebind in self.on_rebind:
+            rebind(model, self.data)
 
     def _grip(self) -> None:
         """Each tyre takes the friction of the ground patch under its wheel."""
@@ -149,6 +186,7 @@ class Simulation:
                 0.0,
                 np.sin(yaw / 2),
             ]
+        self._follow()
         mujoco.mj_forward(self.model, self.data)
         self.drive.reset()  # before the settle: it holds the wheels with a zero command
         self._settle()
@@ -232,6 +270,7 @@ class Simulation:
         v = self.data.qvel[self._qvel : self._qvel + 2]
         cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
         v[:] = [cy * v[0] - sy * v[1], sy * v[0] + cy * v[1]]
+        self._follow()
         mujoco.mj_forward(self.model, self.data)
 
     def _give_way(self) -> None:
@@ -245,6 +284,7 @@ class Simulation:
 
         Contacts with trunks, posts and brackets are checked once per control period.
         """
+        self._follow()
         self.data.ctrl[self._actuators] = self.drive.command(command)
         if self.course is not None and self.course.yields:
             self._give_way()  # once a control period: a person's reaction is no quicker

@@ -216,6 +216,7 @@ def build_spec(
     render_profile: str = "fast",
     offscreen_size: tuple[int, int] = (1280, 720),
     course: ObstacleCourse | None = None,
+    static: Primitives | None = None,
 ) -> mujoco.MjSpec:
     """The orchard and the Scout as an editable ``MjSpec`` (see :func:`build_model`)."""
     del robot  # The robot's limits live in the drive; its geometry is in assets/scout.
@@ -242,8 +243,11 @@ def build_spec(
     spec.visual.map.zfar = FAR_PLANE_M / extent_m
     _add_lighting(spec, layout, render_profile)
     _add_ground(spec, layout)
-    _add_tag_assets(spec, layout)
-    _add_static(spec, static_primitives(layout), textured_tags=True)
+    if static is None:
+        static = static_primitives(layout)
+    if np.any(static.category == GeomCategory.TAG):
+        _add_tag_assets(spec, layout)
+    _add_static(spec, static, textured_tags=True)
     if course is not None:
         course.add_to_spec(spec, RGBA[GeomCategory.OBSTACLE])
 
@@ -267,6 +271,7 @@ def build_model(
     render_profile: str = "fast",
     offscreen_size: tuple[int, int] = (1280, 720),
     course: ObstacleCourse | None = None,
+    static: Primitives | None = None,
 ) -> mujoco.MjModel:
     """Compile the orchard with the Scout standing in it.
 
@@ -280,12 +285,14 @@ def build_model(
             ``quality`` (MuJoCo's defaults, sun shadows).
         offscreen_size: Largest (width, height) a camera will render at.
         course: Moving obstacles: one mocap body each (:mod:`orchard_sim.world.obstacles`).
+        static: The static geoms to hold (default: the whole orchard's); a tiled orchard's
+            physics holds those around the robot (:mod:`orchard_sim.world.tiling`).
 
     Returns:
         The compiled model. Geom names encode their category (see :data:`GEOM_PREFIX`).
     """
     model = build_spec(
-        layout, robot, start_xy_yaw, physics_step_s, render_profile, offscreen_size, course
+        layout, robot, start_xy_yaw, physics_step_s, render_profile, offscreen_size, course, static
     ).compile()
     if course is not None:
         course.bind(model)
