@@ -48,6 +48,8 @@ def test_resolved_yaml_round_trips(tmp_path: Path) -> None:
         ("robot:\n  speed_mps: 2.5\n", "robot.speed_mps", "2.5"),
         ("orchard:\n  canopy:\n    porosity: 1.5\n", "orchard.canopy.porosity", "1.5"),
         ("route:\n  alleys: [0, 7]\n", "route", "alley 7"),
+        ("orchard:\n  n_rows: 30\nroute:\n  alleys: [3, 14]\n", "route", "3 and 14 are 11 apart"),
+        ("sim:\n  physics_tiling: always\n", "sim.physics_tiling", "'always'"),
         ("nav:\n  localizer: nope\n", "nav.localizer", "'nope'"),
         ("nav:\n  controller_params: {speed: 2}\n", "nav.controller_params", "'speed'"),
         (

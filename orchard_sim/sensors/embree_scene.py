@@ -46,19 +46,34 @@ class EmbreeTriangles:
     """Triangles in an Embree BVH (built here, not at the first query).
 
     Args:
-        triangles: (F, 3, 3) vertices of each triangle.
+        vertices: (F, 3, 3) vertices of each triangle; or with ``faces``, (V, 3) vertices.
+        faces: (F, 3) vertex indices of each triangle, or None.
         threads: Threads a batch is traced on (None: :func:`run_threads`).
+
+    An indexed mesh is handed to Embree as one (embreex fills Embree's buffers element by
+    element: 6.2 million triangles took 7.9 s as (F, 3, 3), 5.3 s indexed); the hits are the
+    same to the bit (the triangles' float32 vertices are the same).
     """
 
-    def __init__(self, triangles: np.ndarray, threads: int | None = None) -> None:
+    def __init__(
+        self, vertices: np.ndarray, faces: np.ndarray | None = None, threads: int | None = None
+    ) -> None:
         self.threads = max(1, threads if threads is not None else run_threads())
         """Threads a large batch is spread over (the results do not depend on it)."""
         self._pool: ThreadPoolExecutor | None = None
         self._scene = rtcore_scene.EmbreeScene()
-        self._empty = len(triangles) == 0
-        if not self._empty:
-            TriangleMesh(self._scene, np.ascontiguousarray(triangles, dtype=np.float32))
-            self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+        self._empty = len(vertices if faces is None else faces) == 0
+        if self._empty:
+            return
+        if faces is None:
+            TriangleMesh(self._scene, np.ascontiguousarray(vertices, dtype=np.float32))
+        else:
+            TriangleMesh(
+                self._scene,
+                np.ascontiguousarray(vertices, dtype=np.float32),
+                np.ascontiguousarray(faces, dtype=np.int32),
+            )
+        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 
     def _run(
         self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray

@@ -251,9 +251,11 @@ class Lidar(SensorBase):
         field = self.field
         sway = self.sway
         if sway is not None:
-            # Every cluster's sway at mid-sweep, looked up by the clusters rays enter.
-            shift_m = sway.displacement_m(
-                np.arange(self.raycaster.n_clusters), start + 0.5 * self.sweep_s
+            # The sway at mid-sweep of every cluster in range, looked up by those rays enter.
+            shift_m = sway.displacement_of_all_m(
+                self.raycaster.n_clusters,
+                start + 0.5 * self.sweep_s,
+                self.raycaster.clusters_within_reach(origins_g, self.cfg.max_range_m),
             )
 
         def cast(

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
 from orchard_sim.sensors.embree_scene import EmbreeTriangles
@@ -95,6 +96,27 @@ class RayHits:
         return self.labels()[1]
 
 
+NORMALS_CHUNK = 1 << 20
+"""Faces whose normals are computed at a time (a multiple of any SIMD block)."""
+
+
+def face_normals_f32(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Trimesh's face normals (zero for a degenerate face) as float32, the same to the bit.
+
+    A million faces at a time: ``Trimesh.face_normals`` keeps the (F, 3, 3) float64 triangles
+    and their cross products besides the normals (1.9 GB more for a 20 ha block's 17 million
+    faces, 8 s).
+    """
+    out = np.empty((len(faces), 3), np.float32)
+    for start in range(0, len(faces), NORMALS_CHUNK):
+        part = faces[start : start + NORMALS_CHUNK]
+        unit, valid = trimesh.triangles.normals(vertices[part])
+        normals = np.zeros((len(part), 3))
+        normals[valid] = unit
+        out[start : start + len(part)] = normals
+    return out
+
+
 class SceneRaycaster:
     """Casts rays against a :class:`StaticMesh` (the robot is not in it: it never sees itself).
 
@@ -119,13 +141,10 @@ class SceneRaycaster:
         max_rays: int = 65536,
         threads: int | None = None,
     ) -> None:
-        # Rounded to float32 per vertex, then gathered: the same values as gathering first,
-        # without the float64 (F, 3, 3) copy (1.2 GB for a 20 ha block's 17 million faces).
-        triangles = scene.mesh.vertices.astype(np.float32)[scene.mesh.faces]
-        self._embree = EmbreeTriangles(triangles, threads)
+        self._embree = EmbreeTriangles(scene.mesh.vertices, scene.mesh.faces, threads)
         self.face_category = scene.face_category.astype(np.int16)
         self.face_element = scene.face_element.astype(np.int32)
-        self.face_normal = scene.mesh.face_normals.astype(np.float32)
+        self.face_normal = face_normals_f32(scene.mesh.vertices, scene.mesh.faces)
         self._is_leaf = self.face_category == GeomCategory.CANOPY
         # Leaf clusters as ellipsoids, by face: centre, rotation, semi-axes.
         self.face_primitive = scene.face_primitive.astype(np.int32)
@@ -135,6 +154,10 @@ class SceneRaycaster:
         self._ellipsoid_radii = np.maximum(prims.size, 1e-9)
         self.n_clusters = len(prims.pos_m)
         """Number of leaf clusters (primitives), the range of ``face_primitive``."""
+        canopy = prims.category == GeomCategory.CANOPY
+        self._canopy_ids = np.flatnonzero(canopy)
+        self._canopy_x, self._canopy_y = prims.pos_m[canopy, 0], prims.pos_m[canopy, 1]
+        self._canopy_reach_m = float(np.max(self._ellipsoid_radii[canopy], initial=0.0))
         self.n_static_faces = len(self.face_category)
         self.moving = moving if moving is not None and len(moving) else None
         if self.moving is not None:
@@ -147,6 +170,18 @@ class SceneRaycaster:
             self._is_leaf = np.concatenate([self._is_leaf, np.zeros(slots, bool)])
             self.face_primitive = np.concatenate([self.face_primitive, np.zeros(slots, np.int32)])
             self._mover_element = np.array([m.element for m in self.moving.movers], np.int32)
+
+    def clusters_within_reach(self, origins_m: np.ndarray, max_range_m: float) -> np.ndarray:
+        """Indices of the leaf clusters a ray from ``origins_m`` (N, 3) can enter.
+
+        Those whose centre is within ``max_range_m`` (plus the cluster's size) of the
+        origins' bounding box: a ray goes no farther, through however many clusters.
+        """
+        lo, hi = origins_m[:, :2].min(axis=0), origins_m[:, :2].max(axis=0)
+        centre = 0.5 * (lo + hi)
+        reach = max_range_m + 0.5 * float(np.hypot(*(hi - lo))) + self._canopy_reach_m
+        dx, dy = self._canopy_x - centre[0], self._canopy_y - centre[1]
+        return self._canopy_ids[dx * dx + dy * dy <= reach * reach]
 
     def _first_hits(
         self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray

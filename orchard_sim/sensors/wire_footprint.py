@@ -100,7 +100,7 @@ class WireFootprint:
         tubes = _tubes(self.start, np.asarray(end_xyz_m, dtype=float), reach)
         self.n_wires = len(self.start)
         self._wire_of_face = np.repeat(np.arange(self.n_wires), tubes.shape[1])
-        self._embree = EmbreeTriangles(tubes.reshape(-1, 3, 3), threads)
+        self._embree = EmbreeTriangles(tubes.reshape(-1, 3, 3), threads=threads)
 
     def covered(
         self, origins_m: np.ndarray, directions: np.ndarray, limit_m: np.ndarray

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from nav_stack.messages import Extrinsics, Mission, NavContext
+from nav_stack.planning import MAX_TURN_ALLEYS
 from nav_stack.planning.planners import PointToPointPlanner, SerpentinePlanner
 from nav_stack.planning.vector_map import VectorMap, VectorMapError
 from orchard_sim.world.layout import generate_layout
@@ -40,6 +41,20 @@ def test_alleys_run_both_ways_and_u_turns_join_every_pair_of_alleys() -> None:
     starts = vmap.lane_kind == "uturn"
     first_uturn_lanes = [k for k in np.flatnonzero(starts) if vmap.lane_blid[k] == 0]
     assert len(first_uturn_lanes) == 12
+
+
+def test_u_turns_join_alleys_at_most_ten_apart_and_a_farther_route_is_refused() -> None:
+    vmap = straight_alleys(14, length_m=6.0)
+    starts = vmap.lane_kind == "uturn"
+    first_uturn_lanes = [k for k in np.flatnonzero(starts) if vmap.lane_blid[k] == 0]
+    pairs = sum(1 for a in range(14) for b in range(14) if 0 < abs(a - b) <= MAX_TURN_ALLEYS)
+    assert MAX_TURN_ALLEYS == 10 and pairs < 14 * 13
+    assert len(first_uturn_lanes) == 2 * pairs
+    planner = SerpentinePlanner(context())
+    path = planner.plan(vmap, (0.0, 3.0, 0.0), Mission(alleys=(0, 10)))
+    assert path.points_xy_m[:, 1].max() == pytest.approx(6.0 * 10.5, abs=1e-6)
+    with pytest.raises(ValueError, match="alleys 0 and 11 are 11 apart"):
+        planner.plan(vmap, (0.0, 3.0, 0.0), Mission(alleys=(0, 11)))
 
 
 def test_csv_round_trip_keeps_every_table(tmp_path: Path) -> None:
