@@ -28,6 +28,7 @@ import heapq
 import math
 import os
 from collections import defaultdict
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -226,44 +227,47 @@ class VectorMap:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         n_lanes = self.n_lanes
-        lane_ids = np.arange(1, n_lanes + 1)
-        tables: dict[str, tuple[tuple[str, ...], list[tuple[object, ...]]]] = {
-            "point.csv": (
-                POINT_COLUMNS,
-                [(i + 1, *(f"{v:.4f}" for v in p)) for i, p in enumerate(self.point_xyz_m)],
+        lane_ids = range(1, n_lanes + 1)
+
+        def fixed(values: np.ndarray, digits: int) -> list[str]:
+            return [f"{v:.{digits}f}" for v in values.tolist()]
+
+        # Columns as Python lists first: formatting numpy scalars one by one took 27 s for a
+        # 20 ha block's map (the same text).
+        x, y, z = (fixed(self.point_xyz_m[:, i], 4) for i in range(3))
+        tables: dict[str, tuple[tuple[str, ...], Iterable[tuple[object, ...]]]] = {
+            "point.csv": (POINT_COLUMNS, zip(range(1, len(x) + 1), x, y, z, strict=True)),
+            "node.csv": (
+                NODE_COLUMNS,
+                zip(range(1, len(self.node_pid) + 1), self.node_pid.tolist(), strict=True),
             ),
-            "node.csv": (NODE_COLUMNS, [(i + 1, int(p)) for i, p in enumerate(self.node_pid)]),
             "lane.csv": (
                 LANE_COLUMNS,
-                [
-                    (
-                        int(lane_ids[k]),
-                        int(lane_ids[k]),
-                        int(self.lane_blid[k]),
-                        int(self.lane_flid[k]),
-                        int(self.lane_bnid[k]),
-                        int(self.lane_fnid[k]),
-                        f"{span:.4f}",
-                        int(self.lane_alley[k]),
-                        self.lane_kind[k],
-                    )
-                    for k, span in enumerate(self.lane_span_m())
-                ],
+                zip(
+                    lane_ids,
+                    lane_ids,
+                    self.lane_blid.tolist(),
+                    self.lane_flid.tolist(),
+                    self.lane_bnid.tolist(),
+                    self.lane_fnid.tolist(),
+                    fixed(self.lane_span_m(), 4),
+                    self.lane_alley.tolist(),
+                    list(self.lane_kind),
+                    strict=True,
+                ),
             ),
             "dtlane.csv": (
                 DTLANE_COLUMNS,
-                [
-                    (
-                        k + 1,
-                        f"{self.dt_dist_m[k]:.4f}",
-                        int(self.node_pid[self.lane_bnid[k] - 1]),
-                        f"{self.dt_dir_rad[k]:.6f}",
-                        f"{self.dt_curvature_per_m[k]:.6f}",
-                        f"{self.dt_lw_m[k]:.3f}",
-                        f"{self.dt_rw_m[k]:.3f}",
-                    )
-                    for k in range(n_lanes)
-                ],
+                zip(
+                    lane_ids,
+                    fixed(self.dt_dist_m, 4),
+                    self.node_pid[self.lane_bnid - 1].tolist(),
+                    fixed(self.dt_dir_rad, 6),
+                    fixed(self.dt_curvature_per_m, 6),
+                    fixed(self.dt_lw_m, 3),
+                    fixed(self.dt_rw_m, 3),
+                    strict=True,
+                ),
             ),
         }
         for name, (columns, rows) in tables.items():

@@ -87,6 +87,7 @@ def drive_closed_loop(
     prior_map_path: str | None = None,
     recorder: NullRecorder | None = None,
     observers: Sequence[Callable[[NavStack], Any]] = (),
+    keep_lidar_points: bool = True,
 ) -> RunResult:
     """Run a scenario in memory: the nav stack drives the robot from sensor messages alone.
 
@@ -105,6 +106,9 @@ def drive_closed_loop(
         observers: Factories, called with the nav stack once it is built, of objects with
             ``update(message)`` that are handed every sensor message the localizer gets
             (e.g. a mapper riding along).
+        keep_lidar_points: Keep every LiDAR scan's returns in the result's sensor log
+            (``run`` does not: nothing it writes needs them, and they grow by 0.5 GB a
+            simulated minute).
 
     Raises:
         ScenarioError: If the route, the nav components or the vector map are refused.
@@ -115,7 +119,7 @@ def drive_closed_loop(
     if changes is not None:  # the orchard now, not as its prior map shows it
         layout = changed_layout(layout, changes, orchard_change_rng(scenario.seed))
     start = start_pose(layout, scenario)
-    session = Session(scenario, layout, start)
+    session = Session(scenario, layout, start, keep_lidar_points)
     try:
         nav = build_nav_stack(
             scenario, session.sim.model, layout, survey_rng(scenario.seed), prior_map_path

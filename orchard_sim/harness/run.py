@@ -28,6 +28,7 @@ def simulate(
     scenario: Scenario,
     recorder: NullRecorder | None = None,
     observers: Sequence[Callable[[NavStack], Any]] = (),
+    keep_lidar_points: bool = True,
 ) -> RunResult:
     """Run a scenario in memory (see :func:`~orchard_sim.harness.closed_loop.drive_closed_loop`).
 
@@ -43,9 +44,11 @@ def simulate(
         ScenarioError: If the route, the nav components or the vector map are refused.
     """
     map_path, note = prior_map_for(scenario)
-    result = drive_closed_loop(scenario, map_path, recorder, observers)
+    result = drive_closed_loop(scenario, map_path, recorder, observers, keep_lidar_points)
     if scenario.obstacles:
-        clear = drive_closed_loop(scenario.model_copy(update={"obstacles": ()}), map_path)
+        clear = drive_closed_loop(
+            scenario.model_copy(update={"obstacles": ()}), map_path, keep_lidar_points=False
+        )
         result.metrics.update(time_lost_metrics(result, clear))
     return dataclasses.replace(result, notes=(note,) if note else ())
 
@@ -85,6 +88,6 @@ def run_scenario(
     scenario: Scenario, out_dir: str | Path, recorder: NullRecorder | None = None
 ) -> RunResult:
     """Run a scenario and write its results folder (atomically: see ``harness.results``)."""
-    result = simulate(scenario, recorder)
+    result = simulate(scenario, recorder, keep_lidar_points=False)
     write_results(scenario, result, out_dir)
     return result

@@ -32,13 +32,19 @@ class Session:
         scenario: The scenario.
         layout: Its orchard.
         start_xy_yaw: Where the robot starts (world x, y in metres, yaw in radians).
+        keep_lidar_points: Keep every LiDAR scan's returns in the sensor log (see
+            :class:`~orchard_sim.sensors.suite.SensorSuite`).
 
     Raises:
         ScenarioError: If an obstacle names an alley the orchard does not have.
     """
 
     def __init__(
-        self, scenario: Scenario, layout: OrchardLayout, start_xy_yaw: tuple[float, float, float]
+        self,
+        scenario: Scenario,
+        layout: OrchardLayout,
+        start_xy_yaw: tuple[float, float, float],
+        keep_lidar_points: bool = True,
     ) -> None:
         camera = scenario.sensors.camera
         try:
@@ -93,7 +99,13 @@ class Session:
             whole = compile_model()  # the camera renders the whole block
             camera_scene = (whole, mujoco.MjData(whole))
         self.suite = SensorSuite(
-            scenario, model, self.sim.data, layout, course=self.course, camera_scene=camera_scene
+            scenario,
+            model,
+            self.sim.data,
+            layout,
+            course=self.course,
+            camera_scene=camera_scene,
+            keep_lidar_points=keep_lidar_points,
         )
         self.suite.attach(self.scheduler)
         self.sim.on_physics_step = self.suite.context.record

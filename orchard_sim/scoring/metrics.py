@@ -86,10 +86,9 @@ def sensor_metrics(log: SensorLog) -> dict[str, Metric]:
                 "m",
                 "horizontal error of fixed solutions, RMS (wrong fixes included)",
             )
-    scans = log.readings.get("lidar", [])
-    if scans:
+    if log.lidar_returns:
         out["lidar_points_per_scan"] = Metric(
-            float(np.mean([len(s.range_m) for s in scans])), "count", "returns per LiDAR sweep"
+            float(np.mean(log.lidar_returns)), "count", "returns per LiDAR sweep"
         )
     for name, unit in (("imu", "count"), ("wheel_odometry", "count"), ("camera", "count")):
         if name in log.readings:

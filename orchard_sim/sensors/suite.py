@@ -11,7 +11,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from nav_stack.messages import CameraFrame, Extrinsics
+from nav_stack.messages import CameraFrame, Extrinsics, LidarScan
 from orchard_sim.config import Scenario
 from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng, sensor_rng
@@ -32,6 +32,21 @@ from orchard_sim.world.obstacles import ObstacleCourse
 from orchard_sim.world.wind import CanopySway
 
 _NO_PIXELS = np.zeros((0, 0, 3), np.uint8)
+_NO_POINTS = np.zeros((0, 3), np.float32)
+_NONE = np.zeros(0, np.float32)
+
+
+def _without_points(scan: LidarScan) -> LidarScan:
+    """The scan's stamp, duration and extrinsics, without its returns."""
+    return dataclasses.replace(
+        scan,
+        points_m=_NO_POINTS,
+        range_m=_NONE,
+        ring=_NONE.astype(np.uint8),
+        azimuth_rad=_NONE,
+        time_offset_s=_NONE,
+        intensity=None,
+    )
 
 
 def _loggable(reading: Any) -> Any:
@@ -67,6 +82,8 @@ class SensorLog:
 
     readings: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
     truth: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
+    lidar_returns: list[int] = field(default_factory=list)
+    """Returns in each LiDAR sweep (kept when the scans' points are not)."""
 
 
 class SensorSuite:
@@ -81,6 +98,9 @@ class SensorSuite:
         course: Today's moving obstacles, for the ray caster built here.
         camera_scene: What the camera renders when it is not ``model`` and ``data``: a tiled
             orchard's whole-block model and its own data.
+        keep_lidar_points: Keep every scan's returns (and their labels) in the log; without,
+            the log keeps each scan's stamp, extrinsics and number of returns (a 20-minute
+            run's scans are 12 GB).
     """
 
     def __init__(
@@ -92,6 +112,7 @@ class SensorSuite:
         raycaster: SceneRaycaster | None = None,
         course: ObstacleCourse | None = None,
         camera_scene: tuple[mujoco.MjModel, mujoco.MjData] | None = None,
+        keep_lidar_points: bool = True,
     ) -> None:
         cfg = scenario.sensors
         realism = scenario.realism
@@ -178,6 +199,7 @@ class SensorSuite:
         self.faults = SensorFaults(scenario.faults)
         self.rngs = self._streams(scenario.seed)
         self.log = SensorLog()
+        self.keep_lidar_points = keep_lidar_points
         self._truth_of: dict[int, Any] = {}
         self._unsettled: list[tuple[list[Any], int]] = []
 
@@ -285,7 +307,12 @@ class SensorSuite:
         consumers have the images at delivery, and a 10-minute run at 10 Hz would keep
         16 GB of them.
         """
-        self.log.truth[name].append(self._truth_of.pop(id(reading), None))
+        truth = self._truth_of.pop(id(reading), None)
+        if isinstance(reading, LidarScan):
+            self.log.lidar_returns.append(len(reading.range_m))
+            if not self.keep_lidar_points:
+                reading, truth = _without_points(reading), None
+        self.log.truth[name].append(truth)
         readings = self.log.readings[name]
         if isinstance(reading, Later):
             self._unsettled.append((readings, len(readings)))

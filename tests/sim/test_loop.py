@@ -114,3 +114,24 @@ def test_the_robot_is_at_rest_on_the_ground_when_the_clock_starts(seed: int) -> 
     # below 0.005 deg/s and 1 mm/s on the shipped orchards.
     assert np.degrees(np.abs(truth.angular_velocity_radps.mean(axis=0))).max() < 0.02
     assert np.linalg.norm(truth.linear_velocity_mps, axis=1).max() < 2e-3
+
+
+def test_a_run_that_drops_the_lidar_points_keeps_the_same_metrics() -> None:
+    scenario = Scenario.model_validate(
+        {**SMALL, "sensors": {}, "realism": {"profile": "field"}, "sim": {"max_duration_s": 8.0}}
+    )
+    kept, dropped = simulate(scenario), simulate(scenario, keep_lidar_points=False)
+    scans_kept, scans_dropped = (
+        kept.sensor_log.readings["lidar"],
+        dropped.sensor_log.readings["lidar"],
+    )
+    assert len(scans_dropped) == len(scans_kept) >= 70
+    assert all(len(s.range_m) == len(s.points_m) == 0 for s in scans_dropped)
+    assert dropped.sensor_log.lidar_returns == [len(s.range_m) for s in scans_kept]
+    np.testing.assert_array_equal(
+        scans_dropped[0].extrinsics.translation_m, scans_kept[0].extrinsics.translation_m
+    )
+    for key, metric in kept.metrics.items():
+        if key != "rtf" and metric.unit != "ms":  # wall times are not results
+            np.testing.assert_array_equal(metric.value, dropped.metrics[key].value, err_msg=key)
+    assert kept.metrics["lidar_points_per_scan"].value > 1000

@@ -118,3 +118,33 @@ def test_auto_tiles_only_large_orchards() -> None:
         assert session.tiling is None
     finally:
         session.close()
+
+
+def test_the_camera_of_a_tiled_orchard_sees_the_whole_block() -> None:
+    base = {
+        "orchard": {"n_rows": 3, "trees_per_row": 10},
+        "route": {"alleys": [0]},
+        "realism": {"profile": "field"},  # a field camera renders every frame
+        "sensors": {"camera": {"enabled": True, "rate_hz": 5.0, "width_px": 320, "height_px": 240}},
+    }
+    images = {}
+    for tiling in ("off", "on"):
+        scenario = Scenario.model_validate({**base, "sim": {"physics_tiling": tiling}})
+        layout = generate_layout(scenario.orchard, np.random.default_rng(0))
+        session = Session(scenario, layout, (-3.0, 3.0, 0.0))
+        frames = []
+        try:
+            assert (session.tiling is not None) == (tiling == "on")
+            for _ in range(100):  # 2 s at 0.8 m/s
+                for delivery in session.step(Twist(0.8, 0.0)):
+                    if delivery.name == "camera" and delivery.reading is not None:
+                        frames.append(delivery.reading.image_rgb.copy())
+        finally:
+            session.close()
+        images[tiling] = frames
+    assert len(images["off"]) >= 8
+    assert len(images["on"]) == len(images["off"])
+    for plain, tiled in zip(images["off"], images["on"], strict=True):
+        np.testing.assert_array_equal(plain, tiled)
+    # Trees, not sky: the frames show the orchard the physics window leaves out.
+    assert np.std(images["on"][-1]) > 10.0
