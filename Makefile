@@ -65,6 +65,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_rerun.py
 	$(PY) benchmarks/bench_startup.py
 	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_scale.py
 
 # The NDT study re-run under field realism (scenarios/papers/ndt_trellis/REPORT.md): three
 # (and the ideal comparison) sweeps, their reports, and the small tables the report quotes,

@@ -120,3 +120,17 @@ def test_configs_are_frozen() -> None:
     scenario = Scenario()
     with pytest.raises(Exception, match="frozen"):
         scenario.orchard.n_rows = 9  # type: ignore[misc]
+
+
+def test_the_shipped_block_is_twenty_hectares_and_tiled() -> None:
+    from orchard_sim.world.tiling import AUTO_TREES
+
+    scenario = load_scenario(REPO / "scenarios" / "scale" / "block_20ha.yaml")
+    orchard = scenario.orchard
+    trees = orchard.n_rows * orchard.trees_per_row
+    area_ha = orchard.n_rows * orchard.row_spacing_m * trees / orchard.n_rows
+    area_ha *= orchard.tree_spacing_m / 1e4
+    assert trees == 10_800
+    assert area_ha == pytest.approx(19.4, abs=0.1)
+    assert scenario.sim.physics_tiling == "auto" and trees > AUTO_TREES
+    assert not orchard.tags.enabled
