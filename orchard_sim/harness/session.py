@@ -75,7 +75,11 @@ class Session:
             TiledPhysics(PhysicsTiles(static_primitives(layout)), compile_model) if tiled else None
         )
         """The physics windows of a tiled orchard (:mod:`orchard_sim.world.tiling`), or None."""
-        model = compile_model() if self.tiling is None else self.tiling.model_for(start_xy_yaw[:2])
+        model = (
+            compile_model()
+            if self.tiling is None
+            else self.tiling.model_for(np.array(start_xy_yaw[:2]))
+        )
         assert model is not None
         clock = SimClock(scenario.sim.physics_step_s, scenario.sim.control_rate_hz)
         self.scheduler = Scheduler(clock.physics_step_s)
