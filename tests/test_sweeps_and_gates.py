@@ -207,6 +207,18 @@ def test_ray_executor_gives_the_same_table_as_local(tmp_path: Path, base: Path) 
         assert {k: v for k, v in a.items() if k not in WALL_CLOCK} == {
             k: v for k, v in b.items() if k not in WALL_CLOCK
         }
+    # A run past the sweep's timeout is cancelled (its worker killed) and recorded.
+    long_route = (
+        BASE.replace("max_duration_s: 4.0", "max_duration_s: 600")
+        .replace("trees_per_row: 4", "trees_per_row: 30")
+        .replace("alleys: [0]", "alleys: [0, 1, 0, 1]")
+    )
+    write(tmp_path, "slow.yaml", long_route)
+    write(tmp_path, "slow_then_quick.yaml", "base: slow.yaml\ntimeout_s: 8\ngrid:\n  seed: [0]\n")
+    (slow,) = run_sweep(
+        load_sweep(tmp_path / "slow_then_quick.yaml"), tmp_path / "slow", RayExecutor(None, 1)
+    )
+    assert slow.status == "timeout" and "timed out after 8 s" in slow.error
 
 
 GATE = """name: tiny_gate

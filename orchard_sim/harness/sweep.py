@@ -314,36 +314,59 @@ class RayExecutor:
                 kwargs["num_cpus"] = self.workers
             ray.init(**kwargs)
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        # As many tasks in flight as Ray has CPUs, so that a run's time is counted from when
+        # it starts, not from when it was queued.
+        slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        pending = list(specs)
+        running: dict[Any, tuple[str, float]] = {}
         try:
-            refs = {
-                task.remote(spec.run_id, str(out_dir / spec.run_id), spec.scenario, timeout_s): (
-                    spec.run_id
-                )
-                for spec in specs
-            }
-            while refs:
-                done, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
+            while pending or running:
+                while pending and len(running) < slots:
+                    spec = pending.pop(0)
+                    ref = task.remote(spec.run_id, str(out_dir / spec.run_id), spec.scenario)
+                    running[ref] = (spec.run_id, time.monotonic())
+                done, _ = ray.wait(list(running), num_returns=1, timeout=0.2)
                 for ref in done:
-                    run_id = refs.pop(ref)
+                    run_id, _started = running.pop(ref)
                     try:
                         on_done(ray.get(ref))
                     except Exception as error:  # the worker itself died
                         on_done(RunOutcome(run_id, STATUS_FAILED, str(error).splitlines()[0]))
+                now = time.monotonic()
+                for ref, (run_id, started) in list(running.items()):
+                    if now - started > timeout_s:
+                        ray.cancel(ref, force=True)  # kills the worker process
+                        running.pop(ref)
+                        on_done(
+                            RunOutcome(
+                                run_id,
+                                STATUS_TIMEOUT,
+                                f"timed out after {timeout_s:g} s",
+                                wall_s=now - started,
+                            )
+                        )
         finally:
+            for ref in running:
+                ray.cancel(ref, force=True)
             if started_here:
                 ray.shutdown()
 
 
-def _ray_task(run_id: str, run_dir: str, scenario: dict[str, Any], timeout_s: float) -> RunOutcome:
-    """A Ray task: the run in a child process of the worker, so a timeout can kill it.
+def _ray_task(run_id: str, run_dir: str, scenario: dict[str, Any]) -> RunOutcome:
+    """A Ray task: the run in the worker itself (its imports kept from run to run).
 
-    A task holds one of Ray's CPUs, so its run traces on one thread.
+    A timeout is the driver's: it cancels the task, which kills the worker process. A task
+    holds one of Ray's CPUs, so its run traces on one thread. (It used to start a child
+    interpreter of its own for each run, for the timeout: 24 % slower than local.)
     """
-    outcomes: list[RunOutcome] = []
-    LocalExecutor(1, threads_per_run=1).run(
-        [RunSpec(run_id, {}, scenario)], Path(run_dir).parent, timeout_s, outcomes.append
-    )
-    return outcomes[0]
+    start = time.perf_counter()
+    os.environ[THREADS_ENV] = "1"
+    try:
+        metrics = execute_run(run_dir, scenario)
+    except Exception as error:  # Recorded, not raised: one run must not stop the others.
+        message = f"{type(error).__name__}: {error}".replace("\n", " ")[:500]
+        return RunOutcome(run_id, STATUS_FAILED, message, {}, time.perf_counter() - start)
+    return RunOutcome(run_id, STATUS_OK, "", metrics, time.perf_counter() - start)
 
 
 # ---------------------------------------------------------------------------------------------
