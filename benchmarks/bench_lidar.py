@@ -6,9 +6,10 @@ orchard, its ray caster and the robot's sensor suite from a scenario, then times
 poses of a robot driving an alley at 1 m/s with a slow yaw, porous canopy, noise, dropout, a
 ``LidarScan`` and its labels out — under the ``ideal`` and the ``field`` realism profiles
 (field adds per-laser calibration errors, mixed pixels at edges, wire footprints, grass,
-the power budget and the coherent, swaying canopy). 60 scans at each of four places along an
-alley. Each size and profile is measured with Embree tracing on one thread and on two (the
-scans are the same to the bit; ``--threads`` picks other counts).
+the power budget and the coherent, swaying canopy). 60 scans at each of four places along
+the middle alley (in the middle of a block every direction has canopy). Each size and
+profile is measured with Embree tracing on one thread and on two (the scans are the same to
+the bit; ``--threads`` picks other counts).
 
     .venv/bin/python benchmarks/bench_lidar.py [--large] [--threads 1,2]
 """
@@ -58,7 +59,7 @@ def scan_times_ms(
     t0 = time.perf_counter()
     caster = SceneRaycaster(mesh, threads=threads)
     build_s = time.perf_counter() - t0
-    lane = layout.lanes[min(4, len(layout.lanes) - 1)].points_xy_m
+    lane = layout.lanes[len(layout.lanes) // 2].points_xy_m  # the middle alley (4 of 9 at 10 rows)
     model = build_model(layout, scenario.robot, (*lane[0], 0.0))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)

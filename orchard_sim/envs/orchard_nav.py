@@ -228,15 +228,16 @@ class OrchardNavEnv(gymnasium.Env):
         """A chase-camera image (``rgb_array``), or None without a render mode."""
         if self.render_mode != "rgb_array":
             return None
+        model, data = self.session.view()  # the whole block, also when the physics is tiled
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.session.sim.model, 240, 320)
+            self._renderer = mujoco.Renderer(model, 240, 320)
         state = self.session.sim.state
         cam = self._camera
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         cam.lookat[:] = state.position_m
         cam.distance, cam.elevation = 6.0, -25.0
         cam.azimuth = np.degrees(state.yaw_rad)
-        self._renderer.update_scene(self.session.sim.data, camera=cam)
+        self._renderer.update_scene(data, camera=cam)
         return self._renderer.render().copy()
 
     def close(self) -> None:

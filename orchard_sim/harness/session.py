@@ -98,10 +98,11 @@ class Session:
             tiling=self.tiling,
             kinds_of=kinds_of,
         )
+        self._compile_whole = compile_model
+        self._whole: tuple[mujoco.MjModel, mujoco.MjData] | None = None
         camera_scene = None
         if self.tiling is not None and camera.enabled:
-            whole = compile_model()  # the camera renders the whole block
-            camera_scene = (whole, mujoco.MjData(whole))
+            camera_scene = self._whole_block()  # the camera renders the whole block
         self.suite = SensorSuite(
             scenario,
             model,
@@ -119,6 +120,27 @@ class Session:
             (f for f in scenario.faults if f.kind == "kidnap"), key=lambda f: f.start_s
         )
         self.reset()
+
+    def _whole_block(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        if self._whole is None:
+            whole = self.sim.model if self.tiling is None else self._compile_whole()
+            self._whole = (whole, mujoco.MjData(whole))
+        return self._whole
+
+    def view(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        """The whole orchard with the robot and the movers where they are now, to render.
+
+        Data of its own (the simulation's is left as ``mj_step`` left it, one step old), on
+        the simulation's model, or in a tiled orchard on a model of the whole block (compiled
+        at the first call).
+        """
+        model, data = self._whole_block()
+        data.qpos[:] = self.sim.data.qpos
+        data.mocap_pos[:] = self.sim.data.mocap_pos
+        data.mocap_quat[:] = self.sim.data.mocap_quat
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        return model, data
 
     def reset(self, seed: int | None = None) -> None:
         """Back to t = 0 at the start pose, the sensors powered on with ``seed``'s noise."""

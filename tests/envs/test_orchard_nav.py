@@ -78,6 +78,32 @@ def test_make_by_id_and_render() -> None:
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 5
 
 
+def test_a_tiled_orchard_renders_the_whole_orchard_as_it_drives() -> None:
+    frames = {}
+    for tiling in ("off", "on"):
+        scenario = SMALL.model_copy(
+            update={
+                "orchard": SMALL.orchard.model_copy(update={"trees_per_row": 20}),
+                "sim": SMALL.sim.model_copy(
+                    update={"physics_tiling": tiling, "max_duration_s": 60.0}
+                ),
+            }
+        )
+        env = OrchardNavEnv(scenario, render_mode="rgb_array")
+        env.reset(seed=1)
+        shots = [env.render()]
+        for _ in range(250):  # 25 s down the alley: the physics window moves
+            *_, terminated, truncated, _ = env.step(np.array([1.0, 0.0], np.float32))
+            assert not (terminated or truncated)
+        shots.append(env.render())
+        tiles = env.session.tiling
+        assert (tiles is not None and tiles.compiles >= 2) or tiling == "off"
+        env.close()
+        frames[tiling] = shots
+    for plain, tiled in zip(frames["off"], frames["on"], strict=True):
+        np.testing.assert_array_equal(plain, tiled)
+
+
 def test_make_by_module_id_in_a_fresh_interpreter() -> None:
     """No import first: gymnasium imports ``orchard_sim.envs`` from the id itself."""
     import subprocess
