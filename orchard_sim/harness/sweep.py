@@ -161,6 +161,15 @@ def execute_run(run_dir: str, scenario: dict[str, Any]) -> dict[str, float]:
     return {name: float(m.value) for name, m in result.metrics.items()}
 
 
+def _timed_out(run_id: str, timeout_s: float, wall_s: float) -> RunOutcome:
+    return RunOutcome(run_id, STATUS_TIMEOUT, f"timed out after {timeout_s:g} s", wall_s=wall_s)
+
+
+def _failed(run_id: str, error: BaseException, wall_s: float) -> RunOutcome:
+    message = f"{type(error).__name__}: {error}".replace("\n", " ")[:500]
+    return RunOutcome(run_id, STATUS_FAILED, message, {}, wall_s)
+
+
 def _child(results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], threads: int) -> None:
     start = time.perf_counter()
     # The cores are shared among the workers (more threads than cores only add switching).
@@ -171,8 +180,7 @@ def _child(results: Any, run_id: str, run_dir: str, scenario: dict[str, Any], th
     except KeyboardInterrupt:
         return
     except BaseException as error:  # Recorded, not raised: one run must not stop the others.
-        message = f"{type(error).__name__}: {error}".replace("\n", " ")[:500]
-        results.put(RunOutcome(run_id, STATUS_FAILED, message, {}, time.perf_counter() - start))
+        results.put(_failed(run_id, error, time.perf_counter() - start))
 
 
 def completed_metrics(run_dir: Path) -> dict[str, float] | None:
@@ -247,14 +255,7 @@ class LocalExecutor:
                         proc.kill()
                         proc.join()
                         running.pop(run_id)
-                        on_done(
-                            RunOutcome(
-                                run_id,
-                                STATUS_TIMEOUT,
-                                f"timed out after {timeout_s:g} s",
-                                wall_s=now - started,
-                            )
-                        )
+                        on_done(_timed_out(run_id, timeout_s, now - started))
                     elif not proc.is_alive() and proc.exitcode not in (None, 0):
                         # Died without a word (a segfault, the OOM killer): give any result
                         # already queued a moment to arrive first.
@@ -337,14 +338,7 @@ class RayExecutor:
                     if now - started > timeout_s:
                         ray.cancel(ref, force=True)  # kills the worker process
                         running.pop(ref)
-                        on_done(
-                            RunOutcome(
-                                run_id,
-                                STATUS_TIMEOUT,
-                                f"timed out after {timeout_s:g} s",
-                                wall_s=now - started,
-                            )
-                        )
+                        on_done(_timed_out(run_id, timeout_s, now - started))
         finally:
             for ref in running:
                 ray.cancel(ref, force=True)
@@ -364,8 +358,7 @@ def _ray_task(run_id: str, run_dir: str, scenario: dict[str, Any]) -> RunOutcome
     try:
         metrics = execute_run(run_dir, scenario)
     except Exception as error:  # Recorded, not raised: one run must not stop the others.
-        message = f"{type(error).__name__}: {error}".replace("\n", " ")[:500]
-        return RunOutcome(run_id, STATUS_FAILED, message, {}, time.perf_counter() - start)
+        return _failed(run_id, error, time.perf_counter() - start)
     return RunOutcome(run_id, STATUS_OK, "", metrics, time.perf_counter() - start)
 
 
