@@ -18,7 +18,6 @@ field (as a dotted path), the offending value and what is allowed.
 
 from __future__ import annotations
 
-import itertools
 import math
 import types
 from pathlib import Path
@@ -36,7 +35,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from nav_stack import registry
-from nav_stack.planning import MAX_TURN_ALLEYS
+from nav_stack.planning import check_turns
 from orchard_sim.sim.clock import steps_per_period
 
 PositiveFloat = Annotated[float, Field(gt=0.0)]
@@ -1362,12 +1361,7 @@ class Scenario(_Section):
                         f"alley {alley} does not exist: {orchard.n_rows} rows have alleys "
                         f"0..{n_alleys - 1}"
                     )
-        for a, b in itertools.pairwise(value.alleys):
-            if abs(a - b) > MAX_TURN_ALLEYS:
-                raise ValueError(
-                    f"alleys {a} and {b} are {abs(a - b)} apart: the vector map's U-turns join "
-                    f"alleys at most {MAX_TURN_ALLEYS} apart (cover the alleys between)"
-                )
+        check_turns(value.alleys)
         return value
 
     @field_validator("obstacles")

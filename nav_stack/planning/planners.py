@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
 from nav_stack.messages import Mission, NavContext
-from nav_stack.planning import MAX_TURN_ALLEYS
+from nav_stack.planning import check_turns
 from nav_stack.planning.path import PlannedPath
 from nav_stack.planning.vector_map import VectorMap
 
@@ -52,12 +50,7 @@ class SerpentinePlanner(_Planner):
                 raise ValueError(
                     f"alley {alley} is not in the map (alleys 0..{vector_map.n_alleys - 1})"
                 )
-        for a, b in itertools.pairwise(alleys):
-            if abs(a - b) > MAX_TURN_ALLEYS:
-                raise ValueError(
-                    f"alleys {a} and {b} are {abs(a - b)} apart: the map's U-turns join "
-                    f"alleys at most {MAX_TURN_ALLEYS} apart"
-                )
+        check_turns(alleys)
         start = np.array(start_xy_yaw[:2])
         forward_chain = vector_map.alley_lanes(alleys[0], forward=True)
         first_xy = vector_map.node_xy(vector_map.lane_bnid[forward_chain[0]])

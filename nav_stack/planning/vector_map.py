@@ -41,7 +41,6 @@ from nav_stack.planning import MAX_TURN_ALLEYS
 MAX_TURN_RADIUS_M = 3.0
 """U-turns use half the distance between the alleys as radius, at most this."""
 
-
 POINT_COLUMNS = ("pid", "x_m", "y_m", "z_m")
 NODE_COLUMNS = ("nid", "pid")
 LANE_COLUMNS = ("lnid", "did", "blid", "flid", "bnid", "fnid", "span_m", "alley", "kind")

@@ -14,7 +14,7 @@ from orchard_sim.sensors.suite import SensorSuite
 from orchard_sim.sim.clock import SimClock
 from orchard_sim.sim.loop import Simulation
 from orchard_sim.sim.scheduler import Delivery, Scheduler
-from orchard_sim.world.build import build_model, hard_geom_kinds
+from orchard_sim.world.build import build_model, hard_geom_kinds, pose_like
 from orchard_sim.world.geometry import Primitives, static_primitives
 from orchard_sim.world.ground import GroundPatches
 from orchard_sim.world.layout import OrchardLayout
@@ -135,11 +135,7 @@ class Session:
         at the first call).
         """
         model, data = self._whole_block()
-        data.qpos[:] = self.sim.data.qpos
-        data.mocap_pos[:] = self.sim.data.mocap_pos
-        data.mocap_quat[:] = self.sim.data.mocap_quat
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
+        pose_like(model, data, self.sim.data)
         return model, data
 
     def reset(self, seed: int | None = None) -> None:

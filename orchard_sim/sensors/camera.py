@@ -47,7 +47,7 @@ from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sim.scheduler import Later
-from orchard_sim.world.build import TAG_HALF_THICKNESS_M, geom_categories, towards_sun
+from orchard_sim.world.build import TAG_HALF_THICKNESS_M, geom_categories, pose_like, towards_sun
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.tags import black_square_corners_m
@@ -173,20 +173,11 @@ class Camera(SensorBase):
         self._worker = None
         self._helper.shutdown()
 
-    def _scene_data(self, state: SensorContext) -> mujoco.MjData:
-        """The data the frame is rendered from, its robot and movers where the simulation's are."""
-        data = self._data
-        if data is not state.data:  # a tiled orchard's whole-block model
-            data.qpos[:] = state.data.qpos
-            data.mocap_pos[:] = state.data.mocap_pos
-            data.mocap_quat[:] = state.data.mocap_quat
-        return data
-
     def _camera_pose(self, state: SensorContext) -> tuple[np.ndarray, np.ndarray]:
-        # mj_step leaves positions one step old; bring cameras up to the current state.
-        data = self._scene_data(state)
-        mujoco.mj_kinematics(self.model, data)
-        mujoco.mj_camlight(self.model, data)
+        # mj_step leaves positions one step old; bring cameras up to the current state (in a
+        # tiled orchard, on the whole block's model and data).
+        data = self._data
+        pose_like(self.model, data, state.data)
         position = data.cam_xpos[self.camera_id].copy()
         rotation = data.cam_xmat[self.camera_id].reshape(3, 3) @ MUJOCO_TO_OPTICAL
         return position, rotation

@@ -299,6 +299,21 @@ def build_model(
     return model
 
 
+def pose_like(model: mujoco.MjModel, data: mujoco.MjData, source: mujoco.MjData) -> None:
+    """Bring ``data`` (of ``model``) to the robot's and movers' poses in ``source``, now.
+
+    For rendering: ``source`` may be another model's data with the same bodies and joints
+    (a tiled orchard's physics window); positions, cameras and lights are computed from
+    ``source``'s current ``qpos`` (``mj_step`` leaves its own one step old).
+    """
+    if data is not source:
+        data.qpos[:] = source.qpos
+        data.mocap_pos[:] = source.mocap_pos
+        data.mocap_quat[:] = source.mocap_quat
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+
+
 def geom_categories(model: mujoco.MjModel) -> np.ndarray:
     """:class:`GeomCategory` of every geom of a model built by :func:`build_model`."""
     by_prefix = {prefix: category for category, prefix in GEOM_PREFIX.items()}
