@@ -49,6 +49,13 @@ incrementally by iSAM2 (Kaess et al. 2012).
 - **The map**: every keyframe keeps its sweep (deskewed by KISS-ICP, thinned to
   ``map_voxel_m``); :meth:`LioSam.keyframe_map` lays them at the optimised keyframe poses
   (the pose-graph map ``orchard-sim map --method`` offers).
+- **Doubt** (what the marginals cannot know): the stated covariance adds the base filter's
+  consider terms (counted from the last GNSS factor or, with tags, the last tag factor's
+  keyframe), the move a refused registration saw (a sweep more than
+  ``registration_gate_m`` from the IMU's prediction: a robot moved between two sweeps), and
+  the newest odometry factor's residual when the optimised graph leaves it outside its
+  noise. If iSAM2 cannot solve, the graph starts again from the filter's state
+  (``_update``) rather than ending the run.
 
 Modes: ``rtk`` (a GNSS factor within the last ``gnss_timeout_s`` of keyframes, and no fix
 since that says RTK is gone), ``lidar``
@@ -241,10 +248,7 @@ class LioSam(GnssInsEkf):
     def reset(self) -> None:
         """Unaligned, no graph."""
         super().reset()
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(0.1)
-        params.relinearizeSkip = 1
-        self.isam = gtsam.ISAM2(params)
+        self.isam = _new_isam()
         self.keyframes = 0
         self._graph_ready = False
         self._keyframe_s = -np.inf
@@ -261,6 +265,13 @@ class LioSam(GnssInsEkf):
         self._chain_factors: dict[int, list[int]] = {}  # keyframe j: iSAM2 indices, j-1 to j
         self.chain_cuts = 0
         """Times the graph was cut where the robot was moved (``_cut_chain``)."""
+        self._cut_after_s: float | None = None  # cut at the next keyframe (a subclass's)
+        self._residual_var_m2 = 0.0  # the newest keyframe's (_odometry_residual_var_m2)
+        self._first_keyframe = 0  # the graph's first keyframe (later after a restart)
+        self._frozen_poses = np.zeros((0, 12))  # keyframes before it, as last optimised
+        self.graph_restarts = 0
+        """Times iSAM2 could not solve and the graph was started again (``_update``)."""
+        self._failed_registrations_s: list[float] = []  # the sweeps the registration refused
         self._last_gnss_factor_s = -np.inf
         self._rtk_now = True  # the latest fix was RTK fixed (or none was refused yet)
         self._last_registration_s = -np.inf
@@ -323,6 +334,17 @@ class LioSam(GnssInsEkf):
 
     def _start_graph(self) -> None:
         """The first keyframe, with the alignment's state and covariance as priors."""
+        self._anchor(0)
+        self._pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params(), self._bias())
+        self._keyframe_s = self.stamp_s
+        self._keyframe_pose = (self.p.copy(), quat_to_matrix(self.q))
+        self.keyframe_clouds = [np.zeros((0, 3), np.float32)]  # aligned before any sweep
+        self.keyframe_stamps_s = [self.stamp_s]
+        self._travel_m = [0.0]
+        self._graph_ready = True
+
+    def _anchor(self, k: int) -> None:
+        """Keyframe ``k`` into the graph with the filter's state and covariance as priors."""
         R = quat_to_matrix(self.q)
         pose_cov = np.zeros((6, 6))  # gtsam's Pose3 tangent: rotation, then translation (body)
         pose_cov[:3, :3] = self.P[_TH, _TH]
@@ -331,12 +353,12 @@ class LioSam(GnssInsEkf):
         values = gtsam.Values()
         graph.add(
             gtsam.PriorFactorPose3(
-                X(0), _pose3(self.p, self.q), gtsam.noiseModel.Gaussian.Covariance(pose_cov)
+                X(k), _pose3(self.p, self.q), gtsam.noiseModel.Gaussian.Covariance(pose_cov)
             )
         )
         graph.add(
             gtsam.PriorFactorVector(
-                V(0), self.v.copy(), gtsam.noiseModel.Gaussian.Covariance(self.P[_V, _V])
+                V(k), self.v.copy(), gtsam.noiseModel.Gaussian.Covariance(self.P[_V, _V])
             )
         )
         bias_cov = np.zeros((6, 6))
@@ -344,20 +366,46 @@ class LioSam(GnssInsEkf):
         bias_cov[3:, 3:] = self.P[_BG, _BG]
         graph.add(
             gtsam.PriorFactorConstantBias(
-                B(0), self._bias(), gtsam.noiseModel.Gaussian.Covariance(bias_cov)
+                B(k), self._bias(), gtsam.noiseModel.Gaussian.Covariance(bias_cov)
             )
         )
-        values.insert(X(0), _pose3(self.p, self.q))
-        values.insert(V(0), self.v.copy())
-        values.insert(B(0), self._bias())
+        values.insert(X(k), _pose3(self.p, self.q))
+        values.insert(V(k), self.v.copy())
+        values.insert(B(k), self._bias())
         self.isam.update(graph, values)
-        self._pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params(), self._bias())
-        self._keyframe_s = self.stamp_s
-        self._keyframe_pose = (self.p.copy(), R)
-        self.keyframe_clouds = [np.zeros((0, 3), np.float32)]  # aligned before any sweep
-        self.keyframe_stamps_s = [self.stamp_s]
-        self._travel_m = [0.0]
-        self._graph_ready = True
+
+    def _update(
+        self,
+        j: int,
+        graph: gtsam.NonlinearFactorGraph | None = None,
+        values: gtsam.Values | None = None,
+        remove: list[int] | None = None,
+    ) -> gtsam.ISAM2Result | None:
+        """``isam.update``; None if iSAM2 could not solve and the graph was started again.
+
+        gtsam raises (IndeterminantLinearSystemException, a RuntimeError) when the Bayes
+        tree cannot be eliminated: seen once, with a Huber kernel all but switching off a
+        swapped tag's factors. A run must not die of it: the graph starts again at keyframe
+        ``j`` from the filter's state and covariance (the IMU propagated from the last
+        solved keyframe), the keyframes before it kept as they were last optimised (for the
+        map; loop closures look only within the new graph).
+        """
+        try:
+            if graph is None:
+                return self.isam.update()
+            return self.isam.update(graph, values or gtsam.Values(), remove or [])
+        except RuntimeError:
+            self.graph_restarts += 1
+            self._frozen_poses = self._keyframe_poses[:j].copy()
+            self._first_keyframe = j
+            self.isam = _new_isam()
+            self._chain_factors = {}
+            self._anchor(j)
+            self._on_graph_restart()
+            return None
+
+    def _on_graph_restart(self) -> None:
+        """What a subclass forgets when the graph starts again (nothing here)."""
 
     def _on_imu(self, sample: ImuSample) -> None:
         was_aligned = self.aligned
@@ -455,8 +503,15 @@ class LioSam(GnssInsEkf):
         if motion is None:
             return
         if np.linalg.norm(motion[:3, 3] - predicted[:3, 3]) > self.registration_gate_m:
+            # Either the registration failed or the robot was moved between two sweeps (a
+            # kidnap, a slide: the IMU did not see it); until a fix or a tag says which, the
+            # stated covariance covers the move the LiDAR saw, per axis: at least that far
+            # (1 m kidnaps: 0.98 m seen on one orchard, 0.41 m on another).
+            jump_m = motion[:2, 3] - predicted[:2, 3]
+            self._gap_var_m2 += float(jump_m @ jump_m)
             self.failed_registrations += 1
             self._failures_in_a_row += 1
+            self._failed_registrations_s = [*self._failed_registrations_s[-9:], self.stamp_s]
             self._since_keyframe_valid = False
             motion = predicted
         else:
@@ -529,14 +584,26 @@ class LioSam(GnssInsEkf):
         values.insert(V(j), self.v.copy())
         values.insert(B(j), self._bias())
         self._extra_factors(j, graph, values)
-        result = self.isam.update(graph, values)
-        self._chain_factors[j] = list(result.getNewFactorsIndices())[:chained]
-        self._chain_factors.pop(j - CUT_KEYFRAMES_BACK, None)  # a move is seen within seconds
-        if moved:
-            self._cut_chain()
+        result = self._update(j, graph, values)
+        if result is None:  # started again at j: nothing to cut or iterate
+            moved = False
+        else:
+            self._chain_factors[j] = list(result.getNewFactorsIndices())[:chained]
+            self._chain_factors.pop(j - CUT_KEYFRAMES_BACK, None)  # seen within seconds
+            if moved:
+                self._cut_chain(j, self._agreed_s)
+            elif self._cut_after_s is not None:  # a subclass's evidence of a move
+                self._cut_chain(j, self._cut_after_s)
+                moved = True
+        self._cut_after_s = None
         for _ in range(GNSS_JUMP_ITERATIONS if moved else 0):
-            self.isam.update()
+            self._update(j)
         rotation = self._take_estimate(j)
+        self._residual_var_m2 = (
+            self._odometry_residual_var_m2(i, j)
+            if self._since_keyframe_valid and i >= self._first_keyframe
+            else 0.0
+        )
         self.keyframes = j
         self._keyframe_s = self.stamp_s
         self._since_keyframe = np.eye(4)
@@ -551,19 +618,43 @@ class LioSam(GnssInsEkf):
         self._previous_sweep = (self.p.copy(), rotation)
         self._keyframe_pose = (self.p.copy(), rotation)
 
-    def _cut_chain(self) -> None:
+    def _odometry_residual_var_m2(self, i: int, j: int) -> float:
+        """Doubt from the newest odometry factor's residual (0 if it is within its noise).
+
+        The optimised motion from keyframe ``i`` to ``j`` against the registered one: a
+        graph that leaves the odometry far from what it measured (the IMU factor with a
+        velocity the first tag sightings moved, pulling a keyframe 0.22 m behind while its
+        marginals said 8 cm) has a doubtful newest keyframe. Outside the 99.9 % region of
+        the factor's horizontal noise, the stated covariance covers the residual (half its
+        square per axis) until the next keyframe.
+        """
+        optimised = np.linalg.inv(self._keyframe_matrix(i)) @ self._keyframe_matrix(j)
+        residual_m = optimised[:2, 3] - self._since_keyframe[:2, 3]
+        squared = float(residual_m @ residual_m)
+        if squared <= GATE_CHI2_2DOF * self.odometry_translation_sd_m**2:
+            return 0.0
+        return 0.5 * squared
+
+    def _model_error_var_m2(self) -> np.ndarray:
+        """The base filter's terms, plus the newest keyframe's odometry residual."""
+        return super()._model_error_var_m2() + np.array(
+            [self._residual_var_m2, self._residual_var_m2, 0.0]
+        )
+
+    def _cut_chain(self, j: int, after_s: float) -> None:
         """Unlink the keyframes between which the robot was moved (a kidnap, a slide).
 
-        The graph moves onto fixes it disagreed with (``_check_against``): the robot was
-        moved between the last fix it explained and the first it did not. The IMU and
-        odometry factors across that keyframe interval say it was not, and the graph spread
-        the jump over velocities and biases (after a 1 m kidnap, 0.5 m/s of velocity error
-        and 0.2 m swings at 2 cm stated for seconds). They are replaced by what a move
-        leaves: the biases' random walk, the attitude to 0.05 rad, the velocity to 1 m/s,
-        the position free (10 m).
+        The interval cut is the one after ``after_s``, the latest time the estimate was
+        known right (``j``: the newest keyframe). The graph moves onto fixes it disagreed
+        with (``_check_against``): the robot was moved between the last fix it explained and
+        the first it did not. The IMU and odometry factors across that keyframe interval say
+        it was not, and the graph spread the jump over velocities and biases (after a 1 m
+        kidnap, 0.5 m/s of velocity error and 0.2 m swings at 2 cm stated for seconds). They
+        are replaced by what a move leaves: the biases' random walk, the attitude to 0.05
+        rad, the velocity to 1 m/s, the position free (10 m).
         """
         stamps = np.asarray(self.keyframe_stamps_s)
-        k = max(int(np.searchsorted(stamps, self._agreed_s, side="right")), 1)
+        k = max(int(np.searchsorted(stamps, after_s, side="right")), 1)
         if k not in self._chain_factors:
             return
         dt_s = max(float(stamps[k] - stamps[k - 1]), 1e-3)
@@ -594,7 +685,7 @@ class LioSam(GnssInsEkf):
                 V(k - 1), V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)
             )
         )
-        self.isam.update(graph, gtsam.Values(), self._chain_factors.pop(k))
+        self._update(j, graph, gtsam.Values(), self._chain_factors.pop(k))
         self.chain_cuts += 1
 
     def _take_estimate(self, j: int) -> np.ndarray:
@@ -603,7 +694,7 @@ class LioSam(GnssInsEkf):
         The IMU pre-integration restarts there, with the estimated bias.
         """
         estimate = self.isam.calculateEstimate()
-        self._keyframe_poses = gtsam.utilities.extractPose3(estimate)
+        self._keyframe_poses = self._poses_of(estimate)
         pose = estimate.atPose3(X(j))
         bias = estimate.atConstantBias(B(j))
         self.p = np.asarray(pose.translation(), float)
@@ -635,6 +726,13 @@ class LioSam(GnssInsEkf):
         self._pim.resetIntegrationAndSetBias(bias)
         return rotation
 
+    def _poses_of(self, estimate: gtsam.Values) -> np.ndarray:
+        """(keyframes, 12) gtsam's extractPose3 rows of every keyframe, by keyframe index.
+
+        Those before the graph's first keyframe (after a restart) as last optimised.
+        """
+        return np.vstack([self._frozen_poses, gtsam.utilities.extractPose3(estimate)])
+
     def _keyframe_matrix(self, k: int) -> np.ndarray:
         """(4, 4) keyframe ``k``'s optimised pose (base_link in the map frame)."""
         row = self._keyframe_poses[k]
@@ -650,6 +748,7 @@ class LioSam(GnssInsEkf):
         travel = np.asarray(self._travel_m)
         xy = self._keyframe_poses[:, 9:11]
         old = np.flatnonzero(travel <= travel[j] - self.loop_min_travel_m)
+        old = old[old >= self._first_keyframe]  # in the graph
         if not len(old):
             return False
         distance = np.linalg.norm(xy[old] - xy[j], axis=1)
@@ -693,9 +792,10 @@ class LioSam(GnssInsEkf):
                 X(k), X(j), gtsam.Pose3(relative), _huber(sigmas, self.huber_k)
             )
         )
-        self.isam.update(graph, gtsam.Values())
+        if self._update(j, graph, gtsam.Values()) is None:
+            return False
         for _ in range(3):  # as LIO-SAM: a few more iterations after a loop closure
-            self.isam.update()
+            self._update(j)
         self.loop_closures += 1
         self.loops.append((k, j, relative))
         return True
@@ -712,7 +812,7 @@ class LioSam(GnssInsEkf):
         """
         if not self._graph_ready:
             return np.zeros((0, 3))
-        self._keyframe_poses = gtsam.utilities.extractPose3(self.isam.calculateEstimate())
+        self._keyframe_poses = self._poses_of(self.isam.calculateEstimate())
         clouds = [self._in_map(k, c) for k, c in enumerate(self.keyframe_clouds) if len(c)]
         if not clouds:
             return np.zeros((0, 3))
@@ -729,6 +829,14 @@ class LioSamGnss(LioSam):
 
     name = "lio_sam_gnss"
     use_gnss = True
+
+
+def _new_isam() -> gtsam.ISAM2:
+    """iSAM2 as LIO-SAM sets it: relinearise past 0.1, every update."""
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(0.1)
+    params.relinearizeSkip = 1
+    return gtsam.ISAM2(params)
 
 
 def tag_pose_in_world(centre_m: np.ndarray, normal_xy: np.ndarray) -> gtsam.Pose3:
@@ -758,10 +866,12 @@ def tag_corners_in_world(tag: gtsam.Pose3, size_m: float) -> np.ndarray:
 class _FrameView:
     """What the estimate was when a camera frame came: its sightings are checked against it."""
 
+    stamp_s: float  # the frame's time
     keyframe: int  # the keyframe the sightings attach to
     keyframe_camera: gtsam.Pose3  # the camera at the frame, in that keyframe's body frame
     viewer: gtsam.Pose3  # the camera in the map
-    sigma_m: float  # the estimate's larger horizontal sigma
+    sigma_m: float  # the larger horizontal sigma the gate allows for (the doubt's too)
+    sigma_p_m: float  # the graph's own (its marginals)
     calibration: gtsam.Cal3_S2
     matrix: np.ndarray  # the believed camera matrix and distortion (undistortion)
     distortion: np.ndarray
@@ -786,8 +896,11 @@ class AprilLioSam(LioSam):
     seen past ``max_tag_range_m`` or more than ``max_view_angle_rad`` off its normal, or whose
     corners reproject worse than ``max_reprojection_px`` through the detector's pose, is not
     used; nor is one whose corners lie far from where the current estimate expects them
-    (:meth:`_within_gate`: a tag with a wrong id in the survey), so robustness does not rest
-    on the kernel alone.
+    (:meth:`_gate_offset_px`: a tag with a wrong id in the survey), so robustness does not rest
+    on the kernel alone. A gated sighting makes the estimate doubt itself; sightings of
+    several tags gated alike, or one after the registration refused a sweep, say the robot
+    was moved: the gate widens, the graph is cut where it was moved and the tags pull it over
+    (:meth:`_dispute`).
 
     Mode ``tag``: a tag factor within the last ``gnss_timeout_s`` (after ``rtk``).
 
@@ -805,7 +918,13 @@ class AprilLioSam(LioSam):
             is still pulled back by its tags, but a tag's error a wrong id gives (metres, so
             hundreds of pixels) weighs little.
         tag_gate_px: Smallest gate on a sighting's corners against where the estimate
-            expects them (:meth:`_within_gate`).
+            expects them (:meth:`_gate_offset_px`).
+        tag_dispute_tags: Different tags whose gated sightings must agree before the
+            estimate doubts itself (:meth:`_dispute`).
+        tag_dispute_s: How long a gated sighting counts towards a dispute.
+        tag_dispute_spread_m: How far from their mean the offsets those sightings put the
+            robot at may lie and still agree (the detector's pose at 5-8 m is decimetres
+            off in range).
         max_tag_range_m: Farthest tag used.
         max_view_angle_rad: Most oblique view used.
         max_reprojection_px: Largest RMS reprojection error of the four corners.
@@ -822,6 +941,9 @@ class AprilLioSam(LioSam):
         pixel_sd_px: float = 3.0,
         tag_huber_px: float = 20.0,
         tag_gate_px: float = 60.0,
+        tag_dispute_tags: int = 2,
+        tag_dispute_s: float = 10.0,
+        tag_dispute_spread_m: float = 0.5,
         max_tag_range_m: float = 8.0,
         max_view_angle_rad: float = float(np.radians(60.0)),
         max_reprojection_px: float = 1.5,
@@ -833,6 +955,9 @@ class AprilLioSam(LioSam):
             pixel_sd_px=pixel_sd_px,
             tag_huber_px=tag_huber_px,
             tag_gate_px=tag_gate_px,
+            tag_dispute_tags=tag_dispute_tags,
+            tag_dispute_s=tag_dispute_s,
+            tag_dispute_spread_m=tag_dispute_spread_m,
             max_tag_range_m=max_tag_range_m,
             max_view_angle_rad=max_view_angle_rad,
             max_reprojection_px=max_reprojection_px,
@@ -841,6 +966,9 @@ class AprilLioSam(LioSam):
         self.tag_survey_yaw_sd_rad = tag_survey_yaw_sd_rad
         self.pixel_sd_px = pixel_sd_px
         self.tag_gate_px = tag_gate_px
+        self.tag_dispute_tags = tag_dispute_tags
+        self.tag_dispute_s = tag_dispute_s
+        self.tag_dispute_spread_m = tag_dispute_spread_m
         self.max_tag_range_m = max_tag_range_m
         self.max_view_angle_rad = max_view_angle_rad
         self.max_reprojection_px = max_reprojection_px
@@ -877,7 +1005,8 @@ class AprilLioSam(LioSam):
             detecting.result()
         self._frames: list[tuple[Future[list[TagDetection]], _FrameView]] = []
         self._landmarks: set[int] = set()
-        self._pending: list[tuple[int, int, np.ndarray, gtsam.Pose3, gtsam.Cal3_S2]] = []
+        # Sightings for the next keyframe: frame stamp, keyframe, tag, corners, camera, lens.
+        self._pending: list[tuple[float, int, int, np.ndarray, gtsam.Pose3, gtsam.Cal3_S2]] = []
         self._pending_tags: set[int] = set()
         self._last_tag_factor_s = -np.inf
         self.timings_s["tag_detection"] = []
@@ -885,14 +1014,28 @@ class AprilLioSam(LioSam):
         self.tags_refused = 0
         self.tags_gated = 0
         self.frames_not_detected = 0
+        self._gated_offsets: dict[int, tuple[float, np.ndarray]] = {}  # tag: stamp, offset
+        self._tag_doubt_var_m2 = 0.0  # per axis, stated (_dispute)
+        self._tag_disputed = False  # several tags agree on it: the gate widens
+        self._tag_agreed_s = -np.inf  # the latest sighting that agreed with the estimate
+        self._disputed_from_s = np.inf  # the first gated sighting of the dispute
+        self._cut_for_dispute = False  # the graph was cut for the current dispute
+        self.tag_disputes = 0
+        """Times sightings of different surveyed tags disagreed with the estimate alike."""
 
     @property
     def mode(self) -> str:
-        """``rtk``, ``tag``, then :class:`LioSam`'s modes."""
+        """``rtk``, ``tag``, then :class:`LioSam`'s modes.
+
+        Not ``tag`` while the estimate doubts itself: sightings disagree with it
+        (:meth:`_dispute`), or the registration refused a sweep no sighting has explained
+        since (the robot may have been moved).
+        """
         base = super().mode
         if base == "rtk" or not self.aligned:
             return base
-        if self.stamp_s - self._last_tag_factor_s <= self.gnss_timeout_s:
+        doubted = self._tag_doubt_var_m2 > 0.0 or self._refused_since_agreed()
+        if self.stamp_s - self._last_tag_factor_s <= self.gnss_timeout_s and not doubted:
             return "tag"
         return base
 
@@ -923,9 +1066,11 @@ class AprilLioSam(LioSam):
         keyframe_camera = gtsam.Pose3(self._since_keyframe @ since_sweep).compose(camera)
         viewer = _pose3(self.p, self.q).compose(camera)  # the camera in the map, now
         view = _FrameView(
+            float(frame.stamp_s),
             self.keyframes,
             keyframe_camera,
             viewer,
+            self._gate_sigma_m(),
             float(np.sqrt(max(self.P[0, 0], self.P[1, 1]))),
             calibration,
             matrix,
@@ -941,7 +1086,7 @@ class AprilLioSam(LioSam):
         self._frames.append((self._detecting.submit(self._detect, frame), view))
 
     def _could_add(self, view: _FrameView, width_px: int, height_px: int) -> bool:
-        """Whether a tag not yet sighted this keyframe could pass :meth:`_within_gate`.
+        """Whether a tag not yet sighted this keyframe could pass :meth:`_gate_offset_px`.
 
         A sighting's corners lie in the image (undistorted: within the bounds of its border's
         undistorted pixels); one whose expected corners are, on average, farther than the
@@ -1054,18 +1199,28 @@ class AprilLioSam(LioSam):
             corners = detection.corners_px.reshape(-1, 1, 2)
             if np.any(distortion):
                 corners = cv2.undistortPoints(corners, matrix, distortion, P=matrix)
-            if not self._within_gate(
+            offset_px, gate_px = self._gate_offset_px(
                 corners.reshape(4, 2),
                 self._corners[detection.tag_id],
                 viewer,
                 calibration,
                 view.sigma_m,
-            ):
+            )
+            if offset_px > gate_px:
                 self.tags_gated += 1
+                self._dispute(detection, view)
                 continue
+            if self._tag_doubt_var_m2:
+                self._settle_dispute(detection, view)
+            elif self._refused_since_agreed():
+                self._doubt_after_refusal(detection, view)
+            if not self._tag_doubt_var_m2:
+                self._tag_agreed_s = view.stamp_s
+            self._gated_offsets.clear()
             self._pending_tags.add(detection.tag_id)
             self._pending.append(
                 (
+                    view.stamp_s,
                     view.keyframe,
                     detection.tag_id,
                     corners.reshape(4, 2),
@@ -1074,42 +1229,186 @@ class AprilLioSam(LioSam):
                 )
             )
 
+    def _sighting_offset(self, detection: TagDetection, view: _FrameView) -> np.ndarray:
+        """(2,) where the tag is surveyed less where the sighting puts it, horizontally, m.
+
+        The detector's pose of the tag through the camera as the estimate had it when the
+        frame came: about how far the robot is from where the estimate says (a kidnap of
+        1 m: about 1 m, in the direction it was moved).
+        """
+        measured = view.viewer.transformFrom(np.asarray(detection.position_m, float))
+        surveyed = self._corners[detection.tag_id].mean(axis=0)
+        return np.asarray(surveyed - measured, float)[:2]
+
+    def _sighting_cov_m2(self, detection: TagDetection, view: _FrameView) -> np.ndarray:
+        """(2, 2) covariance of :meth:`_sighting_offset` for a robot where the estimate is.
+
+        The estimate's own, what every sighting shares (``pixel_sd_px`` at the tag's range)
+        and the detector's pose (its covariance, in the map: metres along the sight line of
+        a far tag, centimetres across it).
+        """
+        range_m = float(np.linalg.norm(detection.position_m))
+        shared_m = self.pixel_sd_px * range_m / view.calibration.fx()
+        cov = np.eye(2) * (view.sigma_p_m**2 + shared_m**2)
+        if detection.covariance is not None:
+            rotation = view.viewer.rotation().matrix()
+            cov += (rotation @ np.asarray(detection.covariance)[3:, 3:] @ rotation.T)[:2, :2]
+        return cov
+
+    def _dispute(self, detection: TagDetection, view: _FrameView) -> None:
+        """A gated sighting of a surveyed tag: the estimate doubts itself.
+
+        Its stated covariance covers the offset the sighting puts the robot at (half its
+        square per axis, as a disputed fix's), so a robot moved (a kidnap, a slide) does not
+        go on stating centimetres. One tag far from where the estimate expects it may be a
+        wrong id in the survey: only when sightings of ``tag_dispute_tags`` different tags
+        within ``tag_dispute_s`` put the robot off by about the same offset (within
+        ``tag_dispute_spread_m`` of their mean), or one tag does after the LiDAR
+        registration refused a sweep (two sensors saw the move), does the gate widen with the
+        doubt, so that the next sightings reach the graph and pull the estimate over
+        (:meth:`_settle_dispute` follows it there). A robot its doubt holds still sees the
+        same tag again and again: without the refusal rule it waited there.
+        """
+        offset = self._sighting_offset(detection, view)
+        self._gated_offsets[detection.tag_id] = (view.stamp_s, offset)
+        self._tag_doubt_var_m2 = max(self._tag_doubt_var_m2, 0.5 * float(offset @ offset))
+        recent = [
+            o for s, o in self._gated_offsets.values() if view.stamp_s - s <= self.tag_dispute_s
+        ]
+        needed = 1 if self._refused_since_agreed() else self.tag_dispute_tags
+        if self._tag_disputed or len(recent) < needed:
+            return
+        offsets = np.array(recent)
+        if np.max(np.linalg.norm(offsets - offsets.mean(axis=0), axis=1)) > (
+            self.tag_dispute_spread_m
+        ):
+            return
+        self._tag_disputed = True
+        self._cut_for_dispute = False
+        self._disputed_from_s = min(
+            s for s, _ in self._gated_offsets.values() if view.stamp_s - s <= self.tag_dispute_s
+        )
+        self.tag_disputes += 1
+
+    def _refused_since_agreed(self) -> bool:
+        """Whether the registration refused a sweep since the latest sighting that agreed."""
+        return any(s > self._tag_agreed_s for s in self._failed_registrations_s)
+
+    def _doubt_after_refusal(self, detection: TagDetection, view: _FrameView) -> None:
+        """A sighting the gate lets through after a refused sweep: was the robot moved?
+
+        The refused sweep widened the gate (its move is in the stated covariance). A sighting
+        the graph cannot explain (its offset outside the 99.9 % region of
+        :meth:`_sighting_cov_m2`) confirms the move: the doubt is its offset, and the graph
+        is cut where the sweep was refused (as for a dispute of several tags).
+        """
+        offset = self._sighting_offset(detection, view)
+        cov = self._sighting_cov_m2(detection, view)
+        if float(offset @ np.linalg.solve(cov, offset)) <= GATE_CHI2_2DOF:
+            return
+        self._tag_doubt_var_m2 = 0.5 * float(offset @ offset)
+        self._tag_disputed = True
+        self._cut_for_dispute = False
+        self._disputed_from_s = view.stamp_s
+        self.tag_disputes += 1
+
+    def _moved_after_s(self) -> float:
+        """When the robot was last known where the estimate put it, before a dispute.
+
+        The last sighting that agreed; or, if the LiDAR registration refused a sweep between
+        it and the dispute's first sighting (a robot moved between two sweeps breaks the
+        registration), the sweep before the last such refusal.
+        """
+        refused = [
+            s
+            for s in self._failed_registrations_s
+            if self._tag_agreed_s < s <= self._disputed_from_s
+        ]
+        return max(refused) - 0.1 if refused else self._tag_agreed_s
+
+    def _settle_dispute(self, detection: TagDetection, view: _FrameView) -> None:
+        """A sighting taken while the estimate doubts itself: how much doubt is left.
+
+        Agreeing with the estimate (its offset within the 99.9 % region of
+        :meth:`_sighting_cov_m2`) ends the doubt; otherwise the doubt is what it still
+        disagrees by (the graph converging onto its tags over a few keyframes states the
+        distance left, not the centimetres of its marginals).
+        """
+        offset = self._sighting_offset(detection, view)
+        cov = self._sighting_cov_m2(detection, view)
+        if float(offset @ np.linalg.solve(cov, offset)) <= GATE_CHI2_2DOF:
+            self._tag_doubt_var_m2 = 0.0
+            self._tag_disputed = False
+            self._disputed_from_s = np.inf
+        else:
+            self._tag_doubt_var_m2 = 0.5 * float(offset @ offset)
+
+    def stated_covariance(self) -> np.ndarray:
+        """:class:`LioSam`'s, plus the doubt gated sightings raise (:meth:`_dispute`)."""
+        cov = super().stated_covariance()
+        cov[0, 0] += self._tag_doubt_var_m2
+        cov[1, 1] += self._tag_doubt_var_m2
+        return cov
+
+    def _gate_sigma_m(self) -> float:
+        """The larger horizontal sigma the gate allows for.
+
+        :class:`LioSam`'s stated one (the graph's marginals and the consider terms: a sweep
+        the registration refused, the odometry's scale) and the tags' doubt only once
+        several tags agree on it (:meth:`_dispute`; one tag may be a wrong survey id).
+        """
+        stated = super().stated_covariance()
+        doubt = self._tag_doubt_var_m2 if self._tag_disputed else 0.0
+        return float(np.sqrt(max(stated[0, 0], stated[1, 1]) + doubt))
+
     def _gate_px(self, range_m: np.ndarray, fx_px: float, sigma_m: float) -> np.ndarray:
-        """The gate at ``range_m`` (:meth:`_within_gate`), element-wise."""
+        """The gate at ``range_m`` (:meth:`_gate_offset_px`), element-wise."""
         return np.maximum(self.tag_gate_px, 4.0 * fx_px * sigma_m / np.maximum(range_m, 0.1))
 
-    def _within_gate(
+    def _gate_offset_px(
         self,
         corners_px: np.ndarray,
         corners_m: np.ndarray,
         viewer: gtsam.Pose3,
         calibration: gtsam.Cal3_S2,
         sigma_m: float,
-    ) -> bool:
-        """Whether a sighting's corners lie where the estimate expects them.
+    ) -> tuple[float, float]:
+        """How far a sighting's corners lie from where the estimate expects them; the gate.
 
-        Within ``tag_gate_px``, or four times the pixel offset the estimate's own horizontal
-        sigma makes at the tag's range, whichever is larger: a robot decimetres off (and
-        knowing it) still takes its tags; a tag with a wrong id (metres away, hundreds of
-        pixels) never reaches the graph, where even a Huber kernel's small weight on it can
-        leave the system too poorly conditioned to solve.
+        The mean corner offset in pixels (infinite for a tag behind the camera) and the gate:
+        ``tag_gate_px``, or four times the pixel offset the estimate's own horizontal sigma
+        makes at the tag's range, whichever is larger. A robot decimetres off (and knowing
+        it) still takes its tags; a tag with a wrong id (metres away, hundreds of pixels)
+        never reaches the graph, where even a Huber kernel's small weight on it can leave the
+        system too poorly conditioned to solve.
         """
         camera = gtsam.PinholeCameraCal3_S2(viewer, calibration)
+        range_m = float(np.linalg.norm(viewer.transformTo(corners_m.mean(axis=0))))
+        gate_px = float(self._gate_px(np.asarray(range_m), calibration.fx(), sigma_m))
         try:
             expected = np.array([camera.project(corner) for corner in corners_m])
         except RuntimeError:  # behind the camera
-            return False
-        range_m = float(np.linalg.norm(viewer.transformTo(corners_m.mean(axis=0))))
-        gate_px = float(self._gate_px(np.asarray(range_m), calibration.fx(), sigma_m))
-        offset_px = float(np.mean(np.linalg.norm(expected - corners_px, axis=1)))
-        return offset_px <= gate_px
+            return float("inf"), gate_px
+        return float(np.mean(np.linalg.norm(expected - corners_px, axis=1))), gate_px
+
+    def _on_graph_restart(self) -> None:
+        """The new graph has no tag landmarks, and no keyframe a pending sighting is on."""
+        self._take_detected()
+        self._landmarks = set()
+        self._pending = []
+        self._pending_tags = set()
 
     def _extra_factors(
         self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
     ) -> None:
         self._take_detected()
         corner_prior = gtsam.noiseModel.Isotropic.Sigma(3, self._corner_sd_m)
-        for keyframe, tag_id, corners_px, keyframe_camera, calibration in self._pending:
+        if self._pending and self._tag_disputed and not self._cut_for_dispute:
+            # The first sightings a dispute lets through: the robot was moved, so the graph
+            # is cut where it was (as for disputed RTK fixes, :meth:`LioSam._cut_chain`).
+            self._cut_after_s = self._moved_after_s()
+            self._cut_for_dispute = True
+        for stamp_s, keyframe, tag_id, corners_px, keyframe_camera, calibration in self._pending:
             if tag_id not in self._landmarks:
                 for k, corner in enumerate(self._corners[tag_id]):
                     key = C(4 * tag_id + k)
@@ -1131,6 +1430,15 @@ class AprilLioSam(LioSam):
                 )
             self.tag_factors += 1
             self._last_tag_factor_s = self.stamp_s
+            # A surveyed tag places the robot as a fix does: the stated consider terms count
+            # from the sighting's keyframe (without this the odometry-scale term grew with
+            # all the distance driven on tags, 0.95 m stated after 36 m while 0.1 m off),
+            # and a sweep refused before its frame is settled (not one refused after it: a
+            # frame detected meanwhile can be older than a kidnap).
+            since_m = self._travel_m[j] - self._travel_m[keyframe]
+            self._travel_since_fix_m = min(self._travel_since_fix_m, since_m)
+            if all(s < stamp_s for s in self._failed_registrations_s):
+                self._gap_var_m2 = 0.0
         self._pending = []
         self._pending_tags = set()
 

@@ -3,9 +3,12 @@
 # every 5 m at 0.8 m (below the leaves) and the left camera at 5 Hz, under field realism:
 # the LiDAR dark for 3 s, then the robot lifted 1 m forward (a kidnap the next tag sees).
 # What the gate holds: the blackout is seen within 1.5 s and misleads nothing, the kidnap is
-# seen (the next tags disagree) and its estimate is misleading only until they pull the
-# graph over, no collision. Measured, seeds 0 / 1 (2026-12-22): blackout seen in 0.9 / 1.0
-# s, kidnap in 1.7 s, nothing misleading, no silent error.
+# seen (the LiDAR registration refuses the sweep across it, the next tags disagree) and its
+# estimate is misleading only until then, no collision. Measured, seeds 0 / 1 (2026-12-23):
+# blackout seen in 1.0 / 1.1 s; kidnap seen in 0.1 s, misleading 0.08 s, the graph cut where
+# the sweep was refused and back within 4 cm 1.5 s after it (before, the stated covariance
+# covered it only because the odometry-scale term grew with all the distance driven, and the
+# estimate stayed 1 m off to the end of the run).
 name: faults_april_lio_sam
 scenario: base/small_open_sky.yaml
 seeds: [0, 1]

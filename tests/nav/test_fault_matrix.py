@@ -137,7 +137,10 @@ MATRIX: dict[str, tuple[Any, list[dict], dict[int, float]]] = {
             _fault("lidar_blackout", 14.0, 3.0),
             _fault("kidnap", 22.0, offset_m=[1.0, 0.0]),
         ],
-        {1: 1.5},
+        # The kidnap: the LiDAR registration refuses the sweep across it (its 0.98 m are
+        # stated at once) and the next tag confirms it; measured, seed 0: seen in 0.1 s,
+        # misleading 0.08 s, 1.5 s to be back within 3 cm.
+        {1: 1.5, 2: 0.5},
     ),
     "april_lio_sam_gnss": (
         tag_alley,

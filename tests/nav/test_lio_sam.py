@@ -4,6 +4,7 @@ with AprilTag factors, a bounded error where it is lost, robust to a wrong tag i
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -107,6 +108,30 @@ def test_tags_keep_the_error_bounded_where_lio_sam_loses_itself(seed: int) -> No
     assert alone["loc_mode_lost_fraction"].value > 0.4
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_on_tags_the_stated_sd_stays_small_so_the_follower_drives_the_row(seed: int) -> None:
+    # With the follower's default hold (stated horizontal SD past 0.5 m stops the robot).
+    # The odometry-scale consider term (2 % of the travel) counted from the last GNSS fix
+    # only, never from a tag: without GNSS the stated SD grew with all the distance driven
+    # on tags (0.72 m after 26 m, 0.03-0.07 m off), and the robot was held at 26 m of this
+    # 36 m row. Counted from each sighting's keyframe: measured, seeds 0 / 1, the row driven,
+    # stated SD at most 0.10 / 0.09 m (sqrt of the x and y variances' sum), NEES 1.1 / 0.5,
+    # never misleading.
+    scenario = tag_alley(seed, "april_lio_sam")
+    scenario = scenario.model_validate(
+        {**scenario.model_dump(), "nav": {"localizer": "april_lio_sam"}}
+    )
+    result = simulate(scenario)
+    m = result.metrics
+    assert m["route_completed"].value == 1.0
+    covariance = result.estimate.covariance
+    driving = result.estimate.time_s > 5.0  # after the first tags
+    stated_sd_m = np.sqrt(covariance[driving, 0, 0] + covariance[driving, 1, 1])
+    assert stated_sd_m.max() < 0.3
+    assert 0.3 < m["loc_nees"].value < 3.0
+    assert m["loc_misleading_fraction"].value < 0.01
+
+
 def test_a_tag_id_swapped_in_the_survey_does_not_pull_the_estimate_away(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -172,3 +197,51 @@ def test_frames_made_on_threads_and_frames_not_detected_change_nothing(
     frames = skipping.sensor_log.readings["camera"]
     assert len(frames) == skipping.metrics["camera_messages"].value >= 90  # 5 Hz, 20 s
     assert all(frame.image_rgb.shape == (0, 0, 3) for frame in frames)
+
+
+class _FailingOnce:
+    """An iSAM2 whose next update with new factors raises as gtsam's
+    IndeterminantLinearSystemException does (a RuntimeError); otherwise the real one."""
+
+    def __init__(self, isam: Any) -> None:
+        self._isam = isam
+        self.raised = False
+
+    def update(self, *args: Any) -> Any:
+        if args and not self.raised:
+            self.raised = True
+            raise RuntimeError("Indeterminant linear system detected while working near x42")
+        return self._isam.update(*args)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._isam, name)
+
+
+def test_a_graph_that_cannot_be_solved_starts_again_instead_of_ending_the_run() -> None:
+    # iSAM2 raised IndeterminantLinearSystemException once (near v88, lio_sam without GNSS,
+    # a mapping drive); uncaught it ended the run. Here the update of the keyframe after
+    # 15 s raises: the graph starts again at that keyframe from the filter's state, the
+    # run goes on, the tags bring the estimate back. Measured, seed 0: 1 restart, 4.8 cm
+    # RMS (4.8 without the failure), never misleading, every keyframe in the map.
+    localizers: list[AprilLioSam] = []
+
+    class Rider:
+        def __init__(self, nav: Any) -> None:
+            self.graph = nav.localizer
+            self.installed = False
+            localizers.append(self.graph)
+
+        def update(self, message: Any) -> None:
+            if self.graph.stamp_s > 15.0 and not self.installed:
+                self.graph.isam = _FailingOnce(self.graph.isam)
+                self.installed = True
+
+    result = simulate(tag_alley(0, "april_lio_sam"), observers=[Rider])
+    graph = localizers[0]
+    assert graph.graph_restarts == 1
+    m = result.metrics
+    assert m["route_completed"].value == 1.0
+    assert m["loc_ate_horizontal_rmse"].value < 0.1
+    assert m["loc_misleading_fraction"].value < 0.01
+    assert len(graph._keyframe_poses) == len(graph.keyframe_clouds) == graph.keyframes + 1
+    assert len(graph.keyframe_map()) > 1000
