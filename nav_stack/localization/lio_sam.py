@@ -1273,22 +1273,19 @@ class AprilLioSam(LioSam):
         self._gated_offsets[detection.tag_id] = (view.stamp_s, offset)
         self._tag_doubt_var_m2 = max(self._tag_doubt_var_m2, 0.5 * float(offset @ offset))
         recent = [
-            o for s, o in self._gated_offsets.values() if view.stamp_s - s <= self.tag_dispute_s
+            (s, o)
+            for s, o in self._gated_offsets.values()
+            if view.stamp_s - s <= self.tag_dispute_s
         ]
         needed = 1 if self._refused_since_agreed() else self.tag_dispute_tags
         if self._tag_disputed or len(recent) < needed:
             return
-        offsets = np.array(recent)
+        offsets = np.array([o for _, o in recent])
         if np.max(np.linalg.norm(offsets - offsets.mean(axis=0), axis=1)) > (
             self.tag_dispute_spread_m
         ):
             return
-        self._tag_disputed = True
-        self._cut_for_dispute = False
-        self._disputed_from_s = min(
-            s for s, _ in self._gated_offsets.values() if view.stamp_s - s <= self.tag_dispute_s
-        )
-        self.tag_disputes += 1
+        self._begin_dispute(min(s for s, _ in recent))
 
     def _refused_since_agreed(self) -> bool:
         """Whether the registration refused a sweep since the latest sighting that agreed."""
@@ -1302,15 +1299,30 @@ class AprilLioSam(LioSam):
         :meth:`_sighting_cov_m2`) confirms the move: the doubt is its offset, and the graph
         is cut where the sweep was refused (as for a dispute of several tags).
         """
-        offset = self._sighting_offset(detection, view)
-        cov = self._sighting_cov_m2(detection, view)
-        if float(offset @ np.linalg.solve(cov, offset)) <= GATE_CHI2_2DOF:
+        offset, agrees = self._sighting_agrees(detection, view)
+        if agrees:
             return
         self._tag_doubt_var_m2 = 0.5 * float(offset @ offset)
+        self._begin_dispute(view.stamp_s)
+
+    def _begin_dispute(self, from_s: float) -> None:
+        """The robot was moved (:meth:`_dispute`): the gate widens, the graph is to be cut."""
         self._tag_disputed = True
         self._cut_for_dispute = False
-        self._disputed_from_s = view.stamp_s
+        self._disputed_from_s = from_s
         self.tag_disputes += 1
+
+    def _sighting_agrees(
+        self, detection: TagDetection, view: _FrameView
+    ) -> tuple[np.ndarray, bool]:
+        """:meth:`_sighting_offset`, and whether it agrees with the estimate.
+
+        Agreeing: within the 99.9 % region of :meth:`_sighting_cov_m2` (the robot where the
+        estimate says it is).
+        """
+        offset = self._sighting_offset(detection, view)
+        cov = self._sighting_cov_m2(detection, view)
+        return offset, float(offset @ np.linalg.solve(cov, offset)) <= GATE_CHI2_2DOF
 
     def _moved_after_s(self) -> float:
         """When the robot was last known where the estimate put it, before a dispute.
@@ -1334,9 +1346,8 @@ class AprilLioSam(LioSam):
         disagrees by (the graph converging onto its tags over a few keyframes states the
         distance left, not the centimetres of its marginals).
         """
-        offset = self._sighting_offset(detection, view)
-        cov = self._sighting_cov_m2(detection, view)
-        if float(offset @ np.linalg.solve(cov, offset)) <= GATE_CHI2_2DOF:
+        offset, agrees = self._sighting_agrees(detection, view)
+        if agrees:
             self._tag_doubt_var_m2 = 0.0
             self._tag_disputed = False
             self._disputed_from_s = np.inf
