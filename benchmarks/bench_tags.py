@@ -8,7 +8,9 @@ refinements on the same frames: ``reference`` (the AprilTag library's corners wh
 the tag, the default) and ``opencv`` (OpenCV's AprilTag refinement alone); for each, the
 distance of every detected corner from where the tag's true corner projects through the
 camera's true lens (the detector's own error, not the calibration's; issue 16), and
-the share of tags whose corners came from the library. Run it alone.
+the share of tags whose corners came from the library. Then, over both profiles, the
+corners' error by the method that placed them (``corner_method``): the RMS per axis is what
+:meth:`AprilTagDetector.corner_sd_px` should say. Run it alone.
 
     .venv/bin/python benchmarks/bench_tags.py
 """
@@ -31,6 +33,7 @@ FRAMES = 40
 
 
 def main() -> None:
+    by_method: dict[str, list[np.ndarray]] = {}
     print(
         f"{'camera':>7} {'corners':>10} {'frames':>7} {'tags/frame':>11} {'detect ms p50':>14} "
         f"{'p90':>6} {'corner px p50':>14} {'p90':>6} {'max':>6} {'library':>8}"
@@ -79,6 +82,7 @@ def main() -> None:
                         )
                         errors_px[name] += np.linalg.norm(d.corners_px - truth, axis=1).tolist()
                         library[name].append(d.corner_method == "reference")
+                        by_method.setdefault(d.corner_method, []).append(d.corners_px - truth)
                 tags.append(len(detections))
         finally:
             camera.close()
@@ -92,6 +96,15 @@ def main() -> None:
                 f"{np.percentile(e, 90):>6.2f} {e.max():>6.2f} {np.mean(library[name]):>8.0%}"
                 f"  [bar < 20 ms: {bar}]"
             )
+    header = f"{'corner method':>16} {'corners':>8} {'RMS per axis px':>16} {'p90 px':>7}"
+    print(f"\n{header} {'max':>6}")
+    for method, offsets in sorted(by_method.items()):
+        d = np.concatenate(offsets)
+        e = np.linalg.norm(d, axis=1)
+        print(
+            f"{method:>16} {len(d):>8} {np.sqrt(np.mean(d**2)):>16.2f} "
+            f"{np.percentile(e, 90):>7.2f} {e.max():>6.2f}"
+        )
 
 
 if __name__ == "__main__":

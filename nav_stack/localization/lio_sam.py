@@ -64,11 +64,12 @@ since that says RTK is gone), ``lidar``
 ``lost_sigma_m``).
 
 ``april_lio_sam`` and ``april_lio_sam_gnss`` (:class:`AprilLioSam`) add the tag study's
-AprilTag factors: reprojection factors on the surveyed tags' corners, and mode ``tag``. The
-detector runs on a thread of its own, as on a robot, while the LiDAR and the IMU are
-processed; a frame's detections are taken, in the order the frames came, when the next
-keyframe is added (the only place they are used), so the graph is the same as if each frame
-had been detected when it arrived.
+AprilTag factors: one reprojection factor per sighting on its four corners, the surveyed
+tags and the camera mount as variables (:mod:`~nav_stack.localization.tag_factors`), and
+mode ``tag``. The detector runs on a thread of its own, as on a robot, while the LiDAR and
+the IMU are processed; a frame's detections are taken, in the order the frames came, when
+the next keyframe is added (the only place they are used), so the graph is the same as if
+each frame had been detected when it arrived.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ from typing import Any
 import cv2
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, C, V, X
+from gtsam.symbol_shorthand import B, V, X
 
 from nav_stack.geometry import geodetic_to_enu, matrix_to_quat, quat_to_matrix, wrap_angle
 from nav_stack.localization.gnss_ins_ekf import (
@@ -95,6 +96,7 @@ from nav_stack.localization.gnss_ins_ekf import (
 )
 from nav_stack.localization.lidar_ins import KissOdometry, relative_motion
 from nav_stack.localization.ndt import voxel_downsample
+from nav_stack.localization.tag_factors import sighting_factor, sighting_noise
 from nav_stack.messages import (
     CameraFrame,
     FixQuality,
@@ -729,9 +731,13 @@ class LioSam(GnssInsEkf):
     def _poses_of(self, estimate: gtsam.Values) -> np.ndarray:
         """(keyframes, 12) gtsam's extractPose3 rows of every keyframe, by keyframe index.
 
-        Those before the graph's first keyframe (after a restart) as last optimised.
+        Those before the graph's first keyframe (after a restart) as last optimised. Only
+        the keyframes' (``X``) rows: a subclass's graph can hold other poses (tags, mounts).
         """
-        return np.vstack([self._frozen_poses, gtsam.utilities.extractPose3(estimate)])
+        keys = np.asarray(gtsam.utilities.allPose3s(estimate).keys(), dtype=np.uint64)
+        keyframe = (keys >> np.uint64(56)) == np.uint64(ord("x"))
+        rows = gtsam.utilities.extractPose3(estimate)[keyframe]
+        return np.vstack([self._frozen_poses, rows])
 
     def _keyframe_matrix(self, k: int) -> np.ndarray:
         """(4, 4) keyframe ``k``'s optimised pose (base_link in the map frame)."""
@@ -862,13 +868,38 @@ def tag_corners_in_world(tag: gtsam.Pose3, size_m: float) -> np.ndarray:
     return local @ tag.rotation().matrix().T + tag.translation()
 
 
+def _tag_key(tag_id: int) -> int:
+    """The graph key of a surveyed tag's pose."""
+    return gtsam.symbol("t", tag_id)
+
+
+def _mount_key(index: int) -> int:
+    """The graph key of a camera's mount (the optical frame on the body)."""
+    return gtsam.symbol("m", index)
+
+
+@dataclass(frozen=True)
+class _Sighting:
+    """A tag sighting waiting for the next keyframe (:meth:`AprilLioSam._extra_factors`)."""
+
+    stamp_s: float  # the frame's time
+    keyframe: int  # the keyframe it attaches to
+    tag_id: int
+    corners_px: np.ndarray  # (4, 2) undistorted
+    motion: gtsam.Pose3  # the body at the frame, in the keyframe's body frame
+    mount: gtsam.Pose3  # the camera's believed mount
+    calibration: gtsam.Cal3_S2
+    sd_px: float  # the detector's noise on each corner
+
+
 @dataclass(frozen=True)
 class _FrameView:
     """What the estimate was when a camera frame came: its sightings are checked against it."""
 
     stamp_s: float  # the frame's time
     keyframe: int  # the keyframe the sightings attach to
-    keyframe_camera: gtsam.Pose3  # the camera at the frame, in that keyframe's body frame
+    motion: gtsam.Pose3  # the body at the frame, in that keyframe's body frame
+    mount: gtsam.Pose3  # the camera's optical frame on the body (the robot's calibration)
     viewer: gtsam.Pose3  # the camera in the map
     sigma_m: float  # the larger horizontal sigma the gate allows for (the doubt's too)
     sigma_p_m: float  # the graph's own (its marginals)
@@ -880,15 +911,22 @@ class _FrameView:
 class AprilLioSam(LioSam):
     """:class:`LioSam` with AprilTag factors (the tag study's April-LIO-SAM).
 
-    Each surveyed tag's four corners are landmarks, each with a prior at its surveyed place
-    (the survey's stated accuracy: ``tag_survey_sd_m`` per axis for the centre and
-    ``tag_survey_yaw_sd_rad`` for the facing, which moves a corner by half the edge times the
-    angle). A tag detected in a camera frame (the detector's corners, undistorted with the
-    intrinsics the robot believes) gives one projection factor per corner
-    (``GenericProjectionFactorCal3_S2``, ``pixel_sd_px`` and a Huber kernel against wrong
-    detections and swapped ids) on the last keyframe's pose, through the believed camera
-    extrinsics and the body's motion from that keyframe to the frame (the registered LiDAR
-    motion, then the IMU's over the last fraction of a sweep), added with the next keyframe.
+    Each surveyed tag is a ``Pose3`` landmark with a prior at its surveyed pose (the survey's
+    stated accuracy: ``tag_survey_sd_m`` per axis for the centre, ``tag_survey_yaw_sd_rad``
+    for the facing, ``tag_plumb_sd_rad`` for the plate's tilt), and each camera's mount is a
+    ``Pose3`` variable with a prior at the robot's calibration (``camera_mount_sd_m``,
+    ``camera_mount_sd_rad``). A tag detected in a camera frame (the detector's corners,
+    undistorted with the intrinsics the robot believes) gives one factor on the last
+    keyframe's pose, the mount and the tag for its four corners together
+    (:mod:`~nav_stack.localization.tag_factors`: the detector's own corner noise, plus
+    ``shared_pixel_sd_px`` that all four share, and a Huber kernel against wrong detections
+    and swapped ids), through the body's motion from that keyframe to the frame (the
+    registered LiDAR motion, then the IMU's over the last fraction of a sweep), added with
+    the next keyframe. What every sighting shares (the mount, a tag's survey) is a variable
+    once rather than a pixel noise counted at every corner of every sighting (four
+    independent corner factors with a 3 px noise standing in for the mount and the survey
+    averaged the mount's error away over the sightings of a standing robot, and made the
+    detector's 0.1-0.3 px corners mislead more than OpenCV's 0.5-1.2 px ones).
     Reprojection factors rather than a relative-pose factor from the detector's PnP pose: a
     small tag seen square on has two nearly equal IPPE solutions (its tilt is all but
     unobservable), and the corners carry exactly what the image measured, their uncertainty
@@ -908,15 +946,20 @@ class AprilLioSam(LioSam):
         context: Mounts, site and the tag map.
         tag_survey_sd_m: The survey's stated position accuracy per axis.
         tag_survey_yaw_sd_rad: Its stated facing accuracy.
-        pixel_sd_px: The corners' pixel noise in the factors: not the detector's sub-pixel
-            noise (0.1-0.3 px) but what every sighting shares, from the robot's own
-            calibration and survey: the camera mount calibrated to 0.3 deg (3.3 px at a
-            623 px focal length) and the tags surveyed to 1 cm (2 px at 2.8 m), about 4 px
-            together; 3 px (1 px: 18.9 cm RMS on the test alley's seed 0, 3 px: 6.3 cm).
-        tag_huber_px: Reprojection error past which a corner's factor counts linearly
-            (Huber), in pixels: far past the pixel noise, so that a robot some decimetres off
-            is still pulled back by its tags, but a tag's error a wrong id gives (metres, so
-            hundreds of pixels) weighs little.
+        tag_plumb_sd_rad: How far from vertical a tag's plate may stand (its two tilts).
+        camera_mount_sd_m: The camera calibration's stated accuracy per axis, translation
+            (the Kalibr-style calibration of a field robot: about 1 cm).
+        camera_mount_sd_rad: Its stated accuracy per axis, rotation (about 0.3 deg).
+        shared_pixel_sd_px: The pixel error a sighting's four corners share that no variable
+            models: the focal lengths calibrated to 0.2 % (about 1 px 400 px off the
+            centre), the frame's stamp (5 ms at 1 m/s: 1 px at 3 m), the motion from the
+            keyframe.
+        tag_huber_px: A shift of a sighting's four corners past which its factor counts
+            linearly (Huber), in pixels: far past the pixel noise, so that a robot some
+            decimetres off is still pulled back by its tags, but a tag's error a wrong id
+            gives (metres, so hundreds of pixels) weighs little.
+        corner_refinement: The detector's corners (:class:`AprilTagDetector`): ``reference``
+            (the AprilTag library's edge fit, 0.1-0.3 px) or ``opencv`` (0.5-1.2 px).
         tag_gate_px: Smallest gate on a sighting's corners against where the estimate
             expects them (:meth:`_gate_offset_px`).
         tag_dispute_tags: Different tags whose gated sightings must agree before the
@@ -938,8 +981,12 @@ class AprilLioSam(LioSam):
         context: NavContext,
         tag_survey_sd_m: float = 0.01,
         tag_survey_yaw_sd_rad: float = 0.06,
-        pixel_sd_px: float = 3.0,
+        tag_plumb_sd_rad: float = 0.02,
+        camera_mount_sd_m: float = 0.01,
+        camera_mount_sd_rad: float = float(np.radians(0.3)),
+        shared_pixel_sd_px: float = 1.0,
         tag_huber_px: float = 20.0,
+        corner_refinement: str = "reference",
         tag_gate_px: float = 60.0,
         tag_dispute_tags: int = 2,
         tag_dispute_s: float = 10.0,
@@ -952,7 +999,10 @@ class AprilLioSam(LioSam):
         require_positive(
             tag_survey_sd_m=tag_survey_sd_m,
             tag_survey_yaw_sd_rad=tag_survey_yaw_sd_rad,
-            pixel_sd_px=pixel_sd_px,
+            tag_plumb_sd_rad=tag_plumb_sd_rad,
+            camera_mount_sd_m=camera_mount_sd_m,
+            camera_mount_sd_rad=camera_mount_sd_rad,
+            shared_pixel_sd_px=shared_pixel_sd_px,
             tag_huber_px=tag_huber_px,
             tag_gate_px=tag_gate_px,
             tag_dispute_tags=tag_dispute_tags,
@@ -964,7 +1014,9 @@ class AprilLioSam(LioSam):
         )
         self.tag_survey_sd_m = tag_survey_sd_m
         self.tag_survey_yaw_sd_rad = tag_survey_yaw_sd_rad
-        self.pixel_sd_px = pixel_sd_px
+        self.camera_mount_sd_m = camera_mount_sd_m
+        self.camera_mount_sd_rad = camera_mount_sd_rad
+        self.shared_pixel_sd_px = shared_pixel_sd_px
         self.tag_gate_px = tag_gate_px
         self.tag_dispute_tags = tag_dispute_tags
         self.tag_dispute_s = tag_dispute_s
@@ -973,30 +1025,40 @@ class AprilLioSam(LioSam):
         self.max_view_angle_rad = max_view_angle_rad
         self.max_reprojection_px = max_reprojection_px
         tags = context.tag_map
-        self._detector = None if tags is None else AprilTagDetector(tags.size_m, tags.family)
+        self._detector = None
+        if tags is not None:
+            self._detector = AprilTagDetector(
+                tags.size_m, tags.family, corner_refinement=corner_refinement
+            )
         self._detecting = ThreadPoolExecutor(1, thread_name_prefix="apriltag")
         self._bounds: dict[tuple[int, int, bytes, bytes], tuple[float, float, float, float]] = {}
+        self._tag_pose: dict[int, gtsam.Pose3] = {}
         self._corners: dict[int, np.ndarray] = {}
         self._normal: dict[int, np.ndarray] = {}
-        self._corner_sd_m = 0.0
+        self._corners_in_tag_m = np.zeros((4, 3))
         if tags is not None:
             for tag_id, centre, normal in zip(
                 tags.tag_id, tags.centre_xyz_m, tags.normal_xy, strict=True
             ):
                 pose = tag_pose_in_world(centre, normal)
+                self._tag_pose[int(tag_id)] = pose
                 self._corners[int(tag_id)] = tag_corners_in_world(pose, tags.size_m)
                 self._normal[int(tag_id)] = pose.rotation().matrix()[:, 2]
-            self._corner_sd_m = float(
-                np.hypot(tag_survey_sd_m, 0.5 * tags.size_m * tag_survey_yaw_sd_rad)
-            )
+            self._corners_in_tag_m = tag_corners_in_world(gtsam.Pose3(), tags.size_m)
         self._surveyed_ids = list(self._corners)
         self._surveyed_corners = np.array(list(self._corners.values())).reshape(-1, 4, 3)
         self._surveyed_normals = np.array(list(self._normal.values())).reshape(-1, 3)
-        super().__init__(context, **params)
-        self._pixel_noise = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(tag_huber_px / pixel_sd_px),
-            gtsam.noiseModel.Isotropic.Sigma(2, pixel_sd_px),
+        # The tag frame's tangent: rotations about x (right: tilt), y (up: the facing), z.
+        self._tag_prior = gtsam.noiseModel.Diagonal.Sigmas(
+            np.r_[tag_plumb_sd_rad, tag_survey_yaw_sd_rad, tag_plumb_sd_rad, [tag_survey_sd_m] * 3]
         )
+        self._mount_prior = gtsam.noiseModel.Diagonal.Sigmas(
+            np.r_[[camera_mount_sd_rad] * 3, [camera_mount_sd_m] * 3]
+        )
+        self._mount_index: dict[bytes, int] = {}  # a camera's believed mount: its variable
+        self._sighting_noise: dict[float, gtsam.noiseModel.Base] = {}
+        self._tag_huber_px = tag_huber_px
+        super().__init__(context, **params)
 
     def reset(self) -> None:
         """Unaligned, no graph, no tag seen."""
@@ -1005,8 +1067,8 @@ class AprilLioSam(LioSam):
             detecting.result()
         self._frames: list[tuple[Future[list[TagDetection]], _FrameView]] = []
         self._landmarks: set[int] = set()
-        # Sightings for the next keyframe: frame stamp, keyframe, tag, corners, camera, lens.
-        self._pending: list[tuple[float, int, int, np.ndarray, gtsam.Pose3, gtsam.Cal3_S2]] = []
+        self._mounts: set[int] = set()  # the mounts' variables in the graph
+        self._pending: list[_Sighting] = []  # sightings for the next keyframe
         self._pending_tags: set[int] = set()
         self._last_tag_factor_s = -np.inf
         self.timings_s["tag_detection"] = []
@@ -1063,12 +1125,12 @@ class AprilLioSam(LioSam):
         since_sweep = np.eye(4)
         if self._previous_sweep is not None:
             since_sweep = relative_motion(*self._previous_sweep, self.p, rotation_now)
-        keyframe_camera = gtsam.Pose3(self._since_keyframe @ since_sweep).compose(camera)
         viewer = _pose3(self.p, self.q).compose(camera)  # the camera in the map, now
         view = _FrameView(
             float(frame.stamp_s),
             self.keyframes,
-            keyframe_camera,
+            gtsam.Pose3(self._since_keyframe @ since_sweep),
+            camera,
             viewer,
             self._gate_sigma_m(),
             float(np.sqrt(max(self.P[0, 0], self.P[1, 1]))),
@@ -1218,14 +1280,17 @@ class AprilLioSam(LioSam):
                 self._tag_agreed_s = view.stamp_s
             self._gated_offsets.clear()
             self._pending_tags.add(detection.tag_id)
+            assert self._detector is not None
             self._pending.append(
-                (
+                _Sighting(
                     view.stamp_s,
                     view.keyframe,
                     detection.tag_id,
                     corners.reshape(4, 2),
-                    view.keyframe_camera,
+                    view.motion,
+                    view.mount,
                     calibration,
+                    self._detector.corner_sd_px(detection),
                 )
             )
 
@@ -1243,13 +1308,19 @@ class AprilLioSam(LioSam):
     def _sighting_cov_m2(self, detection: TagDetection, view: _FrameView) -> np.ndarray:
         """(2, 2) covariance of :meth:`_sighting_offset` for a robot where the estimate is.
 
-        The estimate's own, what every sighting shares (``pixel_sd_px`` at the tag's range)
-        and the detector's pose (its covariance, in the map: metres along the sight line of
-        a far tag, centimetres across it).
+        The estimate's own, what every sighting shares (the camera mount's calibration, the
+        tag's survey, ``shared_pixel_sd_px``, at the tag's range) and the detector's pose
+        (its covariance, in the map: metres along the sight line of a far tag, centimetres
+        across it).
         """
         range_m = float(np.linalg.norm(detection.position_m))
-        shared_m = self.pixel_sd_px * range_m / view.calibration.fx()
-        cov = np.eye(2) * (view.sigma_p_m**2 + shared_m**2)
+        shared_m2 = (
+            (self.camera_mount_sd_rad * range_m) ** 2
+            + self.camera_mount_sd_m**2
+            + self.tag_survey_sd_m**2
+            + (self.shared_pixel_sd_px * range_m / view.calibration.fx()) ** 2
+        )
+        cov = np.eye(2) * (view.sigma_p_m**2 + shared_m2)
         if detection.covariance is not None:
             rotation = view.viewer.rotation().matrix()
             cov += (rotation @ np.asarray(detection.covariance)[3:, 3:] @ rotation.T)[:2, :2]
@@ -1402,10 +1473,19 @@ class AprilLioSam(LioSam):
             return float("inf"), gate_px
         return float(np.mean(np.linalg.norm(expected - corners_px, axis=1))), gate_px
 
+    def _noise_for(self, sd_px: float) -> gtsam.noiseModel.Base:
+        """The noise of a sighting whose corners' own noise is ``sd_px`` (one per value)."""
+        if sd_px not in self._sighting_noise:
+            self._sighting_noise[sd_px] = sighting_noise(
+                sd_px, self.shared_pixel_sd_px, self._tag_huber_px
+            )
+        return self._sighting_noise[sd_px]
+
     def _on_graph_restart(self) -> None:
         """The new graph has no tag landmarks, and no keyframe a pending sighting is on."""
         self._take_detected()
         self._landmarks = set()
+        self._mounts = set()
         self._pending = []
         self._pending_tags = set()
 
@@ -1413,32 +1493,38 @@ class AprilLioSam(LioSam):
         self, j: int, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
     ) -> None:
         self._take_detected()
-        corner_prior = gtsam.noiseModel.Isotropic.Sigma(3, self._corner_sd_m)
         if self._pending and self._tag_disputed and not self._cut_for_dispute:
             # The first sightings a dispute lets through: the robot was moved, so the graph
             # is cut where it was (as for disputed RTK fixes, :meth:`LioSam._cut_chain`).
             self._cut_after_s = self._moved_after_s()
             self._cut_for_dispute = True
-        for stamp_s, keyframe, tag_id, corners_px, keyframe_camera, calibration in self._pending:
+        for sighting in self._pending:
+            tag_id = sighting.tag_id
             if tag_id not in self._landmarks:
-                for k, corner in enumerate(self._corners[tag_id]):
-                    key = C(4 * tag_id + k)
-                    graph.add(gtsam.PriorFactorPoint3(key, corner, corner_prior))
-                    values.insert(key, corner)
+                pose = self._tag_pose[tag_id]
+                graph.add(gtsam.PriorFactorPose3(_tag_key(tag_id), pose, self._tag_prior))
+                values.insert(_tag_key(tag_id), pose)
                 self._landmarks.add(tag_id)
-            for k, pixel in enumerate(corners_px):
-                graph.add(
-                    gtsam.GenericProjectionFactorCal3_S2(
-                        np.asarray(pixel, float),
-                        self._pixel_noise,
-                        X(keyframe),
-                        C(4 * tag_id + k),
-                        calibration,
-                        False,
-                        False,
-                        keyframe_camera,
-                    )
+            mount = self._mount_index.setdefault(
+                sighting.mount.matrix().tobytes(), len(self._mount_index)
+            )
+            if mount not in self._mounts:
+                key = _mount_key(mount)
+                graph.add(gtsam.PriorFactorPose3(key, sighting.mount, self._mount_prior))
+                values.insert(key, sighting.mount)
+                self._mounts.add(mount)
+            graph.add(
+                sighting_factor(
+                    X(sighting.keyframe),
+                    _mount_key(mount),
+                    _tag_key(tag_id),
+                    sighting.motion,
+                    sighting.corners_px,
+                    self._corners_in_tag_m,
+                    sighting.calibration,
+                    self._noise_for(sighting.sd_px),
                 )
+            )
             self.tag_factors += 1
             self._last_tag_factor_s = self.stamp_s
             # A surveyed tag places the robot as a fix does: the stated consider terms count
@@ -1446,9 +1532,9 @@ class AprilLioSam(LioSam):
             # all the distance driven on tags, 0.95 m stated after 36 m while 0.1 m off),
             # and a sweep refused before its frame is settled (not one refused after it: a
             # frame detected meanwhile can be older than a kidnap).
-            since_m = self._travel_m[j] - self._travel_m[keyframe]
+            since_m = self._travel_m[j] - self._travel_m[sighting.keyframe]
             self._travel_since_fix_m = min(self._travel_since_fix_m, since_m)
-            if all(s < stamp_s for s in self._failed_registrations_s):
+            if all(s < sighting.stamp_s for s in self._failed_registrations_s):
                 self._gap_var_m2 = 0.0
         self._pending = []
         self._pending_tags = set()

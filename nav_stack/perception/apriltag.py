@@ -3,14 +3,15 @@
 Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (6-20 ms for
 1280x720), which decides what is detected. Each tag's corners are then refined on a crop
 around it (a quad search over a whole noisy frame costs 0.3-0.6 s, over a crop
-milliseconds): by default with OpenCV's AprilTag method (0.5-1.2 px from the true corners,
-whole pixels shifted into the square; without it the sub-pixel corners sit ~0.5 px inside
-the border and poses at 2 m come out ~4 cm long), or, with ``corner_refinement="reference"``,
-by the AprilTag library (AprilTag 3 through pupil-apriltags: edges fitted to the black
-border, 0.1-0.3 px). Where the chosen method does not read the tag (leaves over its white
-margin, small far tags) the next is used, down to the sub-pixel corners; each detection says
-which (``corner_method``). The pose is OpenCV's IPPE solution for a square whose edge is the
-black square of the tag, not the printed plate with its margin.
+milliseconds): by default by the AprilTag library (AprilTag 3 through pupil-apriltags: edges
+fitted to the black border, 0.13 px RMS per axis from the true corners), or, with
+``corner_refinement="opencv"``, with OpenCV's AprilTag method (0.64 px, whole pixels
+shifted into the square). Where the chosen method does not read the tag (leaves over its
+white margin, small far tags) the next is used, down to OpenCV's sub-pixel corners (~0.5 px
+inside the border: poses at 2 m come out ~4 cm long; under leaves a whole square 10 %
+small); each detection says which (``corner_method``) and its covariance uses that
+method's noise. The pose is OpenCV's IPPE solution for a square whose edge is the black
+square of the tag, not the printed plate with its margin.
 
 Tags are printed in the reference AprilTag layout (the AprilTag library's ``tag36_11_*.png``;
 OpenCV's dictionary holds the same codes turned 180 degrees, undone in ``_reference_order``).
@@ -73,16 +74,21 @@ class AprilTagDetector:
         size_m: Edge of the black square.
         family: Tag family.
         pixel_sd_px: The corners' pixel noise the pose covariance is computed with, for the
-            AprilTag library's corners (measured 0.1-0.3 px from the projected true corners).
-        fallback_pixel_sd_px: The same for OpenCV's corners, where the library does not read
-            the tag (measured 0.5-1.2 px off, mostly a shift into the black square).
-        corner_refinement: ``opencv`` (OpenCV's AprilTag refinement, else its sub-pixel
-            corners) or ``reference`` (the AprilTag library's corners where it reads the tag,
-            else OpenCV's). ``opencv`` stays the default until ``april_lio_sam`` can take the
-            better corners: with ``reference`` its tag test's seed 2 misled for 1.9 % of the
-            run (0.6 % with ``opencv``) and the ``faults_april_lio_sam_gnss`` gate's LiDAR
-            blackout 0.36 s (0.02 s), because its corner factors count the error a sighting's
-            four corners share (mount calibration, survey) four times.
+            AprilTag library's corners (measured 0.13 px RMS per axis, 0.26 px p90, from
+            the projected true corners; about twice that is stated).
+        fallback_pixel_sd_px: The same for OpenCV's AprilTag refinement, where the library
+            does not read the tag (measured 0.64 px RMS per axis, 1.2 px p90, mostly a shift
+            into the black square; ``benchmarks/bench_tags.py``).
+        subpix_pixel_sd_px: The same for OpenCV's sub-pixel corners, where neither reads the
+            tag (0.55 px RMS on the benchmark's clear tags, but a tag neither refinement
+            reads has leaves over its white border: one seen in the tag alley came out a
+            whole square 10 % small, 1.6 px a corner, its range 0.3 m long at 3 m).
+        corner_refinement: ``reference`` (the AprilTag library's corners where it reads the
+            tag, else OpenCV's) or ``opencv`` (OpenCV's AprilTag refinement, else its
+            sub-pixel corners). ``reference`` became the default once ``april_lio_sam``
+            counted what a sighting's corners share once (its corner factors had counted the
+            mount's calibration and the survey four times, and misled more with the better
+            corners).
     """
 
     def __init__(
@@ -91,12 +97,14 @@ class AprilTagDetector:
         family: str = "tag36h11",
         pixel_sd_px: float = 0.3,
         fallback_pixel_sd_px: float = 1.0,
-        corner_refinement: str = "opencv",
+        subpix_pixel_sd_px: float = 3.0,
+        corner_refinement: str = "reference",
     ) -> None:
         if corner_refinement not in ("reference", "opencv"):
             raise ValueError(f"corner_refinement must be reference or opencv: {corner_refinement}")
         self.pixel_sd_px = pixel_sd_px
         self.fallback_pixel_sd_px = fallback_pixel_sd_px
+        self.subpix_pixel_sd_px = subpix_pixel_sd_px
         self.corner_refinement = corner_refinement
         self._family = family
         dictionary = cv2.aruco.getPredefinedDictionary(_FAMILIES[family])
@@ -136,8 +144,7 @@ class AprilTagDetector:
             )
             residual = projected.reshape(4, 2) - image_points
             j = jacobian[:, :6]
-            sd_px = self.pixel_sd_px if method == "reference" else self.fallback_pixel_sd_px
-            information = j.T @ j / sd_px**2
+            information = j.T @ j / self._sd_px(method) ** 2
             covariance = np.linalg.pinv(information)
             out.append(
                 TagDetection(
@@ -151,6 +158,16 @@ class AprilTagDetector:
                 )
             )
         return out
+
+    def corner_sd_px(self, detection: TagDetection) -> float:
+        """The pixel noise of a detection's corners (by how they were placed)."""
+        return self._sd_px(detection.corner_method)
+
+    def _sd_px(self, corner_method: str) -> float:
+        return {
+            "reference": self.pixel_sd_px,
+            "opencv_apriltag": self.fallback_pixel_sd_px,
+        }.get(corner_method, self.subpix_pixel_sd_px)
 
     def _refined(
         self, gray: np.ndarray, tag_id: int, opencv_corners_px: np.ndarray
