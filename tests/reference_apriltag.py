@@ -19,4 +19,4 @@ def reference_detections(gray: np.ndarray) -> dict[int, tuple[int, np.ndarray]]:
     Corners in the project's order (top-left, top-right, bottom-right, bottom-left as the tag
     is read upright) and OpenCV's pixel-centre convention.
     """
-    return {tag_id: (bits, corners) for tag_id, bits, corners in library_tags(gray)}
+    return {read.tag_id: (read.hamming, read.corners_px) for read in library_tags(gray)}

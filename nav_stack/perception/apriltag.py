@@ -33,6 +33,7 @@ from __future__ import annotations
 import atexit
 import threading
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -41,6 +42,11 @@ import pupil_apriltags
 from nav_stack.messages import CameraFrame
 
 _FAMILIES = {"tag36h11": cv2.aruco.DICT_APRILTAG_36h11}
+
+
+SMALL_TAG_PX = 24.0
+"""Shortest edge of a tag's black square, in pixels, below which its corners are stated
+noisier (:meth:`AprilTagDetector.corner_sd_px`)."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,9 @@ class TagDetection:
         covariance: (6, 6) of (rotation vector, position) from the corners' pixel noise.
         corner_method: Where the corners come from: ``reference`` (the AprilTag library's edge
             fit), ``opencv_apriltag`` (OpenCV's AprilTag refinement) or ``opencv_subpix``.
+        decision_margin: The AprilTag library's decision margin for a tag it read (the
+            smallest difference between a code bit's intensity and the threshold; measured
+            30-104 in the detection test), NaN where only OpenCV read it.
     """
 
     tag_id: int
@@ -65,6 +74,7 @@ class TagDetection:
     reprojection_px: float = 0.0
     covariance: np.ndarray | None = None
     corner_method: str = "opencv_apriltag"
+    decision_margin: float = float("nan")
 
 
 class AprilTagDetector:
@@ -89,6 +99,12 @@ class AprilTagDetector:
             counted what a sighting's corners share once (its corner factors had counted the
             mount's calibration and the survey four times, and misled more with the better
             corners).
+        min_decision_margin: The library's decision margin below which its read of a tag
+            is not taken (its corners then come from OpenCV, with their larger noise): a
+            code read that close to the threshold may be a wrong bit pattern. The AprilTag
+            library's users commonly refuse under 20-50. Measured in the detection test's
+            frames: 46-104 for the tags read without a corrected bit (1-8 m), 30-36 for far
+            tags read with one or two bits corrected (7-8 m, seen beside the target).
     """
 
     def __init__(
@@ -99,12 +115,14 @@ class AprilTagDetector:
         fallback_pixel_sd_px: float = 1.0,
         subpix_pixel_sd_px: float = 3.0,
         corner_refinement: str = "reference",
+        min_decision_margin: float = 30.0,
     ) -> None:
         if corner_refinement not in ("reference", "opencv"):
             raise ValueError(f"corner_refinement must be reference or opencv: {corner_refinement}")
         self.pixel_sd_px = pixel_sd_px
         self.fallback_pixel_sd_px = fallback_pixel_sd_px
         self.subpix_pixel_sd_px = subpix_pixel_sd_px
+        self.min_decision_margin = min_decision_margin
         self.corner_refinement = corner_refinement
         self._family = family
         dictionary = cv2.aruco.getPredefinedDictionary(_FAMILIES[family])
@@ -120,7 +138,7 @@ class AprilTagDetector:
     def detect(self, frame: CameraFrame) -> list[TagDetection]:
         """All tags in a frame, with their poses."""
         gray = cv2.cvtColor(frame.image_rgb, cv2.COLOR_RGB2GRAY)
-        found: dict[int, tuple[np.ndarray, str]] = {}
+        found: dict[int, tuple[np.ndarray, str, float]] = {}
         corners, ids, _ = self._finder.detectMarkers(gray)
         for tag_corners, tag_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
             found[int(tag_id)] = self._refined(gray, int(tag_id), tag_corners.reshape(4, 2))
@@ -128,7 +146,7 @@ class AprilTagDetector:
         coefficients = np.asarray(frame.intrinsics.distortion, dtype=float)
         distortion = coefficients if np.any(coefficients) else None
         out = []
-        for found_id, (image_points, method) in sorted(found.items()):
+        for found_id, (image_points, method, margin) in sorted(found.items()):
             ok, rvec, tvec = cv2.solvePnP(
                 self._object,
                 image_points,
@@ -144,7 +162,7 @@ class AprilTagDetector:
             )
             residual = projected.reshape(4, 2) - image_points
             j = jacobian[:, :6]
-            information = j.T @ j / self._sd_px(method) ** 2
+            information = j.T @ j / self._sd_px(method, image_points) ** 2
             covariance = np.linalg.pinv(information)
             out.append(
                 TagDetection(
@@ -155,33 +173,45 @@ class AprilTagDetector:
                     float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))),
                     covariance,
                     method,
+                    margin,
                 )
             )
         return out
 
     def corner_sd_px(self, detection: TagDetection) -> float:
-        """The pixel noise of a detection's corners (by how they were placed)."""
-        return self._sd_px(detection.corner_method)
+        """The pixel noise of a detection's corners: by how they were placed, and its size.
 
-    def _sd_px(self, corner_method: str) -> float:
-        return {
+        A tag whose shortest edge spans under ``SMALL_TAG_PX`` pixels (3 px a bit) has a white
+        border of under 3 px, which the lens' blur merges with what lies beyond it: its
+        corners are pulled off by a fraction of a pixel that shrinks no further (measured,
+        ``tag_stability``'s distances, the library's corners: 0.12 px RMS at 25-33 px a
+        side, 0.2-0.3 px at 20 px, 0.34-0.43 px at 18 px with the bottom corners 0.5-0.9 px
+        down and out; the poses' NEES 7-14 at 5.5 m with a flat 0.3 px). The noise stated
+        grows as ``(SMALL_TAG_PX / edge)^2`` below it.
+        """
+        return self._sd_px(detection.corner_method, detection.corners_px)
+
+    def _sd_px(self, corner_method: str, corners_px: np.ndarray) -> float:
+        sd_px = {
             "reference": self.pixel_sd_px,
             "opencv_apriltag": self.fallback_pixel_sd_px,
         }.get(corner_method, self.subpix_pixel_sd_px)
+        edge_px = float(np.min(np.linalg.norm(corners_px - np.roll(corners_px, 1, axis=0), axis=1)))
+        return sd_px * max(1.0, SMALL_TAG_PX / max(edge_px, 1.0)) ** 2
 
     def _refined(
         self, gray: np.ndarray, tag_id: int, opencv_corners_px: np.ndarray
-    ) -> tuple[np.ndarray, str]:
-        """The best corners for a tag OpenCV found (with sub-pixel corners), and their method.
+    ) -> tuple[np.ndarray, str, float]:
+        """The best corners for a tag OpenCV found, their method, the library's margin.
 
-        On a crop around the tag (a quad search over a whole noisy 1280x720 frame costs
-        0.3-0.6 s, over a crop milliseconds): with ``corner_refinement="reference"`` the
-        AprilTag library's corners where it reads the same id (edges fitted to the black
-        border: 0.1-0.3 px from the true corners where OpenCV's AprilTag refinement is
-        0.5-1.2 px off); else OpenCV's AprilTag refinement, else OpenCV's sub-pixel corners.
-        OpenCV decides what is detected; the library only places the corners of tags OpenCV
-        found (alone it misses tags whose white margin the leaves cover). Corners in reference
-        order (``_reference_order``).
+        The margin is NaN if the library did not read the tag. On a crop around the tag (a quad
+        search over a whole noisy 1280x720 frame costs 0.3-0.6 s, over a crop milliseconds): with
+        ``corner_refinement="reference"`` the AprilTag library's corners where it reads the same id
+        (edges fitted to the black border: 0.1-0.3 px from the true corners where OpenCV's AprilTag
+        refinement is 0.5-1.2 px off), if its decision margin reaches ``min_decision_margin``; else
+        OpenCV's AprilTag refinement, else OpenCV's sub-pixel corners. OpenCV decides what is
+        detected; the library only places the corners of tags OpenCV found (alone it misses tags
+        whose white margin the leaves cover). Corners in reference order (``_reference_order``).
         """
         span = float(np.ptp(opencv_corners_px, axis=0).max())
         lo = np.maximum(np.floor(opencv_corners_px.min(axis=0) - 0.75 * span - 4), 0).astype(int)
@@ -190,24 +220,36 @@ class AprilTagDetector:
             [gray.shape[1], gray.shape[0]],
         ).astype(int)
         crop = np.ascontiguousarray(gray[lo[1] : hi[1], lo[0] : hi[0]])
+        margin = float("nan")
         if self.corner_refinement == "reference":
-            for library_id, _, corners_px in library_tags(crop, self._family):
-                if library_id == tag_id:
-                    return corners_px + lo, "reference"
+            for read in library_tags(crop, self._family):
+                if read.tag_id == tag_id:
+                    margin = read.decision_margin
+                    if margin >= self.min_decision_margin:
+                        return read.corners_px + lo, "reference", margin
         corners, ids, _ = self._refiner.detectMarkers(crop)
         for tag_corners, found_id in zip(corners, [] if ids is None else ids.ravel(), strict=True):
             if int(found_id) == tag_id:
                 refined = tag_corners.reshape(4, 2).astype(float) + lo
-                return _reference_order(refined), "opencv_apriltag"
-        return _reference_order(opencv_corners_px.astype(float)), "opencv_subpix"
+                return _reference_order(refined), "opencv_apriltag", margin
+        return _reference_order(opencv_corners_px.astype(float)), "opencv_subpix", margin
 
 
 _LIBRARY_LOCK = threading.Lock()
 _LIBRARY_DETECTORS: dict[str, pupil_apriltags.Detector] = {}
 
 
-def library_tags(gray: np.ndarray, family: str = "tag36h11") -> list[tuple[int, int, np.ndarray]]:
-    """(id, corrected bits, corners) of every tag the AprilTag library reads in ``gray``.
+class LibraryTag(NamedTuple):
+    """A tag the AprilTag library read (:func:`library_tags`)."""
+
+    tag_id: int
+    hamming: int  # bits corrected
+    decision_margin: float
+    corners_px: np.ndarray  # (4, 2) top-left first as read, OpenCV's pixel-centre convention
+
+
+def library_tags(gray: np.ndarray, family: str = "tag36h11") -> list[LibraryTag]:
+    """Every tag the AprilTag library reads in ``gray``.
 
     The library (AprilTag 3 through pupil-apriltags, full resolution, no blur) gives corners
     bottom-left first, counter-clockwise in the image, measured from pixel corners; they are
@@ -229,7 +271,12 @@ def library_tags(gray: np.ndarray, family: str = "tag36h11") -> list[tuple[int, 
             atexit.register(setattr, detector, "tag_detector_ptr", None)
         found = detector.detect(np.ascontiguousarray(gray, dtype=np.uint8))
     return [
-        (int(d.tag_id), int(d.hamming), np.asarray(d.corners, dtype=float)[[3, 2, 1, 0]] - 0.5)
+        LibraryTag(
+            int(d.tag_id),
+            int(d.hamming),
+            float(d.decision_margin),
+            np.asarray(d.corners, dtype=float)[[3, 2, 1, 0]] - 0.5,
+        )
         for d in found
     ]
 

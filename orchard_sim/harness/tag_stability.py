@@ -9,8 +9,9 @@ distortion, auto exposure, noise, the calibration the robot believes); each cond
 seen from three places along the alley (the tag straight across, and 0.25 m to either side).
 Per condition and seed: the share of frames in which the tag is decoded with its id, and the
 error of the detector's tag position (solvePnP, IPPE square, with the believed intrinsics)
-against the true one in the camera's optical frame. Seeds change the orchard (tree and tag
-placement), the camera's noise and its calibration error.
+against the true one in the camera's optical frame, and that error against the covariance
+the detection states (the position NEES, 3 on average where the covariance is right). Seeds
+change the orchard (tree and tag placement), the camera's noise and its calibration error.
 
     python -m orchard_sim.harness.tag_stability OUT.csv [--seeds 5]
 
@@ -104,6 +105,7 @@ def measure(condition: Condition, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     context = SensorContext(model, data, 0.002)
     errors_mm: list[float] = []
+    nees: list[float] = []
     try:
         mujoco.mj_forward(model, data)
         for _ in range(WARM_UP_FRAMES):  # auto exposure settles, as on a camera already running
@@ -121,7 +123,11 @@ def measure(condition: Condition, seed: int) -> dict[str, Any]:
                 continue
             rotation = data.cam_xmat[camera.camera_id].reshape(3, 3) @ MUJOCO_TO_OPTICAL
             truth = rotation.T @ (face - data.cam_xpos[camera.camera_id])
-            errors_mm.append(1000.0 * float(np.linalg.norm(found[0].position_m - truth)))
+            error_m = found[0].position_m - truth
+            errors_mm.append(1000.0 * float(np.linalg.norm(error_m)))
+            if found[0].covariance is not None:
+                covariance = np.asarray(found[0].covariance)[3:, 3:]
+                nees.append(float(error_m @ np.linalg.solve(covariance, error_m)))
     finally:
         camera.close()
     errors = np.array(errors_mm)
@@ -134,6 +140,7 @@ def measure(condition: Condition, seed: int) -> dict[str, Any]:
         "detection_rate": len(errors) / len(OFFSETS_M),
         "position_error_mean_mm": float(errors.mean()) if len(errors) else float("nan"),
         "position_error_max_mm": float(errors.max()) if len(errors) else float("nan"),
+        "position_nees_mean": float(np.mean(nees)) if nees else float("nan"),
     }
 
 

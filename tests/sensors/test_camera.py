@@ -10,6 +10,7 @@ import pytest
 
 from nav_stack.perception.apriltag import AprilTagDetector
 from orchard_sim.config import Scenario
+from orchard_sim.harness import tag_stability
 from orchard_sim.sensors.base import SensorContext
 from orchard_sim.sensors.camera import MUJOCO_TO_OPTICAL, Camera, true_tag_corners_px
 from orchard_sim.world.build import TAG_HALF_THICKNESS_M, build_model
@@ -299,3 +300,40 @@ def test_the_near_plane_does_not_clip_the_ground_in_front() -> None:
     t = (ground_z - origin[2]) / ray[2]  # ray_cam has unit depth: t is the planar depth
     assert 0.0 < t < 0.6
     assert float(depth[-1, width // 2]) == pytest.approx(t, rel=0.05)
+
+
+@pytest.mark.parametrize("distance_m", [3.0, 5.5])
+def test_a_far_tag_states_the_covariance_its_pose_errors_keep(distance_m: float) -> None:
+    # tag_stability's distance test, two seeds, three views each: the detector's position
+    # against the truth, over the covariance it states (NEES, 3 on average if right).
+    # Under 24 px a side a tag's corners are stated noisier (corner_sd_px): with a flat
+    # 0.3 px the mean NEES was 9.6 at 5.5 m (18 px a side, 0.17-0.28 m off, 8 cm stated).
+    # Measured: 1.6 at 3 m, 3.2 at 5.5 m (0.14-0.15 m stated).
+    rows = [
+        tag_stability.measure(
+            tag_stability.Condition("distance_m", distance_m, distance_m, 0.0, 0.8), seed
+        )
+        for seed in (0, 1)
+    ]
+    assert all(row["detected"] == row["frames"] for row in rows)
+    assert np.mean([row["position_nees_mean"] for row in rows]) < 6.0
+
+
+def test_a_read_under_the_decision_margin_is_not_taken() -> None:
+    # The library's read carries its decision margin (measured 90 at 2 m square on); with a
+    # threshold above it the corners come from OpenCV's refinement, stated at its noise.
+    camera, context, layout, index = camera_facing_tag(2.0)
+    try:
+        frame = camera.measure(context, np.random.default_rng(0))
+        assert frame is not None
+        tag_id = int(layout.tags.tag_id[index])
+        taken = {d.tag_id: d for d in AprilTagDetector(layout.tags.size_m).detect(frame)}
+        strict = AprilTagDetector(layout.tags.size_m, min_decision_margin=200.0)
+        refused = {d.tag_id: d for d in strict.detect(frame)}
+        assert taken[tag_id].corner_method == "reference"
+        assert 40.0 < taken[tag_id].decision_margin < 200.0
+        assert refused[tag_id].corner_method == "opencv_apriltag"
+        assert refused[tag_id].decision_margin == taken[tag_id].decision_margin
+        assert strict.corner_sd_px(refused[tag_id]) > 3 * strict.corner_sd_px(taken[tag_id])
+    finally:
+        camera.close()
