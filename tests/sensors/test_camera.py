@@ -3,11 +3,15 @@ are skipped; leaves in front of a tag defeat detection only when they hide enoug
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import cv2
 import mujoco
 import numpy as np
 import pytest
 
+from nav_stack.messages import CameraFrame
 from nav_stack.perception.apriltag import AprilTagDetector
 from orchard_sim.config import Scenario
 from orchard_sim.harness import tag_stability
@@ -51,6 +55,18 @@ def camera_facing_tag(
     return camera, context, layout, index
 
 
+@contextlib.contextmanager
+def frame_of_tag(distance_m: float) -> Iterator[tuple[CameraFrame, object, int]]:
+    """A frame from the camera facing a tag ``distance_m`` away: (frame, layout, tag id)."""
+    camera, context, layout, index = camera_facing_tag(distance_m)
+    try:
+        frame = camera.measure(context, np.random.default_rng(0))
+        assert frame is not None
+        yield frame, layout, int(layout.tags.tag_id[index])
+    finally:
+        camera.close()
+
+
 def camera_at(scenario: Scenario, layout, start_xy_yaw: tuple) -> tuple[Camera, SensorContext]:
     """The scenario's (ideal) camera on the robot standing at ``start_xy_yaw``."""
     profile = scenario.sensors.camera.render_profile
@@ -92,30 +108,26 @@ def test_the_reference_apriltag_library_reads_the_rendered_tag_as_the_detector_d
     # A user's AprilTag library on the same frame: the same id, and the same corners in the same
     # order (OpenCV's dictionary is the reference layout turned 180 degrees; read the way OpenCV
     # draws its tags, the first corner would be the opposite one, ~100 px away).
-    camera, context, layout, index = camera_facing_tag(2.0)
-    try:
-        frame = camera.measure(context, np.random.default_rng(0))
-        assert frame is not None
-        tag_id = int(layout.tags.tag_id[index])
+    with frame_of_tag(2.0) as (frame, layout, tag_id):
         ours = {d.tag_id: d for d in AprilTagDetector(layout.tags.size_m).detect(frame)}
         theirs = reference_detections(cv2.cvtColor(frame.image_rgb, cv2.COLOR_RGB2GRAY))
         assert tag_id in ours and tag_id in theirs
         corrected_bits, corners_px = theirs[tag_id]
         assert corrected_bits == 0
-        # Corner by corner within a pixel and a half (measured 0.57-0.78 px apart here).
+        # Corner by corner within a pixel and a half (the detector's corners are the
+        # library's, read on a crop around the tag: 0.15 px apart here; OpenCV's own were
+        # 0.57-0.78 px apart).
         assert np.abs(ours[tag_id].corners_px - corners_px).max() < 1.5
         # Read upright: the tag's y axis is the world's up, -y in the level camera's frame.
         assert ours[tag_id].rotation[1, 1] < -0.99
-    finally:
-        camera.close()
 
 
 @pytest.mark.parametrize(("distance_m", "lateral_m"), [(1.5, 0.2), (2.0, 0.0), (3.0, -0.4)])
 def test_corners_are_placed_to_a_third_of_a_pixel(distance_m: float, lateral_m: float) -> None:
-    # With corner_refinement="reference" the AprilTag library's edge fit places the corners of
-    # the tags OpenCV finds (measured 0.09-0.28 px from the projected true corners here);
-    # OpenCV's own AprilTag refinement (the default) 0.53-1.24 px (whole pixels, shifted into
-    # the square).
+    # With corner_refinement="reference" (the default) the AprilTag library's edge fit places
+    # the corners of the tags OpenCV finds (0.09-0.28 px from the projected true corners here);
+    # OpenCV's own AprilTag refinement (corner_refinement="opencv") 0.53-1.24 px (whole
+    # pixels, shifted into the square).
     camera, context, layout, index = camera_facing_tag(distance_m, lateral_m=lateral_m)
     try:
         frame = camera.measure(context, np.random.default_rng(0))
@@ -322,18 +334,12 @@ def test_a_far_tag_states_the_covariance_its_pose_errors_keep(distance_m: float)
 def test_a_read_under_the_decision_margin_is_not_taken() -> None:
     # The library's read carries its decision margin (measured 90 at 2 m square on); with a
     # threshold above it the corners come from OpenCV's refinement, stated at its noise.
-    camera, context, layout, index = camera_facing_tag(2.0)
-    try:
-        frame = camera.measure(context, np.random.default_rng(0))
-        assert frame is not None
-        tag_id = int(layout.tags.tag_id[index])
+    with frame_of_tag(2.0) as (frame, layout, tag_id):
         taken = {d.tag_id: d for d in AprilTagDetector(layout.tags.size_m).detect(frame)}
         strict = AprilTagDetector(layout.tags.size_m, min_decision_margin=200.0)
         refused = {d.tag_id: d for d in strict.detect(frame)}
-        assert taken[tag_id].corner_method == "reference"
-        assert 40.0 < taken[tag_id].decision_margin < 200.0
-        assert refused[tag_id].corner_method == "opencv_apriltag"
-        assert refused[tag_id].decision_margin == taken[tag_id].decision_margin
-        assert strict.corner_sd_px(refused[tag_id]) > 3 * strict.corner_sd_px(taken[tag_id])
-    finally:
-        camera.close()
+    assert taken[tag_id].corner_method == "reference"
+    assert 40.0 < taken[tag_id].decision_margin < 200.0
+    assert refused[tag_id].corner_method == "opencv_apriltag"
+    assert refused[tag_id].decision_margin == taken[tag_id].decision_margin
+    assert strict.corner_sd_px(refused[tag_id]) > 3 * strict.corner_sd_px(taken[tag_id])
