@@ -24,8 +24,6 @@ measured motion from the keyframe to the frame. Jacobians are analytic (gtsam's 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import gtsam
 import numpy as np
 
@@ -75,7 +73,7 @@ def sighting_factor(
     behind = np.full(8, 2.0 * calibration.fx())  # gtsam's projection factors' value
 
     def error(
-        this: gtsam.CustomFactor, values: gtsam.Values, jacobians: Sequence[np.ndarray] | None
+        this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None
     ) -> np.ndarray:
         keys = this.keys()
         body, mount, tag = (values.atPose3(keys[i]) for i in range(3))
