@@ -1056,8 +1056,7 @@ class AprilLioSam(LioSam):
             np.r_[[camera_mount_sd_rad] * 3, [camera_mount_sd_m] * 3]
         )
         self._mount_index: dict[bytes, int] = {}  # a camera's believed mount: its variable
-        self._sighting_noise: dict[float, gtsam.noiseModel.Base] = {}
-        self._tag_huber_px = tag_huber_px
+        self.tag_huber_px = tag_huber_px
         super().__init__(context, **params)
 
     def reset(self) -> None:
@@ -1473,14 +1472,6 @@ class AprilLioSam(LioSam):
             return float("inf"), gate_px
         return float(np.mean(np.linalg.norm(expected - corners_px, axis=1))), gate_px
 
-    def _noise_for(self, sd_px: float) -> gtsam.noiseModel.Base:
-        """The noise of a sighting whose corners' own noise is ``sd_px`` (one per value)."""
-        if sd_px not in self._sighting_noise:
-            self._sighting_noise[sd_px] = sighting_noise(
-                sd_px, self.shared_pixel_sd_px, self._tag_huber_px
-            )
-        return self._sighting_noise[sd_px]
-
     def _on_graph_restart(self) -> None:
         """The new graph has no tag landmarks, and no keyframe a pending sighting is on."""
         self._take_detected()
@@ -1522,7 +1513,7 @@ class AprilLioSam(LioSam):
                     sighting.corners_px,
                     self._corners_in_tag_m,
                     sighting.calibration,
-                    self._noise_for(sighting.sd_px),
+                    sighting_noise(sighting.sd_px, self.shared_pixel_sd_px, self.tag_huber_px),
                 )
             )
             self.tag_factors += 1
