@@ -959,7 +959,7 @@ class AprilLioSam(LioSam):
             decimetres off is still pulled back by its tags, but a tag's error a wrong id
             gives (metres, so hundreds of pixels) weighs little.
         corner_refinement: The detector's corners (:class:`AprilTagDetector`): ``reference``
-            (the AprilTag library's edge fit, 0.1-0.3 px) or ``opencv`` (0.5-1.2 px).
+            (the AprilTag library's edge fit, 0.13 px RMS per axis) or ``opencv`` (0.64 px).
         tag_gate_px: Smallest gate on a sighting's corners against where the estimate
             expects them (:meth:`_gate_offset_px`).
         tag_dispute_tags: Different tags whose gated sightings must agree before the
