@@ -36,7 +36,8 @@ fixed solution's error is mostly time-correlated (multipath and residual atmosph
 over minutes), so ten fixes a second do not average it down as the filter's white-noise
 model assumes, and receivers report an SD smaller than their error. The stated position
 covariance adds, per axis, ``gnss_correlated_fraction * (gnss_sigma_scale * sigma)^2`` of
-the last accepted fix (a "consider" term: the estimate itself is the filter's) and the
+the last accepted fix, plus what worse fixes before it left in the estimate (a "consider"
+term: the estimate itself is the filter's; :meth:`GnssInsEkf._carry_correlated`) and the
 antenna lever arm's calibration uncertainty ``lever_arm_sd_m``, and, since the last accepted
 fix, ``odometry_scale_sd`` of the distance driven (a wheel's radius and its load deflection
 are a scale error, which the filter's white wheel-speed noise does not grow like). Without
@@ -318,6 +319,7 @@ class GnssInsEkf:
         self._rejections = 0
         self._first_fix_s: float | None = None
         self._fix_sigma_m = np.zeros(3)  # of the last accepted fix (or the aligning one)
+        self._carried_var_m2 = np.zeros(3)  # earlier, worse fixes' error still in the estimate
         self._travel_since_fix_m = 0.0
         self._gap_var_m2 = 0.0  # where the robot may have driven while the IMU was silent
         self._disputed_var_m2 = 0.0  # half the squared disagreement with a refused fix
@@ -389,11 +391,35 @@ class GnssInsEkf:
         The fixes' correlated error (scaled for the receiver's optimism), the lever arm's
         calibration, and (horizontally) the odometry's scale error since the last fix.
         """
-        correlated = (
-            self.gnss_correlated_fraction * (self.gnss_sigma_scale * self._fix_sigma_m) ** 2
-        )
+        correlated = self._correlated_var_m2(self._fix_sigma_m) + self._carried_var_m2
         scale = (self.odometry_scale_sd * self._travel_since_fix_m) ** 2 + self._gap_var_m2
         return correlated + self.lever_arm_sd_m**2 + np.array([scale, scale, 0.0])
+
+    def _correlated_var_m2(self, sigma_m: np.ndarray) -> np.ndarray:
+        """(3,) the correlated share of the error of fixes reporting ``sigma_m``."""
+        return self.gnss_correlated_fraction * (self.gnss_sigma_scale * sigma_m) ** 2
+
+    def _carry_correlated(self, variance_before_m2: np.ndarray, sigma_m: np.ndarray) -> None:
+        """After a fix is taken: how much of worse fixes' correlated error the estimate holds.
+
+        The estimate followed fixes whose error is correlated over minutes; when better
+        fixes come (RTK fixed after float, after an outage), the filter, which took that
+        error for white noise it had averaged away, moves only by its gain (a tenth of a
+        0.25 m float error at the first fixed fix), so the error stays while the new fixes'
+        reported SD says a centimetre (the stated SD fell to 2 cm at once). Consider
+        analysis: a bias the filter does not estimate is left in the estimate by ``1 - k``
+        at each update, ``k`` the position gain (``1 - k`` = the position variance after the
+        update over the one before, per axis). So when a fix reports under half the SD of
+        the one before (a better solution, not the reported SD's own wander), what the
+        earlier fixes' correlated variance exceeds the new fix's by is carried, and it
+        shrinks by ``(1 - k)^2`` at every fix taken.
+        """
+        kept = np.minimum((np.diag(self.P)[_P] / np.maximum(variance_before_m2, 1e-30)) ** 2, 1.0)
+        carried = self._carried_var_m2
+        if np.max(sigma_m[:2]) < 0.5 * np.max(self._fix_sigma_m[:2]):
+            earlier = self._correlated_var_m2(self._fix_sigma_m) + carried
+            carried = np.maximum(earlier - self._correlated_var_m2(sigma_m), 0.0)
+        self._carried_var_m2 = kept * carried
 
     def _doubt_now_m2(self) -> float:
         """What is left of a reopening's doubt (fading over ``reopen_doubt_s``)."""
@@ -752,7 +778,9 @@ class GnssInsEkf:
         # correlated error of the fixes it averaged), else the first fixed fix after float
         # ones or an outage is refused as wrong, and then taken by a reopening.
         left_out = np.diag(self._model_error_var_m2()) if self.gate_allows_consider else None
+        before = np.diag(self.P)[_P].copy()
         if self._correct(H, residual, noise, gate, left_out):
+            self._carry_correlated(before, sigma)
             self._rejections = 0
             self.accepted_fixes += 1
             self._last_fix_accepted_s = self.stamp_s

@@ -162,7 +162,12 @@ class LioSam(GnssInsEkf):
             docstring: a row seen from its other side is not the same surface).
         loop_submap_keyframes: The old keyframe's neighbours either side whose clouds are
             matched against.
-        loop_max_residual_m: Largest RMS residual of an accepted loop-closure match.
+        loop_max_iterations: The loop-closure ICP's iteration limit (LIO-SAM's 100: a
+            ``lio_sam`` that drifted 1.5 m along a row needed 30-50 point-to-point
+            iterations to slide back; at 30 none of a mapping drive's 40 attempts converged).
+        loop_max_residual_m: Largest RMS residual of an accepted loop-closure match (on two
+            mapping drives the right closures left 0.088-0.108 m, and those 10-28 cm off
+            0.167-0.199 m).
         loop_min_inlier_fraction: Smallest share of the sweep's points paired in it.
         loop_translation_sd_m: Sigma of a loop closure's horizontal translation (height:
             four times it).
@@ -197,7 +202,8 @@ class LioSam(GnssInsEkf):
         loop_interval_s: float = 1.0,
         loop_max_turn_rad: float = float(np.radians(30.0)),
         loop_submap_keyframes: int = 10,
-        loop_max_residual_m: float = 0.2,
+        loop_max_iterations: int = 100,
+        loop_max_residual_m: float = 0.15,
         loop_min_inlier_fraction: float = 0.6,
         loop_translation_sd_m: float = 0.05,
         loop_yaw_sd_rad: float = float(np.radians(0.3)),
@@ -209,6 +215,7 @@ class LioSam(GnssInsEkf):
             map_voxel_m=map_voxel_m,
             loop_radius_m=loop_radius_m,
             loop_min_travel_m=loop_min_travel_m,
+            loop_max_iterations=loop_max_iterations,
             loop_max_residual_m=loop_max_residual_m,
             loop_min_inlier_fraction=loop_min_inlier_fraction,
             loop_translation_sd_m=loop_translation_sd_m,
@@ -240,6 +247,7 @@ class LioSam(GnssInsEkf):
         self.loop_interval_s = loop_interval_s
         self.loop_max_turn_rad = loop_max_turn_rad
         self.loop_submap_keyframes = loop_submap_keyframes
+        self.loop_max_iterations = loop_max_iterations
         self.loop_max_residual_m = loop_max_residual_m
         self.loop_min_inlier_fraction = loop_min_inlier_fraction
         self.loop_translation_sd_m = loop_translation_sd_m
@@ -274,6 +282,9 @@ class LioSam(GnssInsEkf):
         self.graph_restarts = 0
         """Times iSAM2 could not solve and the graph was started again (``_update``)."""
         self._failed_registrations_s: list[float] = []  # the sweeps the registration refused
+        # Each refused sweep's stamp -> the stamp of the sweep before it (the last 10).
+        self._sweep_before_refusal_s: dict[float, float] = {}
+        self._last_sweep_s = -np.inf  # the filter's time at the latest sweep registered
         self._last_gnss_factor_s = -np.inf
         self._rtk_now = True  # the latest fix was RTK fixed (or none was refused yet)
         self._last_registration_s = -np.inf
@@ -502,6 +513,7 @@ class LioSam(GnssInsEkf):
             predicted = relative_motion(*self._previous_sweep, self.p, R)
         motion = self._odometry.register(scan, predicted)
         self._previous_sweep = (self.p.copy(), R)
+        sweep_before_s, self._last_sweep_s = self._last_sweep_s, self.stamp_s
         if motion is None:
             return
         if np.linalg.norm(motion[:3, 3] - predicted[:3, 3]) > self.registration_gate_m:
@@ -514,6 +526,10 @@ class LioSam(GnssInsEkf):
             self.failed_registrations += 1
             self._failures_in_a_row += 1
             self._failed_registrations_s = [*self._failed_registrations_s[-9:], self.stamp_s]
+            self._sweep_before_refusal_s = {
+                s: self._sweep_before_refusal_s.get(s, sweep_before_s)
+                for s in self._failed_registrations_s
+            }
             self._since_keyframe_valid = False
             motion = predicted
         else:
@@ -776,7 +792,7 @@ class LioSam(GnssInsEkf):
         match = icp(
             source,
             voxel_downsample(target, 0.2),
-            max_iterations=30,
+            max_iterations=self.loop_max_iterations,
             max_correspondence_m=1.0,
             levelled=True,
         )
@@ -1399,14 +1415,16 @@ class AprilLioSam(LioSam):
 
         The last sighting that agreed; or, if the LiDAR registration refused a sweep between
         it and the dispute's first sighting (a robot moved between two sweeps breaks the
-        registration), the sweep before the last such refusal.
+        registration), the sweep before the last such refusal (if that is later).
         """
         refused = [
             s
             for s in self._failed_registrations_s
             if self._tag_agreed_s < s <= self._disputed_from_s
         ]
-        return max(refused) - 0.1 if refused else self._tag_agreed_s
+        if not refused:
+            return self._tag_agreed_s
+        return max(self._sweep_before_refusal_s[max(refused)], self._tag_agreed_s)
 
     def _settle_dispute(self, detection: TagDetection, view: _FrameView) -> None:
         """A sighting taken while the estimate doubts itself: how much doubt is left.

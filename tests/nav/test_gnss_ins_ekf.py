@@ -17,6 +17,7 @@ from nav_stack.messages import (
     NavContext,
     WheelOdometry,
 )
+from orchard_sim.scoring.integrity import NEES_GATE_2DOF
 
 ORIGIN = (34.3, 108.07, 450.0)
 FIELD = np.array([0.0, 2.8e-5, -4.4e-5])
@@ -259,3 +260,43 @@ def test_an_alignment_waits_until_the_imu_is_still_not_only_the_wheels(seed: int
     blind = GnssInsEkf(context(), standstill_sigmas=None)
     assert run(blind, messages, until_s=1.05) is not None
     assert abs(blind.bg[0] - 0.002) > 5e-3
+
+
+def _float_off(m, last):
+    """A float fix 0.4 m east of the RTK one, reporting 0.15 m (float error is correlated:
+    it stays for the whole float spell)."""
+    e, n, u = pymap3d.geodetic2enu(m.latitude_deg, m.longitude_deg, m.height_m, *ORIGIN)
+    lat, lon, h = pymap3d.enu2geodetic(e + 0.4, n, u, *ORIGIN)
+    sigma = np.array([0.15, 0.15, 0.3])
+    return dataclasses.replace(
+        m,
+        latitude_deg=lat,
+        longitude_deg=lon,
+        height_m=h,
+        quality=FixQuality.RTK_FLOAT,
+        sigma_enu_m=sigma,
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_first_fixed_fixes_after_a_float_spell_do_not_mislead(seed: int) -> None:
+    # 30 s of float fixes 0.4 m off: the estimate follows them (slowly: the IMU and wheels
+    # hold it to a centimetre). The fixed fixes after move it by the filter's gain only (it
+    # took the float error for white noise it had averaged away), so that error stays in it
+    # for a while, and the stated covariance must say so until it is gone. It fell to the
+    # fixed fixes' few centimetres at once: NEES 30-31 at the first fixed fix (misleading:
+    # past the 99.9 % region, 13.8), seeds 0 / 1. Measured: at most 1.7 / 1.5.
+    messages, truth = straight_drive(44.0, seed)
+    messages = _replace(messages, GnssFix, 10.0, 40.0, _float_off)
+    ekf = GnssInsEkf(context())
+    before = run(ekf, messages, until_s=39.95)
+    assert before.position_m[0] - truth(before.stamp_s)[0] > 0.2  # it followed them
+    nees = []
+    for m in (m for m in messages if 39.95 < m.stamp_s <= 41.0):
+        ekf.update(m)
+        if isinstance(m, GnssFix):
+            est = ekf.estimate()
+            error = est.position_m[:2] - truth(est.stamp_s)[:2]
+            nees.append(float(error @ np.linalg.solve(est.covariance[:2, :2], error)))
+    assert len(nees) == 11
+    assert max(nees) < NEES_GATE_2DOF, nees

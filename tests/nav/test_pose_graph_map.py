@@ -85,9 +85,11 @@ def test_tags_put_the_map_where_the_orchard_is(drive) -> None:  # type: ignore[n
 
 
 def test_a_row_driven_again_the_same_way_closes_the_loop_correctly(drive) -> None:  # type: ignore[no-untyped-def]
-    # Measured, seeds 0 / 1: 25-31 closures each, 0.9-1.2 cm off the true relative pose
-    # (median), 4.1 cm at most. Closures across a row (alley 1 onto alley 0, refused by the
-    # heading rule) were 12 cm off: the LiDAR sees the other half of every trunk.
+    # Measured, seeds 0 / 1 (2026-12-24): 28-36 closures each, 0.9-1.1 cm off the true
+    # relative pose (median), 3.8 cm at most. Closures across a row (alley 1 onto alley 0,
+    # refused by the heading rule) were 12 cm off: the LiDAR sees the other half of every
+    # trunk. With the loop ICP stopped at 30 iterations a lio_sam that had drifted 1.5 m
+    # along the row (the mapping drive of another EKF) closed none.
     truth, riders, _ = drive
     for graph in riders.values():
         assert graph.loop_closures >= 3
