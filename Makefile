@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 # Debian packages for headless MuJoCo rendering (EGL on Mesa); installed only when missing.
 SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 
-.PHONY: install system-deps demo test lint gates format bench ndt-study icp-study tag-study clean
+.PHONY: install system-deps demo test lint gates format bench ndt-study icp-study tag-study calibrate-gnss clean
 
 install: $(STAMP)
 
@@ -126,6 +126,13 @@ tag-study: $(STAMP)
 	$(PY) -m orchard_sim.viz.tag_study_tables maps results/tag_map $(TAG)/tables/map.csv
 	$(PY) -m orchard_sim.harness.tag_stability $(TAG)/tables/stability.csv --seeds 5
 	$(PY) -m orchard_sim.viz.tag_study_tables report $(TAG)/tables > $(TAG)/tables/report_tables.md
+
+# The robot's GNSS receiver calibration (orchard_sim/sensors/gnss_calibration.py): five
+# 20-minute sessions on a calibration orchard, about 4 minutes. The filters' defaults
+# (GnssInsEkf's gnss_*sigma_scale) are its pooled row, rounded; a test holds them to it.
+calibrate-gnss: $(STAMP)
+	@mkdir -p scenarios/calibration
+	$(PY) -m orchard_sim.sensors.gnss_calibration scenarios/calibration/gnss_receiver.csv
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache .mypy_cache

@@ -34,9 +34,12 @@ error-state Kalman filter", 2017, local-angle form).
 **The covariance an estimate states** is the filter's, plus what the filter leaves out: a
 fixed solution's error is mostly time-correlated (multipath and residual atmosphere decay
 over minutes), so ten fixes a second do not average it down as the filter's white-noise
-model assumes, and receivers report an SD smaller than their error. The stated position
-covariance adds, per axis, ``gnss_correlated_fraction * (gnss_sigma_scale * sigma)^2`` of
-the last accepted fix, plus what worse fixes before it left in the estimate (a "consider"
+model assumes, and receivers report an SD smaller than their error, by a factor that
+depends on the solution (the robot's receiver calibration,
+:mod:`orchard_sim.sensors.gnss_calibration`: ``gnss_sigma_scale`` for RTK fixed fixes,
+``gnss_float_sigma_scale`` and ``gnss_single_sigma_scale``). The stated position covariance
+adds, per axis, ``gnss_correlated_fraction * (scale * sigma)^2`` of the last accepted fix,
+plus what worse fixes before it left in the estimate (a "consider"
 term: the estimate itself is the filter's; :meth:`GnssInsEkf._carry_correlated`) and the
 antenna lever arm's calibration uncertainty ``lever_arm_sd_m``, and, since the last accepted
 fix, ``odometry_scale_sd`` of the distance driven (a wheel's radius and its load deflection
@@ -101,6 +104,18 @@ GATE_CHI2_2DOF = 13.82
 GATE_CHI2_1DOF = 10.83
 """99.9 % quantile of chi-square with 1 degree of freedom."""
 
+# This robot's receiver calibration: the pooled row of scenarios/calibration/gnss_receiver.csv
+# (``make calibrate-gnss``: five 20-minute sessions against a reference, 2026-12-24), rounded.
+# By session, fixed 1.68-2.92, float 1.70-2.36, standalone 1.27-1.78.
+FIXED_SIGMA_SCALE = 2.2
+"""An RTK fixed fix's true SD over its reported one (wrong fixes left to the gate)."""
+
+FLOAT_SIGMA_SCALE = 2.1
+"""The same of an RTK float fix."""
+
+SINGLE_SIGMA_SCALE = 1.6
+"""The same of a standalone (or DGPS) fix."""
+
 STANDSTILL_SPEED_MPS = 0.02
 """Wheel speeds under this count as standing still (for the alignment)."""
 
@@ -145,9 +160,12 @@ class GnssInsEkf:
         motion_alignment_window_s: The track's fixes must lie within this time.
         gyro_bias_sd: Initial gyro bias uncertainty when aligning in motion, rad/s (the
             ICM-20948's ±5 deg/s zero-rate tolerance taken as 2 sigma).
-        gnss_sigma_scale: The receiver's true SD over the SD it reports (receivers are
-            optimistic; this robot's receiver against a survey point), for the stated
-            covariance.
+        gnss_sigma_scale: An RTK fixed fix's true SD over the SD it reports (receivers are
+            optimistic), for the stated covariance: this robot's receiver calibration
+            (:func:`orchard_sim.sensors.gnss_calibration.calibrate_receiver`: the receiver
+            carried through a calibration orchard against a reference).
+        gnss_float_sigma_scale: The same of an RTK float fix.
+        gnss_single_sigma_scale: The same of a standalone (or DGPS) fix.
         gnss_correlated_fraction: Share of a fix's error variance that is correlated over
             minutes, for the stated covariance.
         lever_arm_sd_m: SD per axis of the antenna lever arm's calibration.
@@ -208,7 +226,9 @@ class GnssInsEkf:
         motion_alignment_window_s: float = 3.0,
         gyro_bias_sd: float = 0.0436,
         rtk_wait_s: float = 60.0,
-        gnss_sigma_scale: float = 2.0,
+        gnss_sigma_scale: float = FIXED_SIGMA_SCALE,
+        gnss_float_sigma_scale: float = FLOAT_SIGMA_SCALE,
+        gnss_single_sigma_scale: float = SINGLE_SIGMA_SCALE,
         gnss_correlated_fraction: float = 0.8,
         lever_arm_sd_m: float = 0.01,
         odometry_scale_sd: float = 0.02,
@@ -236,6 +256,8 @@ class GnssInsEkf:
             motion_alignment_window_s=motion_alignment_window_s,
             gyro_bias_sd=gyro_bias_sd,
             gnss_sigma_scale=gnss_sigma_scale,
+            gnss_float_sigma_scale=gnss_float_sigma_scale,
+            gnss_single_sigma_scale=gnss_single_sigma_scale,
             accel_spike_mps2=accel_spike_mps2,
             gyro_spike_radps=gyro_spike_radps,
             spike_window_s=spike_window_s,
@@ -277,6 +299,8 @@ class GnssInsEkf:
         self.gyro_bias_sd = gyro_bias_sd
         self.rtk_wait_s = rtk_wait_s
         self.gnss_sigma_scale = gnss_sigma_scale
+        self.gnss_float_sigma_scale = gnss_float_sigma_scale
+        self.gnss_single_sigma_scale = gnss_single_sigma_scale
         self.gnss_correlated_fraction = gnss_correlated_fraction
         self.lever_arm_sd_m = lever_arm_sd_m
         self.odometry_scale_sd = odometry_scale_sd
@@ -318,7 +342,7 @@ class GnssInsEkf:
         self._last_fix_quality = FixQuality.NONE
         self._rejections = 0
         self._first_fix_s: float | None = None
-        self._fix_sigma_m = np.zeros(3)  # of the last accepted fix (or the aligning one)
+        self._fix_sd_m = np.zeros(3)  # believed, of the last accepted fix (or the aligning one)
         self._carried_var_m2 = np.zeros(3)  # earlier, worse fixes' error still in the estimate
         self._travel_since_fix_m = 0.0
         self._gap_var_m2 = 0.0  # where the robot may have driven while the IMU was silent
@@ -391,15 +415,28 @@ class GnssInsEkf:
         The fixes' correlated error (scaled for the receiver's optimism), the lever arm's
         calibration, and (horizontally) the odometry's scale error since the last fix.
         """
-        correlated = self._correlated_var_m2(self._fix_sigma_m) + self._carried_var_m2
+        correlated = self._correlated_var_m2(self._fix_sd_m) + self._carried_var_m2
         scale = (self.odometry_scale_sd * self._travel_since_fix_m) ** 2 + self._gap_var_m2
         return correlated + self.lever_arm_sd_m**2 + np.array([scale, scale, 0.0])
 
-    def _correlated_var_m2(self, sigma_m: np.ndarray) -> np.ndarray:
-        """(3,) the correlated share of the error of fixes reporting ``sigma_m``."""
-        return self.gnss_correlated_fraction * (self.gnss_sigma_scale * sigma_m) ** 2
+    def believed_sd_m(self, quality: int, reported_sd_m: np.ndarray) -> np.ndarray:
+        """(3,) a fix's SD as the receiver calibration says it is.
 
-    def _carry_correlated(self, variance_before_m2: np.ndarray, sigma_m: np.ndarray) -> None:
+        The reported one (floored at ``gnss_sigma_floor_m``) times the factor of its quality.
+        """
+        if quality == FixQuality.RTK_FIXED:
+            scale = self.gnss_sigma_scale
+        elif quality == FixQuality.RTK_FLOAT:
+            scale = self.gnss_float_sigma_scale
+        else:
+            scale = self.gnss_single_sigma_scale
+        return scale * np.maximum(np.asarray(reported_sd_m, dtype=float), self.gnss_sigma_floor_m)
+
+    def _correlated_var_m2(self, sd_m: np.ndarray) -> np.ndarray:
+        """(3,) the correlated share of the error of fixes whose believed SD is ``sd_m``."""
+        return self.gnss_correlated_fraction * sd_m**2
+
+    def _carry_correlated(self, variance_before_m2: np.ndarray, sd_m: np.ndarray) -> None:
         """After a fix is taken: how much of worse fixes' correlated error the estimate holds.
 
         The estimate followed fixes whose error is correlated over minutes; when better
@@ -409,16 +446,16 @@ class GnssInsEkf:
         reported SD says a centimetre (the stated SD fell to 2 cm at once). Consider
         analysis: a bias the filter does not estimate is left in the estimate by ``1 - k``
         at each update, ``k`` the position gain (``1 - k`` = the position variance after the
-        update over the one before, per axis). So when a fix reports under half the SD of
-        the one before (a better solution, not the reported SD's own wander), what the
+        update over the one before, per axis). So when a fix's believed SD is under half
+        that of the one before (a better solution, not the reported SD's own wander), what the
         earlier fixes' correlated variance exceeds the new fix's by is carried, and it
         shrinks by ``(1 - k)^2`` at every fix taken.
         """
         kept = np.minimum((np.diag(self.P)[_P] / np.maximum(variance_before_m2, 1e-30)) ** 2, 1.0)
         carried = self._carried_var_m2
-        if np.max(sigma_m[:2]) < 0.5 * np.max(self._fix_sigma_m[:2]):
-            earlier = self._correlated_var_m2(self._fix_sigma_m) + carried
-            carried = np.maximum(earlier - self._correlated_var_m2(sigma_m), 0.0)
+        if np.max(sd_m[:2]) < 0.5 * np.max(self._fix_sd_m[:2]):
+            earlier = self._correlated_var_m2(self._fix_sd_m) + carried
+            carried = np.maximum(earlier - self._correlated_var_m2(sd_m), 0.0)
         self._carried_var_m2 = kept * carried
 
     def _doubt_now_m2(self) -> float:
@@ -584,7 +621,7 @@ class GnssInsEkf:
         )
         self.stamp_s = self._static[-1].stamp_s
         self.aligned = True
-        self._fix_sigma_m = np.maximum(sigma, self.gnss_sigma_floor_m)
+        self._fix_sd_m = np.maximum(sigma, self.gnss_sigma_floor_m)
         self._static.clear()
         return True
 
@@ -672,7 +709,7 @@ class GnssInsEkf:
         )
         self.stamp_s = max(stamp_s, self._recent_imu[-1].stamp_s)
         self.aligned = True
-        self._fix_sigma_m = np.maximum(np.maximum(sigma, sigma0), self.gnss_sigma_floor_m)
+        self._fix_sd_m = np.maximum(np.maximum(sigma, sigma0), self.gnss_sigma_floor_m)
         self._static.clear()
         self._recent_imu.clear()
         self._track.clear()
@@ -750,6 +787,8 @@ class GnssInsEkf:
             usable = fix.quality == FixQuality.RTK_FIXED or not waiting
             if usable and not self._align(enu, sigma):
                 self._align_in_motion(fix.stamp_s, enu, sigma)
+            if self.aligned:  # the aligning fixes' reported SD, as believed
+                self._fix_sd_m = self.believed_sd_m(fix.quality, self._fix_sd_m)
             return
         age = self.stamp_s - fix.stamp_s
         if age < -0.05 or age > 1.0:
@@ -780,12 +819,13 @@ class GnssInsEkf:
         left_out = np.diag(self._model_error_var_m2()) if self.gate_allows_consider else None
         before = np.diag(self.P)[_P].copy()
         if self._correct(H, residual, noise, gate, left_out):
-            self._carry_correlated(before, sigma)
+            believed = self.believed_sd_m(fix.quality, sigma)
+            self._carry_correlated(before, believed)
             self._rejections = 0
             self.accepted_fixes += 1
             self._last_fix_accepted_s = self.stamp_s
             self._last_fix_quality = FixQuality(fix.quality)
-            self._fix_sigma_m = sigma
+            self._fix_sd_m = believed
             self._travel_since_fix_m = 0.0
             self._gap_var_m2 = 0.0
             self._disputed_var_m2 = 0.0

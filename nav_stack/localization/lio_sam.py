@@ -459,15 +459,17 @@ class LioSam(GnssInsEkf):
         sigma = np.maximum(np.asarray(fix.sigma_enu_m, dtype=float), self.gnss_sigma_floor_m)
         if not (np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma))):
             return
-        self._check_against(fix.stamp_s, enu, sigma, fixed)
+        self._check_against(fix.stamp_s, enu, self.believed_sd_m(fix.quality, sigma), fixed)
         if fixed:  # factors from RTK fixed fixes only
             self._rtk_now = True
             self._fix = (float(fix.stamp_s), np.asarray(enu, float), sigma)
 
     def _check_against(
-        self, stamp_s: float, enu: np.ndarray, sigma: np.ndarray, fixed: bool
+        self, stamp_s: float, enu: np.ndarray, sd_m: np.ndarray, fixed: bool
     ) -> None:
         """A fix the estimate does not explain: state the disagreement, then believe the fix.
+
+        ``sd_m``: the fix's SD as believed (:meth:`GnssInsEkf.believed_sd_m`).
 
         The GNSS factors' Huber kernel takes a fix metres off as an outlier, so after a kidnap
         the graph kept the odometry's pose 1.3 m off while stating centimetres. While a fix
@@ -481,11 +483,7 @@ class LioSam(GnssInsEkf):
         antenna = self.p + quat_to_matrix(self.q) @ self.lever_arm_m
         off = (enu - antenna)[:2]
         stated = self.stated_covariance()
-        var = (
-            max(stated[0, 0], stated[1, 1])
-            - self._disputed_var_m2
-            + float(np.max(sigma[:2]) * self.gnss_sigma_scale) ** 2
-        )
+        var = max(stated[0, 0], stated[1, 1]) - self._disputed_var_m2 + float(np.max(sd_m[:2])) ** 2
         if float(off @ off) <= GATE_CHI2_2DOF * var:
             self._disputed_var_m2 = 0.0
             self._disagree_since_s = None
@@ -595,7 +593,7 @@ class LioSam(GnssInsEkf):
                 # The stated covariance's consider terms (the base filter's) count from the
                 # last fix taken: without this the odometry-scale term grew with all the
                 # distance driven (0.42 m stated after 20 m under RTK, NEES 0.14).
-                self._fix_sigma_m = sigma  # floored when the fix was taken (_on_gnss)
+                self._fix_sd_m = self.believed_sd_m(FixQuality.RTK_FIXED, sigma)
                 self._travel_since_fix_m = 0.0
                 self._gap_var_m2 = 0.0
         values.insert(X(j), _pose3(self.p, self.q))

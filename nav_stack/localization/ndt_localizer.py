@@ -30,7 +30,7 @@ What an estimate claims (its mode and covariance) follows what it rests on:
   does; ``ndt_only`` is lost for good. ``ndt`` without a match lately re-initialises from RTK
   as soon as the filter is RTK-fixed.
 - ``ndt`` checks its pose against every RTK fix, fixed or float: while a fix is outside the
-  99.9 % region of the two (the fix's reported SD times the filter's ``gnss_sigma_scale``),
+  99.9 % region of the two (the fix's SD as the filter believes it, ``GnssInsEkf.believed_sd_m``),
   the stated covariance covers the disagreement; held for ``rtk_disagreement_s`` by such
   fixes (the robot was moved, or NDT locked onto the next tree of a periodic row), the pose
   moves onto the fix (mode ``rtk``, or ``gnss`` for a float fix) for the next match to take
@@ -257,7 +257,7 @@ class NdtLocalizer(RtkAnchoredScans):
         )
         lever = quat_to_matrix(self.odometry.quat_wxyz) @ self.ekf.lever_arm_m
         off = (enu - lever - self.odometry.position_m)[:2]
-        fix_var = float(np.max(fix.sigma_enu_m[:2]) * self.ekf.gnss_sigma_scale) ** 2
+        fix_var = float(np.max(self.ekf.believed_sd_m(fix.quality, fix.sigma_enu_m)[:2])) ** 2
         var = self._horizontal_var_m2(disagreement=False) + fix_var + self.ekf.lever_arm_sd_m**2
         if not np.all(np.isfinite(off)):
             return

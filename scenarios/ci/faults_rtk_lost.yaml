@@ -5,14 +5,19 @@
 # follower's max_position_sd_m, 0.5 m), until RTK is fixed again and the doubt of the float
 # fixes it followed in between has faded. Without that stop the robot drove on through the
 # outage on an estimate it said was metres uncertain (issue 17: 10 collisions in the orchard
-# of tests/nav/test_ins.py). Measured (seeds 0, 1): detect 0.02 s, never misleading, no silent
-# error, recovered 19.1 / 22.9 s after the corrections return, standing still 28 / 33 % of
-# the run (102.7 / 108 s instead of 77 s), no collision.
+# of tests/nav/test_ins.py). No unscheduled correction-link outage (field realism draws one
+# every 300 s on average): one that came at 64 s in seed 1 (2026-12-24, the trajectory of a
+# changed EKF) added 30 s of standalone fixes, the robot stood for them as it should, and
+# ran out of the scenario's 120 s; the scheduled outage is this gate's subject, as in
+# faults_gnss_ins_ekf. Measured (seeds 0, 1; 2026-12-24): detect 0.02 s, never misleading,
+# no silent error, recovered 9.8 / 13.3 s after the corrections return, standing still 22 /
+# 25 % of the run (95.2 / 98.6 s instead of 77 s), no collision, NEES 1.18 / 1.65.
 name: faults_rtk_lost
 scenario: base/small_open_sky.yaml
 seeds: [0, 1]
 set:
   nav.localizer: gnss_ins_ekf
+  realism.gnss.link_outage_rate_per_s: 0.0
   faults:
     - {kind: rtk_lost, start_s: 20.0, duration_s: 10.0}
 timeout_s: 300
