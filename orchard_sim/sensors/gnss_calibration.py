@@ -208,9 +208,13 @@ def calibrate_receiver(
     return pooled, {seed: sigma_scales(*parts) for seed, parts in sessions.items()}
 
 
+TABLE_HEADER = "session,quality,fixes,scale,clipped_fraction"
+"""First line of the table :func:`calibration_table` writes."""
+
+
 def calibration_table(pooled: ReceiverScales, sessions: dict[int, ReceiverScales]) -> str:
     """The CSV ``make calibrate-gnss`` writes: a row per session and quality, then pooled."""
-    lines = ["session,quality,fixes,scale,clipped_fraction"]
+    lines = [TABLE_HEADER]
     for label, result in [*((str(seed), r) for seed, r in sessions.items()), ("pooled", pooled)]:
         for name in QUALITY_NAMES.values():
             lines.append(
@@ -220,15 +224,41 @@ def calibration_table(pooled: ReceiverScales, sessions: dict[int, ReceiverScales
     return "\n".join(lines) + "\n"
 
 
+def _refusal(out: Path) -> str | None:
+    """Why ``out`` cannot take the table (checked before the sessions run), or None."""
+    if not out.parent.is_dir():
+        return f"{out.parent}: no such folder"
+    if out.is_dir():
+        return f"{out}: is a folder"
+    if out.exists():
+        try:
+            with out.open(encoding="utf-8") as handle:
+                first = handle.readline().strip()
+        except (OSError, UnicodeDecodeError):
+            first = ""
+        if first != TABLE_HEADER:
+            return f"{out}: not a calibration table written by this module; not replacing it"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m orchard_sim.sensors.gnss_calibration OUT.csv``: run and write the table."""
+    """``python -m orchard_sim.sensors.gnss_calibration OUT.csv``: run and write the table.
+
+    Exit 2 with one line, before any session runs, for a wrong argument count, a folder
+    that does not exist, or an ``OUT.csv`` that is something else than such a table.
+    """
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
         print("usage: python -m orchard_sim.sensors.gnss_calibration OUT.csv", file=sys.stderr)
         return 2
+    out = Path(args[0])
+    refusal = _refusal(out)
+    if refusal is not None:
+        print(f"gnss_calibration: error: {refusal}", file=sys.stderr)
+        return 2
     pooled, sessions = calibrate_receiver()
     text = calibration_table(pooled, sessions)
-    with atomic_file(Path(args[0])) as tmp:
+    with atomic_file(out) as tmp:
         tmp.write_text(text)
     print(text, end="")
     return 0

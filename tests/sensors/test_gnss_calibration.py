@@ -14,6 +14,7 @@ from nav_stack.messages import FixQuality
 from orchard_sim.sensors.gnss_calibration import (
     CALIBRATION_SEEDS,
     calibration_session,
+    main,
     sigma_scales,
 )
 
@@ -76,3 +77,25 @@ def test_a_calibration_session_gives_its_committed_row() -> None:
         row = table[(str(seed), quality)]
         assert result.fixes[quality] == int(row["fixes"])
         assert result.scale[quality] == pytest.approx(float(row["scale"]), abs=5e-5)
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        ([], "usage"),
+        (["a.csv", "b.csv"], "usage"),
+        (["{tmp}/missing/out.csv"], "no such folder"),
+        (["{tmp}"], "is a folder"),
+        (["{tmp}/thesis.csv"], "not a calibration table"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line_before_any_session(
+    argv: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    thesis = tmp_path / "thesis.csv"
+    thesis.write_text("my results\n")
+    assert main([a.format(tmp=tmp_path) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and err.count("\n") == 1
+    assert thesis.read_text() == "my results\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.csv"]
