@@ -162,9 +162,9 @@ class LioSam(GnssInsEkf):
             docstring: a row seen from its other side is not the same surface).
         loop_submap_keyframes: The old keyframe's neighbours either side whose clouds are
             matched against.
-        loop_max_iterations: The loop-closure ICP's iteration limit (LIO-SAM's 100: a
-            ``lio_sam`` that drifted 1.5 m along a row needed 30-50 point-to-point
-            iterations to slide back; at 30 none of a mapping drive's 40 attempts converged).
+        loop_max_iterations: The loop-closure ICP's iteration limit (LIO-SAM's 100: at 30,
+            none of the 40 attempts of a ``lio_sam`` that had drifted 1.5 m along a row
+            converged, still sliding back at 0.09-0.13 m residual; at 100 it closed 36).
         loop_max_residual_m: Largest RMS residual of an accepted loop-closure match (on two
             mapping drives the right closures left 0.088-0.108 m, and those 10-28 cm off
             0.167-0.199 m).
@@ -281,9 +281,8 @@ class LioSam(GnssInsEkf):
         self._frozen_poses = np.zeros((0, 12))  # keyframes before it, as last optimised
         self.graph_restarts = 0
         """Times iSAM2 could not solve and the graph was started again (``_update``)."""
-        self._failed_registrations_s: list[float] = []  # the sweeps the registration refused
-        # Each refused sweep's stamp -> the stamp of the sweep before it (the last 10).
-        self._sweep_before_refusal_s: dict[float, float] = {}
+        # The last 10 sweeps the registration refused: each one's stamp -> the sweep's before it.
+        self._failed_registrations_s: dict[float, float] = {}
         self._last_sweep_s = -np.inf  # the filter's time at the latest sweep registered
         self._last_gnss_factor_s = -np.inf
         self._rtk_now = True  # the latest fix was RTK fixed (or none was refused yet)
@@ -523,11 +522,8 @@ class LioSam(GnssInsEkf):
             self._gap_var_m2 += float(jump_m @ jump_m)
             self.failed_registrations += 1
             self._failures_in_a_row += 1
-            self._failed_registrations_s = [*self._failed_registrations_s[-9:], self.stamp_s]
-            self._sweep_before_refusal_s = {
-                s: self._sweep_before_refusal_s.get(s, sweep_before_s)
-                for s in self._failed_registrations_s
-            }
+            refused = [*self._failed_registrations_s.items(), (self.stamp_s, sweep_before_s)]
+            self._failed_registrations_s = dict(refused[-10:])
             self._since_keyframe_valid = False
             motion = predicted
         else:
@@ -1422,7 +1418,7 @@ class AprilLioSam(LioSam):
         ]
         if not refused:
             return self._tag_agreed_s
-        return max(self._sweep_before_refusal_s[max(refused)], self._tag_agreed_s)
+        return max(self._failed_registrations_s[max(refused)], self._tag_agreed_s)
 
     def _settle_dispute(self, detection: TagDetection, view: _FrameView) -> None:
         """A sighting taken while the estimate doubts itself: how much doubt is left.
