@@ -13,6 +13,7 @@ first asked for, so refusing a scenario with a typo does not import every locali
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import inspect
 import typing
@@ -133,11 +134,25 @@ def _type_ok(value: Any, annotation: Any) -> bool:
     return True  # anything else is the factory's to check
 
 
+LISTED_PARAMETERS = 8
+"""A factory with at most this many parameters has them all named in an unknown one's error;
+one with more, the nearest this many (a localizer takes 60: a line, not a page)."""
+
+
+def _offer(key: str, accepted: dict[str, Any]) -> str:
+    """The parameters to name beside the unknown ``key``."""
+    if len(accepted) <= LISTED_PARAMETERS:
+        return f"parameters: {', '.join(accepted)}"
+    nearest = difflib.get_close_matches(key, list(accepted), n=LISTED_PARAMETERS, cutoff=0.0)
+    return f"{len(accepted)} parameters, the nearest: {', '.join(nearest)}"
+
+
 def check_params(kind: str, name: str, params: dict[str, Any]) -> None:
     """Check that ``params`` are parameters the factory takes, of the types it declares.
 
     Raises:
-        RegistryError: Naming the first unknown parameter and the accepted ones, or a value
+        RegistryError: Naming the first unknown parameter and the accepted ones (the nearest
+            :data:`LISTED_PARAMETERS` of them), or a value
             of the wrong type and the type wanted.
     """
     if not params:
@@ -149,7 +164,7 @@ def check_params(kind: str, name: str, params: dict[str, Any]) -> None:
     for key, value in params.items():
         if key not in accepted:
             raise RegistryError(
-                f"{kind} {name!r} has no parameter {key!r} (parameters: {', '.join(accepted)})"
+                f"{kind} {name!r} has no parameter {key!r} ({_offer(key, accepted)})"
             )
         annotation = accepted[key]
         if not _type_ok(value, annotation):
