@@ -127,9 +127,10 @@ tag-study: $(STAMP)
 	$(PY) -m orchard_sim.harness.tag_stability $(TAG)/tables/stability.csv --seeds 5
 	$(PY) -m orchard_sim.viz.tag_study_tables report $(TAG)/tables > $(TAG)/tables/report_tables.md
 
-# The robot's GNSS receiver calibration (orchard_sim/sensors/gnss_calibration.py): five
-# 20-minute sessions on a calibration orchard, about 4 minutes. The filters' defaults
-# (GnssInsEkf's gnss_*sigma_scale) are its pooled row, rounded; a test holds them to it.
+# The robot's GNSS receiver calibration (orchard_sim/sensors/gnss_calibration.py): ten
+# 20-minute sessions at two calibration orchards, about 3 minutes. The filters' defaults
+# (GnssInsEkf's gnss_*sigma_scale, gnss_*excess_scale, gnss_*open_sd_m, gnss_*max_excess)
+# are its pooled rows, rounded; a test holds them to it.
 calibrate-gnss: $(STAMP)
 	@mkdir -p scenarios/calibration
 	$(PY) -m orchard_sim.sensors.gnss_calibration scenarios/calibration/gnss_receiver.csv

@@ -35,10 +35,11 @@ error-state Kalman filter", 2017, local-angle form).
 fixed solution's error is mostly time-correlated (multipath and residual atmosphere decay
 over minutes), so ten fixes a second do not average it down as the filter's white-noise
 model assumes, and receivers report an SD smaller than their error, by a factor that
-depends on the solution (the robot's receiver calibration,
-:mod:`orchard_sim.sensors.gnss_calibration`: ``gnss_sigma_scale`` for RTK fixed fixes,
-``gnss_float_sigma_scale`` and ``gnss_single_sigma_scale``). The stated position covariance
-adds, per axis, ``gnss_correlated_fraction * (scale * sigma)^2`` of the last accepted fix,
+depends on the solution and grows as the canopy takes the sky (the robot's receiver
+calibration, :mod:`orchard_sim.sensors.gnss_calibration`, :func:`believed_gnss_sd_m`:
+``gnss_sigma_scale`` and ``gnss_excess_scale`` for RTK fixed fixes, their ``gnss_float_*``
+and ``gnss_single_*`` twins). The stated position covariance adds, per axis,
+``gnss_correlated_fraction * believed^2`` of the last accepted fix,
 plus what worse fixes before it left in the estimate (a "consider"
 term: the estimate itself is the filter's; :meth:`GnssInsEkf._carry_correlated`) and the
 antenna lever arm's calibration uncertainty ``lever_arm_sd_m``, and, since the last accepted
@@ -104,17 +105,69 @@ GATE_CHI2_2DOF = 13.82
 GATE_CHI2_1DOF = 10.83
 """99.9 % quantile of chi-square with 1 degree of freedom."""
 
-# This robot's receiver calibration: the pooled row of scenarios/calibration/gnss_receiver.csv
-# (``make calibrate-gnss``: five 20-minute sessions against a reference, 2026-12-24), rounded.
-# By session, fixed 1.68-2.92, float 1.70-2.36, standalone 1.27-1.78.
+# This robot's receiver calibration: the pooled rows of scenarios/calibration/gnss_receiver.csv
+# (``make calibrate-gnss``: ten 20-minute sessions against a reference at two sites, the
+# default canopy and a dense one, 2026-12-24), the factors rounded to 0.1, the excesses to
+# 0.01. By session (RTK fixed): scale 1.60-2.91, excess scale 0-5.1 (one session's excess
+# range is too narrow to fit it; pooled, the two sites' fixes fit it).
 FIXED_SIGMA_SCALE = 2.2
-"""An RTK fixed fix's true SD over its reported one (wrong fixes left to the gate)."""
+"""An RTK fixed fix's true SD over its reported one under an open sky (wrong fixes left to
+the gate)."""
+
+FIXED_EXCESS_SCALE = 5.5
+"""How fast that factor grows (in quadrature) with the reported SD's excess over
+:data:`FIXED_OPEN_SD_M` (:func:`believed_gnss_sd_m`): the canopy's multipath."""
+
+FIXED_OPEN_SD_M = 0.0075
+"""The smallest horizontal SD the receiver reports for an RTK fixed fix (an open sky)."""
+
+FIXED_MAX_EXCESS = 0.57
+"""The largest excess the calibration saw (the factor is held there beyond it)."""
 
 FLOAT_SIGMA_SCALE = 2.1
-"""The same of an RTK float fix."""
+"""The factor of an RTK float fix."""
 
-SINGLE_SIGMA_SCALE = 1.6
-"""The same of a standalone (or DGPS) fix."""
+FLOAT_EXCESS_SCALE = 0.0
+"""Its growth with the excess (none was measured: the float's wander swamps multipath)."""
+
+FLOAT_OPEN_SD_M = 0.15
+"""The smallest horizontal SD the receiver reports for an RTK float fix."""
+
+FLOAT_MAX_EXCESS = 0.83
+"""The largest excess the calibration saw at RTK float."""
+
+SINGLE_SIGMA_SCALE = 1.8
+"""The factor of a standalone (or DGPS) fix."""
+
+SINGLE_EXCESS_SCALE = 2.1
+"""Its growth with the excess (reflections off trunks under the canopy)."""
+
+SINGLE_OPEN_SD_M = 1.0
+"""The smallest horizontal SD the receiver reports for a standalone fix."""
+
+SINGLE_MAX_EXCESS = 0.5
+"""The largest excess the calibration saw standalone."""
+
+
+def believed_gnss_sd_m(
+    reported_sd_m: np.ndarray,
+    scale: float,
+    excess_scale: float,
+    open_sd_m: float,
+    max_excess: float = np.inf,
+) -> np.ndarray:
+    """(..., 3) the SD of fixes that reported ``reported_sd_m`` (..., 3), as calibrated.
+
+    ``reported * sqrt(scale^2 + (excess_scale * excess)^2)``, the excess
+    ``reported_h / open_sd_m - 1`` (``reported_h`` the larger of the two horizontal SDs)
+    within ``0..max_excess``, the range the calibration saw: the fit of
+    ``orchard_sim.sensors.gnss_calibration``.
+    """
+    reported = np.asarray(reported_sd_m, dtype=float)
+    horizontal = np.max(reported[..., :2], axis=-1, keepdims=True)
+    excess = np.clip(horizontal / open_sd_m - 1.0, 0.0, max_excess)
+    return reported * np.sqrt(scale**2 + (excess_scale * excess) ** 2)
+
 
 STANDSTILL_SPEED_MPS = 0.02
 """Wheel speeds under this count as standing still (for the alignment)."""
@@ -160,11 +213,17 @@ class GnssInsEkf:
         motion_alignment_window_s: The track's fixes must lie within this time.
         gyro_bias_sd: Initial gyro bias uncertainty when aligning in motion, rad/s (the
             ICM-20948's ±5 deg/s zero-rate tolerance taken as 2 sigma).
-        gnss_sigma_scale: An RTK fixed fix's true SD over the SD it reports (receivers are
-            optimistic), for the stated covariance: this robot's receiver calibration
-            (:func:`orchard_sim.sensors.gnss_calibration.calibrate_receiver`: the receiver
-            carried through a calibration orchard against a reference).
-        gnss_float_sigma_scale: The same of an RTK float fix.
+        gnss_sigma_scale: An RTK fixed fix's true SD over the SD it reports under an open
+            sky (receivers are optimistic), for the stated covariance: this robot's
+            receiver calibration (:func:`orchard_sim.sensors.gnss_calibration.
+            calibrate_receiver`: the receiver carried through two calibration orchards
+            against a reference).
+        gnss_excess_scale: How fast that factor grows (in quadrature) with the excess of
+            the reported horizontal SD over ``gnss_open_sd_m`` (:func:`believed_gnss_sd_m`).
+        gnss_open_sd_m: The smallest horizontal SD the receiver reports for a fixed fix.
+        gnss_max_excess: The largest excess the calibration saw: beyond it the factor holds.
+        gnss_float_sigma_scale: ``gnss_sigma_scale`` of an RTK float fix (and below, the
+            ``gnss_float_*`` and ``gnss_single_*`` twins of the others).
         gnss_single_sigma_scale: The same of a standalone (or DGPS) fix.
         gnss_correlated_fraction: Share of a fix's error variance that is correlated over
             minutes, for the stated covariance.
@@ -229,6 +288,15 @@ class GnssInsEkf:
         gnss_sigma_scale: float = FIXED_SIGMA_SCALE,
         gnss_float_sigma_scale: float = FLOAT_SIGMA_SCALE,
         gnss_single_sigma_scale: float = SINGLE_SIGMA_SCALE,
+        gnss_excess_scale: float = FIXED_EXCESS_SCALE,
+        gnss_float_excess_scale: float = FLOAT_EXCESS_SCALE,
+        gnss_single_excess_scale: float = SINGLE_EXCESS_SCALE,
+        gnss_open_sd_m: float = FIXED_OPEN_SD_M,
+        gnss_float_open_sd_m: float = FLOAT_OPEN_SD_M,
+        gnss_single_open_sd_m: float = SINGLE_OPEN_SD_M,
+        gnss_max_excess: float = FIXED_MAX_EXCESS,
+        gnss_float_max_excess: float = FLOAT_MAX_EXCESS,
+        gnss_single_max_excess: float = SINGLE_MAX_EXCESS,
         gnss_correlated_fraction: float = 0.8,
         lever_arm_sd_m: float = 0.01,
         odometry_scale_sd: float = 0.02,
@@ -258,6 +326,9 @@ class GnssInsEkf:
             gnss_sigma_scale=gnss_sigma_scale,
             gnss_float_sigma_scale=gnss_float_sigma_scale,
             gnss_single_sigma_scale=gnss_single_sigma_scale,
+            gnss_open_sd_m=gnss_open_sd_m,
+            gnss_float_open_sd_m=gnss_float_open_sd_m,
+            gnss_single_open_sd_m=gnss_single_open_sd_m,
             accel_spike_mps2=accel_spike_mps2,
             gyro_spike_radps=gyro_spike_radps,
             spike_window_s=spike_window_s,
@@ -274,6 +345,12 @@ class GnssInsEkf:
         for name, value in (
             ("lever_arm_sd_m", lever_arm_sd_m),
             ("odometry_scale_sd", odometry_scale_sd),
+            ("gnss_excess_scale", gnss_excess_scale),
+            ("gnss_float_excess_scale", gnss_float_excess_scale),
+            ("gnss_single_excess_scale", gnss_single_excess_scale),
+            ("gnss_max_excess", gnss_max_excess),
+            ("gnss_float_max_excess", gnss_float_max_excess),
+            ("gnss_single_max_excess", gnss_single_max_excess),
         ):
             if not value >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {value}")
@@ -301,6 +378,15 @@ class GnssInsEkf:
         self.gnss_sigma_scale = gnss_sigma_scale
         self.gnss_float_sigma_scale = gnss_float_sigma_scale
         self.gnss_single_sigma_scale = gnss_single_sigma_scale
+        self.gnss_excess_scale = gnss_excess_scale
+        self.gnss_float_excess_scale = gnss_float_excess_scale
+        self.gnss_single_excess_scale = gnss_single_excess_scale
+        self.gnss_open_sd_m = gnss_open_sd_m
+        self.gnss_float_open_sd_m = gnss_float_open_sd_m
+        self.gnss_single_open_sd_m = gnss_single_open_sd_m
+        self.gnss_max_excess = gnss_max_excess
+        self.gnss_float_max_excess = gnss_float_max_excess
+        self.gnss_single_max_excess = gnss_single_max_excess
         self.gnss_correlated_fraction = gnss_correlated_fraction
         self.lever_arm_sd_m = lever_arm_sd_m
         self.odometry_scale_sd = odometry_scale_sd
@@ -422,15 +508,31 @@ class GnssInsEkf:
     def believed_sd_m(self, quality: int, reported_sd_m: np.ndarray) -> np.ndarray:
         """(3,) a fix's SD as the receiver calibration says it is.
 
-        The reported one (floored at ``gnss_sigma_floor_m``) times the factor of its quality.
+        :func:`believed_gnss_sd_m` of the SD the fix reported (as reported, not floored)
+        with its quality's calibration, floored at ``gnss_sigma_floor_m``.
         """
         if quality == FixQuality.RTK_FIXED:
-            scale = self.gnss_sigma_scale
+            fit = (
+                self.gnss_sigma_scale,
+                self.gnss_excess_scale,
+                self.gnss_open_sd_m,
+                self.gnss_max_excess,
+            )
         elif quality == FixQuality.RTK_FLOAT:
-            scale = self.gnss_float_sigma_scale
+            fit = (
+                self.gnss_float_sigma_scale,
+                self.gnss_float_excess_scale,
+                self.gnss_float_open_sd_m,
+                self.gnss_float_max_excess,
+            )
         else:
-            scale = self.gnss_single_sigma_scale
-        return scale * np.maximum(np.asarray(reported_sd_m, dtype=float), self.gnss_sigma_floor_m)
+            fit = (
+                self.gnss_single_sigma_scale,
+                self.gnss_single_excess_scale,
+                self.gnss_single_open_sd_m,
+                self.gnss_single_max_excess,
+            )
+        return np.maximum(believed_gnss_sd_m(reported_sd_m, *fit), self.gnss_sigma_floor_m)
 
     def _correlated_var_m2(self, sd_m: np.ndarray) -> np.ndarray:
         """(3,) the correlated share of the error of fixes whose believed SD is ``sd_m``."""
@@ -787,8 +889,9 @@ class GnssInsEkf:
             usable = fix.quality == FixQuality.RTK_FIXED or not waiting
             if usable and not self._align(enu, sigma):
                 self._align_in_motion(fix.stamp_s, enu, sigma)
-            if self.aligned:  # the aligning fixes' reported SD, as believed
-                self._fix_sd_m = self.believed_sd_m(fix.quality, self._fix_sd_m)
+            if self.aligned:  # the aligning fixes' SD, as believed (never under the reported)
+                believed = self.believed_sd_m(fix.quality, fix.sigma_enu_m)
+                self._fix_sd_m = np.maximum(believed, self._fix_sd_m)
             return
         age = self.stamp_s - fix.stamp_s
         if age < -0.05 or age > 1.0:
@@ -819,7 +922,7 @@ class GnssInsEkf:
         left_out = np.diag(self._model_error_var_m2()) if self.gate_allows_consider else None
         before = np.diag(self.P)[_P].copy()
         if self._correct(H, residual, noise, gate, left_out):
-            believed = self.believed_sd_m(fix.quality, sigma)
+            believed = self.believed_sd_m(fix.quality, fix.sigma_enu_m)
             self._carry_correlated(before, believed)
             self._rejections = 0
             self.accepted_fixes += 1

@@ -268,7 +268,7 @@ class LioSam(GnssInsEkf):
         self._previous_sweep: tuple[np.ndarray, np.ndarray] | None = None
         self._keyframe_pose: tuple[np.ndarray, np.ndarray] = (self.p.copy(), np.eye(3))
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
-        self._fix: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._fix: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._fix_robust = True  # the next GNSS factor under the Huber kernel
         self._disagree_since_s: float | None = None
         self._agreed_s = -np.inf  # the last RTK fixed fix the estimate explained
@@ -458,10 +458,12 @@ class LioSam(GnssInsEkf):
         sigma = np.maximum(np.asarray(fix.sigma_enu_m, dtype=float), self.gnss_sigma_floor_m)
         if not (np.all(np.isfinite(enu)) and np.all(np.isfinite(sigma))):
             return
-        self._check_against(fix.stamp_s, enu, self.believed_sd_m(fix.quality, sigma), fixed)
+        self._check_against(
+            fix.stamp_s, enu, self.believed_sd_m(fix.quality, fix.sigma_enu_m), fixed
+        )
         if fixed:  # factors from RTK fixed fixes only
             self._rtk_now = True
-            self._fix = (float(fix.stamp_s), np.asarray(enu, float), sigma)
+            self._fix = (float(fix.stamp_s), np.asarray(enu, float), sigma, fix.sigma_enu_m)
 
     def _check_against(
         self, stamp_s: float, enu: np.ndarray, sd_m: np.ndarray, fixed: bool
@@ -571,7 +573,7 @@ class LioSam(GnssInsEkf):
             chained = 2
         moved = False
         if self._fix is not None:
-            fix_s, enu, sigma = self._fix
+            fix_s, enu, sigma, reported = self._fix
             age = self.stamp_s - fix_s
             if -0.05 <= age <= self.gnss_timeout_s:
                 measured = enu + self.v * max(age, 0.0)
@@ -589,7 +591,7 @@ class LioSam(GnssInsEkf):
                 # The stated covariance's consider terms (the base filter's) count from the
                 # last fix taken: without this the odometry-scale term grew with all the
                 # distance driven (0.42 m stated after 20 m under RTK, NEES 0.14).
-                self._fix_sd_m = self.believed_sd_m(FixQuality.RTK_FIXED, sigma)
+                self._fix_sd_m = self.believed_sd_m(FixQuality.RTK_FIXED, reported)
                 self._travel_since_fix_m = 0.0
                 self._gap_var_m2 = 0.0
         values.insert(X(j), _pose3(self.p, self.q))

@@ -30,10 +30,11 @@ from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdom
 from nav_stack.messages import LidarScan, NavContext
 from nav_stack.registration.icp import rigid_fit
 
-MAPPER_VERSION = 5  # 2: the trellis filter's ground is a local plane; 3: the tilt is fitted;
+MAPPER_VERSION = 6  # 2: the trellis filter's ground is a local plane; 3: the tilt is fitted;
 # 4: the GNSS/INS filter that georeferences the drive gates fixes with its consider terms;
 # 5: that filter carries float fixes' correlated error into fixed ones, and believes the
-# receiver calibration's factor per fix quality
+# receiver calibration's factor per fix quality; 6: the calibration's SD grows with the
+# reported SD's excess over its open-sky value (two calibration sites)
 """Bump when a change to the mapper (or what it calls) changes the maps it builds: cached
 maps are keyed by it."""
 
