@@ -9,7 +9,9 @@
 - Mapping >= 3x real time (issue 14): the mapping drive of that map (GNSS/INS) with the NDT
   mapper riding along, as ``orchard-sim map`` drives it.
 - Field realism costs at most 15 % of the whole-loop RTF (issue 10): the ideal and field
-  profiles on the same run, interleaved in one process, the ratio of their median RTFs.
+  profiles on the same run, interleaved in one process, the ratio of their median RTFs;
+  the ideal robot believes its ideal receiver (:data:`IDEAL_RECEIVER_BELIEF`), so both
+  drive the alley rather than one of them standing.
 
     .venv/bin/python benchmarks/bench_loop.py
 """
@@ -69,6 +71,24 @@ def render_rate(profile: str) -> tuple[float, int]:
     return 1.0 / float(np.median(times[2:])), model.ngeom
 
 
+IDEAL_RECEIVER_BELIEF = {
+    "gnss_sigma_scale": 1.0,
+    "gnss_float_sigma_scale": 1.0,
+    "gnss_single_sigma_scale": 1.0,
+    "gnss_excess_scale": 0.0,
+    "gnss_float_excess_scale": 0.0,
+    "gnss_single_excess_scale": 0.0,
+}
+"""Under ``ideal`` the receiver reports its true SD: a robot that believed the field
+receiver's calibration there would state float fixes at twice their error and stand waiting
+for RTK (the ideal robot drove 9.1 m of the 20 s where the field one drove 18.5 m)."""
+
+
+def _believed(realism: str) -> dict[str, float]:
+    """The localizer's receiver belief for ``realism`` (the README's debugging advice)."""
+    return IDEAL_RECEIVER_BELIEF if realism == "ideal" else {}
+
+
 def loop_scenario(camera: bool, realism: str = "field", localizer: str = "gnss_ins_ekf"):
     return Scenario.model_validate(
         {
@@ -76,7 +96,7 @@ def loop_scenario(camera: bool, realism: str = "field", localizer: str = "gnss_i
             "route": {"alleys": [4]},
             "sim": {"max_duration_s": 20.0},
             "sensors": {"camera": {"enabled": camera}},
-            "nav": {"localizer": localizer},
+            "nav": {"localizer": localizer, "localizer_params": _believed(realism)},
             # Field without the receiver's power-on wait, so both profiles drive the same
             # 20 s (standing through the wait would compare a parked robot with a moving one).
             "realism": {
