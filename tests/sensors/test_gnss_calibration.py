@@ -63,7 +63,7 @@ def test_the_fit_finds_each_qualitys_calibration_and_leaves_wrong_fixes_out() ->
         assert fits[name].fixes == n  # DGPS counts as standalone
     assert fits["fixed"].clipped_fraction == pytest.approx(0.011, abs=0.002)
     # The fitted SD explains the errors across the reported range: RMS of error / believed
-    # near 1 in the lowest and highest third (a single factor is 25 % off at both ends).
+    # near 1 in the lowest and highest third (a single factor, 2.65, is 21 % off at both ends).
     fixed = quality == FixQuality.RTK_FIXED
     ratio = error[fixed & ~wrong, :2] / fits["fixed"].believed_sd_m(reported[fixed & ~wrong])[:, :2]
     horizontal = reported[fixed & ~wrong, 0]
