@@ -136,7 +136,8 @@ def _type_ok(value: Any, annotation: Any) -> bool:
 
 LISTED_PARAMETERS = 8
 """A factory with at most this many parameters has them all named in an unknown one's error;
-one with more, the nearest this many (a localizer takes 60: a line, not a page)."""
+one with more, the nearest this many (``gnss_ins_ekf`` takes 44, ``kiss_icp_ins`` 51: a line,
+not a page)."""
 
 
 def _offer(key: str, accepted: dict[str, Any]) -> str:
@@ -152,8 +153,8 @@ def check_params(kind: str, name: str, params: dict[str, Any]) -> None:
 
     Raises:
         RegistryError: Naming the first unknown parameter and the accepted ones (the nearest
-            :data:`LISTED_PARAMETERS` of them), or a value
-            of the wrong type and the type wanted.
+            :data:`LISTED_PARAMETERS` of them), or a value of the wrong type and the type
+            wanted.
     """
     if not params:
         _check_known(kind, name)  # nothing else to check, nor a module to import for it

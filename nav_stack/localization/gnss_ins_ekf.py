@@ -375,18 +375,28 @@ class GnssInsEkf:
         self.motion_alignment_window_s = motion_alignment_window_s
         self.gyro_bias_sd = gyro_bias_sd
         self.rtk_wait_s = rtk_wait_s
-        self.gnss_sigma_scale = gnss_sigma_scale
-        self.gnss_float_sigma_scale = gnss_float_sigma_scale
-        self.gnss_single_sigma_scale = gnss_single_sigma_scale
-        self.gnss_excess_scale = gnss_excess_scale
-        self.gnss_float_excess_scale = gnss_float_excess_scale
-        self.gnss_single_excess_scale = gnss_single_excess_scale
-        self.gnss_open_sd_m = gnss_open_sd_m
-        self.gnss_float_open_sd_m = gnss_float_open_sd_m
-        self.gnss_single_open_sd_m = gnss_single_open_sd_m
-        self.gnss_max_excess = gnss_max_excess
-        self.gnss_float_max_excess = gnss_float_max_excess
-        self.gnss_single_max_excess = gnss_single_max_excess
+        # The receiver calibration by fix quality (believed_gnss_sd_m's arguments after the
+        # reported SD); DGPS fixes and any other quality are believed as standalone ones.
+        self._gnss_belief: dict[int, tuple[float, float, float, float]] = {
+            FixQuality.RTK_FIXED: (
+                gnss_sigma_scale,
+                gnss_excess_scale,
+                gnss_open_sd_m,
+                gnss_max_excess,
+            ),
+            FixQuality.RTK_FLOAT: (
+                gnss_float_sigma_scale,
+                gnss_float_excess_scale,
+                gnss_float_open_sd_m,
+                gnss_float_max_excess,
+            ),
+        }
+        self._gnss_single_belief = (
+            gnss_single_sigma_scale,
+            gnss_single_excess_scale,
+            gnss_single_open_sd_m,
+            gnss_single_max_excess,
+        )
         self.gnss_correlated_fraction = gnss_correlated_fraction
         self.lever_arm_sd_m = lever_arm_sd_m
         self.odometry_scale_sd = odometry_scale_sd
@@ -511,27 +521,7 @@ class GnssInsEkf:
         :func:`believed_gnss_sd_m` of the SD the fix reported (as reported, not floored)
         with its quality's calibration, floored at ``gnss_sigma_floor_m``.
         """
-        if quality == FixQuality.RTK_FIXED:
-            fit = (
-                self.gnss_sigma_scale,
-                self.gnss_excess_scale,
-                self.gnss_open_sd_m,
-                self.gnss_max_excess,
-            )
-        elif quality == FixQuality.RTK_FLOAT:
-            fit = (
-                self.gnss_float_sigma_scale,
-                self.gnss_float_excess_scale,
-                self.gnss_float_open_sd_m,
-                self.gnss_float_max_excess,
-            )
-        else:
-            fit = (
-                self.gnss_single_sigma_scale,
-                self.gnss_single_excess_scale,
-                self.gnss_single_open_sd_m,
-                self.gnss_single_max_excess,
-            )
+        fit = self._gnss_belief.get(quality, self._gnss_single_belief)
         return np.maximum(believed_gnss_sd_m(reported_sd_m, *fit), self.gnss_sigma_floor_m)
 
     def _correlated_var_m2(self, sd_m: np.ndarray) -> np.ndarray:
