@@ -81,7 +81,8 @@ IDEAL_RECEIVER_BELIEF = {
 }
 """Under ``ideal`` the receiver reports its true SD: a robot that believed the field
 receiver's calibration there would state float fixes at twice their error and stand waiting
-for RTK (the ideal robot drove 9.1 m of the 20 s where the field one drove 18.5 m)."""
+for RTK (measured 2026-12-24: the ideal robot drove 6.4 m of the 20 s where the field
+one drove 18.5 m)."""
 
 
 def _believed(realism: str) -> dict[str, float]:

@@ -268,7 +268,7 @@ class LioSam(GnssInsEkf):
         self._previous_sweep: tuple[np.ndarray, np.ndarray] | None = None
         self._keyframe_pose: tuple[np.ndarray, np.ndarray] = (self.p.copy(), np.eye(3))
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
-        self._fix: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._fix: tuple[float, np.ndarray, np.ndarray] | None = None  # stamp, ENU, reported SD
         self._fix_robust = True  # the next GNSS factor under the Huber kernel
         self._disagree_since_s: float | None = None
         self._agreed_s = -np.inf  # the last RTK fixed fix the estimate explained
@@ -463,7 +463,7 @@ class LioSam(GnssInsEkf):
         )
         if fixed:  # factors from RTK fixed fixes only
             self._rtk_now = True
-            self._fix = (float(fix.stamp_s), np.asarray(enu, float), sigma, fix.sigma_enu_m)
+            self._fix = (float(fix.stamp_s), np.asarray(enu, float), fix.sigma_enu_m)
 
     def _check_against(
         self, stamp_s: float, enu: np.ndarray, sd_m: np.ndarray, fixed: bool
@@ -573,7 +573,8 @@ class LioSam(GnssInsEkf):
             chained = 2
         moved = False
         if self._fix is not None:
-            fix_s, enu, sigma, reported = self._fix
+            fix_s, enu, reported = self._fix
+            sigma = np.maximum(np.asarray(reported, dtype=float), self.gnss_sigma_floor_m)
             age = self.stamp_s - fix_s
             if -0.05 <= age <= self.gnss_timeout_s:
                 measured = enu + self.v * max(age, 0.0)

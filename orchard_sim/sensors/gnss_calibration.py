@@ -35,7 +35,7 @@ is its accuracy: the fit takes all its fixes.
 profile, its antenna carried at walking pace along every alley of a calibration orchard and
 straight across the headlands between them, there and back, sampled at its rate; at two
 sites (``CALIBRATION_SITES``: the default canopy and a dense one). Its seeds
-(``CALIBRATION_SEEDS``) are no scenario's: the shipped scenarios never see the session's
+(``CALIBRATION_SESSIONS``) are no scenario's: the shipped scenarios never see the session's
 sky or its noise draws. ``make calibrate-gnss`` runs the sessions and writes
 ``scenarios/calibration/gnss_receiver.csv``, whose pooled rows the filters' defaults are.
 """
