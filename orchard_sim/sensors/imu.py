@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -205,13 +206,19 @@ class ImuErrorModel:
             1.0 - math.exp(-time_s / self.field.warm_up_time_constant_s)
         )
         accel = self.accel.apply(unit.accel_misalignment @ specific_force, dt_s, rng)
-        accel = accel + unit.accel_zero_g_mps2 + unit.accel_tempco_mps2_per_k * warm_k
         gyro = self.gyro.apply(unit.gyro_misalignment @ angular_velocity, dt_s, rng)
-        gyro = gyro + unit.gyro_zero_rate_radps + unit.gyro_tempco_radps_per_k * warm_k
         mag = self.mag.apply(unit.mag_soft_iron @ magnetic_field + unit.mag_hard_iron_t, dt_s, rng)
         accel_range = self.field.accel_full_scale_g * GRAVITY_MPS2
-        gyro_range = np.radians(self.field.gyro_full_scale_dps)
-        return _adc(accel, accel_range), _adc(gyro, gyro_range), mag
+        gyro_range = float(np.radians(self.field.gyro_full_scale_dps))
+        return (
+            _readout(
+                accel, unit.accel_zero_g_mps2, unit.accel_tempco_mps2_per_k, warm_k, accel_range
+            ),
+            _readout(
+                gyro, unit.gyro_zero_rate_radps, unit.gyro_tempco_radps_per_k, warm_k, gyro_range
+            ),
+            mag,
+        )
 
     def calibrate(self, rng: np.random.Generator, seconds: float = 10.0) -> ImuDriverCalibration:
         """The robot's calibration of this unit, made once in a power-on of its own.
@@ -259,12 +266,22 @@ def fit_scale_and_offset(
     return fit.x[:3], fit.x[3:]
 
 
-def _adc(value: np.ndarray, full_scale: float) -> np.ndarray:
-    """A 16-bit converter's reading of ``value``: saturated at full scale, quantised."""
+@numba.njit(cache=True, nogil=True)
+def _readout(
+    value: np.ndarray, offset: np.ndarray, tempco: np.ndarray, warm_k: float, full_scale: float
+) -> np.ndarray:
+    """A 16-bit converter's reading of ``value + offset + tempco * warm_k``.
+
+    Saturated at full scale, quantised (rounding half to even, as ``np.round``). Compiled: in
+    NumPy these few operations on three numbers cost about 30 us a sample, 200 samples a
+    simulated second (the numbers are the same to the bit).
+    """
     lsb = 2.0 * full_scale / ADC_COUNTS
-    counts = np.round(value / lsb)
-    np.clip(counts, -ADC_COUNTS // 2, ADC_COUNTS // 2 - 1, out=counts)
-    return counts * lsb
+    out = np.empty(len(value))
+    for i in range(len(value)):
+        counts = np.rint(((value[i] + offset[i]) + tempco[i] * warm_k) / lsb)
+        out[i] = min(max(counts, -ADC_COUNTS // 2), ADC_COUNTS // 2 - 1) * lsb
+    return out
 
 
 class Imu(SensorBase):

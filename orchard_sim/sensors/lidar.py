@@ -25,7 +25,13 @@ from nav_stack.messages import Extrinsics, LidarScan
 from orchard_sim.config import CanopyConfig, LidarConfig, LidarErrorSourceConfig
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
-from orchard_sim.sensors.lidar_kernel import field_returns
+from orchard_sim.sensors.lidar_kernel import (
+    field_returns,
+    footprint_edges,
+    footprint_mix,
+    grass_ranges,
+    rays_on,
+)
 from orchard_sim.sensors.noise import GaussianNoise
 from orchard_sim.sensors.raycast import RayHits, SceneRaycaster
 from orchard_sim.sensors.wire_footprint import BeamShape, WireFootprint, detectable_range_m
@@ -57,6 +63,9 @@ _NO_SHARE = np.zeros(0)
 
 EDGE_MIN_M = 0.1
 """Consecutive firings of a laser on two objects this far apart in range straddle an edge."""
+
+WIRE_SIGHT_TOLERANCE_M = 0.05
+"""A ray aimed at a covered wire sees it if it meets that wire within this of its range."""
 
 
 @dataclass(frozen=True)
@@ -259,12 +268,15 @@ class Lidar(SensorBase):
             )
 
         def cast(
-            ray_origins: np.ndarray, ray_dirs: np.ndarray, ray_time_s: np.ndarray | None = None
+            ray_origins: np.ndarray,
+            ray_dirs: np.ndarray,
+            ray_time_s: np.ndarray | None = None,
+            max_range_m: float | np.ndarray | None = None,
         ) -> RayHits:
             return self.raycaster.cast(
                 ray_origins,
                 ray_dirs,
-                self.cfg.max_range_m,
+                self.cfg.max_range_m if max_range_m is None else max_range_m,
                 self.porosity,
                 rng,
                 canopy_cell_m=None if field is None else field.canopy_cell_m,
@@ -323,46 +335,29 @@ class Lidar(SensorBase):
         assert self.field is not None
         field = self.field
         n_lasers = self.pattern.n_lasers
-        distance = hits.distance_m.reshape(-1, n_lasers)  # (columns, lasers)
-        following = np.roll(distance, -1, axis=0)
-        both = np.isfinite(distance) & np.isfinite(following)
-        edge = both.copy()
-        edge[both] = np.abs(distance[both] - following[both]) > EDGE_MIN_M
-        cols, lasers = np.nonzero(edge)
         # Two different objects: an oblique wall's ranges also step between firings.
-        next_cols = (cols + 1) % distance.shape[0]
-        category, element = hits.labels(cols * n_lasers + lasers)
-        next_category, next_element = hits.labels(next_cols * n_lasers + lasers)
-        apart = (category != next_category) | (element != next_element)
-        cols, lasers, next_cols = cols[apart], lasers[apart], next_cols[apart]
+        cols, lasers, next_cols = footprint_edges(
+            hits.distance_m, hits.face, hits.face_category, hits.face_element, n_lasers, EDGE_MIN_M
+        )
         if len(cols) == 0:
             return hits
         step_rad = 2.0 * np.pi / self.cfg.columns
-        near = np.minimum(distance[cols, lasers], distance[next_cols, lasers])
-        width_rad = field.beam_divergence_mrad * 1e-3 + field.beam_exit_width_m / near
         edge_at = rng.uniform(0.0, step_rad, len(cols))  # from the firing before the edge
-        new_distance = hits.distance_m.copy()
-        new_face = hits.face.copy()
-
-        def reflectivity(rays: np.ndarray) -> np.ndarray:
-            return _REFLECTIVITY_BY_CATEGORY[hits.face_category[hits.face[rays]]]
-
-        for own, other, offset in (
-            (cols, next_cols, edge_at),
-            (next_cols, cols, step_rad - edge_at),
-        ):
-            share = np.clip((0.5 * width_rad - offset) / width_rad, 0.0, 0.5)
-            hit_by = share > 0.0
-            ray = own[hit_by] * n_lasers + lasers[hit_by]
-            far = other[hit_by] * n_lasers + lasers[hit_by]
-            r_own, r_far = hits.distance_m[ray], hits.distance_m[far]
-            p_own = (1.0 - share[hit_by]) * reflectivity(ray) / r_own**2
-            p_far = share[hit_by] * reflectivity(far) / r_far**2
-            merged = np.abs(r_own - r_far) < field.pulse_resolution_m
-            mixed = (p_own * r_own + p_far * r_far) / (p_own + p_far)
-            stronger = p_far > p_own
-            new_distance[ray] = np.where(merged, mixed, np.where(stronger, r_far, r_own))
-            new_face[ray] = np.where(~merged & stronger, hits.face[far], hits.face[ray])
+        new_distance, new_face = footprint_mix(
+            cols,
+            lasers,
+            next_cols,
+            edge_at,
+            step_rad,
+            hits.distance_m,
+            hits.face,
+            hits.face_category,
+            _REFLECTIVITY_BY_CATEGORY,
+            n_lasers,
+            field.beam_divergence_mrad * 1e-3,
+            field.beam_exit_width_m,
+            field.pulse_resolution_m,
+        )
         return dataclasses.replace(hits, distance_m=new_distance, face=new_face)
 
     def _wire_returns(
@@ -370,7 +365,7 @@ class Lidar(SensorBase):
         hits: RayHits,
         origins: np.ndarray,
         world_dirs: np.ndarray,
-        cast: Callable[[np.ndarray, np.ndarray], RayHits],
+        cast: Callable[..., RayHits],
     ) -> RayHits:
         """Returns from the wires inside each firing's footprint (:mod:`.wire_footprint`).
 
@@ -381,12 +376,19 @@ class Lidar(SensorBase):
         covered = self.wires.covered(origins, world_dirs, hits.distance_m)
         if len(covered.ray) == 0:
             return hits
-        seen = cast(origins[covered.ray], covered.aim.astype(np.float32))
+        # Cast no farther than the wire (and a margin well beyond float32 rounding): what lies
+        # past it cannot make it visible, and each restart through the leaves there costs a
+        # pass.
+        seen = cast(
+            origins[covered.ray],
+            covered.aim.astype(np.float32),
+            max_range_m=covered.range_m + 2.0 * WIRE_SIGHT_TOLERANCE_M,
+        )
         category, element = seen.labels()
         visible = (
             (category == GeomCategory.WIRE)
             & (element == covered.wire)
-            & (np.abs(seen.distance_m - covered.range_m) < 0.05)
+            & (np.abs(seen.distance_m - covered.range_m) < WIRE_SIGHT_TOLERANCE_M)
         )
         ray, share = covered.ray[visible], covered.share[visible]
         r_wire, face_wire = seen.distance_m[visible], seen.face[visible]
@@ -425,18 +427,19 @@ class Lidar(SensorBase):
         Each return comes from an exponential depth below the grass top, clipped at the
         soil: ``height_above_soil / sin(grazing)`` before the soil along the ray.
         """
-        idx = np.flatnonzero(hits.face >= 0)
-        idx = idx[hits.face_category[hits.face[idx]] == GeomCategory.GROUND]
+        idx = rays_on(hits.face, hits.face_category, int(GeomCategory.GROUND))
         if len(idx) == 0:
             return hits
-        sin_grazing = np.abs(
-            np.einsum("ij,ij->i", self.raycaster.face_normal[hits.face[idx]], world_dirs[idx])
-        )
         depth = rng.exponential(max(self.grass_penetration_m, 1e-9), len(idx))
-        above_soil = np.maximum(self.grass_height_m - depth, 0.0)
-        shorter = above_soil / np.maximum(sin_grazing, 1e-3)
-        distance = hits.distance_m.copy()
-        distance[idx] = np.maximum(distance[idx] - shorter, 0.5 * distance[idx])
+        distance = grass_ranges(
+            idx,
+            hits.distance_m,
+            hits.face,
+            self.raycaster.face_normal,
+            np.ascontiguousarray(world_dirs, dtype=float),
+            depth,
+            self.grass_height_m,
+        )
         return dataclasses.replace(hits, distance_m=distance)
 
     def _field_returns(

@@ -71,3 +71,142 @@ def field_returns(
             min(np.round(255.0 * reflectivity * cos_incidence * share), 255.0)
         )
     return measured, returned, intensity
+
+
+@numba.njit(cache=True, nogil=True)
+def footprint_edges(
+    distance_m: np.ndarray,
+    face: np.ndarray,
+    face_category: np.ndarray,
+    face_element: np.ndarray,
+    n_lasers: int,
+    edge_min_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Consecutive firings of a laser on two different objects more than ``edge_min_m`` apart.
+
+    Rays are column-major (ray = column x ``n_lasers`` + laser); the last column's next is the
+    first. Returns, in column then laser order, the column before each edge, its laser and the
+    column after it.
+    """
+    n_cols = len(distance_m) // n_lasers
+    cols = np.empty(len(distance_m), np.int64)
+    lasers = np.empty(len(distance_m), np.int64)
+    next_cols = np.empty(len(distance_m), np.int64)
+    g = 0
+    for c in range(n_cols):
+        following = (c + 1) % n_cols
+        for laser in range(n_lasers):
+            ray = c * n_lasers + laser
+            other = following * n_lasers + laser
+            d, e = distance_m[ray], distance_m[other]
+            if not (np.isfinite(d) and np.isfinite(e)) or not abs(d - e) > edge_min_m:
+                continue
+            f, h = face[ray], face[other]
+            category = face_category[f] if f >= 0 else -1
+            next_category = face_category[h] if h >= 0 else -1
+            element = face_element[f] if f >= 0 else -1
+            next_element = face_element[h] if h >= 0 else -1
+            if category == next_category and element == next_element:
+                continue
+            cols[g], lasers[g], next_cols[g] = c, laser, following
+            g += 1
+    return cols[:g], lasers[:g], next_cols[:g]
+
+
+@numba.njit(cache=True, nogil=True)
+def footprint_mix(
+    cols: np.ndarray,
+    lasers: np.ndarray,
+    next_cols: np.ndarray,
+    edge_at_rad: np.ndarray,
+    step_rad: float,
+    distance_m: np.ndarray,
+    face: np.ndarray,
+    face_category: np.ndarray,
+    reflectivity_by_category: np.ndarray,
+    n_lasers: int,
+    divergence_rad: float,
+    exit_width_m: float,
+    pulse_resolution_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges and faces after the footprints at the edges have merged their two surfaces.
+
+    :meth:`orchard_sim.sensors.lidar.Lidar._footprint_returns`: first the firing before each
+    edge (``edge_at_rad`` past it), then the firing after it (``step_rad - edge_at_rad``
+    before it); each reads the ranges before any merge, the second writes last.
+    """
+    new_distance = distance_m.copy()
+    new_face = face.copy()
+    for side in range(2):
+        for k in range(len(cols)):
+            if side == 0:
+                own, other, offset = cols[k], next_cols[k], edge_at_rad[k]
+            else:
+                own, other, offset = next_cols[k], cols[k], step_rad - edge_at_rad[k]
+            near = min(
+                distance_m[cols[k] * n_lasers + lasers[k]],
+                distance_m[next_cols[k] * n_lasers + lasers[k]],
+            )
+            width_rad = divergence_rad + exit_width_m / near
+            share = min(max((0.5 * width_rad - offset) / width_rad, 0.0), 0.5)
+            if not share > 0.0:
+                continue
+            ray = own * n_lasers + lasers[k]
+            far = other * n_lasers + lasers[k]
+            r_own, r_far = distance_m[ray], distance_m[far]
+            p_own = (
+                (1.0 - share) * reflectivity_by_category[face_category[face[ray]]] / (r_own * r_own)
+            )
+            p_far = share * reflectivity_by_category[face_category[face[far]]] / (r_far * r_far)
+            stronger = p_far > p_own
+            if abs(r_own - r_far) < pulse_resolution_m:
+                new_distance[ray] = (p_own * r_own + p_far * r_far) / (p_own + p_far)
+                new_face[ray] = face[ray]
+            else:
+                new_distance[ray] = r_far if stronger else r_own
+                new_face[ray] = face[far] if stronger else face[ray]
+    return new_distance, new_face
+
+
+@numba.njit(cache=True, nogil=True)
+def rays_on(face: np.ndarray, face_category: np.ndarray, category: int) -> np.ndarray:
+    """The rays (in order) whose hit face is of ``category``."""
+    out = np.empty(len(face), np.int64)
+    g = 0
+    for ray in range(len(face)):
+        if face[ray] >= 0 and face_category[face[ray]] == category:
+            out[g] = ray
+            g += 1
+    return out[:g]
+
+
+@numba.njit(cache=True, nogil=True)
+def grass_ranges(
+    rays: np.ndarray,
+    distance_m: np.ndarray,
+    face: np.ndarray,
+    face_normal: np.ndarray,
+    world_dirs: np.ndarray,
+    depth_m: np.ndarray,
+    grass_height_m: float,
+) -> np.ndarray:
+    """The ranges with the ground ``rays`` returned from ``depth_m`` below the grass top.
+
+    :meth:`orchard_sim.sensors.lidar.Lidar._grass_returns`; the grazing angle's sine sums the
+    dot product as NumPy's three-term einsum does, ``(x0 y0 + x2 y2) + x1 y1``.
+    """
+    out = distance_m.copy()
+    for k in range(len(rays)):
+        ray = rays[k]
+        f = face[ray]
+        sin_grazing = abs(
+            (
+                np.float64(face_normal[f, 0]) * world_dirs[ray, 0]
+                + np.float64(face_normal[f, 2]) * world_dirs[ray, 2]
+            )
+            + np.float64(face_normal[f, 1]) * world_dirs[ray, 1]
+        )
+        above_soil = max(grass_height_m - depth_m[k], 0.0)
+        shorter = above_soil / max(sin_grazing, 1e-3)
+        out[ray] = max(distance_m[ray] - shorter, 0.5 * distance_m[ray])
+    return out

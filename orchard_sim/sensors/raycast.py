@@ -215,7 +215,7 @@ class SceneRaycaster:
         self,
         origins_m: np.ndarray,
         directions: np.ndarray,
-        max_range_m: float,
+        max_range_m: float | np.ndarray,
         porosity: float = 0.0,
         rng: np.random.Generator | None = None,
         canopy_cell_m: float | None = None,
@@ -227,7 +227,8 @@ class SceneRaycaster:
         Args:
             origins_m: Ray origins, world ENU.
             directions: Unit directions.
-            max_range_m: Nothing beyond this is hit.
+            max_range_m: Nothing beyond this is hit: one range, or (N,) one for each ray
+                (not with ``ray_time_s``).
             porosity: Probability of passing through each leaf cluster entered.
             rng: Needed when ``porosity`` > 0 and the canopy is not coherent.
             canopy_cell_m: When given, whether a ray passes a cluster is fixed per cell of
@@ -243,7 +244,8 @@ class SceneRaycaster:
         origins = np.ascontiguousarray(origins_m, dtype=np.float32)
         dirs = np.ascontiguousarray(directions, dtype=np.float32)
         n = len(origins)
-        t, face = self._first_hits(origins, dirs, np.full(n, max_range_m, np.float32))
+        limit_m = np.broadcast_to(np.asarray(max_range_m, dtype=float), (n,))
+        t, face = self._first_hits(origins, dirs, limit_m.astype(np.float32))
         distance = np.where(face >= 0, t.astype(float), np.inf)
         layers = np.zeros(n, dtype=np.int16)
         # Only rays that met leaves go on; everything else is final after one pass.
@@ -292,7 +294,7 @@ class SceneRaycaster:
             distance[go_on] = np.inf
             face[go_on] = -1
             start = origins[go_on] + dirs[go_on] * travelled[go_on, None].astype(np.float32)
-            remaining = (max_range_m - travelled[go_on]).astype(np.float32)
+            remaining = (limit_m[go_on] - travelled[go_on]).astype(np.float32)
             t_next, prim_next = self._first_hits(start, dirs[go_on], remaining)
             hit = prim_next >= 0
             hit_rays = go_on[hit]
@@ -300,6 +302,7 @@ class SceneRaycaster:
             face[hit_rays] = prim_next[hit]
             active = hit_rays[self._is_leaf[prim_next[hit]]]
         if self.moving is not None and ray_time_s is not None:
+            assert np.ndim(max_range_m) == 0, "moving obstacles are met within one range"
             self._meet_moving(origins, dirs, ray_time_s, max_range_m, distance, face)
         return RayHits(distance, face, layers, self.face_category, self.face_element)
 

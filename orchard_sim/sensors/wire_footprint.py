@@ -22,6 +22,7 @@ import numpy as np
 import trimesh
 
 from orchard_sim.sensors.embree_scene import EmbreeTriangles
+from orchard_sim.sensors.wire_kernel import wire_band, wire_coverage
 
 SECTIONS = 8
 """Sides of the polygonal cylinders the coarse filter casts against."""
@@ -116,50 +117,35 @@ class WireFootprint:
         if self.n_wires == 0:
             return WireCandidates(none, none, np.zeros(0), np.zeros((0, 3)), np.zeros(0))
         # Only firings whose heights over the tested range meet the wires' band go on.
-        reach = np.minimum(limit_m, self.max_range_m)
-        z0 = origins_m[:, 2]
-        z1 = z0 + reach * directions[:, 2]
-        low, high = self._z_band
-        near = np.flatnonzero((np.maximum(z0, z1) >= low) & (np.minimum(z0, z1) <= high))
-        origins = np.ascontiguousarray(origins_m[near], dtype=np.float32)
-        dirs = np.ascontiguousarray(directions[near], dtype=np.float32)
-        _, face = self._embree.first_hits(origins, dirs, reach[near].astype(np.float32))
+        limit_m = np.asarray(limit_m, dtype=float)
+        near, origins, dirs, reach = wire_band(
+            origins_m, directions, limit_m, self.max_range_m, *self._z_band
+        )
+        _, face = self._embree.first_hits(origins, dirs, reach)
         found = face >= 0
         ray = near[found]
         wire = self._wire_of_face[face[found]]
-        o = origins_m[ray].astype(float)
-        d = directions[ray].astype(float)
-        a, u = self.start[wire], self.axis[wire]
-        # Closest approach of the ray o + t d to the span a + s u (s within the span).
-        w0 = o - a
-        b = np.einsum("ij,ij->i", d, u)
-        dw, uw = np.einsum("ij,ij->i", d, w0), np.einsum("ij,ij->i", u, w0)
-        denom = np.maximum(1.0 - b * b, 1e-12)
-        s = np.clip((uw - b * dw) / denom, 0.0, self.length_m[wire])
-        q = a + s[:, None] * u
-        t = np.einsum("ij,ij->i", q - o, d)
-        gap = o + t[:, None] * d - q
-        delta = np.linalg.norm(gap, axis=1)
-        # The footprint's full width across the wire: the ellipse along the gap's direction.
-        # Its components along the beam's horizontal axis (d x z, normalised) and, the rest
-        # of it off the beam's direction, its vertical one.
-        across = gap / np.maximum(delta, 1e-12)[:, None]
-        level = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
-        c_h = (across[:, 0] * d[:, 1] - across[:, 1] * d[:, 0]) / level
-        c_d = np.einsum("ij,ij->i", across, d)
-        c_v = np.sqrt(np.maximum(1.0 - c_h * c_h - c_d * c_d, 0.0))
         beam = self.beam
-        width_h = beam.exit_width_m + beam.divergence_horizontal_rad * t
-        width_v = beam.exit_height_m + beam.divergence_vertical_rad * t
-        width = np.hypot(width_h * c_h, width_v * c_v)
-        # The wire's strip [delta - r, delta + r] against the footprint [-w/2, w/2].
-        lo = np.maximum(delta - self.radius_m, -0.5 * width)
-        hi = np.minimum(delta + self.radius_m, 0.5 * width)
-        share = np.clip((hi - lo) / np.maximum(width, 1e-12), 0.0, 1.0)
-        keep = (share > 0.0) & (t > 0.0) & (t < np.minimum(limit_m[ray], self.max_range_m))
-        aim = q[keep] - o[keep]
-        aim /= np.linalg.norm(aim, axis=1)[:, None]
-        return WireCandidates(ray[keep], wire[keep], t[keep], aim, share[keep])
+        # Closest approach to the span, and the share of the elliptical footprint across the
+        # wire: its components along the beam's horizontal axis (d x z, normalised) and, the
+        # rest of it off the beam's direction, its vertical one (:mod:`.wire_kernel`).
+        keep, t, share, aim = wire_coverage(
+            ray,
+            wire,
+            origins_m,
+            directions,
+            self.start,
+            self.axis,
+            self.length_m,
+            self.radius_m,
+            beam.exit_width_m,
+            beam.exit_height_m,
+            beam.divergence_horizontal_rad,
+            beam.divergence_vertical_rad,
+            limit_m,
+            self.max_range_m,
+        )
+        return WireCandidates(ray[keep], wire[keep], t[keep], aim[keep], share[keep])
 
     def close(self) -> None:
         """Stop the coarse filter's threads."""

@@ -28,14 +28,21 @@ class GroundPatches:
         self.cfg = cfg
         self.dry_friction = dry_friction
         self._salt = np.uint64(_SALT) + np.uint64(seed)
+        self._last_cells = np.zeros((0, 2), np.int64)
+        self._last_friction = np.zeros(0)
 
     def friction_at(self, xy_m: np.ndarray) -> np.ndarray:
         """(N,) sliding friction at world points (N, 2)."""
         cfg = self.cfg
         cells = np.floor(np.atleast_2d(xy_m) / cfg.patch_size_m).astype(np.int64)
+        # The wheels stay in their cells for many control steps (cells are metres wide).
+        if np.array_equal(cells, self._last_cells):
+            return self._last_friction.copy()
         u = place_uniform(cells[:, 0], cells[:, 1], np.full(len(cells), self._salt))
         wet = u < cfg.wet_grass_fraction
         bare = ~wet & (u < cfg.wet_grass_fraction + cfg.bare_soil_fraction)
-        return np.where(
+        friction = np.where(
             wet, cfg.wet_grass_friction, np.where(bare, cfg.bare_soil_friction, self.dry_friction)
         )
+        self._last_cells, self._last_friction = cells, friction
+        return friction.copy()

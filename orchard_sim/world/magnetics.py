@@ -28,6 +28,9 @@ sensor resolves.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -79,15 +82,50 @@ class SteelPostField:
         if self._tree is None or self.pole_strength == 0.0:
             return np.zeros(3)
         # The posts within reach of a neighbourhood, refreshed when the point has moved on.
-        if np.hypot(*(point[:2] - self._near_centre)) > 0.25 * self.reach_m:
+        if math.hypot(point[0] - self._near_centre[0], point[1] - self._near_centre[1]) > (
+            0.25 * self.reach_m
+        ):
             self._near = np.asarray(
                 self._tree.query_ball_point(point[:2], 1.25 * self.reach_m), dtype=int
             )
             self._near_centre = point[:2].copy()
         if len(self._near) == 0:
             return np.zeros(3)
-        to_top = point - self.top_m[self._near]
-        to_bottom = point - self.bottom_m[self._near]
-        top = to_top / np.linalg.norm(to_top, axis=1, keepdims=True) ** 3
-        bottom = to_bottom / np.linalg.norm(to_bottom, axis=1, keepdims=True) ** 3
-        return np.asarray(self.pole_strength * (top - bottom).sum(axis=0))
+        return _poles_field(point, self.top_m, self.bottom_m, self._near, self.pole_strength)
+
+
+@numba.njit(cache=True, nogil=True)
+def _poles_field(
+    point_m: np.ndarray,
+    top_m: np.ndarray,
+    bottom_m: np.ndarray,
+    near: np.ndarray,
+    pole_strength: float,
+) -> np.ndarray:
+    """The pole pairs' field at one point: the pole model's sum over the ``near`` posts.
+
+    One loop where NumPy made a dozen (K, 3) temporaries per IMU sample, to the bit what they
+    gave: the norm sums ``(x^2 + y^2) + z^2``, the cube is libm's ``pow``, the posts add in
+    order.
+    """
+    total = np.zeros(3)
+    for k in range(len(near)):
+        post = near[k]
+        t0, t1, t2 = (
+            point_m[0] - top_m[post, 0],
+            point_m[1] - top_m[post, 1],
+            point_m[2] - top_m[post, 2],
+        )
+        b0 = point_m[0] - bottom_m[post, 0]
+        b1 = point_m[1] - bottom_m[post, 1]
+        b2 = point_m[2] - bottom_m[post, 2]
+        top_cubed = math.pow(math.sqrt((t0 * t0 + t1 * t1) + t2 * t2), 3.0)
+        bottom_cubed = math.pow(math.sqrt((b0 * b0 + b1 * b1) + b2 * b2), 3.0)
+        terms = (
+            t0 / top_cubed - b0 / bottom_cubed,
+            t1 / top_cubed - b1 / bottom_cubed,
+            t2 / top_cubed - b2 / bottom_cubed,
+        )
+        for i in range(3):
+            total[i] = terms[i] if k == 0 else total[i] + terms[i]
+    return pole_strength * total

@@ -1,0 +1,190 @@
+"""The compiled field-realism kernels give, to the bit, what the NumPy they replaced gave.
+
+The closed loop downstream (KISS-ICP in a factor graph) turns a 1e-13 m change in a range
+into a different run, so each kernel is held here to the NumPy expressions it replaced
+(copied below as they were), on seeded random inputs that reach every branch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchard_sim.sensors.imu import ADC_COUNTS, _readout
+from orchard_sim.sensors.lidar_kernel import footprint_edges, footprint_mix, grass_ranges, rays_on
+from orchard_sim.sensors.wire_kernel import wire_band, wire_coverage
+from orchard_sim.world.magnetics import _poles_field
+
+
+def _unit(rng: np.random.Generator, n: int) -> np.ndarray:
+    v = rng.standard_normal((n, 3))
+    return v / np.linalg.norm(v, axis=1)[:, None]
+
+
+def _wire_coverage_numpy(ray, wire, origins_m, directions, start, axis, length_m, r, beam, limit):
+    o = origins_m[ray].astype(float)
+    d = directions[ray].astype(float)
+    a, u = start[wire], axis[wire]
+    w0 = o - a
+    b = np.einsum("ij,ij->i", d, u)
+    dw, uw = np.einsum("ij,ij->i", d, w0), np.einsum("ij,ij->i", u, w0)
+    denom = np.maximum(1.0 - b * b, 1e-12)
+    s = np.clip((uw - b * dw) / denom, 0.0, length_m[wire])
+    q = a + s[:, None] * u
+    t = np.einsum("ij,ij->i", q - o, d)
+    gap = o + t[:, None] * d - q
+    delta = np.linalg.norm(gap, axis=1)
+    across = gap / np.maximum(delta, 1e-12)[:, None]
+    level = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+    c_h = (across[:, 0] * d[:, 1] - across[:, 1] * d[:, 0]) / level
+    c_d = np.einsum("ij,ij->i", across, d)
+    c_v = np.sqrt(np.maximum(1.0 - c_h * c_h - c_d * c_d, 0.0))
+    width_h = beam[0] + beam[2] * t
+    width_v = beam[1] + beam[3] * t
+    width = np.hypot(width_h * c_h, width_v * c_v)
+    lo = np.maximum(delta - r, -0.5 * width)
+    hi = np.minimum(delta + r, 0.5 * width)
+    share = np.clip((hi - lo) / np.maximum(width, 1e-12), 0.0, 1.0)
+    keep = (share > 0.0) & (t > 0.0) & (t < np.minimum(limit[ray], 30.0))
+    aim = q[keep] - o[keep]
+    aim /= np.linalg.norm(aim, axis=1)[:, None]
+    return keep, t[keep], share[keep], aim
+
+
+def test_the_wire_footprint_kernels_are_the_numpy_they_replaced() -> None:
+    rng = np.random.default_rng(11)
+    n, n_wires = 20_000, 40
+    origins = (rng.uniform(-5.0, 5.0, (n, 3)) + np.array([0.0, 0.0, 1.5])).astype(np.float32)
+    directions = _unit(rng, n)
+    limit = np.where(rng.random(n) < 0.2, np.inf, rng.uniform(0.5, 60.0, n))
+    start = rng.uniform(-8.0, 8.0, (n_wires, 3))
+    span = rng.uniform(-8.0, 8.0, (n_wires, 3))
+    length = np.linalg.norm(span, axis=1)
+    axis = span / length[:, None]
+    # The band: the same rays and float32 arrays as the NumPy selection.
+    near, o32, d32, reach32 = wire_band(origins, directions, limit, 30.0, 0.8, 2.2)
+    reach = np.minimum(limit, 30.0)
+    z0 = origins[:, 2]
+    z1 = z0 + reach * directions[:, 2]
+    want = np.flatnonzero((np.maximum(z0, z1) >= 0.8) & (np.minimum(z0, z1) <= 2.2))
+    assert 0 < len(near) < n
+    np.testing.assert_array_equal(near, want)
+    np.testing.assert_array_equal(o32, origins[want])
+    np.testing.assert_array_equal(d32, directions[want].astype(np.float32))
+    np.testing.assert_array_equal(reach32, reach[want].astype(np.float32))
+    # The geometry: wide beams so that a good share of the pairs is covered.
+    ray = near
+    wire = rng.integers(0, n_wires, len(ray))
+    beam = (0.3, 0.2, 0.05, 0.03)
+    keep, t, share, aim = wire_coverage(
+        ray, wire, origins, directions, start, axis, length, 0.5, *beam, limit, 30.0
+    )
+    want_keep, want_t, want_share, want_aim = _wire_coverage_numpy(
+        ray, wire, origins, directions, start, axis, length, 0.5, beam, limit
+    )
+    assert 100 < want_keep.sum() < len(ray)
+    np.testing.assert_array_equal(keep, want_keep)
+    np.testing.assert_array_equal(t[keep], want_t)
+    np.testing.assert_array_equal(share[keep], want_share)
+    np.testing.assert_array_equal(aim[keep], want_aim)
+
+
+def _footprint_numpy(distance_m, face, category, element, n_lasers, edge_at, step, field):
+    """Lidar._footprint_returns as it was (NumPy), with the draws given."""
+    reflect = np.linspace(0.2, 0.5, category.max() + 1)
+    d2 = distance_m.reshape(-1, n_lasers)
+    following = np.roll(d2, -1, axis=0)
+    both = np.isfinite(d2) & np.isfinite(following)
+    edge = both.copy()
+    edge[both] = np.abs(d2[both] - following[both]) > 0.1
+    cols, lasers = np.nonzero(edge)
+    next_cols = (cols + 1) % d2.shape[0]
+    a, b = cols * n_lasers + lasers, next_cols * n_lasers + lasers
+    apart = (category[face[a]] != category[face[b]]) | (element[face[a]] != element[face[b]])
+    cols, lasers, next_cols = cols[apart], lasers[apart], next_cols[apart]
+    near = np.minimum(d2[cols, lasers], d2[next_cols, lasers])
+    width_rad = field[0] + field[1] / near
+    edge_at = edge_at[: len(cols)]
+    new_distance, new_face = distance_m.copy(), face.copy()
+    for own, other, offset in ((cols, next_cols, edge_at), (next_cols, cols, step - edge_at)):
+        share = np.clip((0.5 * width_rad - offset) / width_rad, 0.0, 0.5)
+        hit_by = share > 0.0
+        ray = own[hit_by] * n_lasers + lasers[hit_by]
+        far = other[hit_by] * n_lasers + lasers[hit_by]
+        r_own, r_far = distance_m[ray], distance_m[far]
+        p_own = (1.0 - share[hit_by]) * reflect[category[face[ray]]] / r_own**2
+        p_far = share[hit_by] * reflect[category[face[far]]] / r_far**2
+        merged = np.abs(r_own - r_far) < field[2]
+        mixed = (p_own * r_own + p_far * r_far) / (p_own + p_far)
+        stronger = p_far > p_own
+        new_distance[ray] = np.where(merged, mixed, np.where(stronger, r_far, r_own))
+        new_face[ray] = np.where(~merged & stronger, face[far], face[ray])
+    return (cols, lasers, next_cols), new_distance, new_face, reflect
+
+
+def test_the_edge_footprint_and_grass_kernels_are_the_numpy_they_replaced() -> None:
+    rng = np.random.default_rng(12)
+    n_lasers, n_cols = 16, 1800
+    n = n_lasers * n_cols
+    n_faces = 500
+    category = rng.integers(0, 4, n_faces).astype(np.int16)
+    element = rng.integers(0, 30, n_faces).astype(np.int32)
+    # Runs of rays on one face (no edge), steps between faces, misses.
+    face = np.repeat(rng.integers(0, n_faces, n // 8), 8).astype(np.int32)
+    face[rng.random(n) < 0.05] = -1
+    distance = np.where(face >= 0, rng.uniform(0.5, 40.0, n), np.inf)
+    step = 2.0 * np.pi / n_cols
+    edge_at = rng.uniform(0.0, step, n)
+    field = (3e-3, 0.0127, 0.3)  # divergence (rad), exit width (m), pulse resolution (m)
+    (cols, lasers, next_cols), want_d, want_f, reflect = _footprint_numpy(
+        distance, face, category, element, n_lasers, edge_at, step, field
+    )
+    got = footprint_edges(distance, face, category, element, n_lasers, 0.1)
+    assert len(cols) > 1000
+    for g, w in zip(got, (cols, lasers, next_cols), strict=True):
+        np.testing.assert_array_equal(g, w)
+    new_d, new_f = footprint_mix(
+        *got, edge_at[: len(cols)], step, distance, face, category, reflect, n_lasers, *field
+    )
+    assert (new_d != distance).sum() > 100
+    np.testing.assert_array_equal(new_d, want_d)
+    np.testing.assert_array_equal(new_f, want_f)
+    # The grass: ground rays (category 0) shortened as Lidar._grass_returns did.
+    normal = _unit(rng, n_faces).astype(np.float32)
+    dirs = _unit(rng, n)
+    idx = rays_on(face, category, 0)
+    want_idx = np.flatnonzero(face >= 0)
+    want_idx = want_idx[category[face[want_idx]] == 0]
+    np.testing.assert_array_equal(idx, want_idx)
+    depth = rng.exponential(0.05, len(idx))
+    sin_grazing = np.abs(np.einsum("ij,ij->i", normal[face[idx]], dirs[idx]))
+    shorter = np.maximum(0.1 - depth, 0.0) / np.maximum(sin_grazing, 1e-3)
+    want = distance.copy()
+    want[idx] = np.maximum(distance[idx] - shorter, 0.5 * distance[idx])
+    np.testing.assert_array_equal(grass_ranges(idx, distance, face, normal, dirs, depth, 0.1), want)
+
+
+def test_the_imu_readout_and_post_field_kernels_are_the_numpy_they_replaced() -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(2000):
+        value = rng.normal(0.0, 30.0, 3)
+        offset, tempco = rng.normal(0.0, 0.5, 3), rng.normal(0.0, 0.01, 3)
+        warm_k = float(rng.uniform(0.0, 15.0))
+        lsb = 2.0 * 39.2 / ADC_COUNTS
+        counts = np.round((value + offset + tempco * warm_k) / lsb)
+        np.clip(counts, -ADC_COUNTS // 2, ADC_COUNTS // 2 - 1, out=counts)
+        np.testing.assert_array_equal(_readout(value, offset, tempco, warm_k, 39.2), counts * lsb)
+    # Saturated and half-LSB values round as np.round does (half to even).
+    lsb = 2.0 * 1.0 / ADC_COUNTS
+    halves = np.array([0.5, 1.5, -2.5]) * lsb
+    np.testing.assert_array_equal(
+        _readout(halves, np.zeros(3), np.zeros(3), 0.0, 1.0), [0.0, 2 * lsb, -2 * lsb]
+    )
+    top, bottom = rng.uniform(-15, 15, (60, 3)), rng.uniform(-15, 15, (60, 3))
+    for _ in range(200):
+        point = rng.uniform(-15, 15, 3)
+        near = rng.choice(60, rng.integers(1, 60), replace=False)
+        to_top, to_bottom = point - top[near], point - bottom[near]
+        t = to_top / np.linalg.norm(to_top, axis=1, keepdims=True) ** 3
+        b = to_bottom / np.linalg.norm(to_bottom, axis=1, keepdims=True) ** 3
+        want = 2.5e-7 * (t - b).sum(axis=0)
+        np.testing.assert_array_equal(_poles_field(point, top, bottom, near, 2.5e-7), want)
