@@ -29,6 +29,8 @@ from orchard_sim.sensors.raycast_kernel import (
     PASS_NONE,
     coherent_pass,
     leaf_step,
+    restart_rays,
+    take_hits,
 )
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.mesh import StaticMesh
@@ -197,20 +199,6 @@ class SceneRaycaster:
         """Stop the caster's threads (casting afterwards starts them again)."""
         self._embree.close()
 
-    def _exit_distance(self, points: np.ndarray, dirs: np.ndarray, prim: np.ndarray) -> np.ndarray:
-        """Distance from points on leaf clusters to where rays along ``dirs`` leave them."""
-        rot = self._ellipsoid_rotation[prim]
-        radii = self._ellipsoid_radii[prim]
-        local_p = np.einsum("nji,nj->ni", rot, points - self._ellipsoid_centre[prim]) / radii
-        local_d = np.einsum("nji,nj->ni", rot, dirs) / radii
-        a = np.einsum("ij,ij->i", local_d, local_d)
-        b = 2.0 * np.einsum("ij,ij->i", local_p, local_d)
-        c = np.einsum("ij,ij->i", local_p, local_p) - 1.0
-        disc = b * b - 4.0 * a * c
-        # Grazing hits on the tessellation just outside the true ellipsoid: no skip.
-        t_exit = (-b + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-        return np.where(disc > 0.0, np.maximum(t_exit, 0.0), 0.0)
-
     def cast(
         self,
         origins_m: np.ndarray,
@@ -284,23 +272,23 @@ class SceneRaycaster:
                 break
             # Restart beyond the cluster (entering rays) or just beyond the leaf (leaving rays);
             # the hit is undone until something further is found.
-            skip = np.zeros(len(go_on))
-            skip[through] = self._exit_distance(
-                origins[go_on[through]] + dirs[go_on[through]] * distance[go_on[through], None],
-                dirs[go_on[through]],
-                self.face_primitive[face[go_on[through]]],
+            start, towards, remaining = restart_rays(
+                go_on,
+                through,
+                origins,
+                dirs,
+                distance,
+                face,
+                travelled,
+                limit_m,
+                self.face_primitive,
+                self._ellipsoid_centre,
+                self._ellipsoid_rotation,
+                self._ellipsoid_radii,
+                RESTART_OFFSET_M,
             )
-            travelled[go_on] = distance[go_on] + skip + RESTART_OFFSET_M
-            distance[go_on] = np.inf
-            face[go_on] = -1
-            start = origins[go_on] + dirs[go_on] * travelled[go_on, None].astype(np.float32)
-            remaining = (limit_m[go_on] - travelled[go_on]).astype(np.float32)
-            t_next, prim_next = self._first_hits(start, dirs[go_on], remaining)
-            hit = prim_next >= 0
-            hit_rays = go_on[hit]
-            distance[hit_rays] = travelled[hit_rays] + t_next[hit]
-            face[hit_rays] = prim_next[hit]
-            active = hit_rays[self._is_leaf[prim_next[hit]]]
+            t_next, face_next = self._first_hits(start, towards, remaining)
+            active = take_hits(go_on, t_next, face_next, travelled, distance, face, self._is_leaf)
         if self.moving is not None and ray_time_s is not None:
             assert np.ndim(max_range_m) == 0, "moving obstacles are met within one range"
             self._meet_moving(origins, dirs, ray_time_s, max_range_m, distance, face)

@@ -4,8 +4,10 @@ After each pass, every ray that met a leaf cluster's surface decides whether it 
 (:mod:`orchard_sim.sensors.raycast`): entering a cluster it passes with the canopy's porosity
 (a draw, or the coherent hash of the spot it enters at); leaving one it always goes on. In
 NumPy the decision is a dozen array operations on a few thousand rays per pass, eight passes a
-scan; here it is one loop. Where a ray restarts stays in NumPy: the closed loop downstream
-(KISS-ICP in a factor graph) turned a 1e-13 m change in the ranges into a different run.
+scan; here it is one loop. Where a ray restarts (:func:`restart_rays`) and what it meets next
+(:func:`take_hits`) are compiled too, to the bit what NumPy made of them: the closed loop
+downstream (KISS-ICP in a factor graph) turned a 1e-13 m change in the ranges into a
+different run (``tests/sensors/test_kernels.py`` holds them to the NumPy).
 """
 
 from __future__ import annotations
@@ -130,3 +132,96 @@ def leaf_step(
         through[g] = entering
         g += 1
     return go_on[:g], through[:g]
+
+
+@numba.njit(cache=True, nogil=True)
+def restart_rays(
+    go_on: np.ndarray,
+    through: np.ndarray,
+    origins: np.ndarray,
+    dirs: np.ndarray,
+    distance: np.ndarray,
+    face: np.ndarray,
+    travelled: np.ndarray,
+    limit_m: np.ndarray,
+    face_primitive: np.ndarray,
+    centre_m: np.ndarray,
+    rotation: np.ndarray,
+    radii_m: np.ndarray,
+    restart_offset_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the rays ``go_on`` restart, and the float32 rays Embree casts from there.
+
+    A ray that entered its cluster (``through``) skips to where it leaves the analytic
+    ellipsoid; every one restarts ``restart_offset_m`` beyond. Sets ``travelled`` and undoes
+    the hit (``distance`` inf, ``face`` -1) in place. Returns the restart points, the
+    directions and the ranges left, as float32.
+
+    The numbers are NumPy's to the bit (:meth:`SceneRaycaster.cast` made them so before):
+    ``einsum("nji,nj->ni")`` sums ``(r0 p0 + r1 p1) + r2 p2``, a three-term
+    ``einsum("ij,ij->i")`` ``(x0 y0 + x2 y2) + x1 y1``; the restart point is float32
+    arithmetic, as NumPy's on float32 arrays.
+    """
+    n = len(go_on)
+    start = np.empty((n, 3), np.float32)
+    towards = np.empty((n, 3), np.float32)
+    remaining = np.empty(n, np.float32)
+    lp = np.empty(3)
+    ld = np.empty(3)
+    for k in range(n):
+        ray = go_on[k]
+        skip = 0.0
+        if through[k]:
+            prim = face_primitive[face[ray]]
+            d = distance[ray]
+            p0 = np.float64(origins[ray, 0]) + np.float64(dirs[ray, 0]) * d - centre_m[prim, 0]
+            p1 = np.float64(origins[ray, 1]) + np.float64(dirs[ray, 1]) * d - centre_m[prim, 1]
+            p2 = np.float64(origins[ray, 2]) + np.float64(dirs[ray, 2]) * d - centre_m[prim, 2]
+            r = rotation[prim]
+            for i in range(3):
+                lp[i] = ((r[0, i] * p0 + r[1, i] * p1) + r[2, i] * p2) / radii_m[prim, i]
+                ld[i] = (
+                    (r[0, i] * np.float64(dirs[ray, 0]) + r[1, i] * np.float64(dirs[ray, 1]))
+                    + r[2, i] * np.float64(dirs[ray, 2])
+                ) / radii_m[prim, i]
+            a = (ld[0] * ld[0] + ld[2] * ld[2]) + ld[1] * ld[1]
+            b = 2.0 * ((lp[0] * ld[0] + lp[2] * ld[2]) + lp[1] * ld[1])
+            c = ((lp[0] * lp[0] + lp[2] * lp[2]) + lp[1] * lp[1]) - 1.0
+            disc = b * b - 4.0 * a * c
+            # Grazing hits on the tessellation just outside the true ellipsoid: no skip.
+            if disc > 0.0:
+                skip = max((-b + np.sqrt(max(disc, 0.0))) / (2.0 * a), 0.0)
+        travelled[ray] = distance[ray] + skip + restart_offset_m
+        distance[ray] = np.inf
+        face[ray] = -1
+        t32 = np.float32(travelled[ray])
+        for i in range(3):
+            start[k, i] = origins[ray, i] + dirs[ray, i] * t32
+            towards[k, i] = dirs[ray, i]
+        remaining[k] = np.float32(limit_m[ray] - travelled[ray])
+    return start, towards, remaining
+
+
+@numba.njit(cache=True, nogil=True)
+def take_hits(
+    go_on: np.ndarray,
+    t_next: np.ndarray,
+    face_next: np.ndarray,
+    travelled: np.ndarray,
+    distance: np.ndarray,
+    face: np.ndarray,
+    is_leaf: np.ndarray,
+) -> np.ndarray:
+    """Record the restarted rays' hits (in place); returns those that met a leaf again."""
+    active = np.empty(len(go_on), np.int64)
+    g = 0
+    for k in range(len(go_on)):
+        if face_next[k] < 0:
+            continue
+        ray = go_on[k]
+        distance[ray] = travelled[ray] + np.float64(t_next[k])
+        face[ray] = face_next[k]
+        if is_leaf[face_next[k]]:
+            active[g] = ray
+            g += 1
+    return active[:g]

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from nav_stack.geometry import quat_to_matrix
 from orchard_sim.sensors.imu import ADC_COUNTS, _readout
 from orchard_sim.sensors.lidar_kernel import footprint_edges, footprint_mix, grass_ranges, rays_on
+from orchard_sim.sensors.raycast_kernel import restart_rays, take_hits
 from orchard_sim.sensors.wire_kernel import wire_band, wire_coverage
 from orchard_sim.world.magnetics import _poles_field
 
@@ -188,3 +190,80 @@ def test_the_imu_readout_and_post_field_kernels_are_the_numpy_they_replaced() ->
         b = to_bottom / np.linalg.norm(to_bottom, axis=1, keepdims=True) ** 3
         want = 2.5e-7 * (t - b).sum(axis=0)
         np.testing.assert_array_equal(_poles_field(point, top, bottom, near, 2.5e-7), want)
+
+
+def _restart_numpy(go_on, through, origins, dirs, distance, travelled, limit, prim, c, rot, radii):
+    """SceneRaycaster.cast's restart as it was (NumPy)."""
+    g = go_on[through]
+    points = origins[g] + dirs[g] * distance[g, None]
+    p = prim[g]
+    local_p = np.einsum("nji,nj->ni", rot[p], points - c[p]) / radii[p]
+    local_d = np.einsum("nji,nj->ni", rot[p], dirs[g]) / radii[p]
+    a = np.einsum("ij,ij->i", local_d, local_d)
+    b = 2.0 * np.einsum("ij,ij->i", local_p, local_d)
+    cc = np.einsum("ij,ij->i", local_p, local_p) - 1.0
+    disc = b * b - 4.0 * a * cc
+    t_exit = (-b + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    skip = np.zeros(len(go_on))
+    skip[through] = np.where(disc > 0.0, np.maximum(t_exit, 0.0), 0.0)
+    travelled[go_on] = distance[go_on] + skip + 1e-3
+    start = origins[go_on] + dirs[go_on] * travelled[go_on, None].astype(np.float32)
+    return start, dirs[go_on], (limit[go_on] - travelled[go_on]).astype(np.float32)
+
+
+def test_the_leaf_restart_kernels_are_the_numpy_they_replaced() -> None:
+    rng = np.random.default_rng(14)
+    n_prims = 300
+    centre = rng.uniform(-10.0, 10.0, (n_prims, 3))
+    q = rng.standard_normal((n_prims, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    rotation = quat_to_matrix(q)
+    radii = rng.uniform(0.2, 1.0, (n_prims, 3))
+    for n in (1, 2, 7, 5000):  # NumPy picks its loops by size: small batches too
+        origins = rng.uniform(-10.0, 10.0, (n, 3)).astype(np.float32)
+        dirs = _unit(rng, n).astype(np.float32)
+        # Rays that hit the surface of their cluster: from its centre outwards, or inwards.
+        face = rng.integers(0, n_prims, n).astype(np.int32)
+        distance = rng.uniform(0.1, 30.0, n)
+        limit = np.full(n, 100.0) if n % 2 else rng.uniform(30.0, 100.0, n)
+        go_on = np.sort(rng.choice(n, max(1, n // 2), replace=False))
+        through = rng.random(len(go_on)) < 0.7
+        # Half the entering rays start inside their ellipsoid (a real exit), half anywhere.
+        inside = go_on[through][::2]
+        offset = radii[face[inside]] * 0.5 * _unit(rng, len(inside))
+        at = centre[face[inside]] + np.einsum("nij,nj->ni", rotation[face[inside]], offset)
+        origins[inside] = (at - dirs[inside] * distance[inside, None]).astype(np.float32)
+        travelled = np.zeros(n)
+        want = _restart_numpy(
+            go_on, through, origins, dirs, distance, travelled, limit, face, centre, rotation, radii
+        )
+        got_travelled, got_distance, got_face = np.zeros(n), distance.copy(), face.copy()
+        got = restart_rays(
+            go_on,
+            through,
+            origins,
+            dirs,
+            got_distance,
+            got_face,
+            got_travelled,
+            limit,
+            np.arange(n_prims, dtype=np.int32),
+            centre,
+            rotation,
+            radii,
+            1e-3,
+        )
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+        np.testing.assert_array_equal(got_travelled, travelled)
+        assert np.all(np.isinf(got_distance[go_on])) and np.all(got_face[go_on] == -1)
+        # The hits of the restarted rays: recorded, and the leaves among them go on.
+        t_next = rng.uniform(0.0, 5.0, len(go_on)).astype(np.float32)
+        face_next = np.where(rng.random(len(go_on)) < 0.3, -1, rng.integers(0, n_prims, len(go_on)))
+        is_leaf = rng.random(n_prims) < 0.5
+        active = take_hits(go_on, t_next, face_next, got_travelled, got_distance, got_face, is_leaf)
+        hit = face_next >= 0
+        np.testing.assert_array_equal(got_distance[go_on[hit]], travelled[go_on[hit]] + t_next[hit])
+        np.testing.assert_array_equal(got_face[go_on[hit]], face_next[hit])
+        np.testing.assert_array_equal(active, go_on[hit][is_leaf[face_next[hit]]])
+    assert through.sum() > 1000
