@@ -291,7 +291,7 @@ class SceneRaycaster:
             active = take_hits(go_on, t_next, face_next, travelled, distance, face, self._is_leaf)
         if self.moving is not None and ray_time_s is not None:
             assert np.ndim(max_range_m) == 0, "moving obstacles are met within one range"
-            self._meet_moving(origins, dirs, ray_time_s, max_range_m, distance, face)
+            self._meet_moving(origins, dirs, ray_time_s, float(max_range_m), distance, face)
         return RayHits(distance, face, layers, self.face_category, self.face_element)
 
     def _meet_moving(
