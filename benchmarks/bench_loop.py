@@ -85,6 +85,11 @@ for RTK (measured 2026-12-24: the ideal robot drove 6.4 m of the 20 s where the 
 one drove 18.5 m)."""
 
 
+REALISM_ROUNDS = 5
+"""Interleaved ideal / field pairs behind the realism cost: on a shared host the medians of
+three pairs said 8.7 % in one run and 37.5 % in the next, with the same code (2026-12-24)."""
+
+
 def _believed(realism: str) -> dict[str, float]:
     """The localizer's receiver belief for ``realism`` (the README's debugging advice)."""
     return IDEAL_RECEIVER_BELIEF if realism == "ideal" else {}
@@ -155,17 +160,19 @@ def main() -> None:
         )
     rtfs: dict[str, list[float]] = {"ideal": [], "field": []}
     distance: dict[str, float] = {}
-    for _ in range(3):
+    for _ in range(REALISM_ROUNDS):
         for profile in rtfs:
             rtf, metrics = loop_rtf(False, profile)
             rtfs[profile].append(rtf)
             distance[profile] = metrics["distance_driven_m"]
     ideal, field = (float(np.median(rtfs[p])) for p in ("ideal", "field"))
     cost = 1.0 - field / ideal
+    pairs = [100.0 * (1.0 - f / i) for i, f in zip(rtfs["ideal"], rtfs["field"], strict=True)]
     print(
         f"whole loop, 400 trees, realism ideal RTF {ideal:4.2f}, field RTF {field:4.2f}: "
         f"field costs {100 * cost:.1f} % [bar <= 15 %: {'ok' if cost <= 0.15 else 'MISSED'}] "
-        f"(medians of 3 interleaved runs each; driven {distance['ideal']:.1f} m / "
+        f"(medians of {REALISM_ROUNDS} interleaved runs each, one pair's cost "
+        f"{min(pairs):.0f}-{max(pairs):.0f} %; driven {distance['ideal']:.1f} m / "
         f"{distance['field']:.1f} m)"
     )
 
