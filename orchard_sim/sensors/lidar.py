@@ -30,6 +30,7 @@ from orchard_sim.sensors.lidar_kernel import (
     footprint_edges,
     footprint_mix,
     grass_ranges,
+    kept_returns,
     rays_on,
 )
 from orchard_sim.sensors.noise import GaussianNoise
@@ -60,6 +61,7 @@ time (receiver noise)."""
 _DETECTION_EXPONENT = 10.0 / (DETECTION_SOFTNESS_DB * np.log(10.0))
 
 _NO_SHARE = np.zeros(0)
+_NO_INTENSITY = np.zeros(0, np.uint8)
 
 EDGE_MIN_M = 0.1
 """Consecutive firings of a laser on two objects this far apart in range straddle an edge."""
@@ -299,25 +301,34 @@ class Lidar(SensorBase):
             if self.grass_height_m > 0.0:
                 hits = self._grass_returns(hits, world_dirs, rng)
             measured, returned, intensity = self._field_returns(hits, world_dirs, rng)
-        keep = (
-            returned
-            & (measured >= self.cfg.min_range_m)
-            & (measured <= self.cfg.max_range_m)
-            & (rng.random(len(measured)) >= self.cfg.dropout_probability)
+        points, r, ring, azimuth, offset, kept_intensity, category, element = kept_returns(
+            returned,
+            measured,
+            self.cfg.min_range_m,
+            self.cfg.max_range_m,
+            rng.random(len(measured)),
+            self.cfg.dropout_probability,
+            self.directions,
+            self.ring,
+            self.azimuth_rad,
+            self.time_offset_s,
+            _NO_INTENSITY if intensity is None else intensity,
+            hits.face,
+            hits.face_category,
+            hits.face_element,
         )
-        r = measured[keep]
         scan = LidarScan(
             stamp_s=start,
             sweep_duration_s=self.sweep_s,
-            points_m=self.directions[keep] * r[:, None],
+            points_m=points,
             range_m=r,
-            ring=self.ring[keep],
-            azimuth_rad=self.azimuth_rad[keep],
-            time_offset_s=self.time_offset_s[keep],
+            ring=ring,
+            azimuth_rad=azimuth,
+            time_offset_s=offset,
             extrinsics=self.extrinsics,
-            intensity=None if intensity is None else intensity[keep],
+            intensity=None if intensity is None else kept_intensity,
         )
-        return scan, LidarLabels(*hits.labels(keep))
+        return scan, LidarLabels(category, element)
 
     def _footprint_returns(self, hits: RayHits, rng: np.random.Generator) -> RayHits:
         """The returns of beams with a footprint: mixed pixels where one straddles an edge.

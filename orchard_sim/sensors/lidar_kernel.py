@@ -210,3 +210,75 @@ def grass_ranges(
         shorter = above_soil / max(sin_grazing, 1e-3)
         out[ray] = max(distance_m[ray] - shorter, 0.5 * distance_m[ray])
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def kept_returns(
+    returned: np.ndarray,
+    measured_m: np.ndarray,
+    min_range_m: float,
+    max_range_m: float,
+    dropout_draws: np.ndarray,
+    dropout_probability: float,
+    directions: np.ndarray,
+    ring: np.ndarray,
+    azimuth_rad: np.ndarray,
+    time_offset_s: np.ndarray,
+    intensity: np.ndarray,
+    face: np.ndarray,
+    face_category: np.ndarray,
+    face_element: np.ndarray,
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]:
+    """The returns a scan keeps (detected, within range, not dropped) and their fields.
+
+    One pass where NumPy made a mask and nine gathers over 28,800 rays (about 1.5 ms a scan).
+    Returns points (the believed direction times the range), ranges, rings, azimuths, time
+    offsets, intensities (empty if ``intensity`` is) and the labels: category and element
+    (-1 for none).
+    """
+    n = len(measured_m)
+    keep = np.empty(n, np.int64)
+    k = 0
+    for ray in range(n):
+        r = measured_m[ray]
+        if (
+            returned[ray]
+            and r >= min_range_m
+            and r <= max_range_m
+            and dropout_draws[ray] >= dropout_probability
+        ):
+            keep[k] = ray
+            k += 1
+    points = np.empty((k, 3))
+    range_m = np.empty(k)
+    rings = np.empty(k, ring.dtype)
+    azimuths = np.empty(k, azimuth_rad.dtype)
+    offsets = np.empty(k, time_offset_s.dtype)
+    intensities = np.empty(k if len(intensity) else 0, intensity.dtype)
+    category = np.full(k, -1, np.int16)
+    element = np.full(k, -1, np.int32)
+    for j in range(k):
+        ray = keep[j]
+        r = measured_m[ray]
+        for i in range(3):
+            points[j, i] = directions[ray, i] * r
+        range_m[j] = r
+        rings[j] = ring[ray]
+        azimuths[j] = azimuth_rad[ray]
+        offsets[j] = time_offset_s[ray]
+        if len(intensity):
+            intensities[j] = intensity[ray]
+        f = face[ray]
+        if f >= 0:
+            category[j] = face_category[f]
+            element[j] = face_element[f]
+    return points, range_m, rings, azimuths, offsets, intensities, category, element

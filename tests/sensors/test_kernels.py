@@ -11,7 +11,13 @@ import numpy as np
 
 from nav_stack.geometry import quat_to_matrix
 from orchard_sim.sensors.imu import ADC_COUNTS, _readout
-from orchard_sim.sensors.lidar_kernel import footprint_edges, footprint_mix, grass_ranges, rays_on
+from orchard_sim.sensors.lidar_kernel import (
+    footprint_edges,
+    footprint_mix,
+    grass_ranges,
+    kept_returns,
+    rays_on,
+)
 from orchard_sim.sensors.raycast_kernel import restart_rays, take_hits
 from orchard_sim.sensors.wire_kernel import wire_band, wire_coverage
 from orchard_sim.world.magnetics import _poles_field
@@ -267,3 +273,55 @@ def test_the_leaf_restart_kernels_are_the_numpy_they_replaced() -> None:
         np.testing.assert_array_equal(got_face[go_on[hit]], face_next[hit])
         np.testing.assert_array_equal(active, go_on[hit][is_leaf[face_next[hit]]])
     assert through.sum() > 1000
+
+
+def test_the_kept_returns_kernel_is_the_numpy_it_replaced() -> None:
+    rng = np.random.default_rng(15)
+    n, n_faces = 28_800, 1000
+    measured = np.where(rng.random(n) < 0.1, np.inf, rng.uniform(0.0, 120.0, n))
+    returned = rng.random(n) < 0.8
+    draws = rng.random(n)
+    directions = _unit(rng, n)
+    ring, azimuth, offset = rng.integers(0, 16, n), rng.random(n), rng.random(n)
+    intensity = rng.integers(0, 256, n).astype(np.uint8)
+    face = np.where(rng.random(n) < 0.1, -1, rng.integers(0, n_faces, n)).astype(np.int32)
+    category = rng.integers(0, 7, n_faces).astype(np.int16)
+    element = rng.integers(0, 50, n_faces).astype(np.int32)
+    keep = returned & (measured >= 0.3) & (measured <= 100.0) & (draws >= 0.05)
+    r = measured[keep]
+    found = face[keep] >= 0
+    want_category = np.full(len(r), -1, np.int16)
+    want_element = np.full(len(r), -1, np.int32)
+    want_category[found] = category[face[keep][found]]
+    want_element[found] = element[face[keep][found]]
+    for kept_intensity in (intensity, np.zeros(0, np.uint8)):
+        got = kept_returns(
+            returned,
+            measured,
+            0.3,
+            100.0,
+            draws,
+            0.05,
+            directions,
+            ring,
+            azimuth,
+            offset,
+            kept_intensity,
+            face,
+            category,
+            element,
+        )
+        want = (
+            directions[keep] * r[:, None],
+            r,
+            ring[keep],
+            azimuth[keep],
+            offset[keep],
+            kept_intensity[keep] if len(kept_intensity) else kept_intensity,
+            want_category,
+            want_element,
+        )
+        assert 10_000 < len(r) < n
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == w.dtype
+            np.testing.assert_array_equal(g, w)
