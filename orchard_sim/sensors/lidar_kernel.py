@@ -3,8 +3,11 @@
 What a return measures, whether it is detected and its intensity
 (:meth:`orchard_sim.sensors.lidar.Lidar._field_returns`) are a dozen products per ray; as
 NumPy operations over 28,800 rays they cost about 2.5 ms a scan in temporaries, here one loop.
-The random draws are made by the caller, in NumPy, in the order they always were, so a scan
-is the one it was.
+So are the mixed pixels at edges (:func:`footprint_edges`, :func:`footprint_mix`), the grass
+returns (:func:`rays_on`, :func:`grass_ranges`) and the returns a scan keeps
+(:func:`kept_returns`). The random draws are made by the caller, in NumPy, in the order they
+always were, and every number is the one NumPy made of them, so a scan is the one it was
+(``tests/sensors/test_kernels.py`` holds each kernel to the NumPy it replaced).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ temporaries and gathers; here two loops. Every value is the one NumPy computed, 
 (the closed loop downstream, KISS-ICP in a factor graph, turns a 1e-13 m change into a
 different run): a three-term ``np.einsum("ij,ij->i")`` sums ``(x0 y0 + x2 y2) + x1 y1`` (its
 two-lane SIMD loop), ``np.linalg.norm(axis=1)`` sums ``(x0^2 + x1^2) + x2^2``, and the
-kernels write them so; ``tests/sensors/test_lidar.py`` holds them to the NumPy expressions.
+kernels write them so; ``tests/sensors/test_kernels.py`` holds them to the NumPy expressions.
 """
 
 from __future__ import annotations
