@@ -59,6 +59,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_registration.py
 	$(PY) benchmarks/bench_tags.py
 	$(PY) benchmarks/bench_graph.py
+	$(PY) benchmarks/bench_kiss.py
 	$(PY) benchmarks/bench_obstacles.py
 	$(PY) benchmarks/bench_bag.py
 	$(PY) benchmarks/bench_env.py

@@ -228,6 +228,17 @@ class LidarInsEkf(GnssInsEkf):
         self._failures_in_a_row += 1
 
 
+KISS_CONVERGENCE = 5e-3
+"""KISS-ICP's convergence criterion here: registration stops at the first iteration whose
+update (the norm of its 6-vector, metres and radians) is below it. KISS-ICP's default, 1e-4,
+is for its own constant-velocity guess; from the INS's guess the ICP starts within millimetres
+of its optimum, and the iterations below that bought nothing measurable. Measured by
+``benchmarks/bench_kiss.py`` (the tag study's drive, 1,415 sweeps, one core, machine otherwise
+idle), 1e-4 / 1e-3 / 2e-3 / 5e-3 / 1e-2: 61.1 / 29.7 / 18.4 / 10.8 / 9.5 ms a sweep; error of
+the motion over 5 s 3.0 / 2.8 / 2.6 / 2.9 / 3.2 cm and 0.184 / 0.175 / 0.173 / 0.168 / 0.169
+degrees RMS; 0.51-0.52 m at the end of the 142 s drive for all."""
+
+
 class KissOdometry:
     """KISS-ICP as a LiDAR odometry of base_link, seeded with a predicted motion.
 
@@ -241,15 +252,23 @@ class KissOdometry:
         voxel_m: The local map's voxel (KISS-ICP's rule: range / 100; 1 m for 100 m).
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this (the robot itself) are not used.
+        convergence: KISS-ICP's convergence criterion (:data:`KISS_CONVERGENCE`).
     """
 
-    def __init__(self, voxel_m: float, max_range_m: float, min_range_m: float) -> None:
+    def __init__(
+        self,
+        voxel_m: float,
+        max_range_m: float,
+        min_range_m: float,
+        convergence: float = KISS_CONVERGENCE,
+    ) -> None:
         config = load_config(None)
         config.data.max_range = max_range_m
         config.data.min_range = min_range_m
         config.data.deskew = True
         config.mapping.voxel_size = voxel_m
         config.registration.max_num_threads = 1
+        config.registration.convergence_criterion = convergence
         self._kiss = KissICP(config)
         self.pose: np.ndarray | None = None
         """(4, 4) base_link at the last sweep's end in KISS-ICP's frame (None before one)."""
