@@ -46,16 +46,23 @@ class FrameKeeper:
 
 def detection_alone_ms(frames: list[CameraFrame], tags: TagMap) -> np.ndarray:
     """The detector's time per frame on one core, the run over (the bar's; in the loop it has
-    a thread of its own and shares the cores with the simulation)."""
+    a thread of its own and shares the cores with the simulation).
+
+    The frames are detected twice and the second pass is timed: right after the run the first
+    pass took 1.5x as long (22.8 against 15.4 ms median on the same 38 frames, then 15.5 again;
+    16.5 in a fresh process), which is the process settling, not the detector.
+    """
     detector = AprilTagDetector(tags.size_m, tags.family)
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     out = []
     try:
-        for frame in frames:
-            tic = time.perf_counter()
-            detector.detect(frame)
-            out.append(1000.0 * (time.perf_counter() - tic))
+        for timed in (False, True):
+            for frame in frames:
+                tic = time.perf_counter()
+                detector.detect(frame)
+                if timed:
+                    out.append(1000.0 * (time.perf_counter() - tic))
     finally:
         cv2.setNumThreads(threads)
     return np.array(out)
