@@ -228,15 +228,18 @@ class LidarInsEkf(GnssInsEkf):
         self._failures_in_a_row += 1
 
 
-KISS_CONVERGENCE = 5e-3
-"""KISS-ICP's convergence criterion here: registration stops at the first iteration whose
-update (the norm of its 6-vector, metres and radians) is below it. KISS-ICP's default, 1e-4,
-is for its own constant-velocity guess; from the INS's guess the ICP starts within millimetres
-of its optimum, and the iterations below that bought nothing measurable. Measured by
-``benchmarks/bench_kiss.py`` (the tag study's drive, 1,415 sweeps, one core, machine otherwise
-idle), 1e-4 / 1e-3 / 2e-3 / 5e-3 / 1e-2: 61.1 / 29.7 / 18.4 / 10.8 / 9.5 ms a sweep; error of
-the motion over 5 s 3.0 / 2.8 / 2.6 / 2.9 / 3.2 cm and 0.184 / 0.175 / 0.173 / 0.168 / 0.169
-degrees RMS; 0.51-0.52 m at the end of the 142 s drive for all."""
+KISS_CONVERGENCE = 1e-4
+"""KISS-ICP's convergence criterion: registration stops at the first iteration whose update
+(the norm of its 6-vector, metres and radians) is below it. This is KISS-ICP's own default,
+kept after measuring coarser ones. ``benchmarks/bench_kiss.py`` (the tag study's drive, 1,415
+sweeps registered again from the INS's guesses, one core, machine otherwise idle), 1e-4 / 1e-3
+/ 2e-3 / 5e-3 / 1e-2: 61.1 / 29.7 / 18.4 / 10.8 / 9.5 ms a sweep, with the same accuracy to
+5e-3 (the motion's error over 5 s 3.0 / 2.8 / 2.6 / 2.9 / 3.2 cm and 0.184 / 0.175 / 0.173 /
+0.168 / 0.169 degrees RMS; 0.51-0.52 m at the end of the drive). But a step under the
+criterion does not bound the distance to the optimum when the guess is poor: at 5e-3 the
+gates failed after a 3 s LiDAR blackout (``faults_lio_sam``: misleading 2.1 s, 7.0 m silent
+error, both gated at 0) and after an IMU bias step (``faults_kiss_icp_ins``: misleading
+0.12 s, gate 0.1 s). A coarse criterion needs a tight one after gaps and poor guesses."""
 
 
 class KissOdometry:

@@ -115,11 +115,8 @@ def test_on_tags_the_stated_sd_stays_small_so_the_follower_drives_the_row(seed: 
     # only, never from a tag: without GNSS the stated SD grew with all the distance driven
     # on tags (0.72 m after 26 m, 0.03-0.07 m off), and the robot was held at 26 m of this
     # 36 m row. Counted from each sighting's keyframe: measured, seeds 0 / 1, the row driven,
-    # stated SD at most 0.10 / 0.09 m (sqrt of the x and y variances' sum), never misleading;
-    # NEES 1.1 / 0.5, and 1.09 / 0.28 since KISS-ICP stops at 5e-3 (2026-12-24): the same
-    # stated SD, seed 1's error 2.3 cm RMS (seed 0: 5.0 cm). The lower bound holds the
-    # covariance from being inflated to pass; 0.2 is under the spread over seeds (the test
-    # above measured 0.15-0.55 with tags on seeds 0-2).
+    # stated SD at most 0.10 / 0.09 m (sqrt of the x and y variances' sum), NEES 1.1 / 0.5,
+    # never misleading.
     scenario = tag_alley(seed, "april_lio_sam")
     scenario = scenario.model_validate(
         {**scenario.model_dump(), "nav": {"localizer": "april_lio_sam"}}
@@ -131,7 +128,7 @@ def test_on_tags_the_stated_sd_stays_small_so_the_follower_drives_the_row(seed: 
     driving = result.estimate.time_s > 5.0  # after the first tags
     stated_sd_m = np.sqrt(covariance[driving, 0, 0] + covariance[driving, 1, 1])
     assert stated_sd_m.max() < 0.3
-    assert 0.2 < m["loc_nees"].value < 3.0
+    assert 0.3 < m["loc_nees"].value < 3.0
     assert m["loc_misleading_fraction"].value < 0.01
 
 

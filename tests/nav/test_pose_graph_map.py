@@ -72,13 +72,9 @@ def map_drive(seed: int) -> tuple[GroundTruth, dict[str, LioSam], dict]:
 
 
 def test_tags_put_the_map_where_the_orchard_is(drive) -> None:  # type: ignore[no-untyped-def]
-    # Measured, seeds 0 / 1 (2026-12-24, KISS-ICP stopping at 5e-3): with tags 100 / 100 % of
-    # the trunks found, 8.1 / 3.6 and 6.8 / 5.7 cm X / Y at the seven reference trunks;
-    # lio_sam alone 23 / 33 and 50 / 27 cm (the magnetometer's heading turns its whole map)
-    # and 17 / 39 % of the trunks found. The reference trunks' figure has a heavy tail: with
-    # a tag detector whose corners moved by hundredths of a pixel, the same keyframe errors
-    # (4 cm, 0.44 degrees RMS) gave 21 cm X on seed 0: the row's first trunk had no cluster
-    # of its own in the trellis map (its points there, the nearest cluster 0.62 m away).
+    # Measured, seeds 0 / 1: with tags 100 / 94 % of the trunks found, 4.7 / 5.2 and 8.3 /
+    # 7.1 cm X / Y at the seven reference trunks; lio_sam alone 24 / 33 and 16 / 28 cm (the
+    # magnetometer's heading turns its whole map) and 17 / 47 % of the trunks found.
     _, _, metrics = drive
     tags, alone = metrics["april_lio_sam"], metrics["lio_sam"]
     assert tags["map_trunks_matched_fraction"].value > 0.9
