@@ -50,7 +50,7 @@ def detection_alone_ms(frames: list[CameraFrame], tags: TagMap) -> np.ndarray:
 
     The frames are detected twice and the second pass is timed: right after the run the first
     pass took 1.5x as long (22.8 against 15.4 ms median on the same 38 frames, then 15.5 again;
-    16.5 in a fresh process), which is the process settling, not the detector.
+    16.5 in a fresh process): the first pass after the run is not the detector's steady cost.
     """
     detector = AprilTagDetector(tags.size_m, tags.family)
     threads = cv2.getNumThreads()
