@@ -18,6 +18,7 @@ from orchard_sim.sensors.lidar_kernel import (
     kept_returns,
     rays_on,
 )
+from orchard_sim.sensors.raycast import RayHits
 from orchard_sim.sensors.raycast_kernel import restart_rays, take_hits
 from orchard_sim.sensors.wire_kernel import wire_band, wire_coverage
 from orchard_sim.world.magnetics import _poles_field
@@ -289,11 +290,8 @@ def test_the_kept_returns_kernel_is_the_numpy_it_replaced() -> None:
     element = rng.integers(0, 50, n_faces).astype(np.int32)
     keep = returned & (measured >= 0.3) & (measured <= 100.0) & (draws >= 0.05)
     r = measured[keep]
-    found = face[keep] >= 0
-    want_category = np.full(len(r), -1, np.int16)
-    want_element = np.full(len(r), -1, np.int32)
-    want_category[found] = category[face[keep][found]]
-    want_element[found] = element[face[keep][found]]
+    hits = RayHits(measured, face, np.zeros(n, np.int8), category, element)
+    want_category, want_element = hits.labels(keep)  # what the scan's labels were made by
     for kept_intensity in (intensity, np.zeros(0, np.uint8)):
         got = kept_returns(
             returned,
