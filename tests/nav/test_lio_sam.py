@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from nav_stack.localization.lio_sam import AprilLioSam
+from nav_stack.messages import FixQuality
 from orchard_sim.config import Scenario
 from orchard_sim.harness import nav_setup
 from orchard_sim.harness.run import simulate
@@ -18,12 +19,31 @@ from tests.nav.test_ins import dense_canopy, field_run
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_with_gnss_factors_the_graph_holds_rtk_accuracy_in_the_open(seed: int) -> None:
-    metrics = simulate(field_run(seed, "lio_sam_gnss", {"porosity": 1.0}, 40.0)).metrics
-    # Measured, seeds 0 and 1: 3.5 and 2.9 cm horizontal RMS (gnss_ins_ekf: 2.3 cm on seed 0),
-    # RTK mode 92 % of the run (the rest: the alignment standstill and the first keyframe).
+    result = simulate(field_run(seed, "lio_sam_gnss", {"porosity": 1.0}, 40.0))
+    metrics = result.metrics
+    # Measured, seeds 0 and 1: 3.5 and 2.9 cm horizontal RMS (gnss_ins_ekf: 2.3 cm on seed 0);
+    # 2026-12-24 on an AVX-512 host (NumPy's SIMD power differs from libm's in the last bit,
+    # so the closed loop drives a little differently): 2.6 cm on seed 1.
     assert metrics["route_completed"].value == 1.0
     assert metrics["loc_ate_horizontal_rmse"].value < 0.05
-    assert metrics["loc_mode_rtk_fraction"].value > 0.85
+    # In mode rtk while the receiver has its fix, and not once it has lost it. Whether it
+    # does lose it is the world's (a satellite behind a post or wire, a slip: on that host
+    # seed 1's receiver was float 16.6-22.6 s and the localizer in rtk 67 % of the run; seed
+    # 0's stayed fixed, 92 %), so the share of the whole run is not what is tested. Measured:
+    # rtk 100 % / 97.7 % of the time the latest fix was fixed (after the first keyframe in
+    # rtk; the rest is the keyframe that takes the first fix again), 0.3 % of the time it
+    # was float (the one estimate before the float fix arrived).
+    fixes = result.sensor_log.readings["gnss"]
+    fix_s = np.array([fix.stamp_s for fix in fixes])
+    fixed = np.array([fix.quality == FixQuality.RTK_FIXED for fix in fixes])
+    track = result.estimate
+    latest = np.searchsorted(fix_s, track.time_s, side="right") - 1
+    held = (latest >= 0) & fixed[np.maximum(latest, 0)]
+    after = track.time_s >= track.time_s[np.flatnonzero(track.mode == "rtk")[0]]
+    in_rtk = track.mode == "rtk"
+    assert np.mean(in_rtk[held & after]) > 0.95
+    if np.any(~held & after):
+        assert np.mean(in_rtk[~held & after]) < 0.02
     # Its covariances hold the errors (horizontal NEES, measured 1.38 / 0.82; 0.14-0.21 while
     # the odometry-scale consider term grew with all the distance driven).
     assert metrics["loc_nees"].value < 4.0

@@ -7,6 +7,8 @@ into a different run, so each kernel is held here to the NumPy expressions it re
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from nav_stack.geometry import quat_to_matrix
@@ -196,7 +198,19 @@ def test_the_imu_readout_and_post_field_kernels_are_the_numpy_they_replaced() ->
         t = to_top / np.linalg.norm(to_top, axis=1, keepdims=True) ** 3
         b = to_bottom / np.linalg.norm(to_bottom, axis=1, keepdims=True) ** 3
         want = 2.5e-7 * (t - b).sum(axis=0)
-        np.testing.assert_array_equal(_poles_field(point, top, bottom, near, 2.5e-7), want)
+        # To the last bits of the terms summed: the kernel cubes with libm's pow, NumPy's
+        # ``** 3`` is its SIMD power on an AVX-512 host (1 ulp off libm for 5 % of values).
+        scale = 2.5e-7 * (np.abs(t) + np.abs(b)).sum(axis=0)
+        got = _poles_field(point, top, bottom, near, 2.5e-7)
+        assert np.all(np.abs(got - want) <= 1e-14 * scale)
+    # Bit for bit where NumPy's cube is libm's (``np.power`` element by element).
+    near = np.arange(60)
+    to_top, to_bottom = point - top[near], point - bottom[near]
+    cube = np.frompyfunc(lambda x: math.pow(x, 3.0), 1, 1)
+    t = to_top / cube(np.linalg.norm(to_top, axis=1, keepdims=True)).astype(float)
+    b = to_bottom / cube(np.linalg.norm(to_bottom, axis=1, keepdims=True)).astype(float)
+    want = 2.5e-7 * (t - b).sum(axis=0)
+    np.testing.assert_array_equal(_poles_field(point, top, bottom, near, 2.5e-7), want)
 
 
 def _restart_numpy(go_on, through, origins, dirs, distance, travelled, limit, prim, c, rot, radii):
