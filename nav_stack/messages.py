@@ -143,10 +143,6 @@ class CameraFrame:
     The optical frame is OpenCV's: x right, y down, z forward. ``extrinsics`` gives it in the
     body frame.
 
-    A simulator may hand a frame over while its pixels are still being made: reading
-    ``image_rgb`` then waits for them. Read it where the pixels are needed (a detector on a
-    thread of its own), not just to look at the frame's stamp or calibration.
-
     Attributes:
         stamp_s: Exposure time.
         image_rgb: (H, W, 3) uint8.

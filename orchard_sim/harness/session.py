@@ -147,22 +147,26 @@ class Session:
     def step(self, command: Twist) -> list[Delivery]:
         """One control period; readings that arrived are kept in the sensor log and returned.
 
-        A camera frame's pixels may still be being made on the camera's thread
-        (:class:`~orchard_sim.sensors.camera.PendingFrame`): they are waited for where they
-        are read. A kidnap (``faults``) due by now moves the robot before the period is stepped.
+        A reading still being made on another thread (the camera's) is waited for when the
+        consumer first reads ``delivery.reading``, and put in the log at the next step. A
+        kidnap (``faults``) due by now moves the robot before the period is stepped.
         """
+        self.suite.settle()
         while self._kidnaps_left and self._kidnaps_left[0].start_s <= self.sim.clock.time_s:
             kidnap = self._kidnaps_left.pop(0)
             self.sim.displace(kidnap.offset_m, np.radians(kidnap.yaw_deg))
         self.sim.step(command)
         deliveries = self.scheduler.ready(self.sim.clock.time_s)
         for delivery in deliveries:
-            self.suite.record(delivery.name, delivery.reading)
+            self.suite.record(delivery.name, delivery.made)
         return deliveries
 
     def close(self) -> None:
-        """Release the sensors' resources (the camera's renderer)."""
-        self.suite.close()
+        """Settle the sensor log and release the sensors' resources (the camera's renderer)."""
+        try:
+            self.suite.settle()
+        finally:
+            self.suite.close()
 
 
 def start_pose(layout: OrchardLayout, scenario: Scenario) -> tuple[float, float, float]:

@@ -6,7 +6,6 @@ true state through :class:`SensorContext` and returns a message of ``nav_stack.m
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Protocol
 
 import mujoco
@@ -14,17 +13,6 @@ import numpy as np
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
 from orchard_sim.robot.scout import ROBOT_PREFIX
-
-
-def restamped(reading: Any, stamp_s: float) -> Any:
-    """``reading`` with the stamp ``stamp_s``.
-
-    A reading with a ``restamped`` method of its own (a camera frame still being made) is
-    restamped by it, without waiting for its making.
-    """
-    own = getattr(reading, "restamped", None)
-    return own(stamp_s) if own is not None else dataclasses.replace(reading, stamp_s=stamp_s)
-
 
 HISTORY_S = 0.25
 """How far back the context keeps the robot's pose (longer than a LiDAR sweep)."""

@@ -24,20 +24,16 @@ by a small calibration error).
 A frame is made on a worker thread of the camera's own, which holds the renderer (its EGL
 context is current there): :meth:`Camera.begin` copies the scene at the frame's instant and
 hands it over; the worker rasterises and develops it (MuJoCo, OpenCV and NumPy release the
-GIL) while the LiDAR casts and the nav stack registers the scan before it. The frame is
-delivered at once as a :class:`PendingFrame`: its stamp and calibration are there, and its
-pixels are waited for only where they are read (a tag detector on a thread of its own), so
-the simulation goes on while the frame is made. The next frame's scene is copied into the
-renderer only once the frame before has been rendered from it, and frames are made in order
-on the one thread, so they are the same, to the bit, as made in line. The float buffers of
-the field pipeline are kept from frame to frame (a fresh 11 MB array per pass costs page
-faults, and a transparent-huge-page compaction stall now and then).
+GIL) while the LiDAR casts and the nav stack registers the scan before it, and the frame is
+waited for only when its consumer reads it (:class:`~orchard_sim.sim.scheduler.Later`).
+Frames are made in order on the one thread, so they are the same, to the bit, as made in
+line. The float buffers of the field pipeline are kept from frame to frame (a fresh 11 MB
+array per pass costs page faults, and a transparent-huge-page compaction stall now and then).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import cv2
@@ -50,6 +46,7 @@ from orchard_sim.config import CameraConfig, CameraErrorSourceConfig
 from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
+from orchard_sim.sim.scheduler import Later
 from orchard_sim.world.build import TAG_HALF_THICKNESS_M, geom_categories, pose_like, towards_sun
 from orchard_sim.world.geometry import GeomCategory
 from orchard_sim.world.layout import OrchardLayout
@@ -112,12 +109,7 @@ class Camera(SensorBase):
             mujoco.Renderer, model, cfg.height_px, cfg.width_px
         ).result()
         self._rgb = np.empty((cfg.height_px, cfg.width_px, 3), np.uint8)
-        # Set while the renderer's scene is not being rendered from: the next frame's scene
-        # is copied into it only then (the frame before may still be on the worker).
-        self._scene_free = threading.Event()
-        self._scene_free.set()
-        # The frame begun: its ideal time, and its stamp and making (None: not rendered).
-        self._begun: tuple[float, tuple[float, Future[CameraFrame]] | None] | None = None
+        self._begun: tuple[float, Future | None] | None = None  # the frame begun: stamp, making
         self.option = mujoco.MjvOption()
         self.option.geomgroup[:] = 1  # groups 3-5 (canopy, trellis, tags) are hidden by default
         self.intrinsics = intrinsics_for(cfg)
@@ -235,27 +227,21 @@ class Camera(SensorBase):
         """
         self._begun = (state.stamp_s, self._start(state, rng))
 
-    def measure_later(self, state: SensorContext, rng: np.random.Generator) -> PendingFrame | None:
+    def measure_later(self, state: SensorContext, rng: np.random.Generator) -> Later | None:
         """The frame at ``state.stamp_s`` as it is being made, or None (:meth:`measure`)."""
         if self._begun is None or self._begun[0] != state.stamp_s:
             self.begin(state, rng)
         assert self._begun is not None
         making = self._begun[1]
         self._begun = None
-        if making is None:
-            return None
-        stamp_s, frame = making
-        return PendingFrame(stamp_s, self.intrinsics, self.extrinsics, frame)
+        return None if making is None else Later(making.result)
 
     def measure(self, state: SensorContext, rng: np.random.Generator) -> CameraFrame | None:
         """The image at ``state.stamp_s``, or None when no tag can be in view (ideal camera)."""
-        pending = self.measure_later(state, rng)
-        return None if pending is None else pending.frame()
+        later = self.measure_later(state, rng)
+        return None if later is None else later.result()
 
-    def _start(
-        self, state: SensorContext, rng: np.random.Generator
-    ) -> tuple[float, Future[CameraFrame]] | None:
-        """The frame's stamp and the frame being made on the worker, or None (not rendered)."""
+    def _start(self, state: SensorContext, rng: np.random.Generator) -> Future | None:
         position, rotation = self._camera_pose(state)
         if (
             self.field is None
@@ -270,24 +256,16 @@ class Camera(SensorBase):
             )
             self.model.geom_rgba[self._static, 3] = np.where(shown, self._alpha, 0.0)
         # The scene is a copy: the worker renders it while the simulation goes on.
-        self._scene_free.wait()
         self.renderer.update_scene(self._data, camera=self.camera_id, scene_option=self.option)
         if self.cfg.render_profile == "fast":
             self.model.geom_rgba[self._static, 3] = self._alpha
         self.rendered += 1
         assert self._worker is not None, "the camera is closed"
         if self.field is None:
-            stamp_s, yaw_rate = state.stamp_s, 0.0
-        else:
-            # The frame shows the physics state now: that instant is its stamp.
-            stamp_s = state.time_s
-            yaw_rate = float(state.data.qvel[self._root_dof + 5])  # body z of the free joint
-        self._scene_free.clear()  # set again by the worker once it has rendered the scene
-        try:
-            return stamp_s, self._worker.submit(self._develop, stamp_s, rotation, yaw_rate, rng)
-        except BaseException:
-            self._scene_free.set()
-            raise
+            return self._worker.submit(self._develop, state.stamp_s, rotation, 0.0, rng)
+        yaw_rate = float(state.data.qvel[self._root_dof + 5])  # body z of the free joint
+        # The frame shows the physics state now: that instant is its stamp.
+        return self._worker.submit(self._develop, state.time_s, rotation, yaw_rate, rng)
 
     def _develop(
         self,
@@ -297,10 +275,7 @@ class Camera(SensorBase):
         rng: np.random.Generator,
     ) -> CameraFrame:
         """Render the scene and make the frame (on the worker thread, frames in order)."""
-        try:
-            image = self.renderer.render(out=self._rgb)
-        finally:
-            self._scene_free.set()
+        image = self.renderer.render(out=self._rgb)
         if self.field is None:
             return CameraFrame(stamp_s, image.copy(), self.intrinsics, self.extrinsics)
         glare = sun_glare_dn(
@@ -335,53 +310,6 @@ class Camera(SensorBase):
             buffers=self._buffers,
             helper=self._helper,
         )
-
-
-class PendingFrame(CameraFrame):
-    """A :class:`CameraFrame` whose pixels are still being made on the camera's thread.
-
-    The stamp, intrinsics and extrinsics are there at once; reading ``image_rgb`` waits for
-    the pixels (thread-safe: a ``Future``'s result). A consumer that hands the frame to a
-    thread of its own (the tag detector) does not hold the simulation up, and every consumer
-    gets the pixels the frame was made with. It pickles as the plain frame it stands for.
-
-    Args:
-        stamp_s: The frame's stamp.
-        intrinsics: The robot's calibration of the camera.
-        extrinsics: The optical frame's mount as the robot believes it.
-        making: The frame being made (:meth:`Camera._develop`'s, with the same stamp).
-    """
-
-    _making: Future[CameraFrame]
-
-    def __init__(
-        self,
-        stamp_s: float,
-        intrinsics: CameraIntrinsics,
-        extrinsics: Extrinsics,
-        making: Future[CameraFrame],
-    ) -> None:
-        # Frozen: set as the dataclass's own __init__ would; image_rgb is the property below.
-        object.__setattr__(self, "stamp_s", stamp_s)
-        object.__setattr__(self, "intrinsics", intrinsics)
-        object.__setattr__(self, "extrinsics", extrinsics)
-        object.__setattr__(self, "_making", making)
-
-    @property
-    def image_rgb(self) -> np.ndarray:
-        """(H, W, 3) uint8, once made (waits for it)."""
-        return self._making.result().image_rgb
-
-    def frame(self) -> CameraFrame:
-        """The plain frame (waits for its pixels)."""
-        return CameraFrame(self.stamp_s, self.image_rgb, self.intrinsics, self.extrinsics)
-
-    def restamped(self, stamp_s: float) -> PendingFrame:
-        """The same frame on its way, stamped ``stamp_s``."""
-        return PendingFrame(stamp_s, self.intrinsics, self.extrinsics, self._making)
-
-    def __reduce__(self) -> tuple[type, tuple]:
-        return CameraFrame, (self.stamp_s, self.image_rgb, self.intrinsics, self.extrinsics)
 
 
 class FrameBuffers:

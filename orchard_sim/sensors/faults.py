@@ -33,9 +33,9 @@ import numpy as np
 from nav_stack.geometry import wrap_angle
 from nav_stack.messages import ImuSample, LidarScan, WheelOdometry
 from orchard_sim.config import WHEEL_NAMES_IN_ORDER, FaultConfig, fault_sensor
-from orchard_sim.sensors.base import restamped
 from orchard_sim.sensors.gnss import Gnss
 from orchard_sim.sensors.lidar import LidarLabels
+from orchard_sim.sim.scheduler import Later
 
 
 def _keep_points(scan: LidarScan, labels: Any, keep: np.ndarray) -> tuple[LidarScan, Any]:
@@ -52,6 +52,12 @@ def _keep_points(scan: LidarScan, labels: Any, keep: np.ndarray) -> tuple[LidarS
     if isinstance(labels, LidarLabels):
         labels = LidarLabels(labels.category[keep], labels.element[keep])
     return scan, labels
+
+
+def _restamped(reading: Any, stamp_s: float) -> Any:
+    if isinstance(reading, Later):
+        return reading.then(lambda r: dataclasses.replace(r, stamp_s=stamp_s))
+    return dataclasses.replace(reading, stamp_s=stamp_s)
 
 
 class SensorFaults:
@@ -94,7 +100,7 @@ class SensorFaults:
             reading = self._count(reading, acting)
         if any(f.kind == "frozen" for f in acting) and name in self._last:
             last, last_truth = self._last[name]
-            return restamped(last, stamp_s), last_truth
+            return _restamped(last, stamp_s), last_truth
         for fault in acting:
             if fault.kind == "lidar_blackout":
                 reading, truth = _keep_points(reading, truth, np.zeros(len(reading.range_m), bool))

@@ -15,7 +15,7 @@ from nav_stack.messages import CameraFrame, Extrinsics, LidarScan
 from orchard_sim.config import Scenario
 from orchard_sim.robot.scout import ROBOT_PREFIX
 from orchard_sim.seeding import robot_rng, sensor_rng
-from orchard_sim.sensors.base import Sensor, SensorContext, restamped
+from orchard_sim.sensors.base import Sensor, SensorContext
 from orchard_sim.sensors.calibration import RobotCalibration, robot_calibration, robot_serial
 from orchard_sim.sensors.camera import Camera
 from orchard_sim.sensors.faults import SensorFaults
@@ -24,7 +24,7 @@ from orchard_sim.sensors.imu import Imu
 from orchard_sim.sensors.lidar import PRESETS, Lidar
 from orchard_sim.sensors.raycast import SceneRaycaster
 from orchard_sim.sensors.wheel_odometry import WheelEncoders
-from orchard_sim.sim.scheduler import Scheduler
+from orchard_sim.sim.scheduler import Later, Scheduler, settled
 from orchard_sim.world.layout import OrchardLayout
 from orchard_sim.world.magnetics import SteelPostField
 from orchard_sim.world.mesh import static_mesh
@@ -50,12 +50,9 @@ def _without_points(scan: LidarScan) -> LidarScan:
 
 
 def _loggable(reading: Any) -> Any:
-    """What the log keeps of a reading: all of it, but a camera frame's pixels.
-
-    The pixels are not waited for if they are still being made.
-    """
-    if isinstance(reading, CameraFrame):
-        return CameraFrame(reading.stamp_s, _NO_PIXELS, reading.intrinsics, reading.extrinsics)
+    """What the log keeps of a reading: all of it, but a camera frame's pixels."""
+    if isinstance(reading, CameraFrame) and reading.image_rgb.size:
+        return dataclasses.replace(reading, image_rgb=_NO_PIXELS)
     return reading
 
 
@@ -204,6 +201,7 @@ class SensorSuite:
         self.log = SensorLog()
         self.keep_lidar_points = keep_lidar_points
         self._truth_of: dict[int, Any] = {}
+        self._unsettled: list[tuple[list[Any], int]] = []
 
     def mounts(self) -> dict[str, tuple[Extrinsics, Extrinsics]]:
         """Each enabled sensor's mount as the robot believes it and as it is: (belief, truth).
@@ -267,9 +265,9 @@ class SensorSuite:
                     stamp_s = r.stamp_s - offset_s - jitter_s
                     if whole_ns:
                         stamp_s = round(stamp_s * 1e9) / 1e9
-                    return restamped(r, stamp_s)
+                    return dataclasses.replace(r, stamp_s=stamp_s)
 
-                reading = restamp(reading)
+                reading = reading.then(restamp) if isinstance(reading, Later) else restamp(reading)
             # Truth travels beside the reading, keyed by identity, never inside it.
             self._truth_of[id(reading)] = truth
             return reading
@@ -299,10 +297,12 @@ class SensorSuite:
         self.faults.reset()
         self.log = SensorLog()
         self._truth_of = {}
+        self._unsettled = []
 
     def record(self, name: str, reading: Any) -> None:
-        """Keep a delivered reading and its truth in the log.
+        """Keep a delivered reading (or its :class:`Later`), and its truth, in the log.
 
+        A :class:`Later` is put in place by :meth:`settle`, once its consumer has had it.
         Camera frames are logged without their pixels (``image_rgb`` of shape (0, 0, 3)): the
         consumers have the images at delivery, and a 10-minute run at 10 Hz would keep
         16 GB of them.
@@ -313,7 +313,16 @@ class SensorSuite:
             if not self.keep_lidar_points:
                 reading, truth = _without_points(reading), None
         self.log.truth[name].append(truth)
-        self.log.readings[name].append(_loggable(reading))
+        readings = self.log.readings[name]
+        if isinstance(reading, Later):
+            self._unsettled.append((readings, len(readings)))
+        readings.append(_loggable(reading))
+
+    def settle(self) -> None:
+        """Put the readings made since the last call in the log in place of their Laters."""
+        for readings, k in self._unsettled:
+            readings[k] = _loggable(settled(readings[k]))
+        self._unsettled.clear()
 
     def close(self) -> None:
         """Release what the sensors hold (the camera's renderer, the caster's threads)."""

@@ -8,11 +8,11 @@ called at steps 3, 5, 8, 10, ... with stamps 5, 10, 15, 20 ms and interpolates i
 The reading is held until ``stamp + latency`` and readings are released in delivery order
 (ties by stamp, then by registration order), so a consumer never sees the future.
 
-A task may ``begin`` its work at the start of the physics step it is due in, before the tasks
-registered ahead of it sample. The camera does, and makes its frame on a thread of its own:
-its reading is a frame whose pixels are still being made (``PendingFrame``), so it renders
-while the LiDAR casts, the nav stack registers the scan and the simulation goes on; readings
-and their order are the same as made in line.
+A task may make its reading on another thread: it returns a :class:`Later`, which the
+:class:`Delivery` resolves when its reading is first read, and it may ``begin`` the work at
+the start of the physics step it is due in, before the tasks registered ahead of it sample.
+The camera does both, so that it renders while the LiDAR casts and the nav stack registers
+the scan it is delivered with; readings and their order are the same as without.
 """
 
 from __future__ import annotations
@@ -24,14 +24,48 @@ from dataclasses import dataclass, field
 from typing import Any
 
 
+class Later:
+    """A reading still being made (on another thread): :meth:`result` waits for it.
+
+    Args:
+        make: Returns the reading (e.g. a ``concurrent.futures.Future``'s ``result``); called
+            once, by the first :meth:`result`.
+    """
+
+    def __init__(self, make: Callable[[], Any]) -> None:
+        self._make: Callable[[], Any] | None = make
+        self._reading: Any = None
+
+    def result(self) -> Any:
+        """The reading (made, or waited for, on the first call)."""
+        if self._make is not None:
+            self._reading = self._make()
+            self._make = None
+        return self._reading
+
+    def then(self, change: Callable[[Any], Any]) -> Later:
+        """A :class:`Later` of ``change(reading)``."""
+        return Later(lambda: change(self.result()))
+
+
+def settled(reading: Any) -> Any:
+    """``reading``, or what it stands for if it is a :class:`Later`."""
+    return reading.result() if isinstance(reading, Later) else reading
+
+
 @dataclass(frozen=True)
 class Delivery:
-    """A reading released by the scheduler."""
+    """A reading released by the scheduler (``made``: the reading, or a :class:`Later`)."""
 
     name: str
     stamp_s: float
     delivered_s: float
-    reading: Any
+    made: Any
+
+    @property
+    def reading(self) -> Any:
+        """The reading (waits for it if it is still being made)."""
+        return settled(self.made)
 
 
 @dataclass(order=True)

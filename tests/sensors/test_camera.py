@@ -4,8 +4,6 @@ are skipped; leaves in front of a tag defeat detection only when they hide enoug
 from __future__ import annotations
 
 import contextlib
-import pickle
-import threading
 from collections.abc import Iterator
 
 import cv2
@@ -17,14 +15,8 @@ from nav_stack.messages import CameraFrame
 from nav_stack.perception.apriltag import AprilTagDetector
 from orchard_sim.config import Scenario
 from orchard_sim.harness import tag_stability
-from orchard_sim.sensors.base import SensorContext, restamped
-from orchard_sim.sensors.camera import (
-    MUJOCO_TO_OPTICAL,
-    Camera,
-    PendingFrame,
-    true_tag_corners_px,
-)
-from orchard_sim.sensors.suite import _loggable
+from orchard_sim.sensors.base import SensorContext
+from orchard_sim.sensors.camera import MUJOCO_TO_OPTICAL, Camera, true_tag_corners_px
 from orchard_sim.world.build import TAG_HALF_THICKNESS_M, build_model
 from orchard_sim.world.layout import generate_layout
 from tests.reference_apriltag import reference_detections
@@ -110,72 +102,6 @@ def test_a_tag_at_2_m_is_detected_with_its_id_and_pose(render_profile: str) -> N
         assert by_id[tag_id].rotation[2, 2] < -0.99
     finally:
         camera.close()
-
-
-@contextlib.contextmanager
-def held_camera(release_after_s: float) -> Iterator[tuple[Camera, SensorContext, threading.Event]]:
-    """A camera facing a tag 2 m away whose worker is held up until the event is set (or a
-    timer sets it after ``release_after_s``); closed afterwards."""
-    camera, context, _, _ = camera_facing_tag(2.0)
-    hold = threading.Event()
-    valve = threading.Timer(release_after_s, hold.set)
-    try:
-        assert camera._worker is not None
-        camera._worker.submit(hold.wait)
-        valve.start()
-        yield camera, context, hold
-    finally:
-        hold.set()
-        valve.cancel()
-        camera.close()
-
-
-def test_a_frame_is_handed_over_before_its_pixels_are_made() -> None:
-    # The camera's worker is held up: the frame must come out of measure_later, be restamped
-    # and be logged without its pixels, all while they cannot be made (a 30 s safety valve
-    # lets the worker go if the code waited, and the test then fails).
-    with held_camera(30.0) as (camera, context, hold):
-        pending = camera.measure_later(context, np.random.default_rng(0))
-        assert isinstance(pending, PendingFrame) and isinstance(pending, CameraFrame)
-        later = restamped(pending, pending.stamp_s - 0.005)
-        logged = _loggable(later)
-        assert not pending._making.done(), "the frame was waited for"
-        assert type(logged) is CameraFrame and logged.image_rgb.shape == (0, 0, 3)
-        assert later.stamp_s == pytest.approx(pending.stamp_s - 0.005, abs=1e-12)
-        assert later.intrinsics == pending.intrinsics == camera.intrinsics
-        hold.set()
-        # The pixels, once made, are the frame's as made in line (the ideal camera: no noise).
-        in_line = camera.measure(context, np.random.default_rng(0))
-        assert in_line is not None and type(in_line) is CameraFrame
-        assert np.array_equal(pending.image_rgb, in_line.image_rgb)
-        assert later.image_rgb is pending.image_rgb
-        copied = pickle.loads(pickle.dumps(later))
-        assert type(copied) is CameraFrame and copied.stamp_s == later.stamp_s
-        assert np.array_equal(copied.image_rgb, in_line.image_rgb)
-
-
-def test_a_frame_still_on_the_worker_shows_its_own_instant() -> None:
-    # Frame A is held on the worker while frame B, from a pose 0.4 m to the side, is begun:
-    # B's scene must not be copied into the renderer until A has been rendered from it (a
-    # timer lets the worker go; without the wait, A would show B's view).
-    with held_camera(0.3) as (camera, context, _):
-        model, data = camera.model, context.data
-        free = int(np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0])
-        x_adr = int(model.jnt_qposadr[free])
-        frame_a = camera.measure_later(context, np.random.default_rng(0))
-        data.qpos[x_adr] += 0.4
-        mujoco.mj_forward(model, data)
-        context.reset(0.1)
-        frame_b = camera.measure_later(context, np.random.default_rng(0))
-        assert frame_a is not None and frame_b is not None
-        data.qpos[x_adr] -= 0.4
-        mujoco.mj_forward(model, data)
-        context.reset(0.0)
-        in_line_a = camera.measure(context, np.random.default_rng(0))
-        assert in_line_a is not None
-        assert np.array_equal(frame_a.image_rgb, in_line_a.image_rgb)
-        # And the two views differ (the check above could not pass by the scene not changing).
-        assert np.mean(frame_a.image_rgb != frame_b.image_rgb) > 0.05
 
 
 def test_the_reference_apriltag_library_reads_the_rendered_tag_as_the_detector_does() -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orchard_sim.sim.clock import SimClock
-from orchard_sim.sim.scheduler import Scheduler
+from orchard_sim.sim.scheduler import Later, Scheduler, settled
 
 
 def test_control_period_must_divide_into_physics_steps() -> None:
@@ -99,20 +99,25 @@ def test_bad_tasks_are_refused() -> None:
         scheduler.add("c", 10.0, lambda t: t, latency_s=-0.1)
 
 
-def test_a_task_is_begun_at_the_start_of_the_step_it_is_due_in() -> None:
+def test_a_reading_made_later_is_begun_first_and_waited_for_when_read() -> None:
     # The camera's way: ``begin`` at the start of the step it is due in, before the tasks
-    # registered ahead of it sample; the readings are delivered in the same order as without.
+    # registered ahead of it sample; a Later out of ``sample``, resolved when the delivery's
+    # reading is read, in the same order as readings made in line.
     events: list[str] = []
     scheduler = Scheduler(0.002)
     scheduler.add("lidar", 10.0, lambda t: events.append(f"lidar {t:.1f}") or "scan")
 
-    def frame(t: float) -> str:
+    def later(t: float) -> Later:
         events.append(f"sample {t:.1f}")
-        return f"frame {t:.1f}"
+        return Later(lambda: events.append(f"made {t:.1f}") or f"frame {t:.1f}")
 
-    scheduler.add("camera", 10.0, frame, begin=lambda t: events.append(f"begin {t:.1f}"))
+    scheduler.add("camera", 10.0, later, begin=lambda t: events.append(f"begin {t:.1f}"))
     deliveries = run(scheduler, 100)  # 0.2 s
     in_step = ["begin", "lidar", "sample"]
     assert events == [f"{e} 0.1" for e in in_step] + [f"{e} 0.2" for e in in_step]
     assert [d.name for d in deliveries] == ["lidar", "camera", "lidar", "camera"]
-    assert [d.reading for d in deliveries] == ["scan", "frame 0.1", "scan", "frame 0.2"]
+    assert deliveries[1].reading == "frame 0.1"
+    assert deliveries[1].reading == "frame 0.1"  # made once
+    assert events[-1] == "made 0.1"
+    assert settled(deliveries[3].made) == "frame 0.2" and deliveries[2].reading == "scan"
+    assert events.count("made 0.1") == 1
