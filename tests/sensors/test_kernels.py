@@ -203,7 +203,7 @@ def test_the_imu_readout_and_post_field_kernels_are_the_numpy_they_replaced() ->
         scale = 2.5e-7 * (np.abs(t) + np.abs(b)).sum(axis=0)
         got = _poles_field(point, top, bottom, near, 2.5e-7)
         assert np.all(np.abs(got - want) <= 1e-14 * scale)
-    # Bit for bit where NumPy's cube is libm's (``np.power`` element by element).
+    # Bit for bit against the same NumPy with libm's pow for the cube, value by value.
     near = np.arange(60)
     to_top, to_bottom = point - top[near], point - bottom[near]
     cube = np.frompyfunc(lambda x: math.pow(x, 3.0), 1, 1)
