@@ -191,25 +191,26 @@ def test_the_imu_readout_and_post_field_kernels_are_the_numpy_they_replaced() ->
         _readout(halves, np.zeros(3), np.zeros(3), 0.0, 1.0), [0.0, 2 * lsb, -2 * lsb]
     )
     top, bottom = rng.uniform(-15, 15, (60, 3)), rng.uniform(-15, 15, (60, 3))
+
+    def numpy_field(point, near, cube=lambda x: x**3):
+        """The pole model as NumPy had it (NumPy's ``** 3``, or ``cube``), and its scale."""
+        to_top, to_bottom = point - top[near], point - bottom[near]
+        t = to_top / cube(np.linalg.norm(to_top, axis=1, keepdims=True))
+        b = to_bottom / cube(np.linalg.norm(to_bottom, axis=1, keepdims=True))
+        return 2.5e-7 * (t - b).sum(axis=0), 2.5e-7 * (np.abs(t) + np.abs(b)).sum(axis=0)
+
     for _ in range(200):
         point = rng.uniform(-15, 15, 3)
         near = rng.choice(60, rng.integers(1, 60), replace=False)
-        to_top, to_bottom = point - top[near], point - bottom[near]
-        t = to_top / np.linalg.norm(to_top, axis=1, keepdims=True) ** 3
-        b = to_bottom / np.linalg.norm(to_bottom, axis=1, keepdims=True) ** 3
-        want = 2.5e-7 * (t - b).sum(axis=0)
+        want, scale = numpy_field(point, near)
         # To the last bits of the terms summed: the kernel cubes with libm's pow, NumPy's
         # ``** 3`` is its SIMD power on an AVX-512 host (1 ulp off libm for 5 % of values).
-        scale = 2.5e-7 * (np.abs(t) + np.abs(b)).sum(axis=0)
         got = _poles_field(point, top, bottom, near, 2.5e-7)
         assert np.all(np.abs(got - want) <= 1e-14 * scale)
     # Bit for bit against the same NumPy with libm's pow for the cube, value by value.
     near = np.arange(60)
-    to_top, to_bottom = point - top[near], point - bottom[near]
-    cube = np.frompyfunc(lambda x: math.pow(x, 3.0), 1, 1)
-    t = to_top / cube(np.linalg.norm(to_top, axis=1, keepdims=True)).astype(float)
-    b = to_bottom / cube(np.linalg.norm(to_bottom, axis=1, keepdims=True)).astype(float)
-    want = 2.5e-7 * (t - b).sum(axis=0)
+    libm_cube = np.vectorize(lambda x: math.pow(x, 3.0), otypes=[float])
+    want, _ = numpy_field(point, near, libm_cube)
     np.testing.assert_array_equal(_poles_field(point, top, bottom, near, 2.5e-7), want)
 
 
