@@ -1,7 +1,7 @@
 """AprilTag detection and pose from a camera frame (tag36h11, OpenCV and the AprilTag library).
 
-Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (6-20 ms for
-1280x720), which decides what is detected. Each tag's corners are then refined on a crop
+Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (5-8 ms for
+1280x720 on one core), which decides what is detected. Each tag's corners are then refined on a crop
 around it (a quad search over a whole noisy frame costs 0.3-0.6 s, over a crop
 milliseconds): by default by the AprilTag library (AprilTag 3 through pupil-apriltags: edges
 fitted to the black border, 0.13 px RMS per axis from the true corners), or, with
@@ -105,6 +105,21 @@ class AprilTagDetector:
             library's users commonly refuse under 20-50. Measured in the detection test's
             frames: 46-104 for the tags read without a corrected bit (1-8 m), 30-36 for far
             tags read with one or two bits corrected (7-8 m, seen beside the target).
+        finder_threshold_dn: How much darker than its neighbourhood's mean a pixel must be
+            for the whole-frame search to count it dark (OpenCV's ``adaptiveThreshConstant``,
+            in 8-bit grey levels; OpenCV's default is 7). The camera's frames carry about
+            4 levels of pixel noise (SD, estimated from the frames' Laplacian), and at 7,
+            under 2 SD, the noise alone splits each threshold pass into ~25,000 contours that
+            OpenCV traces and throws away: 14-18 ms a frame on one core, p95 18-21 ms
+            (``benchmarks/bench_tags.py``'s drive frames, field camera). At 10 (2.5 SD) a pass
+            has a few hundred and the search takes 6.5 ms, p95 7 ms. A tag's black square is
+            tens of levels darker than its white border under any light the camera exposes
+            for; what 10 loses are marginal reads: in those 40 frames two 10-11 px tags
+            (1.3 px a bit, which the library cannot read) came and went (two others
+            appeared), and over ``tag_stability``'s 270 frames 2 of 149 detections were lost
+            (one tag 49 px wide at 2 m, two light levels, one frame each: the canopy touches
+            its plate's top edge against a bright sky, and the black square no longer comes
+            out of the threshold separate from the leaves).
     """
 
     def __init__(
@@ -116,6 +131,7 @@ class AprilTagDetector:
         subpix_pixel_sd_px: float = 3.0,
         corner_refinement: str = "reference",
         min_decision_margin: float = 30.0,
+        finder_threshold_dn: float = 10.0,
     ) -> None:
         if corner_refinement not in ("reference", "opencv"):
             raise ValueError(f"corner_refinement must be reference or opencv: {corner_refinement}")
@@ -130,6 +146,8 @@ class AprilTagDetector:
         for method in (cv2.aruco.CORNER_REFINE_SUBPIX, cv2.aruco.CORNER_REFINE_APRILTAG):
             parameters = cv2.aruco.DetectorParameters()
             parameters.cornerRefinementMethod = method
+            if method == cv2.aruco.CORNER_REFINE_SUBPIX:  # the whole-frame search only
+                parameters.adaptiveThreshConstant = finder_threshold_dn
             detectors.append(cv2.aruco.ArucoDetector(dictionary, parameters))
         self._finder, self._refiner = detectors
         h = 0.5 * size_m
