@@ -36,6 +36,7 @@ import numpy as np
 from kiss_icp.config import load_config
 from kiss_icp.kiss_icp import KissICP
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from nav_stack.geometry import quat_to_matrix, skew, yaw_of
 from nav_stack.localization.deskew import scan_in_body
@@ -242,6 +243,25 @@ error, both gated at 0) and after an IMU bias step (``faults_kiss_icp_ins``: mis
 0.12 s, gate 0.1 s). A coarse criterion needs a tight one after gaps and poor guesses."""
 
 
+DESKEW_GAP_SWEEPS = 1.5
+"""A sweep ending more than this many sweep durations after the previous one's end follows a
+gap (:class:`KissOdometry`'s deskew)."""
+
+
+def scaled_motion(motion: np.ndarray, fraction: float) -> np.ndarray:
+    """``fraction`` of a (4, 4) motion.
+
+    Its turn (as a rotation vector) and its translation scaled alike: a constant velocity and
+    turn rate over the motion's span.
+    """
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(
+        fraction * Rotation.from_matrix(motion[:3, :3]).as_rotvec()
+    ).as_matrix()
+    out[:3, 3] = fraction * motion[:3, 3]
+    return out
+
+
 class KissOdometry:
     """KISS-ICP as a LiDAR odometry of base_link, seeded with a predicted motion.
 
@@ -250,6 +270,14 @@ class KissOdometry:
     threshold. Here its constant-velocity guess is replaced by the caller's predicted motion
     (an INS's), and it runs on one thread: its parallel reductions sum in a varying order,
     and the same sweeps must give the same estimate.
+
+    KISS-ICP deskews a sweep with the motion since the previous one, taking it to span the
+    sweep. After a gap (a blackout, dropped or empty sweeps: more than
+    :data:`DESKEW_GAP_SWEEPS` sweep durations since the previous sweep's end) that motion
+    spans the gap, so the sweep is deskewed here with the predicted motion's share of its
+    own duration instead: deskewed with the whole of it, the first sweep after a 3 s
+    blackout was smeared over the 2.1 m driven meanwhile, went into the local map so, and
+    the next sweep registered 16 cm off (``april_lio_sam_gnss``, gates' faults, seed 1).
 
     Args:
         voxel_m: The local map's voxel (KISS-ICP's rule: range / 100; 1 m for 100 m).
@@ -277,6 +305,7 @@ class KissOdometry:
         """(4, 4) base_link at the last sweep's end in KISS-ICP's frame (None before one)."""
         self.frame_m = np.zeros((0, 3))
         """(N, 3) the last sweep deskewed to its end and cropped to the ranges, in base_link."""
+        self._previous_end_s = -np.inf
 
     def register(self, scan: LidarScan, predicted_motion: np.ndarray) -> np.ndarray | None:
         """The motion (4, 4) of base_link from the previous sweep's end to this one's.
@@ -294,9 +323,18 @@ class KissOdometry:
         times = np.asarray(scan.time_offset_s, dtype=float)
         # All-equal stamps with deskew on abort KISS-ICP (NOTES.md): then no deskew.
         stamps = times if np.ptp(times) > 0.0 else np.zeros(0)
+        end_s = scan.stamp_s + scan.sweep_duration_s
+        span_s, self._previous_end_s = end_s - self._previous_end_s, end_s
+        points = body.astype(np.float64)
         if self.pose is not None:
+            if len(stamps) and span_s > DESKEW_GAP_SWEEPS * scan.sweep_duration_s:
+                # Deskewed here with the sweep's share of the motion; KISS-ICP then neither
+                # deskews again nor changes the cropped points (class docstring).
+                over_sweep = scaled_motion(predicted_motion, scan.sweep_duration_s / span_s)
+                points = self._kiss.preprocessor.preprocess(points, stamps, over_sweep)
+                stamps = np.zeros(0)
             self._kiss.last_delta = predicted_motion  # the INS's guess, not constant velocity
-        self.frame_m, _ = self._kiss.register_frame(body.astype(np.float64), stamps)
+        self.frame_m, _ = self._kiss.register_frame(points, stamps)
         pose = np.array(self._kiss.last_pose, dtype=float)
         previous, self.pose = self.pose, pose
         if previous is None:

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from nav_stack.geometry import quat_from_euler, quat_to_matrix
+from nav_stack.localization.lidar_ins import KissOdometry
 from nav_stack.localization.ndt import voxel_downsample, voxel_first_points
 from nav_stack.messages import Extrinsics
 from nav_stack.registration.features import fpfh, normals
@@ -199,3 +202,44 @@ def test_measured_points_register_a_sweep_step_closer_than_voxel_centroids(
     rms = {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in errors.items()}
     assert rms["first"] < 0.85 * rms["centroid"]
     assert rms["first"] < 0.017
+
+
+def test_kiss_icp_after_a_gap_deskews_each_sweep_with_its_own_motion(orchard_lidar) -> None:
+    # A sensor driving down alley 0 at 1.5 m/s, swept at 10 Hz, dark from 1.0 to 3.0 s. The
+    # odometry is given the true motion since the previous sweep (a perfect INS); the sweeps
+    # after the gap must register as well as those before it. The ground is left out (the
+    # test mesh's is a plane, whose rings move with the sensor and pull towards no motion).
+    speed_mps = 1.5
+    start = np.array([1.0, 3.0, 0.7])
+    track = PoseTrack(lambda t: (start + np.array([speed_mps * t, 0.0, 0.0]), np.eye(3)))
+    odometry = KissOdometry(voxel_m=0.5, max_range_m=50.0, min_range_m=1.0)
+    rng = np.random.default_rng(0)
+    errors_m = {}
+    previous_end_s = None
+    for end_s in [0.1 * k for k in range(1, 11)] + [3.0 + 0.1 * k for k in range(1, 9)]:
+        track.stamp_s = end_s
+        scan = orchard_lidar.measure(track, rng)
+        above = scan.points_m[:, 2] > 0.3 - start[2]
+        scan = dataclasses.replace(
+            scan,
+            points_m=scan.points_m[above],
+            time_offset_s=np.asarray(scan.time_offset_s)[above],
+        )
+        moved = np.eye(4)
+        if previous_end_s is not None:
+            moved[0, 3] = speed_mps * (end_s - previous_end_s)
+        motion = odometry.register(scan, moved)
+        if motion is not None:
+            errors_m[round(end_s, 1)] = float(np.linalg.norm(motion[:3, 3] - moved[:3, 3]))
+        previous_end_s = end_s
+    # The first registration has a one-sweep local map (7.2 cm off): from the second on. The
+    # first after the gap registers onto a map 3 m behind (12 cm off here, from a perfect
+    # guess; kiss_icp_ins starts again after a gap, lio_sam's graph has the IMU factor and
+    # its gate); from the second after it, as before the gap.
+    before = [e for t, e in errors_m.items() if 0.3 <= t <= 1.0]
+    after = [e for t, e in errors_m.items() if t >= 3.2]
+    # Measured: before 0.4-1.5 cm, after 0.3-1.6 cm. Deskewed with the whole 3 m of the
+    # gap, the first sweep after it went smeared into the local map and the next came out
+    # 14.5 cm off.
+    assert max(before) < 0.03, errors_m
+    assert max(after) < 0.035, errors_m
