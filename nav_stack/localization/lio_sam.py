@@ -147,6 +147,14 @@ class LioSam(GnssInsEkf):
             make the mode ``rtk``.
         registration_gate_m: A sweep whose registered translation is this far from the
             IMU's prediction failed.
+        max_scan_gap_s: A sweep this long after the previous one (a blackout, a frozen
+            driver) is registered (KISS-ICP's local map goes on) but its motion is not
+            used: the IMU alone bridges the gap, as for a refused sweep, and the odometry
+            carries on from that sweep. Across a 3 s blackout a standing ``lio_sam`` whose
+            IMU had drifted 2.9 m over it (its SD past 0.5 m) matched the next tree of the
+            row from that guess, 2.9 m off and within the gate (gates' ``faults_lio_sam``,
+            seed 0); from a perfect guess the first sweep after a 2 s gap registered 12 cm
+            off onto the local map behind it (``tests/nav/test_registration.py``).
         max_failed_registrations: Consecutive failed sweeps (without RTK) after which the
             localizer says ``lost``.
         huber_k: The Huber kernels' threshold, in sigmas.
@@ -191,6 +199,7 @@ class LioSam(GnssInsEkf):
         odometry_yaw_sd_rad: float = float(np.radians(0.2)),
         gnss_timeout_s: float = 1.5,
         registration_gate_m: float = 0.3,
+        max_scan_gap_s: float = 0.5,
         max_failed_registrations: int = 5,
         huber_k: float = 1.345,
         voxel_m: float = 0.5,
@@ -226,6 +235,7 @@ class LioSam(GnssInsEkf):
             odometry_translation_sd_m=odometry_translation_sd_m,
             odometry_yaw_sd_rad=odometry_yaw_sd_rad,
             registration_gate_m=registration_gate_m,
+            max_scan_gap_s=max_scan_gap_s,
             huber_k=huber_k,
             voxel_m=voxel_m,
             max_range_m=max_range_m,
@@ -236,6 +246,7 @@ class LioSam(GnssInsEkf):
         self.odometry_translation_sd_m = odometry_translation_sd_m
         self.odometry_yaw_sd_rad = odometry_yaw_sd_rad
         self.registration_gate_m = registration_gate_m
+        self.max_scan_gap_s = max_scan_gap_s
         self.max_failed_registrations = max_failed_registrations
         self.huber_k = huber_k
         self.voxel_m = voxel_m
@@ -515,7 +526,11 @@ class LioSam(GnssInsEkf):
         sweep_before_s, self._last_sweep_s = self._last_sweep_s, self.stamp_s
         if motion is None:
             return
-        if np.linalg.norm(motion[:3, 3] - predicted[:3, 3]) > self.registration_gate_m:
+        if self.stamp_s - sweep_before_s > self.max_scan_gap_s:
+            # Not registered across a gap (max_scan_gap_s): the IMU alone bridges it.
+            self._since_keyframe_valid = False
+            motion = predicted
+        elif np.linalg.norm(motion[:3, 3] - predicted[:3, 3]) > self.registration_gate_m:
             # Either the registration failed or the robot was moved between two sweeps (a
             # kidnap, a slide: the IMU did not see it); until a fix or a tag says which, the
             # stated covariance covers the move the LiDAR saw, per axis: at least that far

@@ -18,8 +18,10 @@
 # 2026-12-24, later (the tag finder's threshold 7 -> 10 grey levels; the trajectories
 # changed a little): seed 1's blackout was misleading for 0.84 s, 15 cm off at 3 cm stated:
 # KISS-ICP deskewed the first sweep after the gap with the whole 2.1 m of it, and the next
-# sweep registered 16 cm off (fixed in KissOdometry: 0 s now, both seeds). Seed 1's outage
-# is now misleading for 0.06 s at 8.8 cm (stated 2.3 cm), 5.4 s after RTK came back: the
+# sweep registered 16 cm off (fixed in KissOdometry, and lio_sam no longer takes the
+# motion registered across a gap, max_scan_gap_s: 0 s now, both seeds, recovered in
+# 0.02 s). Seed 1's outage is now misleading for 0.06 s at 8.8 cm (stated 2.3 cm), 5.4 s
+# after RTK came back: the
 # receiver's own error, 4-6 cm east for 8 s of RTK fixed fixes under an open sky (its
 # multipath bias, grown while the sky was gone, and the correlated error), which the
 # robot's calibration puts at 1.7 cm; the graph follows RTK as it should, and no gate tells
