@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -33,6 +34,7 @@ FRAMES = 40
 
 
 def main() -> None:
+    cv2.setNumThreads(1)  # the bar's one core (OpenCV's ArUco search runs its passes in parallel)
     by_method: dict[str, list[np.ndarray]] = {}
     print(
         f"{'camera':>7} {'corners':>10} {'frames':>7} {'tags/frame':>11} {'detect ms p50':>14} "

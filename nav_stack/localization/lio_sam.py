@@ -11,10 +11,12 @@ incrementally by iSAM2 (Kaess et al. 2012).
 - **LiDAR odometry**: KISS-ICP (:class:`~nav_stack.localization.lidar_ins.KissOdometry`,
   seeded with the IMU's predicted motion) registers every sweep; a sweep whose registered
   motion disagrees with the IMU's prediction by more than ``registration_gate_m`` is a
-  failed registration (its span is bridged by the IMU alone). A new keyframe is made when
-  the registered motion since the last one passes ``keyframe_distance_m`` or
-  ``keyframe_angle_rad`` (LIO-SAM's 1 m and 0.2 rad), or ``keyframe_interval_s`` has passed
-  (a standing robot's IMU biases are held by the odometry's "no motion").
+  failed registration (its span is bridged by the IMU alone), and the IMU alone bridges a
+  gap in the sweeps longer than ``max_scan_gap_s`` (the sweep after it is registered, its
+  motion not used). A new keyframe is made when the registered motion since the last one
+  passes ``keyframe_distance_m`` or ``keyframe_angle_rad`` (LIO-SAM's 1 m and 0.2 rad), or
+  ``keyframe_interval_s`` has passed (a standing robot's IMU biases are held by the
+  odometry's "no motion").
 - **Factors per keyframe**: a ``CombinedImuFactor`` over the IMU samples since the last
   keyframe (Forster et al. 2017 pre-integration, bias random walk included) with the IMU's
   believed datasheet noise; a ``BetweenFactorPose3`` of the odometry's relative motion
