@@ -1,15 +1,15 @@
 """AprilTag detection and pose from a camera frame (tag36h11, OpenCV and the AprilTag library).
 
-Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (5-8 ms for
-1280x720 on one core), which decides what is detected. Each tag's corners are then refined on a crop
-around it (a quad search over a whole noisy frame costs 0.3-0.6 s, over a crop
-milliseconds): by default by the AprilTag library (AprilTag 3 through pupil-apriltags: edges
-fitted to the black border, 0.13 px RMS per axis from the true corners), or, with
-``corner_refinement="opencv"``, with OpenCV's AprilTag method (0.64 px, whole pixels
-shifted into the square). Where the chosen method does not read the tag (leaves over its
-white margin, small far tags) the next is used, down to OpenCV's sub-pixel corners (~0.5 px
-inside the border: poses at 2 m come out ~4 cm long; under leaves a whole square 10 %
-small); each detection says which (``corner_method``) and its covariance uses that
+Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (6-8 ms for
+1280x720 on one core of a quiet host), which decides what is detected. Each tag's corners
+are then refined on a crop around it (a quad search over a whole noisy frame costs 0.3-0.6
+s, over a crop milliseconds): by default by the AprilTag library (AprilTag 3 through
+pupil-apriltags: edges fitted to the black border, 0.13 px RMS per axis from the true
+corners), or, with ``corner_refinement="opencv"``, with OpenCV's AprilTag method (0.64 px,
+whole pixels shifted into the square). Where the chosen method does not read the tag (leaves
+over its white margin, small far tags) the next is used, down to OpenCV's sub-pixel corners
+(~0.5 px inside the border: poses at 2 m come out ~4 cm long; under leaves a whole square 10
+% small); each detection says which (``corner_method``) and its covariance uses that
 method's noise. The pose is OpenCV's IPPE solution for a square whose edge is the black
 square of the tag, not the printed plate with its margin.
 
@@ -110,16 +110,21 @@ class AprilTagDetector:
             in 8-bit grey levels; OpenCV's default is 7). The camera's frames carry about
             4 levels of pixel noise (SD, estimated from the frames' Laplacian), and at 7,
             under 2 SD, the noise alone splits each threshold pass into ~25,000 contours that
-            OpenCV traces and throws away: 14-18 ms a frame on one core, p95 18-21 ms
-            (``benchmarks/bench_tags.py``'s drive frames, field camera). At 10 (2.5 SD) a pass
-            has a few hundred and the search takes 6.5 ms, p95 7 ms. A tag's black square is
-            tens of levels darker than its white border under any light the camera exposes
-            for; what 10 loses are marginal reads: in those 40 frames two 10-11 px tags
-            (1.3 px a bit, which the library cannot read) came and went (two others
-            appeared), and over ``tag_stability``'s 270 frames 2 of 149 detections were lost
-            (one tag 49 px wide at 2 m, two light levels, one frame each: the canopy touches
-            its plate's top edge against a bright sky, and the black square no longer comes
-            out of the threshold separate from the leaves).
+            OpenCV traces and throws away: the search alone 14-18 ms a frame on one core,
+            p95 18-21 ms (``benchmarks/bench_tags.py``'s 40 frames, field camera). At 10
+            (2.5 SD) a pass has a few hundred and the search takes 6.5 ms, p95 7 ms; the
+            whole detection of the 143 frames ``bench_graph.py``'s drive keeps, p50 / p95
+            12.6-13.1 / 17.6-18.5 ms at 7 and 6.8-7.2 / 8.1-10.0 ms at 10. A tag's black
+            square is tens of levels darker than its white border under any light the
+            camera exposes for; what 10 loses are marginal reads. In bench_tags' frames two
+            10-11 px tags (1.3 px a bit, which the library cannot read) came and went (two
+            others appeared); over ``tag_stability``'s 270 frames 2 of 149 detections were
+            lost (one tag 49 px wide at 2 m, two light levels, one frame each: the canopy
+            touches its plate's top edge against a bright sky, and the black square no
+            longer comes out of the threshold separate from the leaves); in the drive's
+            frames 113 of 118 (10 lost, 5 gained; 9 of the lost at 2.7-4 m with leaves over
+            their border, whose corners neither refinement read: OpenCV's sub-pixel ones,
+            stated 3 px).
     """
 
     def __init__(
