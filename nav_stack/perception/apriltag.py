@@ -2,14 +2,14 @@
 
 Tags are found and decoded by OpenCV with sub-pixel corners over the whole frame (6-8 ms for
 1280x720 on one core of a quiet host), which decides what is detected. Each tag's corners
-are then refined on a crop around it (a quad search over a whole noisy frame costs 0.3-0.6
-s, over a crop milliseconds): by default by the AprilTag library (AprilTag 3 through
+are then refined on a crop around it (a quad search over a whole noisy frame costs
+0.3-0.6 s, over a crop milliseconds): by default by the AprilTag library (AprilTag 3 through
 pupil-apriltags: edges fitted to the black border, 0.13 px RMS per axis from the true
 corners), or, with ``corner_refinement="opencv"``, with OpenCV's AprilTag method (0.64 px,
 whole pixels shifted into the square). Where the chosen method does not read the tag (leaves
 over its white margin, small far tags) the next is used, down to OpenCV's sub-pixel corners
-(~0.5 px inside the border: poses at 2 m come out ~4 cm long; under leaves a whole square 10
-% small); each detection says which (``corner_method``) and its covariance uses that
+(~0.5 px inside the border: poses at 2 m come out ~4 cm long; under leaves a whole square
+10 % small); each detection says which (``corner_method``) and its covariance uses that
 method's noise. The pose is OpenCV's IPPE solution for a square whose edge is the black
 square of the tag, not the printed plate with its margin.
 
