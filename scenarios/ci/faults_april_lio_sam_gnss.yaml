@@ -21,11 +21,11 @@
 # sweep registered 16 cm off (fixed in KissOdometry, and lio_sam no longer takes the
 # motion registered across a gap, max_scan_gap_s: 0 s now, both seeds, recovered in
 # 0.02 s). Seed 1's outage is now misleading for 0.06 s at 8.8 cm (stated 2.3 cm), 5.4 s
-# after RTK came back: the
-# receiver's own error, 4-6 cm east for 8 s of RTK fixed fixes under an open sky (its
-# multipath bias, grown while the sky was gone, and the correlated error), which the
-# robot's calibration puts at 1.7 cm; the graph follows RTK as it should, and no gate tells
-# a fix that far off from a right one. The outage's bounds were 0 and are 0.1 s / 0.1 m.
+# after RTK came back: the receiver's own error, 4-6 cm east for 8 s of RTK fixed fixes
+# under an open sky (its multipath bias, grown while the sky was gone, and the correlated
+# error), which the robot's calibration puts at 1.7 cm; the graph follows RTK as it should,
+# and no gate tells a fix that far off from a right one. The outage's bounds were 0 and
+# are 0.1 s / 0.1 m.
 name: faults_april_lio_sam_gnss
 scenario: base/small_open_sky.yaml
 seeds: [0, 1]
