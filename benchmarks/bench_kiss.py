@@ -1,7 +1,8 @@
 """KISS-ICP's cost and accuracy by its convergence criterion, on the sweeps of a real drive.
 
 What ``nav_stack.localization.lidar_ins.KISS_CONVERGENCE`` trades (its docstring has the
-figures, and why KISS-ICP's default stays: the gates after a LiDAR blackout). It drives
+figures, and why KISS-ICP's default stays in the INS filters while the LIO-SAM family uses
+5e-3, ``lio_sam.LIO_SAM_KISS_CONVERGENCE``). It drives
 the tag study's orchard as ``bench_graph.py`` does (``april_lio_sam``, 1 m/s, alleys 0, 1, 0,
 field realism), records every sweep the localizer's KISS-ICP registers with the INS's
 predicted motion, and registers the same sweeps again, on one core, with each criterion:

@@ -240,7 +240,13 @@ sweeps registered again from the INS's guesses, one core, machine otherwise idle
 criterion does not bound the distance to the optimum when the guess is poor: at 5e-3 the
 gates failed after a 3 s LiDAR blackout (``faults_lio_sam``: misleading 2.1 s, 7.0 m silent
 error, both gated at 0) and after an IMU bias step (``faults_kiss_icp_ins``: misleading
-0.12 s, gate 0.1 s). A coarse criterion needs a tight one after gaps and poor guesses."""
+0.12 s, gate 0.1 s). The LIO-SAM family has used 5e-3 since it stopped taking the motion of
+the sweep after a gap (``lio_sam.LIO_SAM_KISS_CONVERGENCE``). The INS filters keep 1e-4: a
+coarse registration stops short of the optimum on the side of its guess, the INS's, and a
+filter whose only correction is that motion cannot then see its own bias. Measured,
+``faults_kiss_icp_ins`` seed 0 (2026-12-25): 13.0 cm RMS at 1e-4; at 5e-3 with the tight
+criterion resumed whenever the coarse result moved more than 5 cm or 0.6 degrees from the
+guess (4 of 376 sweeps), 18.7 cm, and the bias step misleading for 0.7 s."""
 
 
 DESKEW_GAP_SWEEPS = 1.5

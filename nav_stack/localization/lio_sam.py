@@ -134,6 +134,17 @@ CUT_KEYFRAMES_BACK = 100
 a move is seen at the next RTK fixed fix, within seconds."""
 
 
+LIO_SAM_KISS_CONVERGENCE = 5e-3
+"""KISS-ICP's convergence criterion in the LIO-SAM family, coarser than the INS filters'
+(:data:`~nav_stack.localization.lidar_ins.KISS_CONVERGENCE`, KISS-ICP's default, 1e-4):
+registration is most of a keyframe's cost, and 5e-3 took a fifth of the time a sweep with
+the same motion accuracy (the constant's measurements). The coarse criterion's failures
+there, a poor guess after a gap, do not reach the graph: the sweep after a gap is registered
+but its motion is not used (``max_scan_gap_s``). Measured, ``benchmarks/bench_graph.py`` (the
+camera at 10 Hz), 1e-4 / 5e-3 alternated in one session, machine otherwise idle: RTF 1.05 /
+1.43 / 0.92 / 1.43, 5.2 / 5.0 cm RMS."""
+
+
 class LioSam(GnssInsEkf):
     """LIO-SAM without tags (module docstring): IMU + LiDAR odometry, GNSS if ``use_gnss``.
 
@@ -161,6 +172,7 @@ class LioSam(GnssInsEkf):
             localizer says ``lost``.
         huber_k: The Huber kernels' threshold, in sigmas.
         voxel_m: KISS-ICP's local-map voxel.
+        kiss_convergence: KISS-ICP's convergence criterion (:class:`KissOdometry`).
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this are not used.
         map_voxel_m: Each keyframe's sweep is kept thinned to one point per voxel this big.
@@ -205,6 +217,7 @@ class LioSam(GnssInsEkf):
         max_failed_registrations: int = 5,
         huber_k: float = 1.345,
         voxel_m: float = 0.5,
+        kiss_convergence: float = LIO_SAM_KISS_CONVERGENCE,
         max_range_m: float = 50.0,
         min_range_m: float = 1.0,
         map_voxel_m: float = 0.1,
@@ -240,6 +253,7 @@ class LioSam(GnssInsEkf):
             max_scan_gap_s=max_scan_gap_s,
             huber_k=huber_k,
             voxel_m=voxel_m,
+            kiss_convergence=kiss_convergence,
             max_range_m=max_range_m,
         )
         self.keyframe_distance_m = keyframe_distance_m
@@ -252,6 +266,7 @@ class LioSam(GnssInsEkf):
         self.max_failed_registrations = max_failed_registrations
         self.huber_k = huber_k
         self.voxel_m = voxel_m
+        self.kiss_convergence = kiss_convergence
         self.max_range_m = max_range_m
         self.min_range_m = min_range_m
         self.map_voxel_m = map_voxel_m
@@ -275,7 +290,9 @@ class LioSam(GnssInsEkf):
         self.keyframes = 0
         self._graph_ready = False
         self._keyframe_s = -np.inf
-        self._odometry = KissOdometry(self.voxel_m, self.max_range_m, self.min_range_m)
+        self._odometry = KissOdometry(
+            self.voxel_m, self.max_range_m, self.min_range_m, self.kiss_convergence
+        )
         self._since_keyframe = np.eye(4)
         self._since_keyframe_valid = True
         self._previous_sweep: tuple[np.ndarray, np.ndarray] | None = None
