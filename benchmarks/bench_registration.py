@@ -19,8 +19,9 @@ measured in the same run, with each scan's features counted once per registratio
 sequence computes them once a scan) and with both clouds' features counted.
 
 Then ``kiss_icp_ins`` and ``sift_icp_ins`` in the closed loop (a small orchard under a dense
-canopy, field realism, 45 s): the time each takes per LiDAR sweep (p50 / p95 / max; the bar
-is 50 ms on one core) and the run's real-time factor (bar: 2x).
+canopy, field realism, 45 s), :data:`LOOP_ROUNDS` runs each, interleaved: the time each takes
+per LiDAR sweep (p50 / p95, medians over the runs; the bar is 50 ms on one core) and the
+runs' real-time factor (median and range; bar: 2x).
 
     .venv/bin/python benchmarks/bench_registration.py
 """
@@ -238,14 +239,26 @@ def sweep_update_ms(localizer: str) -> tuple[np.ndarray, float]:
     return np.array(spent), result.metrics["rtf"].value
 
 
+LOOP_ROUNDS = 3
+"""Closed-loop runs of each localizer, interleaved; the verdicts are on the medians (on an
+otherwise idle machine, 2026-12-25, three runs each: ``kiss_icp_ins`` 1.65-1.80x,
+``sift_icp_ins`` 2.29-2.74x)."""
+
+
 def closed_loop() -> None:
-    for localizer in ("kiss_icp_ins", "sift_icp_ins"):
-        spent, rtf = sweep_update_ms(localizer)
-        p50, p95 = np.percentile(spent, [50, 95])
+    runs: dict[str, list[tuple[np.ndarray, float]]] = {"kiss_icp_ins": [], "sift_icp_ins": []}
+    for _ in range(LOOP_ROUNDS):
+        for localizer, done in runs.items():
+            done.append(sweep_update_ms(localizer))
+    for localizer, done in runs.items():
+        p50, p95 = np.median([np.percentile(spent, [50, 95]) for spent, _ in done], axis=0)
+        rtfs = [rtf for _, rtf in done]
+        rtf = float(np.median(rtfs))
         print(
-            f"{localizer}: per sweep p50 {p50:5.1f} ms, p95 {p95:5.1f} ms, max {spent.max():5.1f} "
-            f"ms [bar < 50: {'ok' if p95 < 50 else 'MISSED'}]; closed loop RTF {rtf:4.2f} "
-            f"[bar >= 2: {'ok' if rtf >= 2 else 'MISSED'}]"
+            f"{localizer}: per sweep p50 {p50:5.1f} ms, p95 {p95:5.1f} ms "
+            f"[bar < 50: {'ok' if p95 < 50 else 'MISSED'}]; closed loop RTF {rtf:4.2f} "
+            f"[bar >= 2: {'ok' if rtf >= 2 else 'MISSED'}] (medians of {LOOP_ROUNDS} runs; "
+            f"RTF {min(rtfs):.2f}-{max(rtfs):.2f})"
         )
 
 
