@@ -74,7 +74,14 @@ def normals(points_m: np.ndarray, radius_m: float, tree: cKDTree | None = None) 
 def voxel_representatives(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     """Index of one point (the first) in each occupied voxel."""
     cells = np.floor(points_m / voxel_m).astype(np.int64)
-    _, first = np.unique(cells, axis=0, return_index=True)
+    if len(cells) == 0:
+        return np.zeros(0, dtype=np.intp)
+    # One integer per voxel (its place in the cells' bounding box): the same voxels as the
+    # rows themselves, and np.unique's first occurrences do not depend on the key's order.
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    key = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+    _, first = np.unique(key, return_index=True)
     return np.sort(first)
 
 
@@ -115,10 +122,14 @@ def sift_keypoints(
         pairs = cKDTree(cloud).query_pairs(2.0 * sigmas[-1], output_type="ndarray")
         rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
         cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        squared = np.sum((cloud[rows] - cloud[cols]) ** 2, axis=1)
+        # Each pair's squared distance and weights once, for both of its directions.
+        gap = cloud[pairs[:, 0]] - cloud[pairs[:, 1]]
+        one_way = gap[:, 0] ** 2 + gap[:, 1] ** 2 + gap[:, 2] ** 2
+        squared = np.concatenate([one_way, one_way])
         smoothed = []
         for sigma in sigmas:
-            weight = np.exp(-0.5 * squared / sigma**2) * (squared <= 4.0 * sigma**2)
+            half = np.exp(-0.5 * one_way / sigma**2) * (one_way <= 4.0 * sigma**2)
+            weight = np.concatenate([half, half])
             total = 1.0 + np.bincount(rows, weight, minlength=n)
             weighted = np.bincount(rows, weight * height[cols], minlength=n)
             smoothed.append((height + weighted) / total)
@@ -141,32 +152,44 @@ def sift_keypoints(
     return np.unique(np.concatenate(found))
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products (N, 3), as ``np.cross`` computes them, without its overhead."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _spfh(points_m: np.ndarray, normal: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """SPFH (N, 33) of each point over its neighbour pairs (both directions), in percent."""
     n = len(points_m)
-    histograms = np.zeros((n, 3 * BINS))
     if len(pairs) == 0:
-        return histograms
-    for a, b in ((pairs[:, 0], pairs[:, 1]), (pairs[:, 1], pairs[:, 0])):
-        d = points_m[b] - points_m[a]
-        d_unit = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
+        return np.zeros((n, 3 * BINS))
+    # The pair's direction and length once: from b to a it is the negation, exactly.
+    d = points_m[pairs[:, 1]] - points_m[pairs[:, 0]]
+    d_unit = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
+    cells = []
+    for a, b, d_ab in ((pairs[:, 0], pairs[:, 1], d_unit), (pairs[:, 1], pairs[:, 0], -d_unit)):
         u = normal[a]
-        v = np.cross(u, d_unit)
+        v = _cross(u, d_ab)
         v /= np.maximum(np.linalg.norm(v, axis=1), 1e-12)[:, None]
-        w = np.cross(u, v)
+        w = _cross(u, v)
         nt = normal[b]
         alpha = np.einsum("ij,ij->i", v, nt)
-        phi = np.einsum("ij,ij->i", u, d_unit)
+        phi = np.einsum("ij,ij->i", u, d_ab)
         theta = np.arctan2(np.einsum("ij,ij->i", w, nt), np.einsum("ij,ij->i", u, nt))
-        columns = (
-            np.clip(((alpha + 1.0) * 0.5 * BINS).astype(int), 0, BINS - 1),
-            np.clip(((phi + 1.0) * 0.5 * BINS).astype(int), 0, BINS - 1) + BINS,
-            np.clip(((theta + np.pi) / (2 * np.pi) * BINS).astype(int), 0, BINS - 1) + 2 * BINS,
-        )
-        for column in columns:
-            histograms += np.bincount(a * 3 * BINS + column, minlength=n * 3 * BINS).reshape(
-                n, 3 * BINS
-            )
+        base = a * 3 * BINS
+        cells += [
+            base + np.clip(((alpha + 1.0) * 0.5 * BINS).astype(int), 0, BINS - 1),
+            base + np.clip(((phi + 1.0) * 0.5 * BINS).astype(int), 0, BINS - 1) + BINS,
+            base
+            + np.clip(((theta + np.pi) / (2 * np.pi) * BINS).astype(int), 0, BINS - 1)
+            + 2 * BINS,
+        ]
+    # Counts are whole numbers: one bincount over every pair's three bins is the same sum.
+    histograms = np.bincount(np.concatenate(cells), minlength=n * 3 * BINS)
+    histograms = histograms.reshape(n, 3 * BINS).astype(float)
     counts = histograms[:, :BINS].sum(axis=1, keepdims=True)
     return 100.0 * histograms / np.maximum(counts, 1.0)
 
