@@ -53,11 +53,16 @@ def voxel_first_points(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     17 / 23 / 16 cm to 9 / 6 / 14 cm.
     """
     points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    return points_m[voxel_first_indices(points_m, voxel_m)]
+
+
+def voxel_first_indices(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Indices (ascending) of the first point of each occupied voxel of a cloud (N, 3)."""
     if len(points_m) == 0:
-        return points_m
+        return np.zeros(0, dtype=np.intp)
     keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
     _, first = np.unique(keys, return_index=True)  # the first index of each key
-    return points_m[np.sort(first)]
+    return np.sort(first)
 
 
 MAX_LOOKUP_CELLS = 1 << 25

@@ -22,6 +22,8 @@ import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
 
+from nav_stack.localization.ndt import voxel_first_indices
+
 BINS = 11
 """Bins per angle of a point feature histogram (PCL's FPFH: 3 x 11 = 33)."""
 
@@ -71,20 +73,6 @@ def normals(points_m: np.ndarray, radius_m: float, tree: cKDTree | None = None) 
     return np.asarray(out)
 
 
-def voxel_representatives(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Index of one point (the first) in each occupied voxel."""
-    cells = np.floor(points_m / voxel_m).astype(np.int64)
-    if len(cells) == 0:
-        return np.zeros(0, dtype=np.intp)
-    # One integer per voxel (its place in the cells' bounding box): the same voxels as the
-    # rows themselves, and np.unique's first occurrences do not depend on the key's order.
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
-    key = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
-    _, first = np.unique(key, return_index=True)
-    return np.sort(first)
-
-
 def sift_keypoints(
     points_m: np.ndarray,
     min_scale_m: float = 0.2,
@@ -110,7 +98,7 @@ def sift_keypoints(
     found: list[np.ndarray] = []
     for octave in range(n_octaves):
         base_m = min_scale_m * 2.0**octave
-        subset = voxel_representatives(points_m, base_m)
+        subset = voxel_first_indices(points_m, base_m)
         if len(subset) < 10:
             continue
         cloud = points_m[subset]

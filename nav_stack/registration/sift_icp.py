@@ -35,12 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nav_stack.registration.features import (
-    fpfh,
-    normals,
-    sift_keypoints,
-    voxel_representatives,
-)
+from nav_stack.localization.ndt import voxel_first_indices
+from nav_stack.registration.features import fpfh, normals, sift_keypoints
 from nav_stack.registration.icp import Registration, icp, rigid_fits, yaw_fits
 
 
@@ -70,7 +66,7 @@ def features(
     octave starts at that scale anyway, and FPFH's cost grows with the neighbours in its
     radius).
     """
-    cloud = points_m[voxel_representatives(points_m, voxel_m)]
+    cloud = points_m[voxel_first_indices(points_m, voxel_m)]
     keys = sift_keypoints(cloud, min_scale_m=voxel_m)
     tree = cKDTree(cloud)
     normal = normals(cloud, normal_radius_m, tree)
