@@ -8,15 +8,19 @@ initial guesses:
 - ``40 frames``: the study's gap, 40 frames at 10 Hz and 1 m/s: 3-5 m on (more than a tree
   spacing) and turned up to 30 degrees.
 
-ICP stops when a step moves the estimate by less than 0.1 mm and 1e-5 rad; ICP-MSE is the
-same ICP stopped also when the pairs' mean squared distance improves by less than 0.1 %
-(Besl and McKay's rule), which ends a run into a wrong minimum sooner.
+ICP stops when a step moves the estimate by less than 0.1 mm and 1e-5 rad, or after 50
+iterations; ICP-MSE is the same ICP stopped also when the pairs' mean squared distance
+improves by less than 0.1 % (Besl and McKay's rule), which ends a run into a wrong minimum
+sooner. ``... to conv.`` rows run ICP (and SIFT-ICP's fine stage) to the step rule alone
+(:data:`CONVERGED_CAP` iterations at most, never reached): the study's comparison, whose
+ICP runs long from a poor guess, is of methods run to convergence.
 
 Success: within 10 cm and 1 degree of the true motion. Printed per method: success rate,
 median iterations (ICP's, after the coarse alignment for SIFT-ICP), median residual of the
 successes (RMS pair distance, m) and median time; then the time ratio ICP / SIFT-ICP,
 measured in the same run, with each scan's features counted once per registration (a
-sequence computes them once a scan) and with both clouds' features counted.
+sequence computes them once a scan) and with both clouds' features counted, capped at 50
+iterations and run to convergence (the bar, issue 11: > 1).
 
 Then ``kiss_icp_ins`` and ``sift_icp_ins`` in the closed loop (a small orchard under a dense
 canopy, field realism, 45 s), :data:`LOOP_ROUNDS` runs each, interleaved: the time each takes
@@ -47,6 +51,8 @@ from orchard_sim.world.layout import generate_layout
 from orchard_sim.world.mesh import static_mesh
 
 CASES = 20
+CONVERGED_CAP = 1000
+"""Iteration limit of the runs to convergence (the step rule ends them first)."""
 SENSOR_HEIGHT_M = 0.7
 
 
@@ -108,10 +114,11 @@ def main() -> None:
         SceneRaycaster(static_mesh(layout)),
         Extrinsics(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])),
     )
-    print("method      guesses    success  iterations  residual_m  time_s")
+    print("method         guesses    success  iterations  residual_m  time_s")
     for kind in ("turn", "40 frames"):
         rows: dict[str, list[tuple[bool, int, float, float]]] = {
-            name: [] for name in ("ICP", "ICP-MSE", "SAC-IA", "SIFT-ICP")
+            name: []
+            for name in ("ICP", "ICP-MSE", "SAC-IA", "SIFT-ICP", "ICP to conv.", "SIFT to conv.")
         }
         feature_s: list[float] = []
         for case, (target, source, offset, turn) in enumerate(
@@ -131,6 +138,16 @@ def main() -> None:
                 relative_mse_tolerance=1e-3,
             )
             t_quick = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            long = icp(
+                source,
+                target,
+                max_iterations=CONVERGED_CAP,
+                max_correspondence_m=1.0,
+                target_tree=tree,
+                levelled=True,
+            )
+            t_long = time.perf_counter() - t0
             t0 = time.perf_counter()
             source_features = features(source)
             t_features = time.perf_counter() - t0
@@ -158,6 +175,18 @@ def main() -> None:
                 levelled=True,
             )
             t_fine = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            fine_long = icp(
+                source,
+                target,
+                coarse.rotation,
+                coarse.translation_m,
+                max_iterations=CONVERGED_CAP,
+                max_correspondence_m=0.5,
+                target_tree=tree,
+                levelled=True,
+            )
+            t_fine_long = time.perf_counter() - t0
             for name, (rotation, translation), iterations, residual, seconds in (
                 (
                     "ICP",
@@ -181,6 +210,20 @@ def main() -> None:
                     fine.residual_m,
                     t_features + t_sac + t_fine,
                 ),
+                (
+                    "ICP to conv.",
+                    (long.rotation, long.translation_m),
+                    long.iterations,
+                    long.residual_m,
+                    t_long,
+                ),
+                (
+                    "SIFT to conv.",
+                    (fine_long.rotation, fine_long.translation_m),
+                    fine_long.iterations,
+                    fine_long.residual_m,
+                    t_features + t_sac + t_fine_long,
+                ),
             ):
                 offset_m, yaw_deg = _errors(rotation, translation, offset, turn)
                 ok = offset_m < 0.1 and yaw_deg < 1.0
@@ -189,7 +232,7 @@ def main() -> None:
             ok = np.array([r[0] for r in results])
             residual = [r[2] for r in results if r[0]]
             print(
-                f"{name:<10}  {kind:<9}  {ok.sum():3d}/{len(ok):<3d}  "
+                f"{name:<13}  {kind:<9}  {ok.sum():3d}/{len(ok):<3d}  "
                 f"{np.median([r[1] for r in results]):10.0f}  "
                 f"{(np.median(residual) if residual else np.nan):10.3f}  "
                 f"{np.median([r[3] for r in results]):6.3f}"
@@ -198,10 +241,14 @@ def main() -> None:
         sift_s = np.median([r[3] for r in rows["SIFT-ICP"]])
         both_s = sift_s + np.median(feature_s)
         quick_s = np.median([r[3] for r in rows["ICP-MSE"]])
+        converged = np.median([r[3] for r in rows["ICP to conv."]]) / np.median(
+            [r[3] for r in rows["SIFT to conv."]]
+        )
         print(
             f"  {kind}: ICP / SIFT-ICP time {icp_s / sift_s:.2f} (one scan's features a "
             f"registration), {icp_s / both_s:.2f} (both scans'); ICP-MSE / SIFT-ICP "
-            f"{quick_s / sift_s:.2f}"
+            f"{quick_s / sift_s:.2f}; both to convergence {converged:.2f} "
+            f"[bar > 1: {'ok' if converged > 1 else 'MISSED'}]"
         )
 
 

@@ -118,12 +118,15 @@ def leaf_step(
             layers[ray] += 1
             if mode == PASS_COHERENT:
                 cluster = face_primitive[prim]
-                at = np.empty(3)
-                for i in range(3):
-                    at[i] = np.float64(origins[ray, i]) + np.float64(dirs[ray, i]) * distance[ray]
-                    if shift_m.shape[0] > 0:
-                        at[i] -= shift_m[cluster, i]
-                passes = _passes_at(at[0], at[1], at[2], cluster, cell_m, porosity)
+                d = distance[ray]
+                x = np.float64(origins[ray, 0]) + np.float64(dirs[ray, 0]) * d
+                y = np.float64(origins[ray, 1]) + np.float64(dirs[ray, 1]) * d
+                z = np.float64(origins[ray, 2]) + np.float64(dirs[ray, 2]) * d
+                if shift_m.shape[0] > 0:
+                    x -= shift_m[cluster, 0]
+                    y -= shift_m[cluster, 1]
+                    z -= shift_m[cluster, 2]
+                passes = _passes_at(x, y, z, cluster, cell_m, porosity)
             elif mode == PASS_DRAWN:
                 passes = draws[q] < porosity
         if not passes or layers[ray] >= max_layers:
