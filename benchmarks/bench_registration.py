@@ -33,6 +33,8 @@ runs' real-time factor (median and range; bar: 2x).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -41,7 +43,7 @@ from nav_stack.geometry import quat_from_euler, quat_to_matrix
 from nav_stack.localization.lidar_ins import LidarInsEkf
 from nav_stack.localization.ndt import voxel_downsample
 from nav_stack.messages import Extrinsics, LidarScan
-from nav_stack.registration.icp import icp
+from nav_stack.registration.icp import Registration, icp
 from nav_stack.registration.sift_icp import features, sac_ia
 from orchard_sim.config import CanopyConfig, LidarConfig, OrchardConfig, Scenario
 from orchard_sim.harness.run import simulate
@@ -54,6 +56,7 @@ CASES = 20
 CONVERGED_CAP = 1000
 """Iteration limit of the runs to convergence (the step rule ends them first)."""
 SENSOR_HEIGHT_M = 0.7
+T = TypeVar("T")
 
 
 class _StandingPose:
@@ -104,6 +107,19 @@ def _errors(rotation: np.ndarray, translation: np.ndarray, offset, turn) -> tupl
     return float(np.linalg.norm(translation[:2] - offset[:2])), float(np.degrees(yaw_error))
 
 
+def _timed(call: Callable[..., T], *args: Any, **kwargs: Any) -> tuple[T, float]:
+    """``call(*args, **kwargs)`` and the seconds it took."""
+    t0 = time.perf_counter()
+    out = call(*args, **kwargs)
+    return out, time.perf_counter() - t0
+
+
+def _row(name: str, registration: Registration, seconds: float) -> tuple:
+    """A table row: name, motion, iterations, residual and time."""
+    motion = (registration.rotation, registration.translation_m)
+    return name, motion, registration.iterations, registration.residual_m, seconds
+
+
 def main() -> None:
     layout = generate_layout(
         OrchardConfig.model_validate({"n_rows": 5, "trees_per_row": 14}), np.random.default_rng(7)
@@ -125,36 +141,24 @@ def main() -> None:
             _pairs(lidar, kind, np.random.default_rng(1))
         ):
             tree = cKDTree(target)
-            t0 = time.perf_counter()
-            plain = icp(source, target, max_correspondence_m=1.0, target_tree=tree, levelled=True)
-            t_icp = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            quick = icp(
-                source,
-                target,
-                max_correspondence_m=1.0,
-                target_tree=tree,
-                levelled=True,
-                relative_mse_tolerance=1e-3,
+            common = {"target_tree": tree, "levelled": True}
+            plain, t_icp = _timed(icp, source, target, max_correspondence_m=1.0, **common)
+            quick, t_quick = _timed(
+                icp, source, target, max_correspondence_m=1.0, relative_mse_tolerance=1e-3, **common
             )
-            t_quick = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            long = icp(
+            long, t_long = _timed(
+                icp,
                 source,
                 target,
                 max_iterations=CONVERGED_CAP,
                 max_correspondence_m=1.0,
-                target_tree=tree,
-                levelled=True,
+                **common,
             )
-            t_long = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            source_features = features(source)
-            t_features = time.perf_counter() - t0
+            source_features, t_features = _timed(features, source)
             target_features = features(target)
             feature_s.append(t_features)
-            t0 = time.perf_counter()
-            coarse = sac_ia(
+            coarse, t_sac = _timed(
+                sac_ia,
                 source_features,
                 target_features,
                 np.random.default_rng(case),
@@ -162,68 +166,26 @@ def main() -> None:
                 tree,
                 levelled=True,
             )
-            t_sac = time.perf_counter() - t0
             assert coarse is not None
-            t0 = time.perf_counter()
-            fine = icp(
+            guess = (coarse.rotation, coarse.translation_m)
+            fine, t_fine = _timed(icp, source, target, *guess, max_correspondence_m=0.5, **common)
+            fine_long, t_fine_long = _timed(
+                icp,
                 source,
                 target,
-                coarse.rotation,
-                coarse.translation_m,
-                max_correspondence_m=0.5,
-                target_tree=tree,
-                levelled=True,
-            )
-            t_fine = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            fine_long = icp(
-                source,
-                target,
-                coarse.rotation,
-                coarse.translation_m,
+                *guess,
                 max_iterations=CONVERGED_CAP,
                 max_correspondence_m=0.5,
-                target_tree=tree,
-                levelled=True,
+                **common,
             )
-            t_fine_long = time.perf_counter() - t0
+            coarse_s = t_features + t_sac
             for name, (rotation, translation), iterations, residual, seconds in (
-                (
-                    "ICP",
-                    (plain.rotation, plain.translation_m),
-                    plain.iterations,
-                    plain.residual_m,
-                    t_icp,
-                ),
-                (
-                    "ICP-MSE",
-                    (quick.rotation, quick.translation_m),
-                    quick.iterations,
-                    quick.residual_m,
-                    t_quick,
-                ),
-                ("SAC-IA", (coarse.rotation, coarse.translation_m), 0, np.nan, t_features + t_sac),
-                (
-                    "SIFT-ICP",
-                    (fine.rotation, fine.translation_m),
-                    fine.iterations,
-                    fine.residual_m,
-                    t_features + t_sac + t_fine,
-                ),
-                (
-                    "ICP to conv.",
-                    (long.rotation, long.translation_m),
-                    long.iterations,
-                    long.residual_m,
-                    t_long,
-                ),
-                (
-                    "SIFT to conv.",
-                    (fine_long.rotation, fine_long.translation_m),
-                    fine_long.iterations,
-                    fine_long.residual_m,
-                    t_features + t_sac + t_fine_long,
-                ),
+                _row("ICP", plain, t_icp),
+                _row("ICP-MSE", quick, t_quick),
+                ("SAC-IA", guess, 0, np.nan, coarse_s),
+                _row("SIFT-ICP", fine, coarse_s + t_fine),
+                _row("ICP to conv.", long, t_long),
+                _row("SIFT to conv.", fine_long, coarse_s + t_fine_long),
             ):
                 offset_m, yaw_deg = _errors(rotation, translation, offset, turn)
                 ok = offset_m < 0.1 and yaw_deg < 1.0
