@@ -21,7 +21,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_stack.geometry import quat_from_rotvec, quat_to_matrix
-from nav_stack.localization.ndt_kernel import KEY_BASE, KEY_OFFSET, NEIGHBOURS, ndt_terms
+from nav_stack.localization.ndt_kernel import (
+    KEY_BASE,
+    KEY_OFFSET,
+    NEIGHBOURS,
+    group_means,
+    ndt_terms,
+    voxel_groups,
+)
 
 
 def _keys(ijk: np.ndarray) -> np.ndarray:
@@ -34,11 +41,11 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     if len(points) == 0:
         return points.reshape(0, 3)
     keys = _keys(np.floor(points / voxel_m).astype(np.int64))
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    out = np.zeros((len(counts), 3))
-    for k in range(3):
-        out[:, k] = np.bincount(inverse, weights=points[:, k]) / counts
-    return out
+    _, distinct, group = voxel_groups(keys)
+    # Rows in ascending key order, as np.unique gives them (NumPy's sort is the faster).
+    rank = np.empty(len(distinct), np.int64)
+    rank[np.argsort(distinct)] = np.arange(len(distinct))
+    return group_means(np.ascontiguousarray(points, dtype=float), group, rank)
 
 
 def voxel_first_points(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -61,8 +68,7 @@ def voxel_first_indices(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     if len(points_m) == 0:
         return np.zeros(0, dtype=np.intp)
     keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
-    _, first = np.unique(keys, return_index=True)  # the first index of each key
-    return np.sort(first)
+    return voxel_groups(keys)[0].astype(np.intp, copy=False)
 
 
 MAX_LOOKUP_CELLS = 1 << 25

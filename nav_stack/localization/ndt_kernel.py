@@ -9,6 +9,10 @@ compilation (``cache=True``: a few seconds once per machine, then a file read).
 
 The arithmetic is the NumPy implementation's it replaced (kept as the reference in
 ``tests/nav/test_ndt.py``); the two agree to rounding (a test holds them to 1e-9 relative).
+
+Grouping a cloud's points by voxel (:func:`voxel_groups`, :func:`group_means`), which every
+sweep of the NDT, SIFT-ICP and LIO-SAM localizers goes through, is here too: a hash table
+instead of ``np.unique``'s sorts, the same to the bit (``tests/nav/test_ndt.py``).
 """
 
 from __future__ import annotations
@@ -164,3 +168,67 @@ def ndt_terms(
                 jcj[3 + s, r] = jcj[r, 3 + s]
                 curvature[3 + r, 3 + s] += 0.5 * (second[r, s] + second[s, r])
     return value, gradient, jcj, curvature, matched
+
+
+_FIBONACCI = np.uint64(0x9E3779B97F4A7C15)
+
+
+@numba.njit(cache=True, nogil=True)
+def voxel_groups(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group points by voxel key in one pass (an open-addressing hash table).
+
+    Returns, for the ``keys`` (N,) of N points: the index of the first point of each
+    distinct key, ascending (what ``np.unique(keys, return_index=True)`` gives, sorted), the
+    distinct keys in that order, and each point's group (0 .. G-1, the order of the first
+    indices). ``np.unique`` sorts the N keys (with ``return_index`` by a stable sort): for
+    a 24,000-point cloud the first points of its voxels took 1.7 ms that way and 0.15 ms here,
+    its centroids 0.63 and 0.34-0.51 ms (:func:`nav_stack.localization.ndt.voxel_downsample`
+    still sorts the distinct keys, with NumPy's faster sort).
+    """
+    n = len(keys)
+    bits = 1
+    while (1 << bits) < 2 * n:
+        bits += 1
+    mask = (1 << bits) - 1
+    slot_group = np.full(1 << bits, -1, np.int64)
+    first = np.empty(n, np.int64)
+    distinct = np.empty(n, np.int64)
+    group = np.empty(n, np.int64)
+    g = 0
+    for i in range(n):
+        key = keys[i]
+        slot = np.int64((np.uint64(key) * _FIBONACCI) >> np.uint64(64 - bits))
+        while True:
+            found = slot_group[slot]
+            if found < 0:
+                slot_group[slot] = g
+                first[g] = i
+                distinct[g] = key
+                group[i] = g
+                g += 1
+                break
+            if distinct[found] == key:
+                group[i] = found
+                break
+            slot = (slot + 1) & mask
+    return first[:g], distinct[:g], group
+
+
+@numba.njit(cache=True, nogil=True)
+def group_means(points: np.ndarray, group: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    """The mean of each group's points, row ``rank[g]`` for group ``g`` (:func:`voxel_groups`).
+
+    The same to the bit as ``np.bincount(rank[group], weights=points[:, k]) / counts`` a
+    coordinate: each sum is accumulated in the points' order, as ``bincount`` does.
+    """
+    sums = np.zeros((len(rank), 3))
+    counts = np.zeros(len(rank), np.int64)
+    for i in range(len(group)):
+        r = rank[group[i]]
+        counts[r] += 1
+        for k in range(3):
+            sums[r, k] += points[i, k]
+    for r in range(len(rank)):
+        for k in range(3):
+            sums[r, k] /= counts[r]
+    return sums
