@@ -40,12 +40,21 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One point per occupied voxel: the centroid of the points in it."""
     if len(points) == 0:
         return points.reshape(0, 3)
-    keys = _keys(np.floor(points / voxel_m).astype(np.int64))
-    _, distinct, group = voxel_groups(keys)
-    # Rows in ascending key order, as np.unique gives them (NumPy's sort is the faster).
+    unique, inverse = _voxel_inverse(points, voxel_m)
+    return group_means(np.ascontiguousarray(points, dtype=float), inverse, len(unique))
+
+
+def _voxel_inverse(points_m: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_inverse=True)`` of the points' voxel keys, the same exactly.
+
+    The voxels are grouped by a hash table (:func:`voxel_groups`); only the distinct keys
+    are sorted (by NumPy's sort, the faster).
+    """
+    _, distinct, group = voxel_groups(_keys(np.floor(points_m / voxel_m).astype(np.int64)))
+    order = np.argsort(distinct)
     rank = np.empty(len(distinct), np.int64)
-    rank[np.argsort(distinct)] = np.arange(len(distinct))
-    return group_means(np.ascontiguousarray(points, dtype=float), group, rank)
+    rank[order] = np.arange(len(distinct))
+    return distinct[order], rank[group]
 
 
 def voxel_first_points(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -108,8 +117,8 @@ class NdtMap:
         if voxel_m <= 0:
             raise ValueError(f"voxel_m = {voxel_m}: must be > 0")
         points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
-        unique, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        unique, inverse = _voxel_inverse(points_m, voxel_m)
+        counts = np.bincount(inverse, minlength=len(unique))
         sums = np.stack([np.bincount(inverse, points_m[:, k], len(unique)) for k in range(3)], 1)
         outer = np.einsum("ni,nj->nij", points_m, points_m).reshape(-1, 9)
         second = np.stack([np.bincount(inverse, outer[:, k], len(unique)) for k in range(9)], 1)

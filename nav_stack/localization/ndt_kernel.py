@@ -183,7 +183,7 @@ def voxel_groups(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     indices). ``np.unique`` sorts the N keys (with ``return_index`` by a stable sort): for
     a 24,000-point cloud the first points of its voxels took 1.7 ms that way and 0.15 ms here,
     its centroids 0.63 and 0.34-0.51 ms (:func:`nav_stack.localization.ndt.voxel_downsample`
-    still sorts the distinct keys, with NumPy's faster sort).
+    still sorts the distinct keys, with NumPy's faster sort; so does the map's build).
     """
     n = len(keys)
     bits = 1
@@ -215,20 +215,20 @@ def voxel_groups(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @numba.njit(cache=True, nogil=True)
-def group_means(points: np.ndarray, group: np.ndarray, rank: np.ndarray) -> np.ndarray:
-    """The mean of each group's points, row ``rank[g]`` for group ``g`` (:func:`voxel_groups`).
+def group_means(points: np.ndarray, inverse: np.ndarray, n_groups: int) -> np.ndarray:
+    """The mean of each group's points (``inverse``: each point's group, 0 .. n_groups-1).
 
-    The same to the bit as ``np.bincount(rank[group], weights=points[:, k]) / counts`` a
+    The same to the bit as ``np.bincount(inverse, weights=points[:, k]) / counts`` a
     coordinate: each sum is accumulated in the points' order, as ``bincount`` does.
     """
-    sums = np.zeros((len(rank), 3))
-    counts = np.zeros(len(rank), np.int64)
-    for i in range(len(group)):
-        r = rank[group[i]]
+    sums = np.zeros((n_groups, 3))
+    counts = np.zeros(n_groups, np.int64)
+    for i in range(len(inverse)):
+        r = inverse[i]
         counts[r] += 1
         for k in range(3):
             sums[r, k] += points[i, k]
-    for r in range(len(rank)):
+    for r in range(n_groups):
         for k in range(3):
             sums[r, k] /= counts[r]
     return sums

@@ -193,16 +193,10 @@ def test_a_map_too_large_for_the_dense_index_scores_the_same(
     np.testing.assert_array_equal(a[2], b[2])
 
 
-def _keys_numpy(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    from nav_stack.localization.ndt import _keys
-
-    return _keys(np.floor(points / voxel_m).astype(np.int64))
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_compiled_voxel_grouping_is_the_np_unique_it_replaced(seed: int) -> None:
     """Centroids and first points of each voxel, the same to the bit as np.unique's."""
-    from nav_stack.localization.ndt import voxel_first_indices
+    from nav_stack.localization.ndt import _keys, voxel_first_indices
 
     rng = np.random.default_rng(seed)
     for trial in range(20):
@@ -211,7 +205,7 @@ def test_the_compiled_voxel_grouping_is_the_np_unique_it_replaced(seed: int) -> 
         if trial % 3 == 0:
             points = np.round(points, 1)  # many points on one spot, and on voxel faces
         voxel_m = float(rng.choice([0.1, 0.2, 0.5, 1.0]))
-        keys = _keys_numpy(points, voxel_m)
+        keys = _keys(np.floor(points / voxel_m).astype(np.int64))
         _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
         centroids = np.column_stack(
             [np.bincount(inverse, weights=points[:, k]) / counts for k in range(3)]
