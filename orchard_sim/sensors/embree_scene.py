@@ -1,21 +1,21 @@
 """A triangle scene in Embree, traced on several threads.
 
 embreex traces a batch of rays without holding the GIL, so a large batch cut into one block
-per thread runs on every core. Each ray's hit is Embree's whatever the cut, so the result is
-the same, to the bit, on any number of threads.
+per thread (:class:`~orchard_sim.sensors.blocks.BlockRunner`) runs on every core. Each ray's
+hit is Embree's whatever the cut, so the result is the same, to the bit, on any number of
+threads.
 """
 
 from __future__ import annotations
 
-import itertools
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from orchard_sim.config import ScenarioError
+from orchard_sim.sensors.blocks import BlockRunner
 
 THREADS_ENV = "ORCHARD_SIM_THREADS"
 """Environment variable that sets :func:`run_threads` (a sweep's local workers set it)."""
@@ -58,9 +58,9 @@ class EmbreeTriangles:
     def __init__(
         self, vertices: np.ndarray, faces: np.ndarray | None = None, threads: int | None = None
     ) -> None:
-        self.threads = max(1, threads if threads is not None else run_threads())
-        """Threads a large batch is spread over (the results do not depend on it)."""
-        self._pool: ThreadPoolExecutor | None = None
+        self.blocks = BlockRunner(threads if threads is not None else run_threads())
+        """The threads a large batch is spread over (the results do not depend on them)."""
+        self.threads = self.blocks.threads
         self._scene = rtcore_scene.EmbreeScene()
         self._empty = len(vertices if faces is None else faces) == 0
         if self._empty:
@@ -94,23 +94,15 @@ class EmbreeTriangles:
         n = len(origins)
         if self._empty:
             return np.asarray(max_range_m, dtype=np.float32).copy(), np.full(n, -1, np.int32)
-        blocks = min(self.threads, n // MIN_RAYS_PER_THREAD)
-        if blocks <= 1:
-            return self._run(origins, directions, max_range_m)
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="raycast")
-        cuts = np.linspace(0, n, blocks + 1).astype(int)
-        parts = [slice(a, b) for a, b in itertools.pairwise(cuts)]
-        futures = [
-            self._pool.submit(self._run, origins[p], directions[p], max_range_m[p])
-            for p in parts[1:]
-        ]
-        first = self._run(origins[parts[0]], directions[parts[0]], max_range_m[parts[0]])
-        done = [first] + [f.result() for f in futures]
+        done = self.blocks.run(
+            lambda a, b: self._run(origins[a:b], directions[a:b], max_range_m[a:b]),
+            n,
+            MIN_RAYS_PER_THREAD,
+        )
+        if len(done) == 1:
+            return done[0]
         return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
 
     def close(self) -> None:
         """Stop the threads (tracing afterwards starts them again)."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self.blocks.close()

@@ -26,8 +26,8 @@ from orchard_sim.config import CanopyConfig, LidarConfig, LidarErrorSourceConfig
 from orchard_sim.seeding import robot_rng
 from orchard_sim.sensors.base import SensorBase, SensorContext
 from orchard_sim.sensors.lidar_kernel import (
-    field_returns,
-    footprint_edges,
+    field_returns_block,
+    footprint_edges_block,
     footprint_mix,
     grass_ranges,
     kept_returns,
@@ -61,6 +61,13 @@ time (receiver noise)."""
 _DETECTION_EXPONENT = 10.0 / (DETECTION_SOFTNESS_DB * np.log(10.0))
 
 _NO_SHARE = np.zeros(0)
+
+MIN_RETURNS_PER_THREAD = 4096
+"""The power budget of a scan's returns is spread over the caster's threads in blocks of at
+least this many (about 0.2 ms of work: a block costs tens of microseconds to hand over)."""
+
+MIN_RAYS_PER_THREAD = 4096
+"""So is the search for edges between consecutive firings, over a scan's rays."""
 _NO_INTENSITY = np.zeros(0, np.uint8)
 
 EDGE_MIN_M = 0.1
@@ -347,8 +354,19 @@ class Lidar(SensorBase):
         field = self.field
         n_lasers = self.pattern.n_lasers
         # Two different objects: an oblique wall's ranges also step between firings.
-        cols, lasers, next_cols = footprint_edges(
-            hits.distance_m, hits.face, hits.face_category, hits.face_element, n_lasers, EDGE_MIN_M
+        cols, lasers, next_cols = self.raycaster.blocks.concatenated(
+            lambda first, stop: footprint_edges_block(
+                first,
+                stop,
+                hits.distance_m,
+                hits.face,
+                hits.face_category,
+                hits.face_element,
+                n_lasers,
+                EDGE_MIN_M,
+            ),
+            len(hits.distance_m) // n_lasers,
+            MIN_RAYS_PER_THREAD // n_lasers,
         )
         if len(cols) == 0:
             return hits
@@ -463,25 +481,40 @@ class Lidar(SensorBase):
         idx = np.flatnonzero(hits.hit)
         normal_draws = rng.standard_normal(len(idx))
         uniform_draws = rng.random(len(idx))
-        return field_returns(
-            idx,
-            hits.face,
-            hits.distance_m,
-            self.laser,
-            self.range_offset_m,
-            np.ascontiguousarray(world_dirs, dtype=float),
-            self.raycaster.face_normal,
-            hits.face_category,
-            _REFLECTIVITY_BY_CATEGORY,
-            _NO_SHARE if hits.power_share is None else hits.power_share,
-            self.cfg.range_noise_m,
-            field.range_noise_per_m,
-            field.rated_range_m,
-            _DETECTION_EXPONENT,
-            normal_draws,
-            uniform_draws,
-            len(hits.distance_m),
+        n_rays = len(hits.distance_m)
+        measured = np.full(n_rays, np.inf)
+        returned = np.zeros(n_rays, np.bool_)
+        intensity = np.zeros(n_rays, np.uint8)
+        dirs = np.ascontiguousarray(world_dirs, dtype=float)
+        share = _NO_SHARE if hits.power_share is None else hits.power_share
+        self.raycaster.blocks.run(
+            lambda start, stop: field_returns_block(
+                start,
+                stop,
+                idx,
+                hits.face,
+                hits.distance_m,
+                self.laser,
+                self.range_offset_m,
+                dirs,
+                self.raycaster.face_normal,
+                hits.face_category,
+                _REFLECTIVITY_BY_CATEGORY,
+                share,
+                self.cfg.range_noise_m,
+                field.range_noise_per_m,
+                field.rated_range_m,
+                _DETECTION_EXPONENT,
+                normal_draws,
+                uniform_draws,
+                measured,
+                returned,
+                intensity,
+            ),
+            len(idx),
+            MIN_RETURNS_PER_THREAD,
         )
+        return measured, returned, intensity
 
 
 def _directions(elevation_rad: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:

@@ -40,12 +40,68 @@ def field_returns(
 
     ``idx`` are the rays that hit something; ``normal_draws`` and ``uniform_draws`` one
     standard normal and one uniform number for each of them; ``power_share`` the share of the
-    beam's power each ray's surface reflects, or empty for the whole beam.
+    beam's power each ray's surface reflects, or empty for the whole beam. All of them in one
+    block (:func:`field_returns_block`).
     """
     measured = np.full(n_rays, np.inf)
     returned = np.zeros(n_rays, np.bool_)
     intensity = np.zeros(n_rays, np.uint8)
-    for k in range(len(idx)):
+    field_returns_block(
+        0,
+        len(idx),
+        idx,
+        face,
+        distance_m,
+        laser,
+        range_offset_m,
+        world_dirs,
+        face_normal,
+        face_category,
+        reflectivity_by_category,
+        power_share,
+        range_noise_m,
+        range_noise_per_m,
+        rated_range_m,
+        detection_exponent,
+        normal_draws,
+        uniform_draws,
+        measured,
+        returned,
+        intensity,
+    )
+    return measured, returned, intensity
+
+
+@numba.njit(cache=True, nogil=True)
+def field_returns_block(
+    start: int,
+    stop: int,
+    idx: np.ndarray,
+    face: np.ndarray,
+    distance_m: np.ndarray,
+    laser: np.ndarray,
+    range_offset_m: np.ndarray,
+    world_dirs: np.ndarray,
+    face_normal: np.ndarray,
+    face_category: np.ndarray,
+    reflectivity_by_category: np.ndarray,
+    power_share: np.ndarray,
+    range_noise_m: float,
+    range_noise_per_m: float,
+    rated_range_m: float,
+    detection_exponent: float,
+    normal_draws: np.ndarray,
+    uniform_draws: np.ndarray,
+    measured: np.ndarray,
+    returned: np.ndarray,
+    intensity: np.ndarray,
+) -> None:
+    """:func:`field_returns` for the hits ``idx[start:stop]``.
+
+    Written into ``measured``, ``returned`` and ``intensity``, each ray's slot only: blocks can
+    run on several threads (:class:`~orchard_sim.sensors.blocks.BlockRunner`).
+    """
+    for k in range(start, stop):
         ray = idx[k]
         f = face[ray]
         d = distance_m[ray]
@@ -73,7 +129,6 @@ def field_returns(
         intensity[ray] = np.uint8(
             min(np.round(255.0 * reflectivity * cos_incidence * share), 255.0)
         )
-    return measured, returned, intensity
 
 
 @numba.njit(cache=True, nogil=True)
@@ -89,14 +144,42 @@ def footprint_edges(
 
     Rays are column-major (ray = column x ``n_lasers`` + laser); the last column's next is the
     first. Returns, in column then laser order, the column before each edge, its laser and the
-    column after it.
+    column after it. All columns in one block (:func:`footprint_edges_block`).
+    """
+    return footprint_edges_block(
+        0,
+        len(distance_m) // n_lasers,
+        distance_m,
+        face,
+        face_category,
+        face_element,
+        n_lasers,
+        edge_min_m,
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def footprint_edges_block(
+    first_column: int,
+    stop_column: int,
+    distance_m: np.ndarray,
+    face: np.ndarray,
+    face_category: np.ndarray,
+    face_element: np.ndarray,
+    n_lasers: int,
+    edge_min_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`footprint_edges` after the columns ``first_column`` to ``stop_column - 1``.
+
+    The blocks' edges, concatenated in block order, are the whole scan's in its order.
     """
     n_cols = len(distance_m) // n_lasers
-    cols = np.empty(len(distance_m), np.int64)
-    lasers = np.empty(len(distance_m), np.int64)
-    next_cols = np.empty(len(distance_m), np.int64)
+    size = (stop_column - first_column) * n_lasers
+    cols = np.empty(size, np.int64)
+    lasers = np.empty(size, np.int64)
+    next_cols = np.empty(size, np.int64)
     g = 0
-    for c in range(n_cols):
+    for c in range(first_column, stop_column):
         following = (c + 1) % n_cols
         for laser in range(n_lasers):
             ray = c * n_lasers + laser

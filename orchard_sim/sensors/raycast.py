@@ -22,6 +22,7 @@ import numpy as np
 import trimesh
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
+from orchard_sim.sensors.blocks import BlockRunner
 from orchard_sim.sensors.embree_scene import EmbreeTriangles
 from orchard_sim.sensors.raycast_kernel import (
     PASS_COHERENT,
@@ -194,6 +195,11 @@ class SceneRaycaster:
     def threads(self) -> int:
         """Threads a large cast is spread over (the results do not depend on it)."""
         return self._embree.threads
+
+    @property
+    def blocks(self) -> BlockRunner:
+        """The caster's threads, for per-ray work over a cast's rays (:mod:`.blocks`)."""
+        return self._embree.blocks
 
     def close(self) -> None:
         """Stop the caster's threads (casting afterwards starts them again)."""

@@ -210,6 +210,27 @@ def test_an_empty_embree_scene_hits_nothing() -> None:
     scene.close()
 
 
+def test_work_cut_into_blocks_is_joined_back_in_order() -> None:
+    from orchard_sim.sensors.blocks import BlockRunner
+
+    runner = BlockRunner(3)
+    assert runner.blocks(10, 4) == [(0, 5), (5, 10)]  # two blocks of at least 4
+    assert runner.blocks(3, 4) == [(0, 3)]  # too few to share
+    assert runner.blocks(12_000, 1000) == [(0, 4000), (4000, 8000), (8000, 12_000)]
+    values = np.arange(12_000) * 0.5
+    joined = runner.concatenated(
+        lambda first, stop: (values[first:stop] ** 2, np.arange(first, stop)), 12_000, 1000
+    )
+    np.testing.assert_array_equal(joined[0], values**2)
+    np.testing.assert_array_equal(joined[1], np.arange(12_000))
+    assert runner.run(lambda first, stop: (first, stop), 12_000, 1000) == [
+        (0, 4000),
+        (4000, 8000),
+        (8000, 12_000),
+    ]
+    runner.close()
+
+
 @pytest.mark.parametrize("value", ["abc", "0", "-2", "1.5"])
 def test_a_bad_threads_setting_is_refused_naming_the_variable(
     value: str, monkeypatch: pytest.MonkeyPatch
