@@ -23,6 +23,7 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 from nav_stack.localization.ndt import voxel_first_indices
+from nav_stack.registration.kernels import neighbour_extremes, smoothed_heights, spfh_counts
 
 BINS = 11
 """Bins per angle of a point feature histogram (PCL's FPFH: 3 x 11 = 33)."""
@@ -102,35 +103,30 @@ def sift_keypoints(
         if len(subset) < 10:
             continue
         cloud = points_m[subset]
-        n = len(cloud)
         height = cloud[:, 2]
         sigmas = base_m * 2.0 ** (np.arange(scales_per_octave + 3) / scales_per_octave)
         # One neighbour search per octave, at the largest scale's reach; each scale keeps
         # the pairs within its own (both directions of each pair).
         pairs = cKDTree(cloud).query_pairs(2.0 * sigmas[-1], output_type="ndarray")
-        rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        first, second = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
         # Each pair's squared distance and weights once, for both of its directions.
-        gap = cloud[pairs[:, 0]] - cloud[pairs[:, 1]]
-        one_way = gap[:, 0] ** 2 + gap[:, 1] ** 2 + gap[:, 2] ** 2
-        squared = np.concatenate([one_way, one_way])
-        smoothed = []
-        for sigma in sigmas:
-            half = np.exp(-0.5 * one_way / sigma**2) * (one_way <= 4.0 * sigma**2)
-            weight = np.concatenate([half, half])
-            total = 1.0 + np.bincount(rows, weight, minlength=n)
-            weighted = np.bincount(rows, weight * height[cols], minlength=n)
-            smoothed.append((height + weighted) / total)
-        dog = np.diff(np.array(smoothed), axis=0)  # (scales_per_octave + 2, N)
+        gap = cloud[first] - cloud[second]
+        squared = gap[:, 0] ** 2 + gap[:, 1] ** 2 + gap[:, 2] ** 2
+        weights = np.array(
+            [np.exp(-0.5 * squared / sigma**2) * (squared <= 4.0 * sigma**2) for sigma in sigmas]
+        ).reshape(len(sigmas), len(pairs))
+        smoothed = smoothed_heights(first, second, weights, height)
+        dog = np.diff(smoothed, axis=0)  # (scales_per_octave + 2, N)
         for s in range(1, len(dog) - 1):
-            near = squared <= 4.0 * sigmas[s] ** 2
-            r, c = rows[near], cols[near]
             value = dog[s]
-            high = dog[s - 1 : s + 2].max(axis=0)
-            low = dog[s - 1 : s + 2].min(axis=0)
-            around_max, around_min = high.copy(), low.copy()
-            np.maximum.at(around_max, r, high[c])
-            np.minimum.at(around_min, r, low[c])
+            around_max, around_min = neighbour_extremes(
+                first,
+                second,
+                squared,
+                4.0 * sigmas[s] ** 2,
+                dog[s - 1 : s + 2].max(axis=0),
+                dog[s - 1 : s + 2].min(axis=0),
+            )
             peak = (value > 0.0) & (value >= around_max)
             pit = (value < 0.0) & (value <= around_min)
             keep = (np.abs(value) >= min_contrast_m) & (peak | pit)
@@ -140,44 +136,22 @@ def sift_keypoints(
     return np.unique(np.concatenate(found))
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products (N, 3), as ``np.cross`` computes them, without its overhead."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
-
-
 def _spfh(points_m: np.ndarray, normal: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """SPFH (N, 33) of each point over its neighbour pairs (both directions), in percent."""
+    """SPFH (N, 33) of each point over its neighbour pairs (both directions), in percent.
+
+    The bin counts of the pairs' three angles (:func:`~nav_stack.registration.kernels.
+    spfh_counts`), each point's counts over its pairs shared out.
+    """
     n = len(points_m)
     if len(pairs) == 0:
         return np.zeros((n, 3 * BINS))
-    # The pair's direction and length once: from b to a it is the negation, exactly.
-    d = points_m[pairs[:, 1]] - points_m[pairs[:, 0]]
-    d_unit = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
-    cells = []
-    for a, b, d_ab in ((pairs[:, 0], pairs[:, 1], d_unit), (pairs[:, 1], pairs[:, 0], -d_unit)):
-        u = normal[a]
-        v = _cross(u, d_ab)
-        v /= np.maximum(np.linalg.norm(v, axis=1), 1e-12)[:, None]
-        w = _cross(u, v)
-        nt = normal[b]
-        alpha = np.einsum("ij,ij->i", v, nt)
-        phi = np.einsum("ij,ij->i", u, d_ab)
-        theta = np.arctan2(np.einsum("ij,ij->i", w, nt), np.einsum("ij,ij->i", u, nt))
-        base = a * 3 * BINS
-        cells += [
-            base + np.clip(((alpha + 1.0) * 0.5 * BINS).astype(int), 0, BINS - 1),
-            base + np.clip(((phi + 1.0) * 0.5 * BINS).astype(int), 0, BINS - 1) + BINS,
-            base
-            + np.clip(((theta + np.pi) / (2 * np.pi) * BINS).astype(int), 0, BINS - 1)
-            + 2 * BINS,
-        ]
-    # Counts are whole numbers: one bincount over every pair's three bins is the same sum.
-    histograms = np.bincount(np.concatenate(cells), minlength=n * 3 * BINS)
-    histograms = histograms.reshape(n, 3 * BINS).astype(float)
+    histograms = spfh_counts(
+        np.ascontiguousarray(points_m, dtype=float),
+        np.ascontiguousarray(normal, dtype=float),
+        np.ascontiguousarray(pairs[:, 0]),
+        np.ascontiguousarray(pairs[:, 1]),
+        BINS,
+    ).astype(float)
     counts = histograms[:, :BINS].sum(axis=1, keepdims=True)
     return 100.0 * histograms / np.maximum(counts, 1.0)
 

@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 from nav_stack.localization.ndt import voxel_first_indices
 from nav_stack.registration.features import fpfh, normals, sift_keypoints
 from nav_stack.registration.icp import Registration, icp, rigid_fits, yaw_fits
+from nav_stack.registration.kernels import nearest_distances
 
 
 def huber_penalty(distance_m: np.ndarray, huber_m: float) -> np.ndarray:
@@ -148,7 +149,7 @@ def sac_ia(
     # PCL's score: the Huber penalty of every moved source keypoint to its nearest target one.
     scored = source.keypoints_m[:: max(1, n_source // scored_keypoints)]
     moved = np.einsum("hij,nj->hni", rotations, scored) + translations[:, None]
-    distance, _ = cKDTree(target.keypoints_m).query(moved.reshape(-1, 3))
+    distance = nearest_distances(moved.reshape(-1, 3), target.keypoints_m)
     keypoint_penalty = huber_penalty(distance, huber_m).reshape(len(picked), -1).sum(axis=1)
     top = np.argsort(keypoint_penalty, kind="stable")[:refine_top]
     # Dense re-scoring of the best few over a fixed, evenly spread source subsample.

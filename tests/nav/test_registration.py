@@ -243,3 +243,143 @@ def test_kiss_icp_after_a_gap_deskews_each_sweep_with_its_own_motion(orchard_lid
     # 14.5 cm off.
     assert max(before) < 0.03, errors_m
     assert max(after) < 0.035, errors_m
+
+
+def test_the_compiled_nearest_distances_are_the_k_d_trees() -> None:
+    from scipy.spatial import cKDTree
+
+    from nav_stack.registration.kernels import nearest_distances
+
+    rng = np.random.default_rng(11)
+    clouds = [
+        rng.uniform([0, 0, 0], [30, 24, 3], (455, 3)),  # keypoints of an orchard scan
+        np.column_stack([np.linspace(0, 20, 50), np.zeros(50), np.zeros(50)]),  # a line
+        np.ones((7, 3)),  # one place
+        rng.normal(0, 0.01, (3, 3)),
+    ]
+    for points in clouds:
+        # Near the points, far off them (bad SAC-IA motions) and on the grid's edges.
+        queries = np.vstack(
+            [
+                points[rng.integers(0, len(points), 500)] + rng.normal(0, 0.3, (500, 3)),
+                rng.uniform(-200, 200, (500, 3)),
+                points[:20],
+            ]
+        )
+        want, _ = cKDTree(points).query(queries)
+        np.testing.assert_array_equal(nearest_distances(queries, points), want)
+    assert np.all(np.isinf(nearest_distances(np.zeros((4, 3)), np.zeros((0, 3)))))
+
+
+def _sift_keypoints_numpy(points_m, min_scale_m=0.2, n_octaves=3, scales_per_octave=3):
+    """The keypoints as NumPy found them before the compiled sums (features.sift_keypoints)."""
+    from scipy.spatial import cKDTree
+
+    from nav_stack.localization.ndt import voxel_first_indices
+
+    found = []
+    for octave in range(n_octaves):
+        base_m = min_scale_m * 2.0**octave
+        subset = voxel_first_indices(points_m, base_m)
+        if len(subset) < 10:
+            continue
+        cloud, n = points_m[subset], len(subset)
+        height = cloud[:, 2]
+        sigmas = base_m * 2.0 ** (np.arange(scales_per_octave + 3) / scales_per_octave)
+        pairs = cKDTree(cloud).query_pairs(2.0 * sigmas[-1], output_type="ndarray")
+        rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        gap = cloud[pairs[:, 0]] - cloud[pairs[:, 1]]
+        one_way = gap[:, 0] ** 2 + gap[:, 1] ** 2 + gap[:, 2] ** 2
+        squared = np.concatenate([one_way, one_way])
+        smoothed = []
+        for sigma in sigmas:
+            half = np.exp(-0.5 * one_way / sigma**2) * (one_way <= 4.0 * sigma**2)
+            weight = np.concatenate([half, half])
+            total = 1.0 + np.bincount(rows, weight, minlength=n)
+            weighted = np.bincount(rows, weight * height[cols], minlength=n)
+            smoothed.append((height + weighted) / total)
+        dog = np.diff(np.array(smoothed), axis=0)
+        for s in range(1, len(dog) - 1):
+            near = squared <= 4.0 * sigmas[s] ** 2
+            r, c = rows[near], cols[near]
+            high = dog[s - 1 : s + 2].max(axis=0)
+            low = dog[s - 1 : s + 2].min(axis=0)
+            around_max, around_min = high.copy(), low.copy()
+            np.maximum.at(around_max, r, high[c])
+            np.minimum.at(around_min, r, low[c])
+            value = dog[s]
+            peak = (value > 0.0) & (value >= around_max)
+            pit = (value < 0.0) & (value <= around_min)
+            found.append(subset[(np.abs(value) >= 0.1) & (peak | pit)])
+    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=int)
+
+
+def test_the_compiled_keypoint_sums_find_the_keypoints_numpy_found(orchard_lidar) -> None:
+    from nav_stack.registration.features import sift_keypoints
+
+    rng = np.random.default_rng(4)
+    clouds = [
+        voxel_first_points(
+            scan_from(orchard_lidar, np.array([6.0 + 2.0 * k, 3.0, 1.0]), 0.3 * k, k), 0.2
+        )
+        for k in range(3)
+    ]
+    clouds.append(rng.uniform(-10, 10, (3000, 3)))
+    for cloud in clouds:
+        want = _sift_keypoints_numpy(cloud)
+        assert len(want) > 20
+        np.testing.assert_array_equal(sift_keypoints(cloud, min_scale_m=0.2), want)
+
+
+def _spfh_numpy(points_m, normal, pairs, bins=11):
+    """SPFH counts as NumPy made them before the compiled loop (features._spfh)."""
+
+    def cross(a, b):
+        return np.column_stack(
+            [
+                a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+            ]
+        )
+
+    d = points_m[pairs[:, 1]] - points_m[pairs[:, 0]]
+    d_unit = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
+    cells = []
+    for a, b, d_ab in ((pairs[:, 0], pairs[:, 1], d_unit), (pairs[:, 1], pairs[:, 0], -d_unit)):
+        u, nt = normal[a], normal[b]
+        v = cross(u, d_ab)
+        v /= np.maximum(np.linalg.norm(v, axis=1), 1e-12)[:, None]
+        w = cross(u, v)
+        alpha = np.einsum("ij,ij->i", v, nt)
+        phi = np.einsum("ij,ij->i", u, d_ab)
+        theta = np.arctan2(np.einsum("ij,ij->i", w, nt), np.einsum("ij,ij->i", u, nt))
+        base = a * 3 * bins
+        cells += [
+            base + np.clip(((alpha + 1.0) * 0.5 * bins).astype(int), 0, bins - 1),
+            base + np.clip(((phi + 1.0) * 0.5 * bins).astype(int), 0, bins - 1) + bins,
+            base
+            + np.clip(((theta + np.pi) / (2 * np.pi) * bins).astype(int), 0, bins - 1)
+            + 2 * bins,
+        ]
+    counts = np.bincount(np.concatenate(cells), minlength=len(points_m) * 3 * bins)
+    return counts.reshape(len(points_m), 3 * bins)
+
+
+def test_the_compiled_spfh_counts_are_the_numpys(orchard_lidar) -> None:
+    from scipy.spatial import cKDTree
+
+    from nav_stack.registration.kernels import spfh_counts
+
+    rng = np.random.default_rng(8)
+    clouds = [voxel_first_points(scan_from(orchard_lidar, np.array([8.0, 3.0, 1.0]), 0.2, 1), 0.2)]
+    clouds.append(rng.uniform(-3, 3, (800, 3)))
+    for cloud in clouds:
+        tree = cKDTree(cloud)
+        normal = normals(cloud, 0.4, tree)
+        pairs = tree.query_pairs(1.5, output_type="ndarray")
+        want = _spfh_numpy(cloud, normal, pairs)
+        assert want.sum() == 6 * len(pairs) > 0  # three angles, both directions
+        got = spfh_counts(cloud, normal, pairs[:, 0].copy(), pairs[:, 1].copy(), 11)
+        np.testing.assert_array_equal(got, want)
