@@ -78,7 +78,10 @@ class EmbreeTriangles:
     def _run(
         self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        result = self._scene.run(origins, directions, dists=max_range_m, output=1)
+        # embreex writes the hits' distances into the array of ranges it is given: a copy,
+        # so the caller's ranges stay what they were.
+        ranges = np.array(max_range_m, dtype=np.float32)
+        result = self._scene.run(origins, directions, dists=ranges, output=1)
         return result["tfar"], result["primID"]
 
     def first_hits(

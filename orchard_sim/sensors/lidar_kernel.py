@@ -3,7 +3,7 @@
 What a return measures, whether it is detected and its intensity
 (:meth:`orchard_sim.sensors.lidar.Lidar._field_returns`) are a dozen products per ray; as
 NumPy operations over 28,800 rays they cost about 2.5 ms a scan in temporaries, here one loop.
-So are the mixed pixels at edges (:func:`footprint_edges`, :func:`footprint_mix`), the grass
+So are the mixed pixels at edges (:func:`footprint_edges_block`, :func:`footprint_mix`), the grass
 returns (:func:`rays_on`, :func:`grass_ranges`) and the returns a scan keeps
 (:func:`kept_returns`). The random draws are made by the caller, in NumPy, in the order they
 always were, and every number is the one NumPy made of them, so a scan is the one it was
@@ -14,62 +14,6 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-
-
-@numba.njit(cache=True, nogil=True)
-def field_returns(
-    idx: np.ndarray,
-    face: np.ndarray,
-    distance_m: np.ndarray,
-    laser: np.ndarray,
-    range_offset_m: np.ndarray,
-    world_dirs: np.ndarray,
-    face_normal: np.ndarray,
-    face_category: np.ndarray,
-    reflectivity_by_category: np.ndarray,
-    power_share: np.ndarray,
-    range_noise_m: float,
-    range_noise_per_m: float,
-    rated_range_m: float,
-    detection_exponent: float,
-    normal_draws: np.ndarray,
-    uniform_draws: np.ndarray,
-    n_rays: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Measured range (inf for none), detected, intensity (0-255) of each of ``n_rays``.
-
-    ``idx`` are the rays that hit something; ``normal_draws`` and ``uniform_draws`` one
-    standard normal and one uniform number for each of them; ``power_share`` the share of the
-    beam's power each ray's surface reflects, or empty for the whole beam. All of them in one
-    block (:func:`field_returns_block`).
-    """
-    measured = np.full(n_rays, np.inf)
-    returned = np.zeros(n_rays, np.bool_)
-    intensity = np.zeros(n_rays, np.uint8)
-    field_returns_block(
-        0,
-        len(idx),
-        idx,
-        face,
-        distance_m,
-        laser,
-        range_offset_m,
-        world_dirs,
-        face_normal,
-        face_category,
-        reflectivity_by_category,
-        power_share,
-        range_noise_m,
-        range_noise_per_m,
-        rated_range_m,
-        detection_exponent,
-        normal_draws,
-        uniform_draws,
-        measured,
-        returned,
-        intensity,
-    )
-    return measured, returned, intensity
 
 
 @numba.njit(cache=True, nogil=True)
@@ -96,10 +40,13 @@ def field_returns_block(
     returned: np.ndarray,
     intensity: np.ndarray,
 ) -> None:
-    """:func:`field_returns` for the hits ``idx[start:stop]``.
+    """Measured range, detection and intensity (0-255) of the hits ``idx[start:stop]``.
 
-    Written into ``measured``, ``returned`` and ``intensity``, each ray's slot only: blocks can
-    run on several threads (:class:`~orchard_sim.sensors.blocks.BlockRunner`).
+    ``normal_draws`` and ``uniform_draws`` hold one standard normal and one uniform number for
+    each hit; ``power_share`` the share of the beam's power each ray's surface reflects, or
+    empty for the whole beam. Written into ``measured`` (inf for none), ``returned`` and
+    ``intensity``, each ray's slot only: blocks can run on several threads
+    (:class:`~orchard_sim.sensors.blocks.BlockRunner`).
     """
     for k in range(start, stop):
         ray = idx[k]
@@ -132,33 +79,6 @@ def field_returns_block(
 
 
 @numba.njit(cache=True, nogil=True)
-def footprint_edges(
-    distance_m: np.ndarray,
-    face: np.ndarray,
-    face_category: np.ndarray,
-    face_element: np.ndarray,
-    n_lasers: int,
-    edge_min_m: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Consecutive firings of a laser on two different objects more than ``edge_min_m`` apart.
-
-    Rays are column-major (ray = column x ``n_lasers`` + laser); the last column's next is the
-    first. Returns, in column then laser order, the column before each edge, its laser and the
-    column after it. All columns in one block (:func:`footprint_edges_block`).
-    """
-    return footprint_edges_block(
-        0,
-        len(distance_m) // n_lasers,
-        distance_m,
-        face,
-        face_category,
-        face_element,
-        n_lasers,
-        edge_min_m,
-    )
-
-
-@numba.njit(cache=True, nogil=True)
 def footprint_edges_block(
     first_column: int,
     stop_column: int,
@@ -169,9 +89,12 @@ def footprint_edges_block(
     n_lasers: int,
     edge_min_m: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`footprint_edges` after the columns ``first_column`` to ``stop_column - 1``.
+    """Consecutive firings of a laser on two different objects more than ``edge_min_m`` apart.
 
-    The blocks' edges, concatenated in block order, are the whole scan's in its order.
+    Rays are column-major (ray = column x ``n_lasers`` + laser); the last column's next is the
+    first. Returns, in column then laser order, the column before each edge after the columns
+    ``first_column`` to ``stop_column - 1``, its laser and the column after it. The blocks'
+    edges, concatenated in block order, are the whole scan's in its order.
     """
     n_cols = len(distance_m) // n_lasers
     size = (stop_column - first_column) * n_lasers

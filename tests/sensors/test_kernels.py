@@ -14,7 +14,7 @@ import numpy as np
 from nav_stack.geometry import quat_to_matrix
 from orchard_sim.sensors.imu import ADC_COUNTS, _readout
 from orchard_sim.sensors.lidar_kernel import (
-    footprint_edges,
+    footprint_edges_block,
     footprint_mix,
     grass_ranges,
     kept_returns,
@@ -149,7 +149,9 @@ def test_the_edge_footprint_and_grass_kernels_are_the_numpy_they_replaced() -> N
     (cols, lasers, next_cols), want_d, want_f, reflect = _footprint_numpy(
         distance, face, category, element, n_lasers, edge_at, step, field
     )
-    got = footprint_edges(distance, face, category, element, n_lasers, 0.1)
+    got = footprint_edges_block(
+        0, len(distance) // n_lasers, distance, face, category, element, n_lasers, 0.1
+    )
     assert len(cols) > 1000
     for g, w in zip(got, (cols, lasers, next_cols), strict=True):
         np.testing.assert_array_equal(g, w)

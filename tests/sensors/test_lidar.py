@@ -210,6 +210,21 @@ def test_an_empty_embree_scene_hits_nothing() -> None:
     scene.close()
 
 
+def test_tracing_leaves_the_callers_ranges_as_they_were() -> None:
+    from orchard_sim.sensors.embree_scene import EmbreeTriangles
+
+    wall = np.array([[[5.0, -1.0, -1.0], [5.0, 1.0, -1.0], [5.0, 0.0, 1.0]]], np.float32)
+    scene = EmbreeTriangles(wall, threads=2)
+    n = 5000  # two blocks
+    ranges = np.full(n, 10.0, np.float32)
+    t, face = scene.first_hits(
+        np.zeros((n, 3), np.float32), np.tile(np.float32([1.0, 0.0, 0.0]), (n, 1)), ranges
+    )
+    assert np.all(face == 0) and np.all(t == 5.0)
+    assert np.all(ranges == 10.0)  # embreex alone writes the hits into them
+    scene.close()
+
+
 def test_work_cut_into_blocks_is_joined_back_in_order() -> None:
     from orchard_sim.sensors.blocks import BlockRunner
 
