@@ -61,14 +61,14 @@ time (receiver noise)."""
 _DETECTION_EXPONENT = 10.0 / (DETECTION_SOFTNESS_DB * np.log(10.0))
 
 _NO_SHARE = np.zeros(0)
+_NO_INTENSITY = np.zeros(0, np.uint8)
 
 MIN_RETURNS_PER_THREAD = 4096
 """The power budget of a scan's returns is spread over the caster's threads in blocks of at
 least this many (about 0.2 ms of work: a block costs tens of microseconds to hand over)."""
 
-MIN_RAYS_PER_THREAD = 4096
+MIN_EDGE_RAYS_PER_THREAD = 4096
 """So is the search for edges between consecutive firings, over a scan's rays."""
-_NO_INTENSITY = np.zeros(0, np.uint8)
 
 EDGE_MIN_M = 0.1
 """Consecutive firings of a laser on two objects this far apart in range straddle an edge."""
@@ -366,7 +366,7 @@ class Lidar(SensorBase):
                 EDGE_MIN_M,
             ),
             len(hits.distance_m) // n_lasers,
-            MIN_RAYS_PER_THREAD // n_lasers,
+            MIN_EDGE_RAYS_PER_THREAD // n_lasers,
         )
         if len(cols) == 0:
             return hits
