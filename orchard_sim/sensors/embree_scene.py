@@ -60,7 +60,6 @@ class EmbreeTriangles:
     ) -> None:
         self.blocks = BlockRunner(threads if threads is not None else run_threads())
         """The threads a large batch is spread over (the results do not depend on them)."""
-        self.threads = self.blocks.threads
         self._scene = rtcore_scene.EmbreeScene()
         self._empty = len(vertices if faces is None else faces) == 0
         if self._empty:
@@ -97,14 +96,17 @@ class EmbreeTriangles:
         n = len(origins)
         if self._empty:
             return np.asarray(max_range_m, dtype=np.float32).copy(), np.full(n, -1, np.int32)
-        done = self.blocks.run(
+        t, face = self.blocks.concatenated(
             lambda a, b: self._run(origins[a:b], directions[a:b], max_range_m[a:b]),
             n,
             MIN_RAYS_PER_THREAD,
         )
-        if len(done) == 1:
-            return done[0]
-        return np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
+        return t, face
+
+    @property
+    def threads(self) -> int:
+        """Threads a large batch is spread over (the results do not depend on it)."""
+        return self.blocks.threads
 
     def close(self) -> None:
         """Stop the threads (tracing afterwards starts them again)."""
