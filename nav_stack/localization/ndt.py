@@ -36,21 +36,26 @@ def _keys(ijk: np.ndarray) -> np.ndarray:
     return (shifted[..., 0] * KEY_BASE + shifted[..., 1]) * KEY_BASE + shifted[..., 2]
 
 
+def voxel_keys(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
+    """The key (int64) of the ``voxel_m`` voxel each point (N, 3) lies in."""
+    return _keys(np.floor(points_m / voxel_m).astype(np.int64))
+
+
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One point per occupied voxel: the centroid of the points in it."""
     if len(points) == 0:
         return points.reshape(0, 3)
-    unique, inverse = _voxel_inverse(points, voxel_m)
+    unique, inverse = voxel_inverse(points, voxel_m)
     return group_means(np.ascontiguousarray(points, dtype=float), inverse, len(unique))
 
 
-def _voxel_inverse(points_m: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+def voxel_inverse(points_m: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """``np.unique(keys, return_inverse=True)`` of the points' voxel keys, the same exactly.
 
     The voxels are grouped by a hash table (:func:`voxel_groups`); only the distinct keys
     are sorted (by NumPy's sort, the faster).
     """
-    _, distinct, group = voxel_groups(_keys(np.floor(points_m / voxel_m).astype(np.int64)))
+    _, distinct, group = voxel_groups(voxel_keys(points_m, voxel_m))
     order = np.argsort(distinct)
     rank = np.empty(len(distinct), np.int64)
     rank[order] = np.arange(len(distinct))
@@ -76,7 +81,7 @@ def voxel_first_indices(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     """Indices (ascending) of the first point of each occupied voxel of a cloud (N, 3)."""
     if len(points_m) == 0:
         return np.zeros(0, dtype=np.intp)
-    keys = _keys(np.floor(points_m / voxel_m).astype(np.int64))
+    keys = voxel_keys(points_m, voxel_m)
     return voxel_groups(keys)[0].astype(np.intp, copy=False)
 
 
@@ -117,7 +122,7 @@ class NdtMap:
         if voxel_m <= 0:
             raise ValueError(f"voxel_m = {voxel_m}: must be > 0")
         points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        unique, inverse = _voxel_inverse(points_m, voxel_m)
+        unique, inverse = voxel_inverse(points_m, voxel_m)
         counts = np.bincount(inverse, minlength=len(unique))
         sums = np.stack([np.bincount(inverse, points_m[:, k], len(unique)) for k in range(3)], 1)
         outer = np.einsum("ni,nj->nij", points_m, points_m).reshape(-1, 9)

@@ -2,8 +2,8 @@
 
 The robot does not know its true pose. Mapping starts at the first RTK-fixed estimate of an
 embedded GNSS/INS filter; each sweep is then deskewed, seeded by gyro and wheel odometry,
-registered to the map built so far, and added to it; the NDT voxels are rebuilt from the
-accumulated cloud every ``rebuild_every_m`` of travel.
+registered to the map built so far, and added to it; the map takes in the sweeps of every
+``rebuild_every_m`` of travel, updated only where they land (:mod:`.incremental_map`).
 
 The scan-to-map chain is locally exact but drifts where the orchard gives LiDAR little to hold
 on to: rows look alike every tree spacing, so matches slide along the alleys (measured: ~1 %
@@ -25,8 +25,9 @@ import numpy as np
 
 from nav_stack.geometry import matrix_to_quat, quat_to_matrix, rotation_fit_2d
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
-from nav_stack.localization.ndt import NdtMap, NdtMatcher, voxel_downsample
+from nav_stack.localization.ndt import NdtMatcher, voxel_downsample
 from nav_stack.localization.rtk_anchored_scans import RtkAnchoredScans, ScanOdometry
+from nav_stack.mapping.incremental_map import IncrementalNdtMap
 from nav_stack.messages import LidarScan, NavContext
 from nav_stack.registration.icp import rigid_fit
 
@@ -48,7 +49,8 @@ class NdtMapper(RtkAnchoredScans):
         map_voxel_m: The accumulated cloud keeps one point per voxel of this edge.
         scan_voxel_m: Sweeps are thinned to this for registration.
         max_range_m: Points farther are not used.
-        rebuild_every_m: The NDT voxels are rebuilt after this much travel.
+        rebuild_every_m: The sweeps since the map was last updated go into it after this much
+            travel.
         smoothing_s: Time scale of the RTK correction of the scan positions.
     """
 
@@ -73,7 +75,9 @@ class NdtMapper(RtkAnchoredScans):
         self.ekf = GnssInsEkf(context)
         self.odometry = ScanOdometry()
         self.initialised = False
-        self.chunks: list[np.ndarray] = []
+        self.map = IncrementalNdtMap(map_voxel_m, voxel_m)
+        """The map registered to so far (the sweeps since the last update not in it)."""
+        self._pending: list[np.ndarray] = []  # the sweeps since, in the mapping frame
         self.poses: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.scores: list[float] = []
         self.rtk_positions: list[tuple[int, np.ndarray]] = []  # (pose index, RTK position)
@@ -100,7 +104,7 @@ class NdtMapper(RtkAnchoredScans):
             self.rtk_positions.append((len(self.poses) - 1, estimate.position_m.copy()))
         thinned = voxel_downsample(body, self.map_voxel_m)
         self.scan_points.append(thinned)
-        self.chunks.append(thinned @ rotation.T + translation)
+        self._pending.append(thinned @ rotation.T + translation)
         moved = self._built_at is None or np.linalg.norm(translation - self._built_at) >= (
             self.rebuild_every_m
         )
@@ -108,16 +112,14 @@ class NdtMapper(RtkAnchoredScans):
             self._rebuild(translation)
 
     def _rebuild(self, at: np.ndarray) -> None:
-        cloud = self.map_points()
-        self.chunks = [cloud]
-        self._matcher = NdtMatcher(NdtMap.from_points(cloud, self.voxel_m))
+        self.map.add(np.vstack(self._pending))
+        self._pending = []
+        self._matcher = NdtMatcher(self.map.ndt_map)
         self._built_at = at.copy()
 
     def map_points(self) -> np.ndarray:
         """The map so far in the mapping frame, one point per ``map_voxel_m`` voxel."""
-        if not self.chunks:
-            return np.zeros((0, 3))
-        return voxel_downsample(np.vstack(self.chunks), self.map_voxel_m)
+        return voxel_downsample(np.vstack([self.map.points_m, *self._pending]), self.map_voxel_m)
 
     def georeference(self) -> tuple[np.ndarray, np.ndarray]:
         """Rotation and translation taking the mapping frame to the survey frame.
