@@ -23,10 +23,9 @@ import time
 import mujoco
 import numpy as np
 
-from nav_stack.mapping.ndt_mapping import NdtMapper
 from orchard_sim.config import Scenario
 from orchard_sim.harness.closed_loop import drive_closed_loop
-from orchard_sim.harness.prior_map import mapping_scenario
+from orchard_sim.harness.prior_map import mapping_scenario, riding_ndt_mapper
 from orchard_sim.harness.run import simulate
 from orchard_sim.sensors.base import SensorContext
 from orchard_sim.sensors.camera import Camera
@@ -121,14 +120,8 @@ def loop_rtf(camera: bool, realism: str = "field", localizer: str = "gnss_ins_ek
 def mapping_rtf() -> str:
     """The mapping drive of NDT's prior map, the NDT mapper riding along (not written)."""
     drive = mapping_scenario(loop_scenario(False, localizer="ndt"))
-    mappers: list[NdtMapper] = []
-
-    def rider(nav):
-        mappers.append(NdtMapper(nav.context))
-        return mappers[-1]
-
     t = time.perf_counter()
-    result = drive_closed_loop(drive, observers=[rider])
+    result = drive_closed_loop(drive, observers=[lambda nav: riding_ndt_mapper(nav, drive)])
     wall = time.perf_counter() - t
     rtf = result.metrics["rtf"].value
     return (

@@ -112,14 +112,19 @@ class RtkAnchoredScans:
     ekf: GnssInsEkf
     odometry: ScanOdometry
     initialised: bool
+    feeds_ekf: bool = True
+    """Whether :meth:`update` feeds ``self.ekf``; False when its owner (a driving localizer)
+    feeds it the same messages first."""
 
     def update(self, message: Any) -> None:
         """Feed the GNSS/INS filter; propagate; handle LiDAR sweeps; start from RTK.
 
-        The filter is fed every message and drops frozen repeats itself; the odometry and
-        the sweeps skip them likewise (:mod:`nav_stack.localization.frozen`).
+        The filter is fed every message (unless its owner feeds it: :attr:`feeds_ekf`) and
+        drops frozen repeats itself; the odometry and the sweeps skip them likewise
+        (:mod:`nav_stack.localization.frozen`).
         """
-        self.ekf.update(message)
+        if self.feeds_ekf:
+            self.ekf.update(message)
         if self.ekf.last_was_repeat:
             return
         if isinstance(message, ImuSample):

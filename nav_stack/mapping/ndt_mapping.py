@@ -52,6 +52,10 @@ class NdtMapper(RtkAnchoredScans):
         rebuild_every_m: The sweeps since the map was last updated go into it after this much
             travel.
         smoothing_s: Time scale of the RTK correction of the scan positions.
+        ekf: A GNSS/INS filter on this ``context`` with its default parameters that its owner
+            feeds every message just before the mapper (the mapping drive's own localizer):
+            the mapper reads it instead of running a second, identical one. None: the mapper
+            runs its own.
     """
 
     def __init__(
@@ -63,6 +67,7 @@ class NdtMapper(RtkAnchoredScans):
         max_range_m: float = 30.0,
         rebuild_every_m: float = 1.0,
         smoothing_s: float = 3.0,
+        ekf: GnssInsEkf | None = None,
     ) -> None:
         self.context = context
         self.voxel_m = voxel_m
@@ -72,7 +77,8 @@ class NdtMapper(RtkAnchoredScans):
         self.rebuild_every_m = rebuild_every_m
         self.smoothing_s = smoothing_s
         self.scan_points: list[np.ndarray] = []  # each sweep in base_link, thinned
-        self.ekf = GnssInsEkf(context)
+        self.ekf = GnssInsEkf(context) if ekf is None else ekf
+        self.feeds_ekf = ekf is None
         self.odometry = ScanOdometry()
         self.initialised = False
         self.map = IncrementalNdtMap(map_voxel_m, voxel_m)

@@ -38,6 +38,7 @@ import numpy as np
 
 from nav_stack import registry
 from nav_stack.atomic_io import atomic_folder
+from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.localization.lio_sam import LioSam
 from nav_stack.mapping.ndt_mapping import MAPPER_VERSION, NdtMapper
 from nav_stack.mapping.pcd import write_metadata, write_pcd
@@ -98,6 +99,20 @@ def mapping_scenario(scenario: Scenario) -> Scenario:
     )
 
 
+def riding_ndt_mapper(nav: NavStack, drive: Scenario) -> NdtMapper:
+    """An NDT mapper to ride along the mapping ``drive`` of ``nav``.
+
+    The drive's localizer is the GNSS/INS filter the mapper would run beside it (the
+    :func:`mapping_scenario`'s ``gnss_ins_ekf`` with its default parameters, on the same
+    context, fed every message just before the riders): the mapper reads that one rather
+    than running a second, identical filter (the same map to the bit, ~1/10 of the drive's
+    wall time less).
+    """
+    localizer = nav.localizer
+    shared = type(localizer) is GnssInsEkf and not drive.nav.localizer_params
+    return NdtMapper(nav.context, ekf=localizer if shared else None)
+
+
 MAPPING_METHODS = ("ndt", "lio_sam", "lio_sam_gnss", "april_lio_sam", "april_lio_sam_gnss")
 """What ``orchard-sim map --method`` takes (module docstring)."""
 
@@ -133,7 +148,7 @@ def build_maps(scenario: Scenario, out_dirs: dict[str, Path]) -> dict[str, MapRe
     def rider(method: str) -> Callable[[NavStack], NdtMapper | LioSam]:
         def make(nav: NavStack) -> NdtMapper | LioSam:
             if method == "ndt":
-                mappers[method] = NdtMapper(nav.context)
+                mappers[method] = riding_ndt_mapper(nav, drive)
             else:
                 mappers[method] = registry.create("localizer", method, nav.context, {})
             return mappers[method]
