@@ -26,6 +26,7 @@ from nav_stack.localization.ndt_kernel import (
     KEY_OFFSET,
     NEIGHBOURS,
     group_means,
+    group_moments,
     ndt_terms,
     voxel_groups,
 )
@@ -123,10 +124,7 @@ class NdtMap:
             raise ValueError(f"voxel_m = {voxel_m}: must be > 0")
         points_m = np.asarray(points_m, dtype=float).reshape(-1, 3)
         unique, inverse = voxel_inverse(points_m, voxel_m)
-        counts = np.bincount(inverse, minlength=len(unique))
-        sums = np.stack([np.bincount(inverse, points_m[:, k], len(unique)) for k in range(3)], 1)
-        outer = np.einsum("ni,nj->nij", points_m, points_m).reshape(-1, 9)
-        second = np.stack([np.bincount(inverse, outer[:, k], len(unique)) for k in range(9)], 1)
+        counts, sums, second = group_moments(np.ascontiguousarray(points_m), inverse, len(unique))
         keep = counts >= min_points
         n = counts[keep].astype(float)
         mean = sums[keep] / n[:, None]

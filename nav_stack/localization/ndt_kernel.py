@@ -232,3 +232,28 @@ def group_means(points: np.ndarray, inverse: np.ndarray, n_groups: int) -> np.nd
         for k in range(3):
             sums[r, k] /= counts[r]
     return sums
+
+
+@numba.njit(cache=True, nogil=True)
+def group_moments(
+    points: np.ndarray, inverse: np.ndarray, n_groups: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each group's point count, coordinate sums (G, 3) and sums of products (G, 9).
+
+    ``second[g, 3 * i + j]`` is the sum of ``x_i * x_j`` over the group's points. The same to
+    the bit as ``np.bincount(inverse, weights=...)`` of each coordinate and each product
+    (what :meth:`nav_stack.localization.ndt.NdtMap.from_points` did, in 13 passes over the
+    points and a (N, 3, 3) temporary): every sum is accumulated in the points' order.
+    """
+    counts = np.zeros(n_groups, np.int64)
+    sums = np.zeros((n_groups, 3))
+    second = np.zeros((n_groups, 9))
+    for n in range(len(inverse)):
+        g = inverse[n]
+        counts[g] += 1
+        for i in range(3):
+            x = points[n, i]
+            sums[g, i] += x
+            for j in range(3):
+                second[g, 3 * i + j] += x * points[n, j]
+    return counts, sums, second

@@ -36,8 +36,11 @@ class BlockRunner:
         small to share).
         """
         count = max(1, min(self.threads, n // max(min_block, 1)))
-        cuts = np.linspace(0, n, count + 1).astype(int)
-        return [(int(a), int(b)) for a, b in itertools.pairwise(cuts)]
+        # The cuts np.linspace(0, n, count + 1) made (the same for every n < 5,000 and the
+        # scans' sizes on 1-8 threads), in integers: a microsecond, not ten, and a LiDAR scan
+        # cuts some twenty ranges.
+        cuts = [i * n // count for i in range(count + 1)]
+        return list(itertools.pairwise(cuts))
 
     def run(self, work: Callable[[int, int], T], n: int, min_block: int) -> list[T]:
         """``work(start, stop)`` for each block, the first on this thread.

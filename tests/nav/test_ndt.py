@@ -216,3 +216,27 @@ def test_the_compiled_voxel_grouping_is_the_np_unique_it_replaced(seed: int) -> 
         np.testing.assert_array_equal(voxel_first_indices(points, voxel_m), np.sort(first))
     assert voxel_downsample(np.zeros((0, 3)), 0.5).shape == (0, 3)
     assert len(voxel_first_indices(np.zeros((0, 3)), 0.5)) == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_voxel_moments_are_the_bincounts_they_replaced(seed: int) -> None:
+    """A map's per-voxel counts, sums and sums of products, the same to the bit as the
+    ``np.bincount`` passes NdtMap.from_points made (so are the maps built from them)."""
+    from nav_stack.localization.ndt import voxel_inverse
+    from nav_stack.localization.ndt_kernel import group_moments
+
+    rng = np.random.default_rng(seed)
+    for trial in range(10):
+        n = int(rng.integers(1, 50_000))
+        points = rng.normal(0.0, rng.uniform(0.5, 40.0), (n, 3)) + rng.uniform(-100, 100, 3)
+        if trial % 3 == 0:
+            points = np.round(points, 1)
+        unique, inverse = voxel_inverse(points, 1.0)
+        g = len(unique)
+        outer = np.einsum("ni,nj->nij", points, points).reshape(-1, 9)
+        counts, sums, second = group_moments(points, inverse, g)
+        np.testing.assert_array_equal(counts, np.bincount(inverse, minlength=g))
+        for k in range(3):
+            np.testing.assert_array_equal(sums[:, k], np.bincount(inverse, points[:, k], g))
+        for k in range(9):
+            np.testing.assert_array_equal(second[:, k], np.bincount(inverse, outer[:, k], g))
