@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from nav_stack.geometry import matrix_to_quat, quat_from_rotvec, quat_multiply, quat_to_matrix
-from nav_stack.localization.deskew import deskew
+from nav_stack.localization.deskew import deskew, horizontal_range_m
 from nav_stack.localization.gnss_ins_ekf import GnssInsEkf
 from nav_stack.messages import ImuSample, LidarScan, WheelOdometry
 from nav_stack.odometry import forward_speed_mps
@@ -155,7 +155,7 @@ class RtkAnchoredScans:
         """The sweep deskewed to its end in base_link, within ``max_range_m`` horizontally."""
         bias = self.ekf.bg if self.ekf.aligned else None
         body = deskew(scan, list(self.odometry.imu), self.odometry.speed_mps, bias)
-        return body[np.linalg.norm(body[:, :2], axis=1) < max_range_m]
+        return body[horizontal_range_m(body) < max_range_m]
 
     def _scan(self, scan: LidarScan) -> None:
         raise NotImplementedError

@@ -52,6 +52,53 @@ def test_deskew_undoes_a_turn_during_the_sweep() -> None:
     np.testing.assert_allclose(fixed[:, 1], y_wall, atol=2e-3)
 
 
+def _deskew_in_numpy(scan: LidarScan, rate: np.ndarray, speed_mps: float) -> np.ndarray:
+    """The NumPy deskew the compiled one replaced (the reference, over (3, N) arrays)."""
+    from nav_stack.geometry import skew
+    from nav_stack.localization.deskew import scan_in_body
+
+    points = scan_in_body(scan)
+    dt = scan.time_offset_s - scan.sweep_duration_s
+    turn = float(np.linalg.norm(rate))
+    axis = rate / turn
+    angle = turn * dt
+    cos, sin = np.cos(angle), np.sin(angle)
+    p = points.T
+    rotated = (p * cos + (skew(axis) @ p) * sin + np.outer(axis, axis @ p) * (1.0 - cos)).T.copy()
+    rotated[:, 0] += speed_mps * dt
+    return rotated
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_deskew_is_the_numpy_it_replaced(seed: int) -> None:
+    """Sweeps of all sizes, mounts and turn rates: the same points to the bit; so are the
+    horizontal ranges the scans are cut at."""
+    from nav_stack.localization.deskew import horizontal_range_m
+
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        n = int(rng.integers(1, 30_000))
+        quat = rng.normal(size=4)
+        scan = LidarScan(
+            float(rng.uniform(0.0, 100.0)),
+            0.1,
+            (rng.normal(size=(n, 3)) * rng.uniform(1.0, 30.0)).astype(np.float32),
+            np.ones(n, np.float32),
+            np.zeros(n, np.uint8),
+            np.zeros(n, np.float32),
+            np.sort(rng.uniform(0.0, 0.1, n)).astype(np.float32),
+            Extrinsics(rng.normal(size=3) * 0.3, quat / np.linalg.norm(quat)),
+        )
+        rate = rng.normal(size=3) * rng.choice([0.01, 0.5, 2.0])
+        speed = float(rng.uniform(-1.5, 1.5))
+        imu = [ImuSample(scan.stamp_s + 0.05, np.array([0, 0, 9.81]), rate, np.zeros(3))]
+        fixed = deskew(scan, imu, speed)
+        np.testing.assert_array_equal(fixed, _deskew_in_numpy(scan, rate, speed))
+        np.testing.assert_array_equal(
+            horizontal_range_m(fixed), np.linalg.norm(fixed[:, :2], axis=1)
+        )
+
+
 def test_trellis_filter_keeps_the_rows_and_drops_ground_and_alley_clutter() -> None:
     rng = np.random.default_rng(0)
     ground = np.column_stack(
