@@ -28,6 +28,7 @@ from nav_stack.localization.ndt_kernel import (
     group_means,
     group_moments,
     ndt_terms,
+    point_keys,
     voxel_groups,
 )
 
@@ -39,6 +40,14 @@ def _keys(ijk: np.ndarray) -> np.ndarray:
 
 def voxel_keys(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
     """The key (int64) of the ``voxel_m`` voxel each point (N, 3) lies in."""
+    if (
+        isinstance(points_m, np.ndarray)
+        and points_m.dtype == np.float64
+        and points_m.ndim == 2
+        and points_m.shape[1] == 3
+        and isinstance(voxel_m, float)
+    ):
+        return point_keys(points_m, voxel_m)  # compiled; float32 points divide in float32
     return _keys(np.floor(points_m / voxel_m).astype(np.int64))
 
 

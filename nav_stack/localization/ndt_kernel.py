@@ -257,3 +257,20 @@ def group_moments(
             for j in range(3):
                 second[g, 3 * i + j] += x * points[n, j]
     return counts, sums, second
+
+
+@numba.njit(cache=True, nogil=True)
+def point_keys(points_m: np.ndarray, voxel_m: float) -> np.ndarray:
+    """The packed key of the ``voxel_m`` voxel each point (N, 3), float64, lies in.
+
+    ``np.floor(points_m / voxel_m)`` made integers and packed as
+    :func:`nav_stack.localization.ndt._keys` packs them, the same to the bit, in one pass
+    instead of five temporaries (a 23,600-point sweep: 0.4 ms in NumPy).
+    """
+    out = np.empty(points_m.shape[0], np.int64)
+    for n in range(points_m.shape[0]):
+        i = np.int64(np.floor(points_m[n, 0] / voxel_m)) + KEY_OFFSET
+        j = np.int64(np.floor(points_m[n, 1] / voxel_m)) + KEY_OFFSET
+        k = np.int64(np.floor(points_m[n, 2] / voxel_m)) + KEY_OFFSET
+        out[n] = (i * KEY_BASE + j) * KEY_BASE + k
+    return out

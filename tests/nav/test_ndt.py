@@ -195,8 +195,9 @@ def test_a_map_too_large_for_the_dense_index_scores_the_same(
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_compiled_voxel_grouping_is_the_np_unique_it_replaced(seed: int) -> None:
-    """Centroids and first points of each voxel, the same to the bit as np.unique's."""
-    from nav_stack.localization.ndt import _keys, voxel_first_indices
+    """Centroids and first points of each voxel, the same to the bit as np.unique's; the
+    compiled voxel keys, those NumPy packs (float64 points; float32 ones divide in float32)."""
+    from nav_stack.localization.ndt import _keys, voxel_first_indices, voxel_keys
 
     rng = np.random.default_rng(seed)
     for trial in range(20):
@@ -206,6 +207,11 @@ def test_the_compiled_voxel_grouping_is_the_np_unique_it_replaced(seed: int) -> 
             points = np.round(points, 1)  # many points on one spot, and on voxel faces
         voxel_m = float(rng.choice([0.1, 0.2, 0.5, 1.0]))
         keys = _keys(np.floor(points / voxel_m).astype(np.int64))
+        np.testing.assert_array_equal(voxel_keys(points, voxel_m), keys)
+        single = points.astype(np.float32)
+        np.testing.assert_array_equal(
+            voxel_keys(single, voxel_m), _keys(np.floor(single / voxel_m).astype(np.int64))
+        )
         _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
         centroids = np.column_stack(
             [np.bincount(inverse, weights=points[:, k]) / counts for k in range(3)]
