@@ -19,8 +19,9 @@ result is the same, to the bit, as thinning and building from everything:
   every centroid it makes, and when one has left its voxel it thins everything instead (and
   keeps doing so while such a point is in the cloud).
 - NDT voxels (:meth:`NdtMap.from_points`) sum each voxel's points in cloud order
-  (``np.bincount``), and each voxel's Gaussian is computed from its own sums alone. The
-  cloud points of an untouched voxel, and their order, do not change.
+  (:func:`~nav_stack.localization.ndt_kernel.group_moments`), and each voxel's Gaussian is
+  computed from its own sums alone. The cloud points of an untouched voxel, and their order,
+  do not change.
 
 The cloud is kept in slabs across x (:data:`SLAB_CELLS` thin voxels wide), each in key order:
 a key orders x first, so the slabs one after another are the cloud in key order, and an update
