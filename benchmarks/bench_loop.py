@@ -7,7 +7,8 @@
   the camera, >= 2 with the camera at 10 Hz (``gnss_ins_ekf``). NDT's prior map is built
   by ``simulate`` (or found in the cache); the wall time includes neither.
 - Mapping >= 3x real time (issue 14): the mapping drive of that map (GNSS/INS) with the NDT
-  mapper riding along, as ``orchard-sim map`` drives it.
+  mapper riding along, as ``orchard-sim map`` drives it; and a 120 s drive over four alleys,
+  whose rate must not fall with the map's growth.
 - Field realism costs at most 15 % of the whole-loop RTF (issue 10): the ideal and field
   profiles on the same run, interleaved in one process, the ratio of their median RTFs;
   the ideal robot believes its ideal receiver (:data:`IDEAL_RECEIVER_BELIEF`), so both
@@ -23,6 +24,7 @@ import time
 import mujoco
 import numpy as np
 
+from nav_stack.mapping.ndt_mapping import NdtMapper
 from orchard_sim.config import Scenario
 from orchard_sim.harness.closed_loop import drive_closed_loop
 from orchard_sim.harness.prior_map import mapping_scenario, riding_ndt_mapper
@@ -117,16 +119,35 @@ def loop_rtf(camera: bool, realism: str = "field", localizer: str = "gnss_ins_ek
     return result.metrics["rtf"].value, {k: v.value for k, v in result.metrics.items()}
 
 
-def mapping_rtf() -> str:
-    """The mapping drive of NDT's prior map, the NDT mapper riding along (not written)."""
-    drive = mapping_scenario(loop_scenario(False, localizer="ndt"))
+LONG_MAPPING = {"route": {"alleys": [2, 3, 4, 5]}, "sim": {"max_duration_s": 120.0}}
+"""A longer mapping drive (four alleys, 120 s): the mapper's cost must not grow with its map
+(before its map was updated only where sweeps land, this drive ran at 1.54x and its last
+update took 360 ms; 2026-12-25)."""
+
+
+def mapping_rtf(changes: dict | None = None) -> str:
+    """The mapping drive of NDT's prior map, the NDT mapper riding along (not written).
+
+    Args:
+        changes: Scenario sections replacing the loop scenario's (e.g. :data:`LONG_MAPPING`).
+    """
+    base = loop_scenario(False, localizer="ndt")
+    scenario = base.model_validate({**base.model_dump(), **(changes or {})})
+    drive = mapping_scenario(scenario)
+    mappers: list[NdtMapper] = []
+
+    def rider(nav):
+        mappers.append(riding_ndt_mapper(nav, drive))
+        return mappers[-1]
+
     t = time.perf_counter()
-    result = drive_closed_loop(drive, observers=[lambda nav: riding_ndt_mapper(nav, drive)])
+    result = drive_closed_loop(drive, observers=[rider])
     wall = time.perf_counter() - t
     rtf = result.metrics["rtf"].value
     return (
         f"NDT mapping drive (GNSS/INS, NDT mapper riding along, "
-        f"{result.metrics['distance_driven_m'].value:.0f} m): RTF {rtf:4.1f} "
+        f"{result.metrics['distance_driven_m'].value:.0f} m, "
+        f"{len(mappers[-1].map)} map points): RTF {rtf:4.1f} "
         f"[bar >= 3: {'ok' if rtf >= 3 else 'MISSED'}] ({wall:.1f} s wall incl. build)"
     )
 
@@ -137,6 +158,7 @@ def main() -> None:
         bar = " [bar >= 10: " + ("ok" if fps >= 10 else "MISSED") + "]" if profile == "fast" else ""
         print(f"render 1280x720 {profile:>7}: {fps:5.1f} frames/s ({ngeom} geoms){bar}")
     print(mapping_rtf())
+    print(mapping_rtf(LONG_MAPPING))
     for camera, localizer, bar in (
         (False, "gnss_ins_ekf", 6.0),
         (False, "ndt", 4.0),

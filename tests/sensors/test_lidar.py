@@ -220,7 +220,10 @@ def test_tracing_leaves_the_callers_ranges_as_they_were() -> None:
     t, face = scene.first_hits(
         np.zeros((n, 3), np.float32), np.tile(np.float32([1.0, 0.0, 0.0]), (n, 1)), ranges
     )
-    assert np.all(face == 0) and np.all(t == 5.0)
+    # Embree picks its kernels for the CPU at hand, and they round the hit differently: 5.0
+    # where this was written, 4.9999995 (one float32 step short) on an AVX2-only machine.
+    assert np.all(face == 0)
+    np.testing.assert_allclose(t, 5.0, rtol=3e-7)
     assert np.all(ranges == 10.0)  # embreex alone writes the hits into them
     scene.close()
 
