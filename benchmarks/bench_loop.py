@@ -26,7 +26,7 @@ import numpy as np
 
 from nav_stack.mapping.ndt_mapping import NdtMapper
 from orchard_sim.config import Scenario
-from orchard_sim.harness.closed_loop import drive_closed_loop
+from orchard_sim.harness.closed_loop import RunResult, drive_closed_loop
 from orchard_sim.harness.prior_map import mapping_scenario, riding_ndt_mapper
 from orchard_sim.harness.run import simulate
 from orchard_sim.sensors.base import SensorContext
@@ -125,11 +125,14 @@ LONG_MAPPING = {"route": {"alleys": [2, 3, 4, 5]}, "sim": {"max_duration_s": 120
 update took 360 ms; 2026-12-25)."""
 
 
-def mapping_rtf(changes: dict | None = None) -> str:
+def mapping_drive(changes: dict | None = None) -> tuple[RunResult, NdtMapper, float]:
     """The mapping drive of NDT's prior map, the NDT mapper riding along (not written).
 
     Args:
         changes: Scenario sections replacing the loop scenario's (e.g. :data:`LONG_MAPPING`).
+
+    Returns:
+        The drive, its mapper and the drive's wall time (s, with the build).
     """
     base = loop_scenario(False, localizer="ndt")
     scenario = base.model_validate({**base.model_dump(), **(changes or {})})
@@ -142,12 +145,17 @@ def mapping_rtf(changes: dict | None = None) -> str:
 
     t = time.perf_counter()
     result = drive_closed_loop(drive, observers=[rider])
-    wall = time.perf_counter() - t
+    return result, mappers[-1], time.perf_counter() - t
+
+
+def mapping_rtf(changes: dict | None = None) -> str:
+    """:func:`mapping_drive`'s real-time factor against issue 14's bar."""
+    result, mapper, wall = mapping_drive(changes)
     rtf = result.metrics["rtf"].value
     return (
         f"NDT mapping drive (GNSS/INS, NDT mapper riding along, "
         f"{result.metrics['distance_driven_m'].value:.0f} m, "
-        f"{len(mappers[-1].map)} map points): RTF {rtf:4.1f} "
+        f"{len(mapper.map)} map points): RTF {rtf:4.1f} "
         f"[bar >= 3: {'ok' if rtf >= 3 else 'MISSED'}] ({wall:.1f} s wall incl. build)"
     )
 

@@ -14,7 +14,7 @@ A fingerprint is only comparable on one machine: Embree's kernels depend on the 
 AVX2-only host rounds some hits one float32 step from an AVX-512 one), and the loops on the
 libraries' versions (``constraints.txt``).
 
-    .venv/bin/python benchmarks/fingerprint.py        # about two minutes
+    .venv/bin/python benchmarks/fingerprint.py        # about 40 s
 """
 
 from __future__ import annotations
@@ -26,8 +26,6 @@ import bench_loop
 import numpy as np
 
 from nav_stack.mapping.ndt_mapping import NdtMapper
-from orchard_sim.harness.closed_loop import drive_closed_loop
-from orchard_sim.harness.prior_map import mapping_scenario, riding_ndt_mapper
 from orchard_sim.sensors.lidar import Lidar
 
 TIMINGS = ("rtf", "_p50", "_p95")
@@ -88,19 +86,11 @@ def map_fingerprint() -> str:
         m = self.map.ndt_map
         arrays.extend([m.keys, m.mean_m, m.info, m.count])
 
-    drive = mapping_scenario(bench_loop.loop_scenario(False, localizer="ndt"))
-    mappers: list[NdtMapper] = []
-
-    def rider(nav):  # type: ignore[no-untyped-def]
-        mappers.append(riding_ndt_mapper(nav, drive))
-        return mappers[-1]
-
     NdtMapper._rebuild = recording  # type: ignore[method-assign]
     try:
-        drive_closed_loop(drive, observers=[rider])
+        _, mapper, _ = bench_loop.mapping_drive()
     finally:
         NdtMapper._rebuild = rebuild  # type: ignore[method-assign]
-    mapper = mappers[-1]
     for _, translation, quat in mapper.poses:
         arrays.extend([translation, quat])
     arrays.extend([np.asarray(mapper.scores), mapper.georeferenced_points()])
