@@ -249,6 +249,20 @@ criterion resumed whenever the coarse result moved more than 5 cm or 0.6 degrees
 guess (4 of 376 sweeps), 18.7 cm, and the bias step misleading for 0.7 s."""
 
 
+KISS_INS_MAX_POINTS_PER_VOXEL = 10
+"""Points KISS-ICP keeps in a voxel of ``kiss_icp_ins``'s local map: 10, half KISS-ICP's
+default. The cost of a registration is its iterations' nearest-neighbour searches over the
+27 voxels around each point, and the map's voxels fill to the cap where the canopy returns
+leaves. Measured (``scenarios/papers/sift_icp_ins/kiss_voxel.yaml``, the ICP study's closed
+canopy, field realism, seeds 0-9, 20 and 10 paired, 2026-12-25 on an AVX2 host; the table is
+``tables/kiss_voxel.csv``): ATE 11.8 and 12.0 cm mean (10 minus 20 +0.2 cm, standard error
+1.4), horizontal error at the end 7.4 and 5.9 cm (-1.5 +- 3.5), stated-covariance NEES 2.1
+and 1.7 (-0.43 +- 0.35), misleading 6.2 % and 4.9 % of seeds 0 and 8 at 20, at most 0.1 %
+at 10, real time 0.89x and 1.23x (two runs at once). The same accuracy for a third less
+time; an earlier measure on three seeds (12.1 / 10.5 / 10.4 cm against 11.1 / 8.7 / 10.3)
+was inside this spread. The LIO-SAM family keeps KISS-ICP's 20."""
+
+
 DESKEW_GAP_SWEEPS = 1.5
 """A sweep ending more than this many sweep durations after the previous one's end follows a
 gap (:class:`KissOdometry`'s deskew)."""
@@ -290,6 +304,8 @@ class KissOdometry:
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this (the robot itself) are not used.
         convergence: KISS-ICP's convergence criterion (:data:`KISS_CONVERGENCE`).
+        max_points_per_voxel: Points KISS-ICP keeps in a voxel of its local map (its
+            default, 20).
     """
 
     def __init__(
@@ -298,12 +314,14 @@ class KissOdometry:
         max_range_m: float,
         min_range_m: float,
         convergence: float = KISS_CONVERGENCE,
+        max_points_per_voxel: int = 20,
     ) -> None:
         config = load_config(None)
         config.data.max_range = max_range_m
         config.data.min_range = min_range_m
         config.data.deskew = True
         config.mapping.voxel_size = voxel_m
+        config.mapping.max_points_per_voxel = max_points_per_voxel
         config.registration.max_num_threads = 1
         config.registration.convergence_criterion = convergence
         self._kiss = KissICP(config)
@@ -356,6 +374,8 @@ class KissIcpIns(LidarInsEkf):
         voxel_m: KISS-ICP's local-map voxel (its rule: range / 100; 1 m for the C16's 100 m).
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this (the robot itself) are not used.
+        max_points_per_voxel: Points KISS-ICP keeps in a voxel of its local map
+            (:data:`KISS_INS_MAX_POINTS_PER_VOXEL`).
         max_scan_gap_s: As :class:`LidarInsEkf`'s, 0.5 s here: KISS-ICP registers onto its
             local map from the INS's guess, and across a 3 s blackout in a periodic row it
             locked onto the next trees (1.7 m off, stating decimetres; gates' dense canopy,
@@ -371,17 +391,26 @@ class KissIcpIns(LidarInsEkf):
         voxel_m: float = 0.5,
         max_range_m: float = 50.0,
         min_range_m: float = 1.0,
+        max_points_per_voxel: int = KISS_INS_MAX_POINTS_PER_VOXEL,
         max_scan_gap_s: float | None = 0.5,
         **params: Any,
     ) -> None:
-        require_positive(voxel_m=voxel_m, max_range_m=max_range_m)
+        require_positive(
+            voxel_m=voxel_m, max_range_m=max_range_m, max_points_per_voxel=max_points_per_voxel
+        )
         self.voxel_m = voxel_m
         self.max_range_m = max_range_m
         self.min_range_m = min_range_m
+        self.max_points_per_voxel = max_points_per_voxel
         super().__init__(context, max_scan_gap_s=max_scan_gap_s, **params)
 
     def _reset_registration(self) -> None:
-        self.odometry = KissOdometry(self.voxel_m, self.max_range_m, self.min_range_m)
+        self.odometry = KissOdometry(
+            self.voxel_m,
+            self.max_range_m,
+            self.min_range_m,
+            max_points_per_voxel=self.max_points_per_voxel,
+        )
 
     def register(
         self, scan: LidarScan, predicted_motion: np.ndarray
