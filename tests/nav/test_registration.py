@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 
 import numpy as np
 import pytest
 
 from nav_stack.geometry import quat_from_euler, quat_to_matrix
-from nav_stack.localization.lidar_ins import KissOdometry
+from nav_stack.localization.lidar_ins import KissIcpIns, KissOdometry
 from nav_stack.localization.ndt import voxel_downsample, voxel_first_points
 from nav_stack.messages import Extrinsics
 from nav_stack.registration.features import fpfh, normals
@@ -243,6 +244,33 @@ def test_kiss_icp_after_a_gap_deskews_each_sweep_with_its_own_motion(orchard_lid
     # 14.5 cm off.
     assert max(before) < 0.03, errors_m
     assert max(after) < 0.035, errors_m
+
+
+def test_kiss_icp_keeps_at_most_its_points_a_map_voxel(orchard_lidar) -> None:
+    # A standing sensor in alley 0 swept five times: the same surfaces again and again, so
+    # KISS-ICP's local map fills its voxels up to the cap it was given, and no further (at
+    # 10 it also keeps its points sqrt(voxel^2 / cap) apart: measured 9 at most here).
+    track = PoseTrack(lambda t: (np.array([1.0, 3.0, 0.7]), np.eye(3)))
+    rng = np.random.default_rng(3)
+    sweeps = []
+    for k in range(1, 6):
+        track.stamp_s = 0.1 * k
+        sweeps.append(orchard_lidar.measure(track, rng))
+    largest = {}
+    for cap in (3, 10):
+        odometry = KissOdometry(0.5, 50.0, 1.0, max_points_per_voxel=cap)
+        for scan in sweeps:
+            odometry.register(scan, np.eye(4))
+        cloud = np.asarray(odometry._kiss.local_map.point_cloud())
+        _, counts = np.unique(np.floor(cloud / 0.5).astype(np.int64), axis=0, return_counts=True)
+        largest[cap] = int(counts.max())
+    assert largest[3] == 3
+    assert 3 < largest[10] <= 10
+    # kiss_icp_ins's own cap (KISS_INS_MAX_POINTS_PER_VOXEL, whose docstring has why) and
+    # its check of a cap that keeps nothing.
+    assert inspect.signature(KissIcpIns).parameters["max_points_per_voxel"].default == 10
+    with pytest.raises(ValueError, match="max_points_per_voxel"):
+        KissIcpIns(None, max_points_per_voxel=0)  # type: ignore[arg-type]
 
 
 def test_the_compiled_nearest_distances_are_the_k_d_trees() -> None:
