@@ -249,9 +249,10 @@ def sweep_update_ms(localizer: str) -> tuple[np.ndarray, float]:
 
 
 LOOP_ROUNDS = 3
-"""Closed-loop runs of each localizer, interleaved; the verdicts are on the medians (on an
-otherwise idle machine, 2026-12-25, three runs each: ``kiss_icp_ins`` 1.65-1.80x,
-``sift_icp_ins`` 2.29-2.74x)."""
+"""Closed-loop runs of each localizer, interleaved; the verdicts are on the medians (machine
+otherwise idle, 2026-12-25 11:54, two calls of three runs each: ``kiss_icp_ins`` with 10
+points a KISS-ICP voxel p95 42.7 / 46.8 ms, 1.94-2.07x / 1.76-1.94x; ``sift_icp_ins`` p95
+30.2 / 29.8 ms, 2.05-2.60x / 1.90-2.40x)."""
 
 
 def closed_loop() -> None:
