@@ -258,7 +258,7 @@ canopy, field realism, seeds 0-9, 20 and 10 paired, 2026-12-25 on an AVX2 host; 
 ``tables/kiss_voxel.csv``): ATE 11.8 and 12.0 cm mean (10 minus 20 +0.2 cm, standard error
 1.4), horizontal error at the end 7.4 and 5.9 cm (-1.5 +- 3.5), stated-covariance NEES 2.1
 and 1.7 (-0.43 +- 0.35), misleading 6.2 % and 4.9 % of seeds 0 and 8 at 20, at most 0.1 %
-at 10, real time 0.89x and 1.23x (two runs at once). The same accuracy for a third less
+at 10, real time 0.90x and 1.23x (two runs at once). The same accuracy for a third less
 time; an earlier measure on three seeds (12.1 / 10.5 / 10.4 cm against 11.1 / 8.7 / 10.3)
 was inside this spread. The LIO-SAM family keeps KISS-ICP's 20."""
 
@@ -304,8 +304,8 @@ class KissOdometry:
         max_range_m: Points farther than this are not used.
         min_range_m: Points nearer than this (the robot itself) are not used.
         convergence: KISS-ICP's convergence criterion (:data:`KISS_CONVERGENCE`).
-        max_points_per_voxel: Points KISS-ICP keeps in a voxel of its local map (its
-            default, 20).
+        max_points_per_voxel: Points KISS-ICP keeps in a voxel of its local map (None:
+            KISS-ICP's default).
     """
 
     def __init__(
@@ -314,14 +314,15 @@ class KissOdometry:
         max_range_m: float,
         min_range_m: float,
         convergence: float = KISS_CONVERGENCE,
-        max_points_per_voxel: int = 20,
+        max_points_per_voxel: int | None = None,
     ) -> None:
         config = load_config(None)
         config.data.max_range = max_range_m
         config.data.min_range = min_range_m
         config.data.deskew = True
         config.mapping.voxel_size = voxel_m
-        config.mapping.max_points_per_voxel = max_points_per_voxel
+        if max_points_per_voxel is not None:
+            config.mapping.max_points_per_voxel = max_points_per_voxel
         config.registration.max_num_threads = 1
         config.registration.convergence_criterion = convergence
         self._kiss = KissICP(config)
