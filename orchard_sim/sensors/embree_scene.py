@@ -93,15 +93,22 @@ class EmbreeTriangles:
             directions: (N, 3) float32 unit directions.
             max_range_m: (N,) float32: nothing farther is hit.
         """
-        n = len(origins)
-        if self._empty:
-            return np.asarray(max_range_m, dtype=np.float32).copy(), np.full(n, -1, np.int32)
         t, face = self.blocks.concatenated(
-            lambda a, b: self._run(origins[a:b], directions[a:b], max_range_m[a:b]),
-            n,
+            lambda a, b: self.trace(origins[a:b], directions[a:b], max_range_m[a:b]),
+            len(origins),
             MIN_RAYS_PER_THREAD,
         )
         return t, face
+
+    def trace(
+        self, origins: np.ndarray, directions: np.ndarray, max_range_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`first_hits` on the calling thread (for work already cut into blocks)."""
+        if self._empty:
+            return np.asarray(max_range_m, dtype=np.float32).copy(), np.full(
+                len(origins), -1, np.int32
+            )
+        return self._run(origins, directions, max_range_m)
 
     @property
     def threads(self) -> int:

@@ -16,6 +16,7 @@ only as the clusters sway in the wind (``canopy_shift_m``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,7 @@ import trimesh
 
 from nav_stack.geometry import quat_to_matrix, unit_quat
 from orchard_sim.sensors.blocks import BlockRunner
-from orchard_sim.sensors.embree_scene import EmbreeTriangles
+from orchard_sim.sensors.embree_scene import MIN_RAYS_PER_THREAD, EmbreeTriangles
 from orchard_sim.sensors.raycast_kernel import (
     PASS_COHERENT,
     PASS_DRAWN,
@@ -239,13 +240,6 @@ class SceneRaycaster:
         dirs = np.ascontiguousarray(directions, dtype=np.float32)
         n = len(origins)
         limit_m = np.broadcast_to(np.asarray(max_range_m, dtype=float), (n,))
-        t, face = self._first_hits(origins, dirs, limit_m.astype(np.float32))
-        distance = np.where(face >= 0, t.astype(float), np.inf)
-        layers = np.zeros(n, dtype=np.int16)
-        # Only rays that met leaves go on; everything else is final after one pass.
-        active = np.flatnonzero(face >= 0)
-        active = active[self._is_leaf[face[active]]]
-        travelled = np.zeros(n)
         if porosity > 0.0 and canopy_cell_m is not None:
             mode, cell_m = PASS_COHERENT, float(canopy_cell_m)
         elif porosity > 0.0:
@@ -254,6 +248,56 @@ class SceneRaycaster:
         else:
             mode, cell_m = PASS_NONE, 1.0
         shift = _NO_SHIFT if canopy_shift_m is None else np.asarray(canopy_shift_m, dtype=float)
+        if mode == PASS_DRAWN:
+            # The draws are made pass by pass over every ray still in the leaves, in order:
+            # one cast, its passes traced on every thread.
+            distance, face, layers = self._cast_rays(
+                origins, dirs, limit_m, mode, porosity, rng, cell_m, shift, self._first_hits
+            )
+        else:
+            # No draws: each ray's passes are its own, so each thread takes a block of rays
+            # through all of theirs (no wait for the other block between passes).
+            distance, face, layers = self.blocks.concatenated(
+                lambda a, b: self._cast_rays(
+                    origins[a:b],
+                    dirs[a:b],
+                    limit_m[a:b],
+                    mode,
+                    porosity,
+                    None,
+                    cell_m,
+                    shift,
+                    self._embree.trace,
+                ),
+                n,
+                MIN_RAYS_PER_THREAD,
+            )
+        if self.moving is not None and ray_time_s is not None:
+            assert np.ndim(max_range_m) == 0, "moving obstacles are met within one range"
+            self._meet_moving(origins, dirs, ray_time_s, float(max_range_m), distance, face)
+        return RayHits(distance, face, layers, self.face_category, self.face_element)
+
+    def _cast_rays(
+        self,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        limit_m: np.ndarray,
+        mode: int,
+        porosity: float,
+        rng: np.random.Generator | None,
+        cell_m: float,
+        shift: np.ndarray,
+        trace: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance, face and leaf layers of rays cast through the porous canopy by ``trace``."""
+        n = len(origins)
+        t, face = trace(origins, dirs, limit_m.astype(np.float32))
+        distance = np.where(face >= 0, t.astype(float), np.inf)
+        layers = np.zeros(n, dtype=np.int16)
+        # Only rays that met leaves go on; everything else is final after one pass.
+        active = np.flatnonzero(face >= 0)
+        active = active[self._is_leaf[face[active]]]
+        travelled = np.zeros(n)
         no_draws = np.zeros(0)
         for _ in range(MAX_LEAF_LAYERS + 1):
             if len(active) == 0:
@@ -293,12 +337,9 @@ class SceneRaycaster:
                 self._ellipsoid_radii,
                 RESTART_OFFSET_M,
             )
-            t_next, face_next = self._first_hits(start, towards, remaining)
+            t_next, face_next = trace(start, towards, remaining)
             active = take_hits(go_on, t_next, face_next, travelled, distance, face, self._is_leaf)
-        if self.moving is not None and ray_time_s is not None:
-            assert np.ndim(max_range_m) == 0, "moving obstacles are met within one range"
-            self._meet_moving(origins, dirs, ray_time_s, float(max_range_m), distance, face)
-        return RayHits(distance, face, layers, self.face_category, self.face_element)
+        return distance, face, layers
 
     def _meet_moving(
         self,
