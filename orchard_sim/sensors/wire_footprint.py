@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from orchard_sim.sensors.embree_scene import EmbreeTriangles
+from orchard_sim.sensors.embree_scene import MIN_RAYS_PER_THREAD, EmbreeTriangles
 from orchard_sim.sensors.wire_kernel import wire_band, wire_coverage
 
 SECTIONS = 8
@@ -116,14 +116,38 @@ class WireFootprint:
         none = np.zeros(0, dtype=int)
         if self.n_wires == 0:
             return WireCandidates(none, none, np.zeros(0), np.zeros((0, 3)), np.zeros(0))
-        # Only firings whose heights over the tested range meet the wires' band go on.
         limit_m = np.asarray(limit_m, dtype=float)
-        near, origins, dirs, reach = wire_band(
-            origins_m, directions, limit_m, self.max_range_m, *self._z_band
+        ray, wire, t, aim, share = self._embree.blocks.concatenated(
+            lambda a, b: self._covered_block(a, b, origins_m, directions, limit_m),
+            len(origins_m),
+            MIN_RAYS_PER_THREAD,
         )
-        _, face = self._embree.first_hits(origins, dirs, reach)
+        return WireCandidates(ray, wire, t, aim, share)
+
+    def _covered_block(
+        self,
+        first: int,
+        stop: int,
+        origins_m: np.ndarray,
+        directions: np.ndarray,
+        limit_m: np.ndarray,
+    ) -> tuple[np.ndarray, ...]:
+        """:meth:`covered`'s candidates among the firings ``first`` to ``stop - 1``, in order.
+
+        Each firing's test is its own, so the blocks of a scan, joined in order, are what one
+        block over the scan finds.
+        """
+        # Only firings whose heights over the tested range meet the wires' band go on.
+        near, origins, dirs, reach = wire_band(
+            origins_m[first:stop],
+            directions[first:stop],
+            limit_m[first:stop],
+            self.max_range_m,
+            *self._z_band,
+        )
+        _, face = self._embree.trace(origins, dirs, reach)
         found = face >= 0
-        ray = near[found]
+        ray = near[found] + first
         wire = self._wire_of_face[face[found]]
         beam = self.beam
         # Closest approach to the span, and the share of the elliptical footprint across the
@@ -145,7 +169,7 @@ class WireFootprint:
             limit_m,
             self.max_range_m,
         )
-        return WireCandidates(ray[keep], wire[keep], t[keep], aim[keep], share[keep])
+        return ray[keep], wire[keep], t[keep], aim[keep], share[keep]
 
     def close(self) -> None:
         """Stop the coarse filter's threads."""
