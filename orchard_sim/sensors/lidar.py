@@ -64,8 +64,9 @@ _NO_SHARE = np.zeros(0)
 _NO_INTENSITY = np.zeros(0, np.uint8)
 
 MIN_RETURNS_PER_THREAD = 4096
-"""The power budget of a scan's returns is spread over the caster's threads in blocks of at
-least this many (about 0.2 ms of work: a block costs tens of microseconds to hand over)."""
+"""The power budget of a scan's returns, and the choice of the returns it keeps, are spread over
+the caster's threads in blocks of at least this many (about 0.2 ms of work: a block costs tens
+of microseconds to hand over)."""
 
 MIN_EDGE_RAYS_PER_THREAD = 4096
 """So is the search for edges between consecutive firings, over a scan's rays."""
@@ -308,21 +309,31 @@ class Lidar(SensorBase):
             if self.grass_height_m > 0.0:
                 hits = self._grass_returns(hits, world_dirs, rng)
             measured, returned, intensity = self._field_returns(hits, world_dirs, rng)
-        points, r, ring, azimuth, offset, kept_intensity, category, element = kept_returns(
-            returned,
-            measured,
-            self.cfg.min_range_m,
-            self.cfg.max_range_m,
-            rng.random(len(measured)),
-            self.cfg.dropout_probability,
-            self.directions,
-            self.ring,
-            self.azimuth_rad,
-            self.time_offset_s,
-            _NO_INTENSITY if intensity is None else intensity,
-            hits.face,
-            hits.face_category,
-            hits.face_element,
+        dropout_draws = rng.random(len(measured))
+        ray_intensity = _NO_INTENSITY if intensity is None else intensity
+        # Each firing is kept or not on its own: the blocks' returns, joined in order, are the
+        # scan's.
+        points, r, ring, azimuth, offset, kept_intensity, category, element = (
+            self.raycaster.blocks.concatenated(
+                lambda a, b: kept_returns(
+                    returned[a:b],
+                    measured[a:b],
+                    self.cfg.min_range_m,
+                    self.cfg.max_range_m,
+                    dropout_draws[a:b],
+                    self.cfg.dropout_probability,
+                    self.directions[a:b],
+                    self.ring[a:b],
+                    self.azimuth_rad[a:b],
+                    self.time_offset_s[a:b],
+                    ray_intensity[a:b],
+                    hits.face[a:b],
+                    hits.face_category,
+                    hits.face_element,
+                ),
+                len(measured),
+                MIN_RETURNS_PER_THREAD,
+            )
         )
         scan = LidarScan(
             stamp_s=start,
