@@ -183,6 +183,41 @@ def test_scans_and_truth_are_the_same_on_one_thread_and_on_two(
     np.testing.assert_array_equal(one.truth.position_m, two.truth.position_m)
 
 
+def test_a_coherent_canopy_cast_is_the_same_cut_into_blocks_as_in_one() -> None:
+    # With no draws, each thread takes its block of rays through all its canopy passes
+    # (SceneRaycaster.cast): the hits must be those of one thread, ray by ray, however cut.
+    layout = generate_layout(small_orchard(n_rows=4, trees_per_row=12), np.random.default_rng(0))
+    scene = static_mesh(layout)
+    lane = layout.lanes[1].points_xy_m
+    rng = np.random.default_rng(4)
+    n = 10_001  # three uneven blocks on three threads
+    origins = np.column_stack(
+        [rng.uniform(lane[:, 0].min(), lane[:, 0].max(), n), np.full(n, lane[0, 1]), np.ones(n)]
+    )
+    directions = rng.normal(size=(n, 3)) * [1.0, 1.0, 0.3]
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    one, three = SceneRaycaster(scene, threads=1), SceneRaycaster(scene, threads=3)
+    shift = rng.normal(0.0, 0.05, (one.n_clusters, 3))
+    for porosity, cell_m in ((0.35, 0.2), (0.0, None)):
+        a, b = (
+            caster.cast(
+                origins,
+                directions,
+                60.0,
+                porosity,
+                canopy_cell_m=cell_m,
+                canopy_shift_m=shift if cell_m else None,
+            )
+            for caster in (one, three)
+        )
+        np.testing.assert_array_equal(a.distance_m, b.distance_m)
+        np.testing.assert_array_equal(a.face, b.face)
+        np.testing.assert_array_equal(a.leaf_layers, b.leaf_layers)
+        if porosity > 0.0:
+            assert np.count_nonzero(a.leaf_layers > 1) > 100  # rays went on through leaves
+    three.close()
+
+
 def test_the_compiled_canopy_hash_is_place_uniform() -> None:
     from orchard_sim.seeding import place_uniform
     from orchard_sim.sensors.raycast_kernel import place_uniform4
